@@ -40,9 +40,13 @@ TRUTH = {
 class Recorder(Node):
     """Records what the simulator publishes; in lockstep it answers each hand frame with a zero command."""
 
-    def __init__(self, context, ack: bool, bad_command_at: int = -1, image_driven: bool = False):
+    def __init__(self, context, ack: bool, bad_command_at: int = -1, image_driven: bool = False,
+                 nozzle_frames: int = 0):
         super().__init__("sim_test_recorder", context=context)
         self.image_driven = image_driven
+        # a planner that opens the nozzle with its first `nozzle_frames` answers, then goes silent about it
+        self.nozzle_frames = nozzle_frames
+        self.nozzle_pub = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
         # a second acknowledgement topic of another type with a header (read raw by the simulator), and one
         # without a header, which cannot acknowledge anything
         self.twist_ack = self.create_publisher(TwistStamped, "/sim_test/twist_ack", qos.COMMAND_QOS)
@@ -73,6 +77,8 @@ class Recorder(Node):
             bad = JointState(name=["waist", "elbow"], velocity=[0.0, float("nan")])
             bad.header.stamp = msg.header.stamp
             self.cmd_pub.publish(bad)
+        if n <= self.nozzle_frames:
+            self.nozzle_pub.publish(Bool(data=True))  # before the ack: it answers this frame
         velocity = [0.0] * 4
         if self.image_driven:  # a command that depends on the pixels: any change in what was seen shows
             img = np.frombuffer(msg.data, np.uint8)
@@ -87,10 +93,10 @@ class Recorder(Node):
 
 
 def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: int = -1,
-                  timeout: float = 40.0, image_driven: bool = False):
+                  timeout: float = 40.0, image_driven: bool = False, nozzle_frames: int = 0):
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
-    node = Recorder(context, ack, bad_command_at, image_driven)
+    node = Recorder(context, ack, bad_command_at, image_driven, nozzle_frames)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML)]
@@ -132,7 +138,7 @@ def diag_values(msgs, component):
 @pytest.fixture(scope="module")
 def lockstep_run():
     params = ["mode:=lockstep", "num_leaves:=2", "max_sim_time:=3.0", "seed:=1", "lockstep_timeout:=2.0"]
-    return run_simulator(20, params, ack=True, bad_command_at=10)
+    return run_simulator(20, params, ack=True, bad_command_at=10, nozzle_frames=15)
 
 
 def test_lockstep_exits_cleanly(lockstep_run):
@@ -203,6 +209,19 @@ def test_lockstep_answers_and_the_bad_command_is_rejected(lockstep_run):
     rejected = diag_values(msgs, ": commands")
     assert rejected and "rejected" in rejected[0][0]
     assert "rejected joint velocity command" in output
+
+
+def test_the_nozzle_closes_itself_when_its_commands_stop(lockstep_run):
+    """The recorder opened the nozzle with its first 15 answers (the last acting at 15/30 s + 10 ms of sim
+    time), then sent no more nozzle commands: the simulator's deadman closes it 0.1 s of sim time later, once,
+    and says so on /diagnostics."""
+    _, _, msgs = lockstep_run
+    closed = [v for msg, v in diag_values(msgs, ": commands") if msg.startswith("nozzle closed by its deadman")]
+    assert len(closed) == 1, closed
+    last_open_acts = 15 / 30 + 0.010
+    assert last_open_acts + 0.1 < float(closed[0]["sim_time"]) < last_open_acts + 0.1 + 0.01
+    final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")]
+    assert int(final[-1]["nozzle_deadman_closures"]) == 1
 
 
 def test_lockstep_is_deterministic_with_image_driven_commands():

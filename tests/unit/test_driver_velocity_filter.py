@@ -22,6 +22,8 @@ from spray_core.errors import InvalidInputError
 H = 0.01
 Q_MID = np.array([-0.6, -1.0, 1.45, 0.2])
 ARM = ArmModel()
+# These tests integrate the outputs at once (q += qd h): for that plant the Jacobian belongs at the measured joints.
+UNDELAYED = DriverConfig(jacobian_lookahead=0.0)
 
 
 def six(v4):
@@ -40,7 +42,7 @@ def check_acceleration(qd_prev, qd, dt, period=H, timeout=0.05):
 def test_pushing_a_joint_into_its_limit_never_passes_it(joint, direction):
     """A planner that keeps asking for full speed of one joint into its limit: the integrated joint stops at the
     stop margin, never past it, and every step keeps the acceleration bound."""
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     margin = driver.config.limit_margin
     q = Q_MID.copy()
     want = np.zeros(4)
@@ -67,7 +69,7 @@ def test_pushing_a_joint_into_its_limit_never_passes_it(joint, direction):
 def test_random_commands_keep_every_joint_inside_its_range():
     rng = np.random.default_rng(3)
     for _ in range(15):
-        driver = VelocityDriver()
+        driver = VelocityDriver(UNDELAYED)
         margin = driver.config.limit_margin
         q = rng.uniform(Q_MIN + 0.2, Q_MAX - 0.2)
         qd_prev, t = np.zeros(4), 0.0
@@ -85,7 +87,7 @@ def test_random_commands_keep_every_joint_inside_its_range():
 
 
 def test_at_or_past_a_limit_a_joint_may_only_move_back_and_motion_away_is_untouched():
-    cfg = DriverConfig()
+    cfg = UNDELAYED
     q = Q_MID.copy()
     q[2] = Q_MAX[2] + 0.05  # elbow past its upper limit
     up, down = joint_limit_caps(q, cfg, H)
@@ -112,7 +114,7 @@ def test_at_or_past_a_limit_a_joint_may_only_move_back_and_motion_away_is_untouc
 def test_limit_scale_reports_the_cap():
     q = Q_MID.copy()
     q[1] = Q_MAX[1] - 0.04  # shoulder 2 cm inside the stop band's outer part
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     driver.set_joint_state(0.0, q)
     driver.set_twist(0.0, six(ARM.reduced_camera_jacobian(q) @ np.array([0.0, 2.0, 0.0, 0.0])), stamp_ns=1)
     out = driver.step(0.0)
@@ -125,7 +127,7 @@ def test_limit_scale_reports_the_cap():
 # --------------------------------------------------------------------------------------------- singularities
 @pytest.mark.parametrize("q3", [0.0, 0.01, np.pi, np.pi - 0.01])  # fully stretched, fully folded
 def test_singular_pose_speeds_bounded_and_reported(q3):
-    wide = DriverConfig(q_min=np.full(4, -4.0), q_max=np.full(4, 4.0))  # the pose is outside the real ranges
+    wide = DriverConfig(jacobian_lookahead=0.0, q_min=np.full(4, -4.0), q_max=np.full(4, 4.0))  # the pose is outside the real ranges
     q = np.array([-0.3, -1.0, q3, 0.1])
     J = ARM.reduced_camera_jacobian(q)
     U, s, _ = np.linalg.svd(J)
@@ -145,7 +147,7 @@ def test_singular_pose_speeds_bounded_and_reported(q3):
 
 
 def test_no_damping_away_from_singularities():
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     driver.set_joint_state(0.0, Q_MID)
     twist = np.array([0.05, -0.02, 0.01, 0.1])
     for k in range(50):
@@ -205,14 +207,14 @@ def test_stale_joint_states_stop_the_arm():
 
 
 def test_no_joint_state_halts():
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     driver.set_twist(0.0, six(np.ones(4) * 0.1), stamp_ns=1)
     out = driver.step(0.0)
     assert out.status == DriverStatus.HALTED and np.all(out.qd == 0.0) and math.isnan(out.min_singular_value)
 
 
 def test_no_twist_yet_is_stale():
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     driver.set_joint_state(0.0, Q_MID)
     out = driver.step(0.0)
     assert out.status == DriverStatus.STALE and out.stamp_ns is None and out.twist_age == math.inf
@@ -253,7 +255,7 @@ def test_bad_twists_are_rejected_counted_and_the_arm_decays(twist, frame, words)
 
 
 def test_angular_components_the_tool_cannot_do_are_flagged():
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     driver.set_twist(0.0, [0.0, 0.0, 0.0, 0.2, 0.0, 0.0], stamp_ns=1)
     assert driver.ignored_angular
     driver.set_twist(0.0, [0.0, 0.0, 0.0, 0.0, 0.0, 0.2], stamp_ns=1)
@@ -265,7 +267,7 @@ def test_acceleration_limit_step_to_step_with_jumping_commands_and_jittery_timin
     """Commands that jump at random, outputs at irregular times (twist answers right after timer ticks included):
     every change is within QDD_MAX * clamp(dt, period, max(2 period, timeout)); watchdog trips included."""
     rng = np.random.default_rng(7)
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     q, t, prev, t_prev = Q_MID.copy(), 0.0, np.zeros(4), 0.0
     for k in range(600):
         dt = rng.choice([0.0, 0.001, 0.01, 0.013, 0.03, 0.07])
@@ -291,7 +293,7 @@ def test_invalid_configuration_and_joint_state():
         DriverConfig(command_timeout=0.0)
     with pytest.raises(InvalidInputError, match="braking_fraction"):
         DriverConfig(braking_fraction=1.5)
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     with pytest.raises(InvalidInputError, match="4 finite"):
         driver.set_joint_state(0.0, [0.0, np.nan, 1.0, 0.0])
     assert driver.rejected_joint_states == 1
@@ -299,7 +301,7 @@ def test_invalid_configuration_and_joint_state():
 
 def test_answering_only_the_twists_steps_by_the_time_between_them():
     """Lockstep (the node answers twists only, one per 33 ms frame): each answer may change by QDD_MAX * 33 ms."""
-    driver = VelocityDriver()
+    driver = VelocityDriver(UNDELAYED)
     big = six(ARM.reduced_camera_jacobian(Q_MID) @ np.array([1.5, 0.0, 0.0, 0.0]))
     T, prev, outs = 1 / 30, np.zeros(4), []
     for k in range(10):
@@ -311,3 +313,37 @@ def test_answering_only_the_twists_steps_by_the_time_between_them():
         prev = out.qd
     assert outs[1][0] - outs[0][0] == pytest.approx(QDD_MAX[0] * T)  # not just one control period's step
     np.testing.assert_allclose(outs[-1], [1.5, 0.0, 0.0, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("lookahead", [0.0, 0.075])
+def test_a_straight_line_twist_through_a_delayed_arm(lookahead):
+    """The camera held at a constant twist along the row, through an arm that executes each output 0.075 s late
+    (the simulator's frame + 10 ms + motor lag): the camera's velocity, by finite differences of the forward
+    kinematics, against the twist. The waist turns, so the joint speeds the twist needs keep changing; with the
+    Jacobian taken where the joints will be when the command acts the error is a fraction of that with the
+    measured joints."""
+    delay = 0.075
+    driver = VelocityDriver(DriverConfig(jacobian_lookahead=lookahead))
+    twist = np.array([0.0, 0.25, 0.0, 0.0])
+    q = np.array([0.3, -0.6, 1.4, 1.0])  # over the row, where the spray task tracks (the waist turns ~1 rad/s)
+    R0, _ = ARM.camera_pose(q)
+    want = R0 @ twist[:3]  # the tool stays level (wz = 0): the camera frame keeps its orientation
+    in_flight = [np.zeros(4)] * int(round(delay / H))
+    errors, t = [], 0.0
+    for k in range(int(0.9 / H)):
+        driver.set_joint_state(t, q)
+        driver.set_twist(t, six(twist), CAMERA_FRAME)
+        out = driver.step(t)
+        assert out.status == DriverStatus.OK, out.reason
+        in_flight.append(out.qd)
+        p_before = ARM.camera_pose(q)[1]
+        q = q + in_flight.pop(0) * H
+        velocity = (ARM.camera_pose(q)[1] - p_before) / H
+        if k * H > 0.4:  # past the start (acceleration limit + delay)
+            errors.append(np.linalg.norm(velocity - want))
+        t += H
+    worst = max(errors)
+    if lookahead > 0:
+        assert worst < 0.01, worst  # m/s, against 0.25 m/s
+    else:
+        assert worst > 0.01, worst  # the lag the lookahead removes (if this fails, the test no longer shows it)

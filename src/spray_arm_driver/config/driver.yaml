@@ -9,6 +9,8 @@ velocity_driver:
     joint_state_timeout: 0.05      # s without /joint_states -> decelerate to zero (STALE)
     joint_limit_margin: 0.02       # rad: commands stop each joint this far inside its limits
     limit_braking_fraction: 0.5    # share of QDD_MAX the joint-limit braking rule plans with
+    actuation_delay: 0.075         # s from a command to its effect (frame + 10 ms + motor lag): braking plans from there
+    jacobian_lookahead: 0.075      # s: the Jacobian is taken where the joints will be when the command acts
     singular_threshold: 0.02       # sigma_min of the reduced camera Jacobian where damping starts
     max_damping: 0.05              # damping at sigma_min = 0
     status_rate: 10.0              # Hz of /arm/driver_status (and at once on every status change)

@@ -7,7 +7,10 @@ Pipeline of `VelocityDriver.step(t)` (t = the caller's clock in seconds: the nod
    rejected twist, stale joint states) the target is zero and the status STALE. Before any joint state arrived
    the output is zero and the status HALTED (nothing is known about the arm).
 2. Kinematics (`kinematics.twist_to_joint_velocities`): (vx, vy, vz, wz) of the twist in `hand_camera_optical`
-   through the reduced 4x4 camera Jacobian (`ArmModel.reduced_camera_jacobian`, camera reference) with damped least
+   through the reduced 4x4 camera Jacobian (`ArmModel.reduced_camera_jacobian`, camera reference), taken at the
+   joints predicted `jacobian_lookahead` ahead at the last output (where the arm will be when the command acts:
+   on this rotating arm a straight-line twist needs ever-changing joint speeds, and the Jacobian of the measured
+   joints would leave the camera lagging sideways by about J·q̈·delay), with damped least
    squares below `singular_threshold`, then the whole vector scaled to QD_MAX (the tool keeps its direction).
    wx and wy cannot be executed (the tool stays level): they are ignored and flagged (`ignored_angular`).
 3. Joint-limit caps (`joint_limit_caps`), per joint and only on the velocity *towards* a limit: a braking-distance
@@ -72,6 +75,10 @@ class DriverConfig:
     # s from a command to its effect on the joint (the frame + 10 ms the simulator models, plus the motor's lag):
     # the joint keeps its speed that long, so the braking rule measures the distance left from where it will be.
     actuation_delay: float = 0.075
+    # s ahead of the measured joints at which the Jacobian is taken: the command acts that much later, when the
+    # arm has moved on (at the last output), and on a rotating arm the same twist needs other joint speeds there
+    # (0: at the measured joints)
+    jacobian_lookahead: float = 0.075
     singular_threshold: float = 0.02  # σ_min of the reduced Jacobian below which damping starts
     max_damping: float = 0.05  # μ at σ_min = 0
     q_min: np.ndarray = field(default_factory=lambda: Q_MIN.copy())
@@ -85,8 +92,10 @@ class DriverConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and > 0, got {value}")
-        if not (math.isfinite(self.limit_margin) and self.limit_margin >= 0):
-            raise InvalidInputError(f"DriverConfig.limit_margin must be >= 0, got {self.limit_margin}")
+        for name in ("limit_margin", "actuation_delay", "jacobian_lookahead"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidInputError(f"DriverConfig.{name} must be finite and >= 0, got {value}")
         if self.braking_fraction > 1.0:
             raise InvalidInputError(f"DriverConfig.braking_fraction must be <= 1, got {self.braking_fraction}")
         for name in ("q_min", "q_max", "qd_max", "qdd_max"):
@@ -253,7 +262,7 @@ class VelocityDriver:
 
         q = self._q
         try:
-            J = self.arm.reduced_camera_jacobian(q, reference="camera")
+            J = self.arm.reduced_camera_jacobian(q + self.qd * cfg.jacobian_lookahead, reference="camera")
             smin = float(np.linalg.svd(J, compute_uv=False).min())
             if reason:
                 target = np.zeros(4)

@@ -25,6 +25,7 @@ from spray_perception.crop_localization import CropLocalizer
 from spray_planner.arm_bridge import ArmOnRobot
 from spray_planner.potential_field import PotentialFieldParams
 from spray_planner.spray_task import FeatureObservation, SprayTask, TaskConfig
+from spray_sim.nozzle import NozzleValve
 from spray_sim.scenario import load_scenario
 from spray_sim.simulation import SimConfig, Simulation
 
@@ -74,14 +75,13 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
                                tcfg.spray_duration)
     driver = VelocityDriver(DriverConfig(command_timeout=2.5 * period), robot_arm.arm)
     v_platform = np.zeros(3)
-    nozzle_queue: list[tuple[int, bool]] = []
+    valve = NozzleValve(timeout=0.1)  # as the simulator node's (nozzle_timeout)
     events, crop_to_leaf = [], {}
     frames, t_wall = 0, time.perf_counter()
     while sim.finished() is None:
         t_ns, due = sim.advance()
         t = t_ns * 1e-9
-        while nozzle_queue and nozzle_queue[0][0] <= t_ns:
-            sim.nozzle_open = nozzle_queue.pop(0)[1]
+        sim.nozzle_open = valve.update(t_ns)
         if "joint_state" in due:
             driver.set_joint_state(t, sim.joint_state()[1])
         if "scene" in due:
@@ -112,7 +112,7 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
             twist6[:3] = d.twist[:3]
             driver.set_twist(t, twist6, stamp_ns=t_ns)
             effective = sim.push_command(t_ns, driver.step(t).qd)
-            nozzle_queue.append((effective, bool(d.nozzle_open)))
+            valve.command(bool(d.nozzle_open), effective)
         if "truth" in due:
             st = sim.spray()
             evaluator.sample(t, sim.nozzle_open, st.leaf_id, st.relative_distance if st.valid else np.inf,

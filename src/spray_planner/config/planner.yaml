@@ -15,15 +15,15 @@ planner:
     spray_duration: 0.5  # nozzle open time per crop, s
     target_timeout: 2.5  # time allowed to converge, s
     lost_timeout: 0.25  # time without valid features before the target is lost, s
-    converge_px: 8.0  # centroid error to start spraying, px
+    converge_px: 12.0  # centroid error to start spraying, px
     converge_size: 0.025  # relative size error to start spraying
     min_window_time: 1.2  # a crop must stay reachable this long to be started, s
     acquire_deadline: 1.0  # a crop not in view with less than this left in the window is skipped, s (0: off)
     adapt_gain: 25.0  # adaptation of the crop velocity estimate, 1/s² (0: off)
     speed_filter: 0.0  # hand-camera crop speed estimate time constant, s (0: the scene camera's speed)
-    converge_px_hurried: 12.0  # ... or this, once the crop has less than hurry_time + the spray left, px (0: off)
+    converge_px_hurried: 16.0  # ... or this, once the crop has less than hurry_time + the spray left, px (0: off)
     hurry_time: 0.5  # s
-    converge_frames: 2  # consecutive frames within the tolerances to spray
+    converge_frames: 1  # consecutive frames within the tolerances to spray
     converge_rate_px: 4.0  # ... with the centroid moving less than this per frame, px (0: not checked)
     rendezvous: true  # pre-position by a time-optimal rendezvous with the crop (false: park and wait)
     rendezvous_accel: 1.2  # its braking, m/s² (the arm reaches ~1.8 m/s² along the row)

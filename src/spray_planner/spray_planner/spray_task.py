@@ -50,12 +50,12 @@ class TaskConfig:
     target_timeout: float = 2.5  # s from entering TARGET to converging
     lost_timeout: float = 0.25  # s without valid features before the target counts as lost
     feature_max_age: float = 0.1  # s: older features never keep the nozzle open
-    converge_px: float = 8.0  # centroid error to start spraying, px (≈ 0.04 d at the spray height: 0.1 d = 20 px)
-    converge_px_hurried: float = 12.0  # px: the looser centroid tolerance once the crop has less than
+    converge_px: float = 12.0  # centroid error to start spraying, px (≈ 0.06 d at the spray height: 0.1 d = 20 px)
+    converge_px_hurried: float = 16.0  # px: the looser centroid tolerance once the crop has less than
     # `hurry_time` + the spray left in the window (0: converge_px always)
     hurry_time: float = 0.5  # s
     converge_size: float = 0.025  # relative size error to start spraying (half the 5 % height tolerance)
-    converge_frames: int = 2  # consecutive frames within tolerance
+    converge_frames: int = 1  # consecutive frames within tolerance (the rate test below needs two frames anyway)
     converge_rate_px: float = 4.0  # px per frame: ... with the centroid moving slower than this in the image (an
     # error swinging through zero is no convergence; 0: not checked)
     shape_frames: int = 8  # valid frames averaged for the leaf's shape ratio s3/d_px (then s* is held)

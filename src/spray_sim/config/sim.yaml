@@ -19,6 +19,7 @@ simulator:
     truth_rate: 30.0               # Hz
     command_latency: 0.010         # s after the frame period (DESIGN.md latency model)
     command_timeout: 0.1           # s of sim time without a command -> arm stops
+    nozzle_timeout: 0.1            # s of sim time without a nozzle command -> the open nozzle closes (deadman)
     motor_time_constant: 0.03      # s
     encoder_noise: 0.0005          # rad
     pixel_noise: true

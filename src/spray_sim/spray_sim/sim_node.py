@@ -51,6 +51,7 @@ from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_parameters, declare_parameters
 
 from .arm_dynamics import ArmDynamicsConfig
+from .nozzle import NozzleValve
 from .scenario import load_scenario
 from .simulation import SimConfig, Simulation
 
@@ -81,6 +82,8 @@ PARAMS = [
               "s: a command stamped t acts at t + hand frame period + command_latency (lockstep)",
               range=(0.0, 1.0)),
     ParamSpec("command_timeout", 0.1, "s of sim time without a new command -> the arm stops",
+              range=(0.001, 10.0)),
+    ParamSpec("nozzle_timeout", 0.1, "s of sim time without a nozzle command -> the open nozzle closes itself",
               range=(0.001, 10.0)),
     ParamSpec("motor_time_constant", 0.03, "s, first-order motor lag", range=(0.0, 1.0)),
     ParamSpec("encoder_noise", 0.0005, "rad, std of the published joint positions", range=(0.0, 0.1)),
@@ -167,8 +170,7 @@ class SimulatorNode(Node):
         self._ack_subs: dict[str, object] = {}
         self._bad_ack_types: set[str] = set()
         self._wall_start_ns = time.time_ns()
-        self._nozzle_open = False
-        self._nozzle_queue: list = []  # (effective sim ns, open) in arrival order
+        self.valve = NozzleValve(p.nozzle_timeout)  # the nozzle, with its own deadman
         self._awaiting_stamp = None  # stamp of the hand frame the graph is answering (lockstep)
         self.stats = {"frames": 0, "scene_frames": 0, "lockstep_timeouts": 0, "commands": 0,
                       "rejected_commands": 0, "late_commands": 0, "ack_wait_s": 0.0,
@@ -266,7 +268,7 @@ class SimulatorNode(Node):
                              + int(round(self.sim.config.command_latency * 1e9)))
             else:
                 effective = -1
-            self._nozzle_queue.append((effective, bool(msg.data)))
+            self.valve.command(bool(msg.data), effective)
 
     # ----------------------------------------------------------------------------------------- acks
     def _ack(self, topic: str, stamp_ns: int) -> None:
@@ -466,6 +468,7 @@ class SimulatorNode(Node):
             scene_frames=self.stats["scene_frames"], lockstep_timeouts=self.stats["lockstep_timeouts"],
             commands=self.stats["commands"], rejected_commands=self.stats["rejected_commands"],
             late_commands=self.stats["late_commands"], arm_watchdog_stops=sim.arm.timeouts,
+            nozzle_deadman_closures=self.valve.deadman_closures,
             joint_limit_hits=sim.arm.limit_hits, render_ms_hand=sim.render_cost_ms("hand"),
             render_ms_scene=sim.render_cost_ms("scene"),
             platform_x=float(sim.platform.profile.distance(sim.t)),
@@ -526,9 +529,12 @@ class SimulatorNode(Node):
         while True:
             with self._cond:
                 t_ns, events = self.sim.advance()
-                while self._nozzle_queue and self._nozzle_queue[0][0] <= t_ns:
-                    self._nozzle_open = self._nozzle_queue.pop(0)[1]
-                self.sim.nozzle_open = self._nozzle_open
+                closures = self.valve.deadman_closures
+                self.sim.nozzle_open = self.valve.update(t_ns)
+            if self.valve.deadman_closures > closures:
+                self.cmd_diag.error("nozzle closed by its deadman: no nozzle command for "
+                                f"{self.p.nozzle_timeout:.3f} s of sim time", sim_time=t_ns * 1e-9,
+                                deadman_closures=self.valve.deadman_closures)
             stamp = ns_to_stamp(self.stamp_ns(t_ns))
             self._build_event(t_ns, events, stamp)
             if not self.ack_topics:
