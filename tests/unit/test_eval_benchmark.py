@@ -100,5 +100,6 @@ def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
         why = next(ln for ln in md.split("## Reasons")[1].splitlines() if ln.startswith(f"| 250–300 | {name} |"))
         counts = [int(n) for n in re.findall(r": (\d+)", why)]
         assert sum(counts) == 3 - eff
-    for png in ("effective_rate.png", "trace_baseline.png", "trace_potential_field.png"):
+    for png in ("effective_rate.png", "trace_baseline.png", "trace_potential_field.png",
+                "image_path_baseline.png", "image_path_potential_field.png"):
         assert (out / png).stat().st_size > 10_000

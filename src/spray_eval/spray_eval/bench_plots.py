@@ -105,3 +105,41 @@ def plot_trace(result: dict, path, before: float = 0.3) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def plot_image_paths(result: dict, path, width: int = 640, height: int = 480) -> Path:
+    """Per targeted leaf, the centroid's path in the eye-in-hand image (px) from the first sight to the end of
+    its spray, grey while targeting and red while spraying, with s* (the goal that puts the nozzle over the
+    centroid at the spray height)."""
+    by_leaf: dict[int, list] = {}
+    for t, state, leaf_id, x, y, xs, ys in result["image_path"]:
+        if leaf_id >= 0:
+            by_leaf.setdefault(int(leaf_id), []).append((t, state, x, y, xs, ys))
+    rows = {r["leaf_id"]: r for r in result["rows"]}
+    leaves = sorted(by_leaf)
+    ncols = max(1, min(5, len(leaves)))
+    nrows = max(1, int(np.ceil(len(leaves) / ncols)))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3 * ncols + 1, 2.6 * nrows + 0.6), squeeze=False)
+    for ax in axes.flat[len(leaves):]:
+        ax.axis("off")
+    for ax, lid in zip(axes.flat, leaves, strict=False):
+        p = np.array([r[2:] for r in by_leaf[lid]], dtype=float)
+        spraying = np.array([r[1] == "SPRAY" for r in by_leaf[lid]])
+        ax.plot(p[:, 0], p[:, 1], color="0.6", lw=0.8, marker=".", ms=2)
+        ax.plot(np.where(spraying, p[:, 0], np.nan), np.where(spraying, p[:, 1], np.nan), color="tab:red", lw=1.5)
+        ax.plot(p[-1, 2], p[-1, 3], "+", color="k", ms=9, mew=1.5)
+        ax.plot(p[0, 0], p[0, 1], "o", color="tab:blue", ms=4)
+        ax.set_xlim(0, width)
+        ax.set_ylim(height, 0)  # image rows grow downwards
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=6)
+        r = rows.get(lid, {})
+        ax.set_title(f"leaf {lid}: {'effective' if r.get('effective') else r.get('category', '')}", fontsize=8)
+    spec = result["spec"]
+    fig.suptitle(f"{LABELS.get(spec['method'], spec['method'])}, v = {spec['speed']:.3f} m/s, seed {spec['seed']}: "
+                 "leaf centroid in the hand image (px; blue: first sight, red: spraying, +: s*)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+

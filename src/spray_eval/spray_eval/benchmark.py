@@ -214,6 +214,7 @@ def execute(spec: RunSpec) -> dict:
            "events": res.events if spec.trace else None}
     if spec.trace:
         out["trace"] = trace
+        out["image_path"] = res.image_path
         out["leaf_geometry"] = _leaf_geometry(spec)
     return out
 
@@ -446,6 +447,7 @@ def main(argv=None) -> int:
         paths = [bench_plots.plot_rates(cells, PAPER, out / "effective_rate.png")]
         for r in traces:
             paths.append(bench_plots.plot_trace(r, out / f"trace_{r['spec']['method']}.png"))
+            paths.append(bench_plots.plot_image_paths(r, out / f"image_path_{r['spec']['method']}.png"))
         print("plots: " + ", ".join(str(p) for p in paths))
     print(f"wrote {out / 'table.md'}, {out / 'leaves.csv'}, {out / 'summary.json'}; {total} runs in {wall:.0f} s "
           f"wall ({meta['worker_wall_time']:.0f} s wall / {meta['cpu_time']:.0f} s CPU in the runs, "

@@ -54,6 +54,8 @@ class LoopResult:
     sim_time: float
     wall_time: float
     frames: int
+    # per hand frame while a crop is targeted or sprayed: (t, state, leaf id, xg, yg, xg*, yg*) (image space, px)
+    image_path: list = field(default_factory=list)
 
 
 def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -> LoopResult:
@@ -75,6 +77,7 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
                                tcfg.spray_duration)
     driver = VelocityDriver(DriverConfig(command_timeout=2.5 * period), robot_arm.arm)
     v_platform = np.zeros(3)
+    image_path: list = []
     valve = NozzleValve(timeout=0.1)  # as the simulator node's (nozzle_timeout)
     events, crop_to_leaf = [], {}
     frames, t_wall = 0, time.perf_counter()
@@ -100,6 +103,8 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
             _, q, qd = sim.joint_state()
             J = robot_arm.arm.reduced_camera_jacobian(q, reference="camera")
             d = task.step(t, obs, q, v_platform, (J @ qd)[:3])
+            if d.s_star is not None and obs is not None and obs.enclosing_diameter > 0:
+                image_path.append((round(t, 4), d.state, d.crop_id, *map(float, obs.s[:2]), *map(float, d.s_star[:2])))
             for state, reason, crop_id in d.events:
                 if crop_id >= 0 and crop_id not in crop_to_leaf and crop_id in task.crops:
                     p_world = sim.world_from_base() @ np.append(task.crops[crop_id].predicted(t, v_platform), 1)
@@ -123,8 +128,9 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
         if leaf is not None and outcome != "sprayed":
             reasons[leaf] = outcome
     results = evaluator.results(reasons)
+    image_path = [(t, state, crop_to_leaf.get(c, -1), *rest) for t, state, c, *rest in image_path]
     return LoopResult(summarize(results, tcfg.spray_duration), [asdict(r) for r in results], events, sim.t,
-                      time.perf_counter() - t_wall, frames)
+                      time.perf_counter() - t_wall, frames, image_path)
 
 
 def main(argv=None) -> int:
