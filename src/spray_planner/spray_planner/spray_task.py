@@ -40,7 +40,9 @@ class TaskConfig:
     method: str = "potential_field"
     servo_gain: float = 8.0  # λ, 1/s (12 converged in time a little more often at 0.275 m/s, but sprayed 10 % fewer
     # leaves effectively at 0.125 m/s: 24 vs 27 of 30 over seeds 11-13; 16 oscillates)
-    adapt_gain: float = 25.0  # 1/s², adaptation of the crop velocity estimate (improved method only; 0: off)
+    adapt_gain: float = 0.0  # 1/s², adaptation of the crop velocity estimate (improved method only; 0: off). Off
+    # since the ground odometry's speed (within 0.6 %) and the driver's Jacobian lookahead: it wound up in the
+    # approach (seeds 1-12 x 6 leaves at 0.275 m/s: 59 of 72 at 25, 62 at 15, 65 at 5, 67 off; PLANNER_DECISIONS §8)
     speed_filter: float = 0.0  # s: the crop's speed along the row measured by the hand camera while tracking
     # (v_camera − L̂⁺ṡ, low-passed with this time constant) replaces the scene camera's in the feed-forward
     # (improved method only; 0: the scene camera's speed)
