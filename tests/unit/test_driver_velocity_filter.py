@@ -127,7 +127,8 @@ def test_limit_scale_reports_the_cap():
 # --------------------------------------------------------------------------------------------- singularities
 @pytest.mark.parametrize("q3", [0.0, 0.01, np.pi, np.pi - 0.01])  # fully stretched, fully folded
 def test_singular_pose_speeds_bounded_and_reported(q3):
-    wide = DriverConfig(jacobian_lookahead=0.0, q_min=np.full(4, -4.0), q_max=np.full(4, 4.0))  # the pose is outside the real ranges
+    # the pose is outside the real ranges
+    wide = DriverConfig(jacobian_lookahead=0.0, q_min=np.full(4, -4.0), q_max=np.full(4, 4.0))
     q = np.array([-0.3, -1.0, q3, 0.1])
     J = ARM.reduced_camera_jacobian(q)
     U, s, _ = np.linalg.svd(J)
