@@ -130,7 +130,9 @@ def _values(s: DiagnosticStatus) -> dict:
 @pytest.fixture
 def driver_and_harness(tmp_path):
     log = tmp_path / "driver.log"
-    proc = _driver(40, log, "-p", "command_timeout:=0.2")
+    # The harness's joints stand still: the Jacobian belongs at the measured joints (no lookahead), so the
+    # commands can be checked against the kinematics at Q exactly.
+    proc = _driver(40, log, "-p", "command_timeout:=0.2", "-p", "jacobian_lookahead:=0.0")
     h = Harness(40)
     try:
         yield proc, h, log
