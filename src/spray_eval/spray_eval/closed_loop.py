@@ -78,7 +78,7 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
     driver = VelocityDriver(DriverConfig(command_timeout=2.5 * period), robot_arm.arm)
     v_platform = np.zeros(3)
     image_path: list = []
-    valve = NozzleValve(timeout=0.1)  # as the simulator node's (nozzle_timeout)
+    valve = NozzleValve()  # the simulator node's default nozzle_timeout
     events, crop_to_leaf = [], {}
     frames, t_wall = 0, time.perf_counter()
     while sim.finished() is None:

@@ -8,9 +8,11 @@ whatever the planner's own watchdog does. Time is integer nanoseconds.
 
 from spray_core.errors import InvalidInputError
 
+DEFAULT_TIMEOUT = 0.1  # s of sim time: three hand frames without a nozzle command
+
 
 class NozzleValve:
-    def __init__(self, timeout: float):
+    def __init__(self, timeout: float = DEFAULT_TIMEOUT):
         if not timeout > 0:
             raise InvalidInputError(f"nozzle timeout must be > 0 s, got {timeout}")
         self.timeout_ns = int(round(timeout * 1e9))

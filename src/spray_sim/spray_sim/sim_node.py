@@ -51,6 +51,7 @@ from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_parameters, declare_parameters
 
 from .arm_dynamics import ArmDynamicsConfig
+from .nozzle import DEFAULT_TIMEOUT as NOZZLE_TIMEOUT
 from .nozzle import NozzleValve
 from .scenario import load_scenario
 from .simulation import SimConfig, Simulation
@@ -83,8 +84,8 @@ PARAMS = [
               range=(0.0, 1.0)),
     ParamSpec("command_timeout", 0.1, "s of sim time without a new command -> the arm stops",
               range=(0.001, 10.0)),
-    ParamSpec("nozzle_timeout", 0.1, "s of sim time without a nozzle command -> the open nozzle closes itself",
-              range=(0.001, 10.0)),
+    ParamSpec("nozzle_timeout", NOZZLE_TIMEOUT,
+              "s of sim time without a nozzle command -> the open nozzle closes itself", range=(0.001, 10.0)),
     ParamSpec("motor_time_constant", 0.03, "s, first-order motor lag", range=(0.0, 1.0)),
     ParamSpec("encoder_noise", 0.0005, "rad, std of the published joint positions", range=(0.0, 0.1)),
     ParamSpec("pixel_noise", True, "add Gaussian pixel noise (sigma from the scenario)"),
@@ -533,8 +534,8 @@ class SimulatorNode(Node):
                 self.sim.nozzle_open = self.valve.update(t_ns)
             if self.valve.deadman_closures > closures:
                 self.cmd_diag.error("nozzle closed by its deadman: no nozzle command for "
-                                f"{self.p.nozzle_timeout:.3f} s of sim time", sim_time=t_ns * 1e-9,
-                                deadman_closures=self.valve.deadman_closures)
+                                    f"{self.p.nozzle_timeout:.3f} s of sim time", sim_time=t_ns * 1e-9,
+                                    deadman_closures=self.valve.deadman_closures)
             stamp = ns_to_stamp(self.stamp_ns(t_ns))
             self._build_event(t_ns, events, stamp)
             if not self.ack_topics:
