@@ -103,3 +103,27 @@ def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
     for png in ("effective_rate.png", "trace_baseline.png", "trace_potential_field.png",
                 "image_path_baseline.png", "image_path_potential_field.png"):
         assert (out / png).stat().st_size > 10_000
+
+
+def test_the_traced_run_records_each_leaf_s_image_path():
+    """The image-space path of a traced run: per frame the tracked leaf's centroid and s*, attributed to the
+    leaves the run sprayed; the frame that starts a spray is one the task found converged (within the hurried
+    tolerance of s*), and every sprayed leaf has SPRAY frames."""
+    from spray_planner.spray_task import TaskConfig
+
+    spec = benchmark.make_specs(["potential_field"], [(0.10, 0.15)], 1, 3, 3)[0]
+    result = benchmark.execute(spec)
+    path = result["image_path"]
+    assert path
+    for _t, state, leaf_id, x, y, xs, ys in path:
+        assert state in ("TARGET", "SPRAY", "RELEASE") and leaf_id in (-1, 0, 1, 2)
+        assert 0 <= x < 640 and 0 <= y < 480 and 0 <= xs < 640 and 0 <= ys < 480
+    sprayed = {r["leaf_id"] for r in result["rows"] if r["sprays"] > 0}
+    assert sprayed
+    tolerance = TaskConfig().converge_px_hurried
+    for lid in sprayed:
+        frames = [p for p in path if p[2] == lid]
+        first = next(i for i, p in enumerate(frames) if p[1] == "SPRAY")
+        assert first > 0 and frames[first - 1][1] == "TARGET"  # targeted before spraying
+        _, _, _, x, y, xs, ys = frames[first]
+        assert max(abs(x - xs), abs(y - ys)) < tolerance
