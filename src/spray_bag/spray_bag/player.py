@@ -18,6 +18,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 
 from spray_bag import qos_yaml
@@ -148,9 +149,14 @@ class BagPlayer:
     def done(self) -> bool:
         return self._thread is not None and not self._thread.is_alive()
 
-    def close(self):
+    def close(self, ack_timeout: float = 2.0):
+        """Stop, let the reliable subscribers acknowledge what was sent (up to `ack_timeout` s in all: the last
+        messages of a bag are otherwise lost when the publishers go away right after them), then release."""
         self.stop()
         self.join(5.0)
+        deadline = time.monotonic() + ack_timeout
+        for pub in self.publishers.values():
+            pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
         for pub in self.publishers.values():
             self.node.destroy_publisher(pub)
         if self.clock_pub is not None:
