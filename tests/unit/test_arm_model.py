@@ -171,6 +171,28 @@ def test_ik_round_trip(arm, frame):
         assert np.allclose(q_ik, q, atol=1e-9), (q, q_ik)
 
 
+@pytest.mark.parametrize("frame", [NOZZLE_FRAME, CAMERA_FRAME])
+def test_ik_many_matches_forward_kinematics_and_the_scalar_ik(arm, frame):
+    yaw = 0.4
+    qs = [q for q in random_configurations(60, seed=5, inset=1e-6)]
+    # Same tool yaw for every row: set q4 from q1.
+    qs = [np.array([q[0], q[1], q[2], (yaw - q[0] + np.pi) % (2 * np.pi) - np.pi]) for q in qs]
+    points = np.array([arm.frame_pose(q, frame)[1] for q in qs])
+    unreachable = np.array([[1.0, 0.0, 0.0], [0.0, 0.3, -1.5]])  # beyond the reach of the arm
+    q_many = arm.inverse_kinematics_many(np.vstack([points, unreachable]), yaw=yaw, frame=frame)
+    assert q_many.shape == (len(qs) + 2, 4)
+    assert np.all(np.isnan(q_many[-2:]))
+    for q, p, q_row in zip(qs, points, q_many[:-2], strict=True):
+        assert np.allclose(arm.frame_pose(q_row, frame)[1], p, atol=1e-9)
+        assert np.allclose(q_row, q, atol=1e-9)
+        assert np.allclose(q_row, arm.inverse_kinematics(p, yaw=yaw, frame=frame, check_limits=False), atol=1e-12)
+    assert np.allclose(arm.limit_margins(q_many[:-2]), [arm.limit_margins(q) for q in q_many[:-2]])
+    with pytest.raises(ValueError, match="shape"):
+        arm.inverse_kinematics_many(points[:, :2])
+    with pytest.raises(ValueError, match="non-finite"):
+        arm.limit_margins(q_many)  # the NaN rows
+
+
 def test_ik_yaw_sets_wrist_roll(arm):
     _, p = arm.nozzle_pose([-0.5, -1.0, 1.4, 0.0])
     q = arm.inverse_kinematics(p, yaw=0.3)

@@ -168,3 +168,25 @@ def test_bad_input_raises():
         PotentialFieldParams(alpha1=0.0)
     with pytest.raises(InvalidInputError):
         predict_features(CAM, np.array([500.0, 500.0, 100.0]), 0.5, np.array([0.0, 0.0, 0.6]))
+
+
+@pytest.mark.parametrize("v_rel", [np.zeros(3), np.array([0.05, -0.1, 0.0])])
+def test_a_lazy_plan_read_step_by_step_is_the_complete_plan(v_rel):
+    """The servo reads its plan one step per frame (`lazy=True`): the same waypoints and rates as the plan
+    computed at once, and only as many steps computed as were read."""
+    params = PotentialFieldParams(use_joint_limits=False)
+    s0, s_star = np.array([650.0, 420.0, 200.0]), np.array([493.0, 582.0, 262.0])
+    full = plan_trajectory(CAM, s0, 0.64, s_star, v_rel, params)
+    lazy = plan_trajectory(CAM, s0, 0.64, s_star, v_rel, params, lazy=True)
+    assert len(lazy.waypoints) == 1 and not lazy.done
+    for k in range(5):
+        assert np.array_equal(lazy.waypoint(k), full.waypoint(k))
+        assert np.array_equal(lazy.waypoint_rate(k, params.period), full.waypoint_rate(k, params.period))
+    assert len(lazy.waypoints) == 6 < len(full.waypoints)  # waypoint_rate(4) needs s_0* .. s_5*; nothing more
+    n = len(full.waypoints)
+    for k in range(5, n + 3):  # past the end: the last waypoint, zero rate
+        assert np.array_equal(lazy.waypoint(k), full.waypoint(k))
+        assert np.array_equal(lazy.waypoint_rate(k, params.period), full.waypoint_rate(k, params.period))
+    assert lazy.done and lazy.converged == full.converged
+    assert np.array_equal(lazy.displacements, full.displacements)
+    assert all(np.array_equal(lazy.forces[key], full.forces[key]) for key in full.forces)

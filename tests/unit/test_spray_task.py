@@ -100,6 +100,49 @@ def test_a_full_spray_releases_the_crop_as_sprayed(robot_arm):
     assert [o[:2] for o in task.outcomes] == [(1, "sprayed")]
 
 
+@pytest.mark.parametrize("weight", [0.0, 0.7, 1.0])
+def test_s_star_blends_the_scene_and_the_eye_in_hand_diameter(robot_arm, weight):
+    """The scene camera says the leaf is 15 % larger than it is; the hand camera, at the spray pose over the
+    true leaf, images its diameter at depth z_camera − z_leaf = 2.8 d: s* is set by (1 − w)·d_scene + w·d_hand,
+    which is the true d for w = 1."""
+    task = make_task(robot_arm, converge_frames=30, hand_diameter_weight=weight)
+    q = spray_pose_q(robot_arm, 0.10)
+    d_scene = 1.15 * DIAMETER
+    task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), d_scene)], 0.0)
+    t, d = 0.0, None
+    for _ in range(4):
+        d = task.step(t, matched_features(t), q, np.zeros(3))
+        t += PERIOD
+    assert d.state == TARGET
+    blended = (1.0 - weight) * d_scene + weight * DIAMETER
+    assert np.allclose(d.s_star, desired_features(CAMERA, blended, RATIO), atol=1e-6)
+    if weight == 1.0:
+        assert np.allclose(d.s_star, matched_features(t).s, atol=1e-6)  # the nozzle is over the centroid
+
+
+@pytest.mark.parametrize("y, z", [(ROW_Y, LEAF_Z + HEIGHT_FACTOR * DIAMETER), (-0.25, 0.20), (-0.35, 0.30),
+                                  (-0.30, 0.05), (-0.9, 0.2)])
+def test_reachable_window_matches_a_scalar_ik_sweep(robot_arm, y, z):
+    """The vectorized window against its definition: the longest run of the 5 mm sweep where the scalar IK
+    reaches the point with the joints `margin` inside their range (and None where nothing is reachable)."""
+    from spray_planner.arm_bridge import WINDOW_SWEEP_X
+    margin = 0.05
+    ok = [robot_arm.reachable((x, y, z), TOOL_YAW, margin) for x in WINDOW_SWEEP_X]
+    runs, start = [], None
+    for i, flag in enumerate([*ok, False]):
+        if flag and start is None:
+            start = i
+        elif not flag and start is not None:
+            runs.append((start, i - 1))
+            start = None
+    window = robot_arm.reachable_window(y, z, TOOL_YAW, margin)
+    if not runs:
+        assert window is None
+        return
+    i0, i1 = max(runs, key=lambda r: r[1] - r[0])
+    assert window == (pytest.approx(WINDOW_SWEEP_X[i0]), pytest.approx(WINDOW_SWEEP_X[i1]))
+
+
 def test_crop_without_enough_window_left_is_not_started(robot_arm):
     task = make_task(robot_arm, min_window_time=1.2)
     v = np.array([0.3, 0.0, 0.0])

@@ -182,6 +182,7 @@ class ArmModel:
         # Roll axis relative to the wrist pitch axis, in the level wrist frame: forward and down.
         self.wrist_offset = pos["wrist_roll"][[0, 2]] - pos[PASSIVE_JOINT][[0, 2]]
         self._roll_origin_q0 = pos["wrist_roll"]
+        self._tool_offsets: dict[str, np.ndarray] = {}  # per tool frame, see _tool_offset
 
     def _frame_id(self, frame: str) -> int:
         if frame not in self._frame_ids:
@@ -243,37 +244,16 @@ class ArmModel:
         p = _vector(position, 3, "position")
         yaw = float(_vector([yaw], 1, "yaw")[0])
         seed = None if q_seed is None else _vector(q_seed, 4, "q_seed")
-        fid = self._frame_id(frame)
-        if self.model.frames[fid].parentJoint != self._jid["wrist_roll"]:
-            raise ValueError(f"frame {frame!r} is not attached to the tool: IK is only for tool frames")
-
-        # The tool only yaws, so the frame's offset from the roll axis, taken at q = 0 (tool axes = base
-        # axes), just rotates by the tool yaw.
-        pinocchio.framesForwardKinematics(self.model, self.data, self.full_configuration(np.zeros(4)))
-        offset = self.data.oMf[fid].translation - self._roll_origin_q0
-        roll_point = p - _rot_z(yaw) @ offset
-
-        rho = float(np.hypot(roll_point[0], roll_point[1]))
-        if rho < 1e-9:
+        q_many, rho, wrist_dist = self._ik_many(p[None, :], yaw, frame)
+        if rho[0] < 1e-9:
             raise ValueError(f"position {p} of {frame!r} puts the wrist on the waist axis: out of reach")
-        q1 = float(np.arctan2(roll_point[1], roll_point[0]))
-
-        # Wrist pitch axis relative to the shoulder, in the arm plane (x along the arm, z up).
-        x = rho - self.wrist_offset[0] - self.shoulder_offset[0]
-        z = roll_point[2] - self.wrist_offset[1] - self.shoulder_offset[1]
-        l2, l3 = self.upper_arm_length, self.forearm_length
-        cos_q3 = (x * x + z * z - l2 * l2 - l3 * l3) / (2.0 * l2 * l3)
-        if abs(cos_q3) > 1.0 + 1e-12:
-            dist = float(np.hypot(x, z))
+        if np.isnan(q_many[0, 2]):
+            l2, l3 = self.upper_arm_length, self.forearm_length
             raise ValueError(
-                f"position {p} of {frame!r} is out of reach: wrist {dist:.4f} m from the shoulder, "
+                f"position {p} of {frame!r} is out of reach: wrist {wrist_dist[0]:.4f} m from the shoulder, "
                 f"reachable {abs(l2 - l3):.4f}-{l2 + l3:.4f} m"
             )
-        # Elbow bent with q3 > 0 (forearm folded down): the only branch inside q3 in (0.9, 2.0).
-        q3 = float(np.arccos(np.clip(cos_q3, -1.0, 1.0)))
-        elevation = np.arctan2(z, x) + np.arctan2(l3 * np.sin(q3), l2 + l3 * np.cos(q3))
-        q2 = -_wrap(float(elevation))  # a negative pitch about +y raises the arm
-
+        q1, q2, q3 = (float(v) for v in q_many[0, :3])
         q4 = _wrap(yaw - q1)
         if seed is not None:
             # q4 = -pi and q4 = +pi are the same tool yaw; keep the one nearer the seed.
@@ -289,10 +269,57 @@ class ArmModel:
             raise ValueError(f"position {p} (yaw {yaw:.4f}) of {frame!r} violates the joint limits: {bad}")
         return q
 
+    def inverse_kinematics_many(self, positions, yaw: float = 0.0, frame: str = NOZZLE_FRAME) -> np.ndarray:
+        """`inverse_kinematics` of N positions (N x 3, arm_base_link) at one tool yaw, vectorized and without
+        the limit check: an N x 4 array, a row of NaN where a position is out of reach (check the limits with
+        `limit_margins` per row). The scalar solution (to rounding) where it exists."""
+        pts = np.asarray(positions, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"positions must have shape (N, 3), got {pts.shape}")
+        return self._ik_many(pts, float(_vector([yaw], 1, "yaw")[0]), frame)[0]
+
+    def _tool_offset(self, frame: str) -> np.ndarray:
+        """The frame's offset from the wrist roll axis at q = 0 (tool axes = base axes); constant per frame."""
+        fid = self._frame_id(frame)
+        if self.model.frames[fid].parentJoint != self._jid["wrist_roll"]:
+            raise ValueError(f"frame {frame!r} is not attached to the tool: IK is only for tool frames")
+        if frame not in self._tool_offsets:
+            pinocchio.framesForwardKinematics(self.model, self.data, self.full_configuration(np.zeros(4)))
+            self._tool_offsets[frame] = self.data.oMf[fid].translation - self._roll_origin_q0
+        return self._tool_offsets[frame]
+
+    def _ik_many(self, points: np.ndarray, yaw: float, frame: str):
+        """(q N x 4 with q1 wrapped as atan2 gives it and q4 in [-pi, pi), NaN rows out of reach; rho, the wrist's
+        distance from the waist axis; the wrist's distance from the shoulder)."""
+        # The tool only yaws, so the frame's offset from the roll axis just rotates by the tool yaw.
+        roll_points = points - _rot_z(yaw) @ self._tool_offset(frame)
+        rho = np.hypot(roll_points[:, 0], roll_points[:, 1])
+        q1 = np.arctan2(roll_points[:, 1], roll_points[:, 0])
+        # Wrist pitch axis relative to the shoulder, in the arm plane (x along the arm, z up).
+        x = rho - self.wrist_offset[0] - self.shoulder_offset[0]
+        z = roll_points[:, 2] - self.wrist_offset[1] - self.shoulder_offset[1]
+        l2, l3 = self.upper_arm_length, self.forearm_length
+        cos_q3 = (x * x + z * z - l2 * l2 - l3 * l3) / (2.0 * l2 * l3)
+        reach = (np.abs(cos_q3) <= 1.0 + 1e-12) & (rho >= 1e-9)
+        # Elbow bent with q3 > 0 (forearm folded down): the only branch inside q3 in (0.9, 2.0).
+        q3 = np.arccos(np.clip(cos_q3, -1.0, 1.0))
+        elevation = np.arctan2(z, x) + np.arctan2(l3 * np.sin(q3), l2 + l3 * np.cos(q3))
+        q2 = -_wrap(elevation)  # a negative pitch about +y raises the arm
+        q4 = _wrap(yaw - q1)
+        q = np.stack([q1, q2, q3, q4], axis=1)
+        q[~reach] = np.nan
+        return q, rho, np.hypot(x, z)
+
     # --------------------------------------------------------------------------------------------- limits
     def limit_margins(self, q) -> np.ndarray:
-        """Distance (rad) of each active joint to its nearest limit; negative when outside the range."""
-        q = _vector(q, 4, "q")
+        """Distance (rad) of each active joint to its nearest limit; negative when outside the range. Also for
+        an N x 4 array of configurations (one row each)."""
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 2 and q.shape[1] == 4:
+            if not np.all(np.isfinite(q)):
+                raise ValueError("q contains non-finite values")
+        else:
+            q = _vector(q, 4, "q")
         return np.minimum(q - Q_MIN, Q_MAX - q)
 
     def within_limits(self, q, margin: float = 0.0) -> bool:

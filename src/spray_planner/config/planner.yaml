@@ -32,7 +32,9 @@ planner:
     joint_margin: 0.05  # reachable window: joints this far inside their range, rad
     preposition_gain: 4.0  # pre-positioning P gain, 1/s
     preposition_speed: 0.6  # pre-positioning speed bound, m/s
+    hand_diameter_weight: 0.7  # eye-in-hand leaf diameter's weight against the scene camera's in s* (0: scene only)
     default_diameter: 0.045  # leaf diameter when the scene camera gives none, m
+    plan_preview_steps: 15  # steps of each new plan published on /planner/path and /planner/image_waypoints
     features_timeout: 0.08  # no features for this long closes the nozzle, s (the evaluator allows the nozzle open
     # only with features at most 0.1 s old; the watchdog runs every 0.02 s)
     robot_geometry: ""  # robot.yaml to use (empty: spray_core's)

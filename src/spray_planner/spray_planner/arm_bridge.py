@@ -10,6 +10,9 @@ from spray_core.arm_model import CAMERA_FRAME, NOZZLE_FRAME, Q_MAX, Q_MIN, ArmMo
 
 from .potential_field import ArmInterface
 
+# base_link x of the reachable-window sweep, m (5 mm steps)
+WINDOW_SWEEP_X = np.arange(-0.6, 0.8, 0.005)
+
 
 class ArmOnRobot:
     def __init__(self, arm: ArmModel, base_from_arm: np.ndarray):
@@ -42,8 +45,13 @@ class ArmOnRobot:
         return bool(np.all(self.arm.limit_margins(q)[:3] >= margin))
 
     def _window_uncached(self, y_mm: int, z_mm: int, yaw_mrad: int, margin_mrad: int):
-        xs = np.arange(-0.6, 0.8, 0.005)
-        ok = [self.reachable((x, y_mm / 1e3, z_mm / 1e3), yaw_mrad / 1e3, margin_mrad / 1e3) for x in xs]
+        # One vectorized IK over the whole sweep: a crop's estimate moves by millimetres, so this runs for
+        # nearly every new estimate (280 scalar IKs took ~40 ms, a stall of the planner's control step).
+        xs = WINDOW_SWEEP_X
+        points = np.column_stack([xs, np.full_like(xs, y_mm / 1e3), np.full_like(xs, z_mm / 1e3)])
+        q = self.arm.inverse_kinematics_many(tf.apply(self.arm_from_base, points), yaw_mrad / 1e3)
+        ok = ~np.isnan(q[:, 0])  # NaN rows: out of reach
+        ok[ok] = np.all(self.arm.limit_margins(q[ok])[:, :3] >= margin_mrad / 1e3, axis=1)
         best, start = None, None
         for i, flag in enumerate([*ok, False]):
             if flag and start is None:

@@ -84,8 +84,14 @@ PARAMS = [
               range=(0.0, 0.5)),
     ParamSpec("preposition_gain", _T.preposition_gain, "pre-positioning P gain, 1/s", range=(0.1, 50.0)),
     ParamSpec("preposition_speed", _T.preposition_speed, "pre-positioning speed bound, m/s", range=(0.01, 2.0)),
+    ParamSpec("hand_diameter_weight", _T.hand_diameter_weight,
+              "weight of the eye-in-hand camera's leaf diameter against the scene camera's in s* (0: scene only)",
+              range=(0.0, 1.0)),
     ParamSpec("default_diameter", _T.default_diameter, "leaf diameter when the scene camera gives none, m",
               range=(0.005, 0.5)),
+    ParamSpec("plan_preview_steps", 15,
+              "steps of each new plan published on the plan topics (computed after the twist is sent; the servo "
+              "itself computes a plan only as far as it reads it)", range=(1, 200)),
     ParamSpec("features_timeout", 0.08, "no features for this long closes the nozzle, s", range=(0.01, 5.0)),
     ParamSpec("robot_geometry", "", "robot.yaml to use (empty: spray_core's)"),
 ]
@@ -108,7 +114,8 @@ class PlannerNode(Node):
             default_diameter=p.default_diameter, acquire_deadline=p.acquire_deadline, adapt_gain=p.adapt_gain,
             speed_filter=p.speed_filter, converge_px_hurried=p.converge_px_hurried, hurry_time=p.hurry_time,
             converge_frames=p.converge_frames, converge_rate_px=p.converge_rate_px, rendezvous=p.rendezvous,
-            rendezvous_accel=p.rendezvous_accel, rendezvous_gain=p.rendezvous_gain, latency=p.latency)
+            rendezvous_accel=p.rendezvous_accel, rendezvous_gain=p.rendezvous_gain, latency=p.latency,
+            hand_diameter_weight=p.hand_diameter_weight)
         self.task: SprayTask | None = None  # made when the hand camera's intrinsics and the joints are known
         self.camera = None
         self.q = None
@@ -238,11 +245,14 @@ class PlannerNode(Node):
         self.pub_state.publish(msg)
 
     def _publish_plan(self, stamp, plan) -> None:
-        """The planned camera path in base_link (relative plan + the crop's predicted motion) and s_k*."""
+        """The planned camera path in base_link (relative plan + the crop's predicted motion) and s_k*: the first
+        `plan_preview_steps` of it (or all, if it ends sooner)."""
+        plan.extend(self.p.plan_preview_steps + 1)
         T0 = self.robot_arm.camera_in_base(self.q)
         path = Path()
         path.header.stamp, path.header.frame_id = stamp, topics.BASE_LINK
-        for k, disp in enumerate(plan.displacements):
+        n = self.p.plan_preview_steps + 1
+        for k, disp in enumerate(plan.displacements[:n]):
             p = T0[:3, 3] + T0[:3, :3] @ disp[:3] - self.v_platform * (k * self.p.visual_period)
             pose = PoseStamped()
             pose.header = path.header
@@ -252,7 +262,7 @@ class PlannerNode(Node):
         self.pub_path.publish(path)
         wp = PolygonStamped()
         wp.header.stamp, wp.header.frame_id = stamp, topics.HAND_CAMERA_OPTICAL
-        wp.polygon.points = [Point32(x=float(s[0]), y=float(s[1]), z=float(s[2])) for s in plan.waypoints]
+        wp.polygon.points = [Point32(x=float(s[0]), y=float(s[1]), z=float(s[2])) for s in plan.waypoints[:n]]
         self.pub_waypoints.publish(wp)
 
     # ------------------------------------------------------------------------------------------------ safety

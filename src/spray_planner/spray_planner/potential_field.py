@@ -21,7 +21,7 @@ beside this file. In short:
 """
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -215,25 +215,6 @@ class ArmInterface:
     q_max: np.ndarray
 
 
-@dataclass
-class Plan:
-    """A planned discrete trajectory Γ = {P_k} relative to the target, and its image-space twin X = {s_k*}."""
-
-    displacements: np.ndarray  # (n+1, dof): P_k − P_0 in the optical frame at the plan's start (dψ last)
-    waypoints: np.ndarray  # (n+1, n_features): s_k*
-    forces: dict = field(default_factory=dict)  # per-term forces per step, for plots and tests
-    converged: bool = False
-
-    def waypoint(self, k: int) -> np.ndarray:
-        return self.waypoints[min(max(k, 0), len(self.waypoints) - 1)]
-
-    def waypoint_rate(self, k: int, period: float) -> np.ndarray:
-        """ṡ_k* by a forward difference, zero once the plan has ended."""
-        if k + 1 >= len(self.waypoints) or k < 0:
-            return np.zeros(self.waypoints.shape[1])
-        return (self.waypoints[k + 1] - self.waypoints[k]) / period
-
-
 def resultant_force(
     camera: PinholeCamera,
     s_pred: np.ndarray,
@@ -269,6 +250,92 @@ def _norm(v: np.ndarray, rotation_scale: float) -> float:
     return float(np.linalg.norm(v * w))
 
 
+class Plan:
+    """A planned discrete trajectory Γ = {P_k} relative to the target, and its image-space twin X = {s_k*}.
+
+    Computed as far as it is read: `waypoint(k)` and `waypoint_rate(k)` run the recursion of eq. (15) to step
+    k + 1, `complete()` to its end. The steps are deterministic, so a plan read step by step has the waypoints of
+    the complete one; a servo that replans after 10 frames then never pays for the other 190 (a complete plan
+    took up to 75 ms, a stall of the control step)."""
+
+    def __init__(self, camera, s0, depth0, s_star, v_relative0, params, arm):
+        self._camera, self._s0, self._depth0, self._s_star = camera, s0, depth0, s_star
+        self._params, self._arm = params, arm
+        self._P = np.zeros(params.dof)
+        self._v_rel = np.asarray(v_relative0, dtype=float)[: params.dof]
+        self._disps, self._wps = [self._P.copy()], [s0.copy()]
+        self._terms = {k: [] for k in ("atts", "attv", "repv", "repq", "total")}
+        self._k = 0
+        self.done = False
+        self.converged = False
+
+    @property
+    def displacements(self) -> np.ndarray:
+        """(n+1, dof) of the steps computed: P_k − P_0 in the optical frame at the plan's start (dψ last)."""
+        return np.array(self._disps)
+
+    @property
+    def waypoints(self) -> np.ndarray:
+        """(n+1, n_features) of the steps computed: s_k*."""
+        return np.array(self._wps)
+
+    @property
+    def forces(self) -> dict:
+        """Per-term forces per step computed, for plots and tests."""
+        return {k: np.array(v) for k, v in self._terms.items()}
+
+    def _step(self) -> None:
+        params, P = self._params, self._P
+        if self._k >= params.max_steps:
+            self.done = True
+            return
+        s_pred = predict_features(self._camera, self._s0, self._depth0, P)
+        depth_pred = self._depth0 - P[2]
+        use_arm = self._arm is not None and params.use_joint_limits
+        q = self._arm.joints_at(P, self._k) if use_arm else None
+        forces = resultant_force(self._camera, s_pred, depth_pred, self._s_star, self._v_rel, q, self._arm, params)
+        for key, val in forces.items():
+            self._terms[key].append(val)
+        F = forces["total"]
+        magnitude = _norm(F, params.rotation_scale)
+        at_goal = np.max(np.abs(feature_error(s_pred, self._s_star))) < params.goal_tolerance
+        self._k += 1
+        if at_goal and _norm(self._v_rel, 1.0) * params.period < 1e-4:
+            self.converged = self.done = True
+            return
+        if magnitude < 1e-12:
+            self.done = True
+            return
+        eps_max = min(params.step_max, params.step_max_fraction * depth_pred)
+        step = min(eps_max, magnitude) * F / magnitude
+        self._P = P + step
+        self._v_rel = step / params.period
+        self._disps.append(self._P.copy())
+        self._wps.append(predict_features(self._camera, self._s0, self._depth0, self._P))
+
+    def extend(self, n_waypoints: int) -> "Plan":
+        """Compute until the plan has `n_waypoints` waypoints or has ended."""
+        while len(self._wps) < n_waypoints and not self.done:
+            self._step()
+        return self
+
+    def complete(self) -> "Plan":
+        while not self.done:
+            self._step()
+        return self
+
+    def waypoint(self, k: int) -> np.ndarray:
+        self.extend(k + 1)
+        return self._wps[min(max(k, 0), len(self._wps) - 1)]
+
+    def waypoint_rate(self, k: int, period: float) -> np.ndarray:
+        """ṡ_k* by a forward difference, zero once the plan has ended."""
+        self.extend(k + 2)
+        if k + 1 >= len(self._wps) or k < 0:
+            return np.zeros(len(self._s0))
+        return (self._wps[k + 1] - self._wps[k]) / period
+
+
 def plan_trajectory(
     camera: PinholeCamera,
     s0: np.ndarray,
@@ -277,12 +344,14 @@ def plan_trajectory(
     v_relative0: np.ndarray,
     params: PotentialFieldParams,
     arm: ArmInterface | None = None,
+    lazy: bool = False,
 ) -> Plan:
     """Eq. (15): P_{k+1} = P_k + ε_k F/|F| from the current features s0 at estimated depth depth0.
 
     v_relative0 is the camera's current velocity relative to the target (camera frame, planned DOF). The plan ends
     when the predicted features are within `goal_tolerance` of s* and the relative velocity has died out, or after
-    `max_steps`. The joint-limit term needs `arm`, which maps a planned displacement to joint angles.
+    `max_steps`. The joint-limit term needs `arm`, which maps a planned displacement to joint angles. `lazy`: the
+    steps are computed as the plan is read (see Plan); otherwise all of them, now.
     """
     s0, s_star = np.asarray(s0, dtype=float), np.asarray(s_star, dtype=float)
     require_finite("features", s0)
@@ -291,31 +360,5 @@ def plan_trajectory(
     require_finite("relative velocity", v_relative0)
     if s0.shape != s_star.shape or s0.size not in (3, 4):
         raise InvalidInputError(f"features must be 3 or 4 long and match s*: {s0.shape} vs {s_star.shape}")
-    dof = params.dof
-    P = np.zeros(dof)
-    v_rel = np.asarray(v_relative0, dtype=float)[:dof]
-    disps, wps = [P.copy()], [s0.copy()]
-    terms = {k: [] for k in ("atts", "attv", "repv", "repq", "total")}
-    converged = False
-    for k in range(params.max_steps):
-        s_pred = predict_features(camera, s0, depth0, P)
-        depth_pred = depth0 - P[2]
-        q = arm.joints_at(P, k) if arm is not None and params.use_joint_limits else None
-        forces = resultant_force(camera, s_pred, depth_pred, s_star, v_rel, q, arm, params)
-        for key, val in forces.items():
-            terms[key].append(val)
-        F = forces["total"]
-        magnitude = _norm(F, params.rotation_scale)
-        at_goal = np.max(np.abs(feature_error(s_pred, s_star))) < params.goal_tolerance
-        if at_goal and _norm(v_rel, 1.0) * params.period < 1e-4:
-            converged = True
-            break
-        if magnitude < 1e-12:
-            break
-        eps_max = min(params.step_max, params.step_max_fraction * depth_pred)
-        step = min(eps_max, magnitude) * F / magnitude
-        P = P + step
-        v_rel = step / params.period
-        disps.append(P.copy())
-        wps.append(predict_features(camera, s0, depth0, P))
-    return Plan(np.array(disps), np.array(wps), {k: np.array(v) for k, v in terms.items()}, converged)
+    plan = Plan(camera, s0, float(depth0), s_star, v_relative0, params, arm)
+    return plan if lazy else plan.complete()

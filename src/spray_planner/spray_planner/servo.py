@@ -87,7 +87,7 @@ class VisualServo:
             v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
             v_c = np.zeros(dof)
             v_c[: min(dof, len(v_camera))] = np.asarray(v_camera)[:dof]
-            self.plan = plan_trajectory(self.camera, s, depth, s_star, v_c - v_t, self.params, arm)
+            self.plan = plan_trajectory(self.camera, s, depth, s_star, v_c - v_t, self.params, arm, lazy=True)
             self._plan_goal = np.array(s_star, dtype=float)
             self.plan_time, k, replanned = t, 0, True
             self.replans += 1

@@ -61,6 +61,8 @@ class TaskConfig:
     converge_rate_px: float = 4.0  # px per frame: ... with the centroid moving slower than this in the image (an
     # error swinging through zero is no convergence; 0: not checked)
     shape_frames: int = 8  # valid frames averaged for the leaf's shape ratio s3/d_px (then s* is held)
+    hand_diameter_weight: float = 0.7  # weight of the eye-in-hand diameter d_px·(z_camera − z_leaf)/fx, averaged
+    # over the same frames, against the scene camera's in the d that sets s* (0: the scene camera's alone)
     settle_frames: int = 8  # ... or spray once the error has stopped changing for this many frames
     settle_rate_px: float = 1.0  # px per frame: "stopped changing"
     settle_max_px: float = 60.0  # but never with the centroid further than this from s*
@@ -152,7 +154,7 @@ class SprayTask:
         self._state_since = 0.0
         self._last_valid = -np.inf
         self._good_frames = 0
-        self._shape_ratio, self._ratio_frames, self._diameter = None, 0, None
+        self._shape_ratio, self._ratio_frames, self._diameter, self._hand_diameter = None, 0, None, None
         self._errors: list = []
         self._spray_start = None
         self._park = None  # park point of the current pre-positioning
@@ -223,7 +225,7 @@ class SprayTask:
             crop.outcome = outcome
             self.outcomes.append((self.crop_id, outcome, t))
         self.servo, self._spray_start, self._good_frames = None, None, 0
-        self._shape_ratio, self._ratio_frames, self._diameter = None, 0, None
+        self._shape_ratio, self._ratio_frames, self._diameter, self._hand_diameter = None, 0, None, None
         self._errors = []
         self._speed, self._prev = None, None
 
@@ -438,17 +440,26 @@ class SprayTask:
             R_cam = self.robot_arm.camera_in_base(q)[:3, :3]
             return Decision(self.state, self.reason, crop.crop_id, False, R_cam.T @ -v_platform, events=events)
 
-        # s* for this leaf, from its shape ratio s3/d_px averaged over its first valid frames and the scene
-        # camera's diameter at the start of targeting; then held, so the plan's goal does not wander.
+        # s* for this leaf, from its shape ratio s3/d_px averaged over its first valid frames and its diameter d:
+        # the scene camera's (4 % RMS off) blended with the hand camera's d_px·(z_camera − z_leaf)/fx over the
+        # same frames (2.7 % RMS, z_leaf from the parallax): d sets the spray depth 2.8 d, and the nozzle's image
+        # point moves by fx·|n|/Z·Δd/d ≈ 4-8 px per 4 % of d. Then held, so the plan's goal does not wander.
+        if self._diameter is None:
+            self._diameter = crop.diameter
         if valid and self._ratio_frames < self.cfg.shape_frames:
             ratio = features.s[2] / features.enclosing_diameter
             n = self._ratio_frames
             self._shape_ratio = ratio if n == 0 else (n * self._shape_ratio + ratio) / (n + 1)
+            w = self.cfg.hand_diameter_weight
+            z_above = self.robot_arm.camera_in_base(q)[2, 3] - crop.position[2]
+            if w > 0 and z_above > 0:
+                d_hand = features.enclosing_diameter * z_above / self.camera.fx
+                self._hand_diameter = d_hand if n == 0 or self._hand_diameter is None else \
+                    (n * self._hand_diameter + d_hand) / (n + 1)
+                self._diameter = (1.0 - w) * crop.diameter + w * self._hand_diameter
             self._ratio_frames += 1
         if self._shape_ratio is None:
             self._shape_ratio = features.s[2] / features.enclosing_diameter
-        if self._diameter is None:
-            self._diameter = crop.diameter
         s_star = desired_features(self.camera, self._diameter, self._shape_ratio)
         depth = self.camera.fx * self._diameter / features.enclosing_diameter
         R_cam = self.robot_arm.camera_in_base(q)[:3, :3]

@@ -166,6 +166,7 @@ class SimulatorNode(Node):
                                  if self.lockstep and self.ack_topics and p.publish_scene_camera else [])
         self._scene_required = -1  # stamp of the last published scene frame
         self._pending_scene_stamp = None
+        self._after_hand = None  # (events, stamp) of the hand frame whose truth and scene image are still to send
         self._cond = threading.Condition()
         self._acks: dict[str, int] = dict.fromkeys(self.ack_topics + self.scene_ack_topics, -1)
         self._ack_subs: dict[str, object] = {}
@@ -374,7 +375,6 @@ class SimulatorNode(Node):
         if which == "hand":
             self._emit(self.pub_hand_info, info)
             self._emit(self.pub_hand, msg)
-            self._publish_hand_features(stamp)
             self.stats["frames"] += 1
         else:
             self._emit(self.pub_scene_info, info)
@@ -517,12 +517,35 @@ class SimulatorNode(Node):
             self._emit(self.pub_clock, Clock(clock=stamp))
         if "joint_state" in events:
             self._publish_joint_states(stamp)
+        if "hand" in events:
+            # The control chain's input goes first; the truth, the hand-feature markers and the scene camera
+            # (the costliest render and message) are built and sent after it (`_send_after_hand`), while the
+            # sim state is still this frame's: they used to delay the hand image by 2-10 ms.
+            self._publish_camera("hand", stamp)
+            self._after_hand = (events, stamp)
+            return
+        self._build_rest(events, stamp)
+
+    def _build_rest(self, events: list[str], stamp) -> None:
         if "truth" in events:
             self._publish_truth(stamp)
+        if "hand" in events:
+            self._publish_hand_features(stamp)
         if "scene" in events and self.sim.config.render_scene:
             self._publish_camera("scene", stamp)
-        if "hand" in events:
-            self._publish_camera("hand", stamp)
+
+    def _send_after_hand(self) -> None:
+        """Build and publish what `_build_event` held back from the hand frame just published."""
+        if self._after_hand is None:
+            return
+        events, stamp = self._after_hand
+        self._after_hand = None
+        t0 = time.monotonic()
+        self._build_rest(events, stamp)
+        t1 = time.monotonic()
+        self._flush()
+        self.stats["compute_s"] += t1 - t0
+        self.stats["publish_s"] += time.monotonic() - t1
 
     def _compute(self) -> tuple[int, int | None]:
         """Advance and build the messages of the next event; in acknowledged lockstep, of every event up to
@@ -592,6 +615,7 @@ class SimulatorNode(Node):
             awaiting = hand_stamp
             with self._cond:
                 self._awaiting_stamp = hand_stamp
+            self._send_after_hand()
             if self._pending_scene_stamp is not None:
                 with self._cond:
                     self._scene_required = self._pending_scene_stamp
