@@ -442,19 +442,46 @@ def check_twists(live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_ma
 
 def match_nozzle(stream, per_frame) -> int:
     """Check the nozzle commands against the frames' task states: `stream` must be `per_frame` (then anything,
-    the frames after the compared ones) with watchdog closures (False while open) inserted; returns how many."""
-    j, extra, is_open = 0, 0, False
-    for x in stream:
-        if j == len(per_frame):
-            break
-        if x == per_frame[j]:
-            j, is_open = j + 1, x
-        elif x is False and is_open:
-            extra, is_open = extra + 1, False
-        else:
-            raise AssertionError(f"nozzle command {len(stream)} #{j + extra}: {x}, frame {j} says {per_frame[j]}")
-    assert j == len(per_frame), f"only {j} of {len(per_frame)} frames' nozzle commands"
-    return extra
+    the frames after the compared ones) with watchdog closures (False while open) inserted; returns how many.
+
+    A closure just before a frame whose answer is False is indistinguishable from that answer, so the check
+    follows every reading at once: the set of (frames matched, nozzle open) -> fewest closures so far. (A greedy
+    reading took such a closure for the frame's answer and then failed at the next spray: seen in CI.)
+    """
+    n = len(per_frame)
+    readings = {(0, False): 0}
+    for i, x in enumerate(stream):
+        candidates = []
+        for (j, is_open), extra in readings.items():
+            if j == n:
+                candidates.append(((j, is_open), extra))  # past the compared frames: anything
+                continue
+            if x == per_frame[j]:
+                candidates.append(((j + 1, x), extra))
+            if x is False and is_open:
+                candidates.append(((j, False), extra + 1))
+        if not candidates:
+            raise AssertionError(f"nozzle command #{i} of {len(stream)}: {x} fits no reading; frames matched "
+                                 f"{sorted(j for j, _ in readings)}, which say "
+                                 f"{[per_frame[j] for j, _ in readings if j < n]}")
+        readings = {}
+        for key, extra in candidates:
+            readings[key] = min(readings.get(key, extra), extra)
+    done = [extra for (j, _), extra in readings.items() if j == n]
+    assert done, f"only {max(j for j, _ in readings)} of {n} frames' nozzle commands"
+    return min(done)
+
+
+def test_match_nozzle_reads_closures_wherever_they_fall():
+    """The matcher itself (no ROS): closures mid-spray and just before a closed frame; wrong streams fail."""
+    F, T = False, True
+    per_frame = [F, F, T, T, F, F, F, T, F]
+    assert match_nozzle([F, F, T, T, F, F, F, T, F], per_frame) == 0
+    assert match_nozzle([F, F, T, T, F, F, F, F, T, F], per_frame) == 1  # at a spray's end (the CI failure)
+    assert match_nozzle([F, F, T, F, T, F, F, F, T, F, T, T], per_frame) == 1  # mid-spray; then anything
+    for wrong in ([F, F, F, T, T, F, F, F, T, F], [F, F, T, T, F, F, F, F, F], [T, F, T, T, F, F, F, T, F]):
+        with pytest.raises(AssertionError):
+            match_nozzle(wrong, per_frame)
 
 
 def transitions(states: dict, stamps) -> list:
