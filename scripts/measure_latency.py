@@ -1,13 +1,17 @@
 #!/usr/bin/env python3
 """End-to-end latency of the spray graph in realtime mode, for the potential field and the baseline, in one run.
 
-    scripts/run.sh python scripts/measure_latency.py [--duration 20] [--domain 86] [--methods potential_field baseline]
+    scripts/run.sh python scripts/measure_latency.py [--duration 20] [--rounds 2] [--domain 86]
+        [--methods potential_field baseline]
 
-For each method: the whole graph starts through the launcher (scripts/launch.py, realtime, record off, its own
+The methods alternate `--rounds` times (A B A B: each round a fresh graph measured for duration/rounds), and
+each method's rounds are pooled, so that other tenants' load, which drifts over minutes on a shared machine,
+weighs on both alike (one round each gave ratios of 0.73 to 1.85 between the methods' end-to-end medians).
+For each method and round: the whole graph starts through the launcher (scripts/launch.py, realtime, record off, its own
 ROS_DOMAIN_ID), an in-script rclpy probe subscribes (raw CDR, no deserialization of the images) to the hand image,
 the features, the twist and the joint command, and notes per image stamp the wall-clock receive time of each
 stage (DDS reception time of the probe's reader). In realtime mode the stamps are wall clock, so the stamp is
-the time the image was published. After a warm-up the probe measures for `--duration` s, and the CPU use of
+the time the image was published. After a warm-up the probe measures for its share of `--duration`, and the CPU use of
 every node process (user+sys s per wall s from /proc/<pid>/stat) over the same window. Printed per method:
 median, p99 and max of each stage and of the end-to-end latency (image stamp -> joint command received), the
 control period (interval between the joint commands answering consecutive images) and the frames that got no
@@ -185,16 +189,35 @@ def measure(method: str, domain: int, args) -> dict:
         if not alive:
             raise RuntimeError(f"{method}: the graph ended during the measurement:\n" + "".join(lines[-40:]))
         frames = {s: f for s, f in probe.recorder.frames().items() if t0_ns <= s <= t1_ns - 200_000_000}
-        report = latency_report(frames, 1.0 / TARGETS["rate_hz"])
-        return {"report": report, "cpu": cpu_use(cpu0, cpu1, wall1 - wall0), "states": dict(probe.states),
-                "repeats": dict(probe.recorder.repeats),
-                "load": (load0, load1)}
+        return {"frames": frames, "cpu": cpu_use(cpu0, cpu1, wall1 - wall0), "wall": wall1 - wall0,
+                "states": dict(probe.states), "repeats": dict(probe.recorder.repeats), "load": (load0, load1)}
+
+
+def merge_rounds(rounds: list[dict]) -> dict:
+    """One method's rounds as one measurement: frames pooled (their stamps differ), CPU weighted by wall time,
+    counts added, the load's extremes."""
+    frames, states, repeats = {}, collections.Counter(), collections.Counter()
+    cpu, wall = collections.defaultdict(float), 0.0
+    for r in rounds:
+        frames.update(r["frames"])
+        states.update(r["states"])
+        repeats.update(r["repeats"])
+        for name, use in r["cpu"].items():
+            cpu[name] += use * r["wall"]
+        wall += r["wall"]
+    loads = [x for r in rounds for x in r["load"]]
+    return {"report": latency_report(frames, 1.0 / TARGETS["rate_hz"]),
+            "cpu": {name: total / wall for name, total in cpu.items()}, "states": dict(states),
+            "repeats": dict(repeats), "load": (min(loads), max(loads))}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--methods", nargs="+", default=["potential_field", "baseline"])
-    ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per method")
+    ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per method (all rounds)")
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="alternate the methods this many times (A B A B ...), duration/rounds each, so that a "
+                         "change of the machine's load between them affects both")
     ap.add_argument("--warmup", type=float, default=3.0, help="s after the first joint command before measuring")
     ap.add_argument("--domain", type=int, default=86, help="ROS_DOMAIN_ID of the graphs and the probe")
     ap.add_argument("--num-leaves", type=int, default=10)
@@ -202,16 +225,25 @@ def main(argv=None) -> int:
     ap.add_argument("--startup-timeout", type=float, default=60.0)
     args = ap.parse_args(argv)
 
+    if args.rounds < 1 or args.duration <= 0:
+        ap.error("--rounds must be >= 1 and --duration > 0")
+    per_round = argparse.Namespace(**{**vars(args), "duration": args.duration / args.rounds})
+    rounds: dict = {m: [] for m in args.methods}
+    for k in range(args.rounds):
+        for method in args.methods:
+            print(f"-- round {k + 1}/{args.rounds}: {method}, realtime graph, ROS_DOMAIN_ID {args.domain}, "
+                  f"{per_round.duration:g} s measured", flush=True)
+            rounds[method].append(measure(method, args.domain, per_round))
     results = {}
     for method in args.methods:
-        print(f"== {method}: realtime graph, ROS_DOMAIN_ID {args.domain}, {args.duration:g} s measured", flush=True)
-        results[method] = res = measure(method, args.domain, args)
+        print(f"== {method}: {args.rounds} rounds, {args.duration:g} s measured in all", flush=True)
+        results[method] = res = merge_rounds(rounds[method])
         print(format_report(method, res["report"]))
         total = sum(res["states"].values()) or 1
         print("  task states: " + ", ".join(f"{k} {v / total:.0%}" for k, v in sorted(res["states"].items())))
         print("  CPU (user+sys s per wall s): " + ", ".join(f"{k} {v:.2f}" for k, v in res["cpu"].items()))
-        print(f"  machine load average (1 min, 2 cores shared): {res['load'][0]:.1f} at the start, "
-              f"{res['load'][1]:.1f} at the end")
+        print(f"  machine load average (1 min, 2 cores shared): {res['load'][0]:.1f} to {res['load'][1]:.1f} "
+              "at the rounds' starts and ends")
         print(f"  repeated receives per stage (driver timer re-publishing the last stamp): {res['repeats']}",
               flush=True)
 
@@ -248,8 +280,10 @@ def main(argv=None) -> int:
     if worst > cores:
         print(f"\nWARNING: load average up to {worst:.1f} on {cores} cores during the measurement: the figures "
               "measure the contention with other processes (the simulator falls behind the wall clock, queues "
-              "fill, frames are dropped), not the graph alone, and the two methods did not run under the same "
-              "load. Rerun on a quiet machine before judging the targets.")
+              "fill, frames are dropped), not the graph alone"
+              + (", and the two methods did not run under the same load" if args.rounds < 2 else
+                 f"; the methods alternated in {args.rounds} rounds, so the load weighed on both, but not alike")
+              + ". Rerun on a quiet machine before judging the targets.")
     return 0
 
 
