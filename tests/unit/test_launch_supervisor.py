@@ -119,3 +119,18 @@ def test_run_dirs_are_unique(tmp_path):
     b = make_run_dir(tmp_path, "spray_run", now)
     assert a.name == "20260102-030405_spray_run" and b.name == "20260102-030405_spray_run-2"
     assert a.is_dir() and b.is_dir()
+
+
+def test_children_hear_the_sigint_when_the_launcher_was_started_with_it_ignored(tmp_path):
+    """A launcher started as a background job of a script inherits SIGINT ignored; its nodes must still stop at
+    the SIGINT of the shutdown, not only at the SIGTERM after the timeout."""
+    done = program(tmp_path, "done", "time.sleep(0.3)\n")
+    idle = program(tmp_path, "idle", "time.sleep(60)\n")
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        result, out, _ = supervise(tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True},
+                                              {"name": "other", "program": idle}])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert result.code == 0, out
+    assert result.exit_codes["other"] == -signal.SIGINT, out

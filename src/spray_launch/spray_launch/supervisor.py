@@ -36,6 +36,22 @@ from .graph import Graph, LaunchError, ResolvedNode, command_line, resolve_progr
 POLL_S = 0.05
 
 
+def _default_stop_signals() -> None:
+    """In the child before exec: SIGINT and SIGQUIT back to their defaults. A launcher started as a background
+    job of a non-interactive shell (`launch ... &` in a script, nohup) inherits them ignored, exec keeps ignored
+    signals ignored, and Python then installs no KeyboardInterrupt handler: the nodes would not hear the stop's
+    SIGINT (seen: a fresh-clone CI run started that way, nodes ending only at the SIGTERM)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
+
+
+def _child_preexec():
+    """`_default_stop_signals` when this process ignores SIGINT, else nothing (no preexec_fn on the usual path:
+    it is unsafe with threads, and the log readers are threads)."""
+    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN or signal.getsignal(signal.SIGQUIT) is signal.SIG_IGN
+    return _default_stop_signals if ignored else None
+
+
 def make_run_dir(log_dir, graph_name: str, now: datetime.datetime | None = None) -> Path:
     """A new `<log_dir>/<YYYYmmdd-HHMMSS>_<graph_name>` (suffix -2, -3 ... when it exists)."""
     now = now or datetime.datetime.now()
@@ -172,7 +188,8 @@ class Supervisor:
         try:
             child.proc = subprocess.Popen(child.argv, env=self._env(child.node.spec.env), stdin=subprocess.DEVNULL,
                                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                          start_new_session=True, cwd=str(self.run_dir))
+                                          start_new_session=True, cwd=str(self.run_dir),
+                                          preexec_fn=_child_preexec())
         except OSError as exc:
             log.close()
             raise LaunchError(f"cannot start node {child.name!r} ({child.argv[0]}): {exc}") from exc
@@ -277,7 +294,8 @@ class Supervisor:
             log.flush()
             try:
                 proc = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                        stderr=subprocess.STDOUT, start_new_session=True, cwd=str(self.run_dir))
+                                        stderr=subprocess.STDOUT, start_new_session=True, cwd=str(self.run_dir),
+                                        preexec_fn=_child_preexec())
             except OSError as exc:
                 self.say(f"ERROR: cannot run the arm-stop helper: {exc}")
                 return False
