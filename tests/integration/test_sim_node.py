@@ -37,6 +37,14 @@ TRUTH = {
 }
 
 
+class Messages(defaultdict):
+    """topic -> [(receipt wall time, msg)]; `published`: topic -> {header stamp ns: DDS source timestamp ns}."""
+
+    def __init__(self):
+        super().__init__(list)
+        self.published = defaultdict(dict)
+
+
 class Recorder(Node):
     """Records what the simulator publishes; in lockstep it answers each hand frame with a zero command."""
 
@@ -51,7 +59,7 @@ class Recorder(Node):
         # without a header, which cannot acknowledge anything
         self.twist_ack = self.create_publisher(TwistStamped, "/sim_test/twist_ack", qos.COMMAND_QOS)
         self.bool_ack = self.create_publisher(Bool, "/sim_test/bool_ack", qos.COMMAND_QOS)
-        self.msgs = defaultdict(list)  # topic -> [(receipt wall time, msg)]
+        self.msgs = Messages()
         self.ack = ack
         self.bad_command_at = bad_command_at
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
@@ -63,13 +71,15 @@ class Recorder(Node):
         subs += [(t, topics.truth_topic(n), qos.LATCHED_QOS if n == "leaves" else qos.TRUTH_QOS)
                  for n, t in TRUTH.items()]
         for msg_type, topic, profile in subs:
-            self.create_subscription(msg_type, topic, lambda m, t=topic: self._record(t, m), profile)
+            self.create_subscription(msg_type, topic, lambda m, info, t=topic: self._record(t, m, info), profile)
 
-    def _record(self, topic, msg):
+    def _record(self, topic, msg, info=None):
         self.msgs[topic].append((time.monotonic(), msg))
+        if info is not None and hasattr(msg, "header"):
+            self.msgs.published[topic][stamp_to_ns(msg.header.stamp)] = info["source_timestamp"]
 
-    def _on_hand(self, msg: Image):
-        self._record(topics.HAND_IMAGE, msg)
+    def _on_hand(self, msg: Image, info):
+        self._record(topics.HAND_IMAGE, msg, info)
         if not self.ack:
             return
         n = len(self.msgs[topics.HAND_IMAGE])
@@ -172,6 +182,18 @@ def test_images_have_the_right_size_encoding_and_sim_rate(lockstep_run):
         assert img.std() > 5.0  # a rendered scene, not a blank frame
     info = msgs[topics.HAND_INFO][0][1]
     assert info.width == 640 and info.k[0] == pytest.approx(566.0) and info.k[2] == pytest.approx(319.5)
+
+
+def test_the_hand_image_leaves_before_the_scene_image_and_the_truth_of_its_instant(lockstep_run):
+    """The control loop's input first: at an instant with a hand frame, a scene frame and the truth, the hand
+    image is published (DDS source timestamp) before the scene image and the truth (sim_node._build_event)."""
+    pub = lockstep_run[2].published
+    hand, scene, truth = (pub[t] for t in (topics.HAND_IMAGE, topics.SCENE_IMAGE,
+                                           topics.truth_topic("base_pose")))
+    both = sorted(set(hand) & set(scene) & set(truth))
+    assert len(both) >= 20, f"only {len(both)} instants with a hand frame, a scene frame and the truth"
+    assert all(hand[s] < scene[s] and hand[s] < truth[s] for s in both), \
+        [(s, scene[s] - hand[s], truth[s] - hand[s]) for s in both if not hand[s] < min(scene[s], truth[s])][:5]
 
 
 def test_joint_states_at_least_100_hz_sim_time(lockstep_run):
