@@ -1,7 +1,7 @@
 """The simulator node as a process: lockstep with an in-test acknowledger, rates in sim time, truth topics,
 rejection of a bad command, clean exit; and a short realtime run.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_sim_node.py -q   (ROS_DOMAIN_ID 20-24)
+Run: scripts/run.sh python -m pytest tests/integration/test_sim_node.py -q   (ROS_DOMAIN_ID 20-26)
 """
 
 import subprocess
@@ -244,6 +244,19 @@ def test_the_nozzle_closes_itself_when_its_commands_stop(lockstep_run):
     assert last_open_acts + 0.1 < float(closed[0]["sim_time"]) < last_open_acts + 0.1 + 0.01
     final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")]
     assert int(final[-1]["nozzle_deadman_closures"]) == 1
+
+
+@pytest.mark.parametrize("observer, waits", [("sim_test_recorder", False), ("no_such_node", True)])
+def test_startup_waits_for_the_named_observers(observer, waits):
+    """`startup_wait_for_nodes`: the first frame only once the named node subscribes (this test's recorder
+    does); a node that never comes is waited for `startup_timeout` and reported, and the run goes on."""
+    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=0.5", "seed:=1", "startup_timeout:=2.0",
+              f"startup_wait_for_nodes:=[{observer}]"]
+    code, output, msgs = run_simulator(25 if waits else 26, params, ack=True)
+    assert code == 0, output
+    warned = any("startup" in m for m, _ in diag_values(msgs, "lockstep"))
+    assert warned == waits, (observer, diag_values(msgs, "lockstep"))
+    assert len(msgs[topics.HAND_IMAGE]) >= 14  # the run happened either way
 
 
 def test_lockstep_is_deterministic_with_image_driven_commands():

@@ -195,6 +195,8 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(tmp_pa
     assert status["lockstep_timeouts"] == 0 and status["hand_frames"] > 0, status
     # the evaluator saw (nearly) every truth sample (30 Hz, like the hand frames) and every planner answer
     counts = results["counts"]
+    # ... from the first frame on: the simulator waits for the evaluator's subscriptions (startup_wait_for_nodes)
+    assert results["first_stamp"] <= 0.1, results["first_stamp"]
     assert counts["truth_samples"] >= 0.95 * status["hand_frames"], (counts, status)
     assert counts["task_states"] >= 0.95 * status["hand_frames"], (counts, status)
     assert results["input_errors"] == {}, results["input_errors"]

@@ -47,6 +47,7 @@ nodes:
       mode: ${mode}
       use_sim_time: false       # it publishes /clock in lockstep; its own clock stays the wall clock
       startup_wait_for_recorder: ${record}   # the bag then holds the run from its first frame
+      startup_wait_for_nodes: ["evaluator"]  # ... and the evaluator judges it from its first frame
       lockstep_scene_ack_topics: ["/perception/crops"]   # wait for the scene localizer too: no frame dropped
     exit_ends_run: true         # exit 0 when the row is done: the run is complete
 

@@ -73,6 +73,10 @@ PARAMS = [
     ParamSpec("startup_wait_for_recorder", False,
               "lockstep: before the first frame, wait (up to startup_timeout) until the recorder subscribed"),
     ParamSpec("recorder_node", "spray_bag_recorder", "node name of the recorder that startup waits for"),
+    ParamSpec("startup_wait_for_nodes", [""],
+              "lockstep: before the first frame, wait (up to startup_timeout) until each of these nodes subscribes "
+              "to one of the simulator's topics, e.g. ['evaluator'] so that it judges the run from its first frame "
+              "([''] = none)"),
     ParamSpec("startup_timeout", 10.0, "wall s to wait for the ack publishers and image subscribers",
               range=(0.0, 600.0)),
     ParamSpec("physics_dt", 0.002, "s, arm integration step (split at command times)",
@@ -336,6 +340,8 @@ class SimulatorNode(Node):
         recorded = [topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES]
         if self.p.publish_scene_camera:
             recorded += [topics.SCENE_IMAGE, topics.SCENE_INFO]
+        observers = [n for n in (self.p.startup_wait_for_nodes or []) if n]
+        watched = recorded + [pub.topic_name for pub in self.pub_truth.values()]
         while rclpy.ok() and time.monotonic() < deadline:
             acks = self.ack_topics + self.scene_ack_topics
             ready = all(self.count_publishers(t) > 0 for t in acks)
@@ -344,6 +350,10 @@ class SimulatorNode(Node):
                 ready = ready and all(
                     any(i.node_name == self.p.recorder_node for i in self.get_subscriptions_info_by_topic(t))
                     for t in recorded)
+            # Observers such as the evaluator: one of their subscriptions seen, the rest of their endpoints are
+            # announced with it (a loaded machine once had the evaluator match 1.8 s into the run).
+            subscribers = {i.node_name for t in watched for i in self.get_subscriptions_info_by_topic(t)}
+            ready = ready and all(name in subscribers for name in observers)
             # raw ack subscriptions: created once the type is known from the graph, then matched
             bad = self._bad_ack_types
             raw = [t for t in acks if t != topics.JOINT_VELOCITY_CMD and t not in bad]
