@@ -33,15 +33,7 @@ def _scalar_window(self, y_mm, z_mm, yaw_mrad, margin_mrad):
     """The window by the definition, one scalar IK per point of the sweep (the previous implementation)."""
     xs = arm_bridge.WINDOW_SWEEP_X
     ok = [self.reachable((x, y_mm / 1e3, z_mm / 1e3), yaw_mrad / 1e3, margin_mrad / 1e3) for x in xs]
-    best, start = None, None
-    for i, flag in enumerate([*ok, False]):
-        if flag and start is None:
-            start = i
-        elif not flag and start is not None:
-            if best is None or i - start > best[1] - best[0]:
-                best = (start, i)
-            start = None
-    return None if best is None else (float(xs[best[0]]), float(xs[best[1] - 1]))
+    return arm_bridge.longest_run(xs, ok)
 
 
 def _complete_plan(*args, lazy=False, **kwargs):

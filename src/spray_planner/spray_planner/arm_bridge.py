@@ -14,6 +14,19 @@ from .potential_field import ArmInterface
 WINDOW_SWEEP_X = np.arange(-0.6, 0.8, 0.005)
 
 
+def longest_run(xs, ok):
+    """(xs[first], xs[last]) of the longest run of True in `ok` (the first of equal ones), None if none."""
+    best, start = None, None
+    for i, flag in enumerate([*ok, False]):
+        if flag and start is None:
+            start = i
+        elif not flag and start is not None:
+            if best is None or i - start > best[1] - best[0]:
+                best = (start, i)
+            start = None
+    return None if best is None else (float(xs[best[0]]), float(xs[best[1] - 1]))
+
+
 class ArmOnRobot:
     def __init__(self, arm: ArmModel, base_from_arm: np.ndarray):
         self.arm = arm
@@ -52,15 +65,7 @@ class ArmOnRobot:
         q = self.arm.inverse_kinematics_many(tf.apply(self.arm_from_base, points), yaw_mrad / 1e3)
         ok = ~np.isnan(q[:, 0])  # NaN rows: out of reach
         ok[ok] = np.all(self.arm.limit_margins(q[ok])[:, :3] >= margin_mrad / 1e3, axis=1)
-        best, start = None, None
-        for i, flag in enumerate([*ok, False]):
-            if flag and start is None:
-                start = i
-            elif not flag and start is not None:
-                if best is None or i - start > best[1] - best[0]:
-                    best = (start, i)
-                start = None
-        return None if best is None else (float(xs[best[0]]), float(xs[best[1] - 1]))
+        return longest_run(xs, ok)
 
     def reachable_window(self, y: float, z: float, yaw: float, margin: float):
         """(x_min, x_max) of the longest stretch of the line (x, y, z) of base_link the nozzle reaches with every
