@@ -1,7 +1,7 @@
 """The simulator node as a process: lockstep with an in-test acknowledger, rates in sim time, truth topics,
 rejection of a bad command, clean exit; and a short realtime run.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_sim_node.py -q   (ROS_DOMAIN_ID 20-27)
+Run: scripts/run.sh python -m pytest tests/integration/test_sim_node.py -q   (ROS_DOMAIN_ID 20-26)
 """
 
 import subprocess
@@ -49,11 +49,8 @@ class Recorder(Node):
     """Records what the simulator publishes; in lockstep it answers each hand frame with a zero command."""
 
     def __init__(self, context, ack: bool, bad_command_at: int = -1, image_driven: bool = False,
-                 nozzle_frames: int = 0, first_answer_delay: float = 0.0):
+                 nozzle_frames: int = 0):
         super().__init__("sim_test_recorder", context=context)
-        # a graph whose chain is still connecting: the first frame is answered this many wall s late
-        self.first_answer_delay = first_answer_delay
-        self._late = None
         self.image_driven = image_driven
         # a planner that opens the nozzle with its first `nozzle_frames` answers, then goes silent about it
         self.nozzle_frames = nozzle_frames
@@ -98,12 +95,6 @@ class Recorder(Node):
             velocity = [0.4 * np.sin(float(img[::97].mean())), -0.2, 0.3 * np.cos(n / 7.0), 0.5]
         cmd = JointState(name=list(ACTIVE_JOINTS), velocity=velocity)
         cmd.header.stamp = msg.header.stamp
-        if n == 1 and self.first_answer_delay > 0:
-            def late():
-                self._late.cancel()
-                self.cmd_pub.publish(cmd)
-            self._late = self.create_timer(self.first_answer_delay, late)
-            return
         self.cmd_pub.publish(cmd)
         twist = TwistStamped()
         twist.header.stamp = msg.header.stamp
@@ -112,11 +103,10 @@ class Recorder(Node):
 
 
 def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: int = -1,
-                  timeout: float = 40.0, image_driven: bool = False, nozzle_frames: int = 0,
-                  first_answer_delay: float = 0.0):
+                  timeout: float = 40.0, image_driven: bool = False, nozzle_frames: int = 0):
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
-    node = Recorder(context, ack, bad_command_at, image_driven, nozzle_frames, first_answer_delay)
+    node = Recorder(context, ack, bad_command_at, image_driven, nozzle_frames)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML)]
@@ -267,19 +257,6 @@ def test_startup_waits_for_the_named_observers(observer, waits):
     warned = any("startup" in m for m, _ in diag_values(msgs, "lockstep"))
     assert warned == waits, (observer, diag_values(msgs, "lockstep"))
     assert len(msgs[topics.HAND_IMAGE]) >= 14  # the run happened either way
-
-
-def test_the_first_frame_may_be_answered_as_late_as_the_startup_allows():
-    """The first frame alone waits up to `startup_timeout` (the chain's inner links may still be connecting): an
-    answer 1.5 s late with a 0.5 s `lockstep_timeout` is no timeout, and the run goes on in lockstep."""
-    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=0.5", "seed:=1", "lockstep_timeout:=0.5",
-              "startup_timeout:=5.0"]
-    code, output, msgs = run_simulator(27, params, ack=True, first_answer_delay=1.5)
-    assert code == 0, output
-    assert not [m for m, _ in diag_values(msgs, "lockstep") if "timeout" in m], diag_values(msgs, "lockstep")
-    assert len(msgs[topics.HAND_IMAGE]) >= 14
-    first, second = msgs[topics.HAND_IMAGE][0][0], msgs[topics.HAND_IMAGE][1][0]
-    assert second - first >= 1.4  # the second frame waited for the late answer
 
 
 def test_lockstep_is_deterministic_with_image_driven_commands():

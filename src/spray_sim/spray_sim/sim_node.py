@@ -171,7 +171,6 @@ class SimulatorNode(Node):
         self._scene_required = -1  # stamp of the last published scene frame
         self._pending_scene_stamp = None
         self._after_hand = None  # (events, stamp) of the hand frame whose truth and scene image are still to send
-        self._first_awaited = False  # lockstep: the first hand frame's answer has been awaited (see _await)
         self._cond = threading.Condition()
         self._acks: dict[str, int] = dict.fromkeys(self.ack_topics + self.scene_ack_topics, -1)
         self._ack_subs: dict[str, object] = {}
@@ -319,9 +318,9 @@ class SimulatorNode(Node):
         except InvalidInputError as exc:
             self.ack_diag.error(f"bad ack on {topic}: {exc}")
 
-    def _wait_acks(self, stamp_ns: int, timeout: float) -> bool:
-        """Block until every ack topic answered stamp_ns; False after `timeout` wall s."""
-        deadline = time.monotonic() + timeout
+    def _wait_acks(self, stamp_ns: int) -> bool:
+        """Block until every ack topic answered stamp_ns; False on timeout."""
+        deadline = time.monotonic() + self.p.lockstep_timeout
         with self._cond:
             while rclpy.ok():
                 if (all(self._acks[t] >= stamp_ns for t in self.ack_topics)
@@ -581,14 +580,7 @@ class SimulatorNode(Node):
 
     def _await(self, stamp_ns: int) -> None:
         t0 = time.monotonic()
-        # The first frame may wait as long as the startup: the ends of the chain are matched by then
-        # (_wait_startup), its inner links (features -> planner -> driver) can follow seconds later on a loaded
-        # machine (seen: two timeouts on the first frames of a CI run). Its answer shows the chain is connected.
-        timeout = self.p.lockstep_timeout
-        if not self._first_awaited:
-            timeout = max(timeout, self.p.startup_timeout)
-            self._first_awaited = True
-        answered = self._wait_acks(stamp_ns, timeout)
+        answered = self._wait_acks(stamp_ns)
         self.stats["ack_wait_s"] += time.monotonic() - t0
         if answered or not rclpy.ok():
             return
