@@ -48,6 +48,9 @@ nodes:
       use_sim_time: false       # it publishes /clock in lockstep; its own clock stays the wall clock
       startup_wait_for_recorder: ${record}   # the bag then holds the run from its first frame
       startup_wait_for_nodes: ["evaluator"]  # ... and the evaluator judges it from its first frame
+      # the chain that answers a frame connected inside too: a first frame's features or twist sent before
+      # their subscriber matched are lost, and the frame times out (seen under load)
+      startup_wait_for_topics: ["/perception/features", "/servo/twist_cmd"]
       lockstep_scene_ack_topics: ["/perception/crops"]   # wait for the scene localizer too: no frame dropped
     exit_ends_run: true         # exit 0 when the row is done: the run is complete
 

@@ -13,6 +13,7 @@ simulator:
     lockstep_timeout: 1.0          # wall s per frame
     startup_wait_for_recorder: false   # the launcher sets it when it records: the bag then holds the first frame
     recorder_node: "spray_bag_recorder"
+    startup_wait_for_topics: [""]      # lockstep: topics to see with a publisher and a subscriber before the first frame
     startup_wait_for_nodes: [""]       # lockstep: nodes to see subscribed before the first frame (the launcher: the evaluator)
     startup_timeout: 10.0          # wall s to wait for ack publishers / image subscribers
     physics_dt: 0.002              # s, arm integration step (split at command effective times)

@@ -73,6 +73,10 @@ PARAMS = [
     ParamSpec("startup_wait_for_recorder", False,
               "lockstep: before the first frame, wait (up to startup_timeout) until the recorder subscribed"),
     ParamSpec("recorder_node", "spray_bag_recorder", "node name of the recorder that startup waits for"),
+    ParamSpec("startup_wait_for_topics", [""],
+              "lockstep: before the first frame, wait (up to startup_timeout) until each of these topics has a "
+              "publisher and a subscriber, e.g. the inner links of the chain that answers a frame, whose first "
+              "messages are lost if sent before they connect ([''] = none)"),
     ParamSpec("startup_wait_for_nodes", [""],
               "lockstep: before the first frame, wait (up to startup_timeout) until each of these nodes subscribes "
               "to one of the simulator's topics, e.g. ['evaluator'] so that it judges the run from its first frame "
@@ -341,6 +345,7 @@ class SimulatorNode(Node):
         if self.p.publish_scene_camera:
             recorded += [topics.SCENE_IMAGE, topics.SCENE_INFO]
         observers = [n for n in (self.p.startup_wait_for_nodes or []) if n]
+        links = [t for t in (self.p.startup_wait_for_topics or []) if t]
         watched = recorded + [pub.topic_name for pub in self.pub_truth.values()]
         while rclpy.ok() and time.monotonic() < deadline:
             acks = self.ack_topics + self.scene_ack_topics
@@ -354,6 +359,7 @@ class SimulatorNode(Node):
             # announced with it (a loaded machine once had the evaluator match 1.8 s into the run).
             subscribers = {i.node_name for t in watched for i in self.get_subscriptions_info_by_topic(t)}
             ready = ready and all(name in subscribers for name in observers)
+            ready = ready and all(self.count_publishers(t) > 0 and self.count_subscribers(t) > 0 for t in links)
             # raw ack subscriptions: created once the type is known from the graph, then matched
             bad = self._bad_ack_types
             raw = [t for t in acks if t != topics.JOINT_VELOCITY_CMD and t not in bad]
