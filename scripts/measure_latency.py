@@ -64,7 +64,6 @@ from spray_sim.sim_node import cdr_header_stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "scripts" / "launch.py"
-NODES = ("simulator", "moment_extractor", "scene_localizer", "planner", "velocity_driver", "evaluator", "recorder")
 STAGE_TOPICS = {
     "image": (topics.HAND_IMAGE, Image),
     "features": (topics.FEATURES, MomentFeatures),
@@ -107,13 +106,22 @@ class Probe(Node):
             self.states[deserialize_message(bytes(data), SprayTaskState).state] += 1
 
 
-def start_graph(method: str, domain: int, tmp: Path, args) -> tuple[subprocess.Popen, list]:
+def variants(compare: str, methods: list) -> list[tuple[str, str, list]]:
+    """(label, method, extra launcher overrides) of each measured variant."""
+    if compare == "composition":
+        return [("composed", "potential_field", ["compose=true"]), ("separate", "potential_field", ["compose=false"])]
+    return [(m, m, []) for m in methods]
+
+
+def start_graph(method: str, domain: int, tmp: Path, args, overrides=()) -> tuple[subprocess.Popen, list]:
     scenario = tmp / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"row": {"first_leaf_x": args.first_leaf_x}}))
     argv = [sys.executable, str(LAUNCH), "--quiet", "--set", "mode=realtime", "--set", "record=false",
             "--set", f"method={method}", "--set", f"domain_id={domain}", "--set", f"log_dir={tmp / 'runs'}",
             "--set", f"simulator.parameters.num_leaves={args.num_leaves}",
             "--set", f"simulator.parameters.scenario_file={scenario}"]
+    for item in overrides:
+        argv += ["--set", item]
     proc = subprocess.Popen(argv, env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
     lines: list[str] = []
@@ -122,11 +130,15 @@ def start_graph(method: str, domain: int, tmp: Path, args) -> tuple[subprocess.P
 
 
 def node_pids(lines: list[str]) -> dict:
+    """Process label -> pid from the launcher's "started <name> (pid N) [members]" lines; a container is labelled
+    with its nodes ("control[moment_extractor+planner+velocity_driver]")."""
     pids = {}
     for line in list(lines):
-        m = re.search(r"started (\w+) \(pid (\d+)\)", line)
-        if m and m.group(1) in NODES:
-            pids[m.group(1)] = int(m.group(2))
+        m = re.search(r"\] started (\w+) \(pid (\d+)\)(?: \[([^\]]*)\])?", line)
+        if m and m.group(1) != "stop_arm":
+            members = m.group(3)
+            label = f"{m.group(1)}[{'+'.join(x.strip() for x in members.split(','))}]" if members else m.group(1)
+            pids[label] = int(m.group(2))
     return pids
 
 
@@ -150,7 +162,7 @@ def sample_cpu(pids: dict) -> dict:
     return out
 
 
-def measure(method: str, domain: int, args) -> dict:
+def measure(method: str, domain: int, args, overrides=()) -> dict:
     with tempfile.TemporaryDirectory(prefix="spray_latency_") as tmp_name:
         tmp = Path(tmp_name)
         context = Context()
@@ -160,7 +172,7 @@ def measure(method: str, domain: int, args) -> dict:
         executor.add_node(probe)
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
-        proc, lines = start_graph(method, domain, tmp, args)
+        proc, lines = start_graph(method, domain, tmp, args, overrides)
         try:
             deadline = time.monotonic() + args.startup_timeout
             while probe.first_command is None:
@@ -214,9 +226,12 @@ def merge_rounds(rounds: list[dict]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--methods", nargs="+", default=["potential_field", "baseline"])
-    ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per method (all rounds)")
+    ap.add_argument("--compare", choices=("methods", "composition"), default="methods",
+                    help="methods: the --methods in the default graph; composition: the potential field with the "
+                         "control chain composed in one process and with a process per node")
+    ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per variant (all rounds)")
     ap.add_argument("--rounds", type=int, default=2,
-                    help="alternate the methods this many times (A B A B ...), duration/rounds each, so that a "
+                    help="alternate the variants this many times (A B A B ...), duration/rounds each, so that a "
                          "change of the machine's load between them affects both")
     ap.add_argument("--warmup", type=float, default=3.0, help="s after the first joint command before measuring")
     ap.add_argument("--domain", type=int, default=86, help="ROS_DOMAIN_ID of the graphs and the probe")
@@ -228,17 +243,19 @@ def main(argv=None) -> int:
     if args.rounds < 1 or args.duration <= 0:
         ap.error("--rounds must be >= 1 and --duration > 0")
     per_round = argparse.Namespace(**{**vars(args), "duration": args.duration / args.rounds})
-    rounds: dict = {m: [] for m in args.methods}
+    todo = variants(args.compare, args.methods)
+    rounds: dict = {label: [] for label, _, _ in todo}
     for k in range(args.rounds):
-        for method in args.methods:
-            print(f"-- round {k + 1}/{args.rounds}: {method}, realtime graph, ROS_DOMAIN_ID {args.domain}, "
+        for label, method, overrides in todo:
+            print(f"-- round {k + 1}/{args.rounds}: {label} ({method}{', ' if overrides else ''}"
+                  f"{', '.join(overrides)}), realtime graph, ROS_DOMAIN_ID {args.domain}, "
                   f"{per_round.duration:g} s measured", flush=True)
-            rounds[method].append(measure(method, args.domain, per_round))
+            rounds[label].append(measure(method, args.domain, per_round, overrides))
     results = {}
-    for method in args.methods:
-        print(f"== {method}: {args.rounds} rounds, {args.duration:g} s measured in all", flush=True)
-        results[method] = res = merge_rounds(rounds[method])
-        print(format_report(method, res["report"]))
+    for label, _, _ in todo:
+        print(f"== {label}: {args.rounds} rounds, {args.duration:g} s measured in all", flush=True)
+        results[label] = res = merge_rounds(rounds[label])
+        print(format_report(label, res["report"]))
         total = sum(res["states"].values()) or 1
         print("  task states: " + ", ".join(f"{k} {v / total:.0%}" for k, v in sorted(res["states"].items())))
         print("  CPU (user+sys s per wall s): " + ", ".join(f"{k} {v:.2f}" for k, v in res["cpu"].items()))
@@ -249,15 +266,20 @@ def main(argv=None) -> int:
 
     print("\nThe probe subscribes to the hand image too: one more 0.9 MB copy per frame and one more process on "
           "the shared cores, included in these figures.")
-    if len(results) == 2 and "potential_field" in results and "baseline" in results:
-        pf, bl = results["potential_field"]["report"], results["baseline"]["report"]
-        print("ratio of medians potential_field / baseline:")
+    if len(results) == 2:
+        (la, ra), (lb, rb) = results.items()
+        print(f"ratio of medians {la} / {lb}:")
         for name, _, _ in INTERVALS:
-            a, b = pf.intervals[name]["median_ms"], bl.intervals[name]["median_ms"]
+            a, b = ra["report"].intervals[name]["median_ms"], rb["report"].intervals[name]["median_ms"]
             print(f"  {name:16s} {a:7.2f} / {b:7.2f} ms = {a / b:.3f}")
-        cpu_pf, cpu_bl = results["potential_field"]["cpu"].get("planner"), results["baseline"]["cpu"].get("planner")
-        if cpu_pf and cpu_bl:
-            print(f"  planner CPU      {cpu_pf:7.3f} / {cpu_bl:7.3f}    = {cpu_pf / cpu_bl:.3f}")
+        for proc in ra["cpu"]:
+            if proc in rb["cpu"] and proc.split("[")[0] in ("planner", "control") and rb["cpu"][proc] > 0:
+                print(f"  {proc} CPU {ra['cpu'][proc]:7.3f} / {rb['cpu'][proc]:7.3f}    = "
+                      f"{ra['cpu'][proc] / rb['cpu'][proc]:.3f}")
+        if args.compare == "composition":
+            total = {label: sum(v for k, v in r["cpu"].items() if not k.startswith("probe")) for label, r in
+                     results.items()}
+            print(f"  graph CPU (every node)  {total[la]:7.3f} / {total[lb]:7.3f}    = {total[la] / total[lb]:.3f}")
     print("\ntargets (issue 'Close the loop'): end-to-end median < 5 ms, p99 < 10 ms at 30 Hz, PF overhead < 5 %")
     for method, res in results.items():
         r = res["report"]
@@ -281,8 +303,8 @@ def main(argv=None) -> int:
         print(f"\nWARNING: load average up to {worst:.1f} on {cores} cores during the measurement: the figures "
               "measure the contention with other processes (the simulator falls behind the wall clock, queues "
               "fill, frames are dropped), not the graph alone"
-              + (", and the two methods did not run under the same load" if args.rounds < 2 else
-                 f"; the methods alternated in {args.rounds} rounds, so the load weighed on both, but not alike")
+              + (", and the variants did not run under the same load" if args.rounds < 2 else
+                 f"; the variants alternated in {args.rounds} rounds, so the load weighed on both, but not alike")
               + ". Rerun on a quiet machine before judging the targets.")
     return 0
 

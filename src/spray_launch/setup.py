@@ -20,5 +20,5 @@ setup(
     description='Launcher and supervisor of the spray graph: one YAML file, per-node logs, arm stop on a '
                 "node's death, clean shutdown.",
     license='Apache-2.0',
-    entry_points={'console_scripts': ['launch = spray_launch.cli:main']},
+    entry_points={'console_scripts': ['launch = spray_launch.cli:main', 'container = spray_launch.container:main']},
 )

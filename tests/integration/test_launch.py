@@ -264,3 +264,74 @@ def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path):
     assert "arm stop" not in out  # stop_arm: on_failure, and nothing failed
     print(f"SIGTERM to exit: {elapsed:.2f} s")
     assert_nothing_left(launcher.descendants, tmp_path)
+
+
+class NozzleListener(Node):
+    def __init__(self, context, topic):
+        super().__init__("launch_test_nozzle_listener", context=context)
+        self.nozzle: list[Bool] = []
+        self.topic = topic
+        self.create_subscription(Bool, topic, self.nozzle.append, qos.COMMAND_QOS)
+
+
+def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp_path):
+    """The planner and the driver composed in one process: each has its name, its params files and inline
+    parameters (method from --set), its remappings (the planner's nozzle moved to /test/nozzle); at SIGTERM both
+    say their last word (the planner closes the nozzle, the driver zeroes), and nothing is left behind."""
+    domain = 68
+    graph = write_graph(tmp_path, [
+        {"name": "planner", "package": "spray_planner", "executable": "planner",
+         "component": "spray_planner.planner_node:PlannerNode", "container": "control",
+         "params_files": ["pkg://spray_planner/config/planner.yaml"], "parameters": {"method": "${method}"},
+         "remappings": {topics.NOZZLE: "/test/nozzle"}},
+        {"name": "velocity_driver", "package": "spray_arm_driver", "executable": "velocity_driver",
+         "component": "spray_arm_driver.driver_node:VelocityDriverNode", "container": "control",
+         "params_files": ["pkg://spray_arm_driver/config/driver.yaml"]},
+    ], domain_id=domain, mode="realtime", record=False)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    listener = NozzleListener(context, "/test/nozzle")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    launcher = Launcher(graph, domain, "--set", "method=baseline")
+    try:
+        def spin(t):
+            executor.spin_once(timeout_sec=t)
+
+        pid = int(launcher.wait_for(r"started control \(pid (\d+)\) \[planner, velocity_driver\]", 10.0,
+                                    spin).group(1))
+        launcher.wait_for(r"\[control\] .*\[planner\]: planner up: method=baseline", 25.0, spin)
+        launcher.wait_for(r"\[control\] .*\[velocity_driver\]: velocity driver:", 10.0, spin)
+        def discovered():  # node names come with the graph info, a little after the endpoints
+            return (listener.count_publishers("/test/nozzle") >= 1
+                    and {"planner", "velocity_driver"} <= set(listener.get_node_names()))
+
+        end = time.monotonic() + 10.0
+        while not discovered() and time.monotonic() < end:
+            spin(0.05)
+        assert listener.count_publishers("/test/nozzle") == 1, launcher.text
+        names = set(listener.get_node_names())
+        assert {"planner", "velocity_driver"} <= names, names
+        launcher.descendants |= descendants(launcher.proc.pid)
+        assert pid in launcher.descendants
+        listener.nozzle.clear()
+        launcher.proc.send_signal(signal.SIGTERM)
+        code = launcher.finish(20.0, spin)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            spin(0.05)
+    finally:
+        if launcher.proc.poll() is None:  # failed above: clean up without hiding the failure
+            try:
+                launcher.finish(0.1)
+            except AssertionError:
+                pass
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert code == 0, out
+    assert [m.data for m in listener.nozzle] == [False], out  # the planner's last word, remapped
+    assert re.search(r"\[velocity_driver\]: stopping: zero velocity sent", out), out
+    assert re.search(r"control: (exit code 0|killed by SIGINT)", out), out
+    assert_nothing_left(launcher.descendants, tmp_path)

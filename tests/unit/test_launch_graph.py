@@ -16,8 +16,12 @@ from spray_launch.graph import (
     apply_overrides,
     build_graph,
     command_line,
+    component_ros_args,
+    container_document,
     find_executable,
+    group_processes,
     load_graph_file,
+    merged_env,
     params_document,
     parse_override,
     resolve_params_file,
@@ -284,3 +288,77 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
     assert g.node("planner").parameters["method"] == "baseline"
     assert g.node("simulator").parameters["mode"] == "realtime" and not g.use_sim_time
     assert "recorder" in g.disabled
+
+
+# ------------------------------------------------------------------------------------- containers
+def comp(name, container="control", **kw):
+    return mod(name, component=f"pkg.{name}_node:{name.title()}Node", container=container, **kw)
+
+
+@pytest.mark.parametrize("node, message", [
+    (mod("a", container="control"), "container 'control' needs the node's 'component'"),
+    (mod("a", component="no_colon"), "component must be 'package.module:ClassName'"),
+    (comp("a", container="bad-name"), "container must be a name"),
+    (comp("a", args=["--x"]), "a node in a container cannot set args"),
+    (comp("a", exit_ends_run=True), "a node in a container cannot set exit_ends_run"),
+    (comp("a", pass_ros_args=False), "a node in a container cannot set pass_ros_args: false"),
+    (comp("a", container="a"), "its container 'a' has the name of a node"),
+])
+def test_invalid_containers_are_rejected(node, message):
+    with pytest.raises(LaunchError) as exc:
+        build_graph(graph([node, mod("other")]), source="g.yaml")
+    assert message in str(exc.value)
+
+
+def test_nodes_of_a_container_make_one_process_with_their_own_ros_arguments(tmp_path):
+    raw = graph([comp("extractor"), mod("sim"), comp("planner", remappings={"/a": "/b"}, required=False),
+                 comp("other", container="second")], install_dir=str(tmp_path / "install"))
+    g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=tmp_path / "run")
+    resolved = resolve_programs(g, ament_prefix_path="")
+    procs = group_processes(resolved)
+    assert [(p.name, p.container, [m.spec.name for m in p.members]) for p in procs] == [
+        ("control", True, ["extractor", "planner"]), ("sim", False, ["sim"]), ("second", True, ["other"])]
+    pfiles = {n.spec.name: tmp_path / f"{n.spec.name}.params.yaml" for n in resolved}
+    doc = container_document(procs[0], pfiles)
+    assert doc["container"] == "control"
+    assert [c["component"] for c in doc["components"]] == ["pkg.extractor_node:ExtractorNode",
+                                                           "pkg.planner_node:PlannerNode"]
+    # the very ROS arguments of the node's own command line: name, params files, remappings
+    planner = resolved[2]
+    alone = command_line(planner, pfiles["planner"])
+    assert doc["components"][1]["ros_args"] == alone[alone.index("--ros-args"):] == component_ros_args(
+        planner, pfiles["planner"])
+    assert doc["components"][1]["ros_args"] == ["--ros-args", "-r", "__node:=planner", "--params-file",
+                                                str(pfiles["planner"]), "-r", "/a:=/b"]
+
+
+def test_compose_false_runs_every_node_alone():
+    g = build_graph(graph([comp("extractor"), comp("planner")]), overrides=["compose=false"])
+    assert [n.container for n in g.nodes] == [None, None]
+    assert [n.component for n in g.nodes] == ["pkg.extractor_node:ExtractorNode", "pkg.planner_node:PlannerNode"]
+    assert [p.container for p in group_processes(resolve_programs(g, ament_prefix_path=""))] == [False, False]
+
+
+def test_members_environments_merge_and_conflicts_are_errors():
+    g = build_graph(graph([comp("a", env={"X": "1", "Y": "2"}), comp("b", env={"X": "1", "Z": "3"})]))
+    (proc,) = group_processes(resolve_programs(g, ament_prefix_path=""))
+    assert merged_env(proc) == {"X": "1", "Y": "2", "Z": "3"}
+    g = build_graph(graph([comp("a", env={"X": "1"}), comp("b", env={"X": "2"})]))
+    (proc,) = group_processes(resolve_programs(g, ament_prefix_path=""))
+    with pytest.raises(LaunchError, match="nodes 'a' and 'b' set X differently"):
+        merged_env(proc)
+
+
+def test_shipped_graph_composes_the_control_chain_with_classes_that_exist():
+    import importlib
+
+    raw = load_graph_file(SPRAY_RUN)
+    g = build_graph(raw, source=SPRAY_RUN, overrides=["domain_id=62"])
+    assert g.settings["compose"] is True
+    composed = {n.name: n.component for n in g.nodes if n.container == "control"}
+    assert set(composed) == {"moment_extractor", "planner", "velocity_driver"}
+    for ref in composed.values():
+        module, _, cls = ref.partition(":")
+        assert isinstance(getattr(importlib.import_module(module), cls), type), ref
+    g = build_graph(raw, source=SPRAY_RUN, overrides=["compose=false"])
+    assert all(n.container is None for n in g.nodes)

@@ -211,6 +211,11 @@ class VelocityDriverNode(Node):
         self.status_pub.publish(status)
         self.diag.report(level, out.status.value, **values)
 
+    def on_shutdown(self) -> None:
+        """The last word before the context goes (main, or a container's spin_nodes): a zero command."""
+        self.send_zero()
+        self.get_logger().info("stopping: zero velocity sent")
+
     def send_zero(self) -> None:
         """Zero command (stamp of the last twist), waited for until acknowledged by the subscribers (<= 1 s)."""
         self.core.stop()
@@ -242,8 +247,8 @@ def main(args=None) -> int:
         while stop["signal"] is None and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
         if rclpy.ok():
-            node.send_zero()
-            node.get_logger().info(f"signal {stop['signal']}: zero velocity sent, exiting")
+            node.get_logger().info(f"signal {stop['signal']}")
+            node.on_shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, InvalidInputError) as exc:

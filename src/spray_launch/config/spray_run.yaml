@@ -13,6 +13,7 @@ settings:
   record_options:
     args: ["--all"]             # spray_bag record options after the output path (--topics ..., -e REGEX, ...)
   shutdown_timeout: 5.0
+  compose: true                 # the control chain in one process (container `control`); false: a process each
   stop_arm: on_failure          # on_failure | always | never
 
 nodes:
@@ -54,24 +55,35 @@ nodes:
       lockstep_scene_ack_topics: ["/perception/crops"]   # wait for the scene localizer too: no frame dropped
     exit_ends_run: true         # exit 0 when the row is done: the run is complete
 
+  # The control chain (hand image -> features -> twist -> joint command): one process, one executor, so a
+  # frame's answer is passed along without process switches (docs/RESULTS.md §4). Listed downstream first: the
+  # executor serves ready callbacks in node order, so the driver answers a twist before the extractor starts on
+  # the next image (the planner publishes its twist before the rest of its frame for the same reason). The scene
+  # localizer stays out: its scene frames (tens of ms of work each) would hold up the chain.
+  - name: velocity_driver
+    package: spray_arm_driver
+    executable: velocity_driver
+    component: spray_arm_driver.driver_node:VelocityDriverNode
+    container: control
+    params_files: [pkg://spray_arm_driver/config/driver.yaml]   # its use_sim_time is replaced by the mode's
+
+  - name: planner
+    package: spray_planner
+    executable: planner
+    component: spray_planner.planner_node:PlannerNode
+    container: control
+    params_files: [pkg://spray_planner/config/planner.yaml]
+    parameters:
+      method: ${method}
+
   - name: moment_extractor
     package: spray_perception
     executable: moment_extractor
+    component: spray_perception.moment_extractor_node:MomentExtractorNode
+    container: control
     params_files: [pkg://spray_perception/config/perception.yaml]
 
   - name: scene_localizer
     package: spray_perception
     executable: scene_localizer
     params_files: [pkg://spray_perception/config/perception.yaml]
-
-  - name: planner
-    package: spray_planner
-    executable: planner
-    params_files: [pkg://spray_planner/config/planner.yaml]
-    parameters:
-      method: ${method}
-
-  - name: velocity_driver
-    package: spray_arm_driver
-    executable: velocity_driver
-    params_files: [pkg://spray_arm_driver/config/driver.yaml]   # its use_sim_time is replaced by the mode's

@@ -67,7 +67,8 @@ def main(argv=None) -> int:
             + (f", disabled: {', '.join(graph.disabled)}" if graph.disabled else ""))
     if args.check:
         for c in sup.children:
-            sup.say(f"{c.name}: {' '.join(c.argv)}")
+            members = f" [{', '.join(c.members)}]" if c.members else ""
+            sup.say(f"{c.name}{members}: {' '.join(c.argv)}")
         sup.say(f"run directory: {run_dir}")
         return 0
 

@@ -10,6 +10,7 @@ A graph file:
       log_dir: out/runs             # a run directory <log_dir>/<date-time>_<graph name> is created per run
       record: true                  # nodes with `enabled: ${record}` (the recorder) start only when true
       record_options: {}            # free mapping, read by the recorder node's args/parameters via ${record_options.x}
+      compose: true                 # nodes with a `container` run in it; false: every node in its own process
     nodes:
       - name: simulator             # ROS node name (-r __node:=name), log file name, params file key
         package: spray_sim          # with `executable`: ros2_ws/install/<package>/lib/<package>/<executable>
@@ -26,6 +27,16 @@ A graph file:
         quiet: false                # no console copy of its output (the log file always has it)
         outputs: {}                 # label -> path, printed at the end of the run (e.g. the bag)
         pass_ros_args: true         # false: a program that is no ROS node gets no --ros-args (nor params file)
+        component: spray_planner.planner_node:PlannerNode   # the node class (module:Class), for a container
+        container: control          # nodes naming the same container run in one process (settings.compose)
+
+Containers (the project's component composition, rclpy has none): with `settings.compose` true (the default),
+the nodes naming the same `container` run as one process, `spray_launch.container`, each built from its
+`component` class with its own command line's ROS arguments (name, params files, remappings) and all spun by one
+executor: a message between them skips the process switch and the DDS transport (latency). The process is
+supervised as one child named after the container: required if any member is, its log holds every member's
+output. With `--set compose=false` every node runs alone from its `executable`/`module`/`program`, the same
+parameters. A composed node takes no program `args` and cannot `exit_ends_run`.
 
 Substitutions: `${name}` in any string of a node (settings keys, dotted into mappings such as
 `${record_options.topics}`, plus `run_dir`, `graph_dir`, `use_sim_time`, `mode`, ...). A string that is exactly
@@ -72,13 +83,16 @@ SETTINGS_DEFAULTS: dict = {
     "install_dir": None,  # colcon install folder; None: $SPRAY_ROOT/ros2_ws/install, then AMENT_PREFIX_PATH
     "python": None,  # interpreter for `module` and `program` nodes; None: the launcher's
     "log_tail_lines": 20,  # last log lines shown when a node dies
+    "compose": True,  # nodes naming a `container` run in it (one process); false: each node in its own
 }
 
 NODE_KEYS = ("name", "package", "executable", "module", "program", "params_files", "parameters", "remappings",
-             "args", "ros_args", "env", "required", "exit_ends_run", "enabled", "quiet", "outputs", "pass_ros_args")
+             "args", "ros_args", "env", "required", "exit_ends_run", "enabled", "quiet", "outputs", "pass_ros_args",
+             "component", "container")
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _VAR_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_.]*)\}")
+_COMPONENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_]*$")
 
 
 @dataclass
@@ -102,6 +116,8 @@ class NodeSpec:
     quiet: bool = False
     outputs: dict = field(default_factory=dict)
     pass_ros_args: bool = True
+    component: str | None = None  # "module:Class" of the node, built by a container
+    container: str | None = None  # the container it runs in (None: its own process, or compose is off)
 
 
 @dataclass
@@ -226,7 +242,7 @@ def validate_settings(given: dict | None, source: str) -> dict:
         s["domain_id"] = int(env_id) if env_id.isdigit() else 0
     if isinstance(s["domain_id"], bool) or not isinstance(s["domain_id"], int) or not 0 <= s["domain_id"] <= 232:
         raise LaunchError(f"{source}: settings.domain_id must be an integer in 0..232, got {s['domain_id']!r}")
-    for key in ("record", "quiet"):
+    for key in ("record", "quiet", "compose"):
         if not isinstance(s[key], bool):
             raise LaunchError(f"{source}: settings.{key} must be true or false, got {s[key]!r}")
     for key in ("shutdown_timeout", "stop_arm_duration"):
@@ -270,12 +286,20 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         label = f"{where}: node {n.get('name', f'#{i}')!r}"
         _check_keys(n, NODE_KEYS, label)
         spec = _node_spec(n, variables, label)
+        _check_composable(spec, label)
         if spec.name in seen:
             raise LaunchError(f"{where}: two nodes are named {spec.name!r}")
         seen.add(spec.name)
         (nodes if spec.enabled else disabled).append(spec if spec.enabled else spec.name)
     if not nodes:
         raise LaunchError(f"{where}: every node is disabled")
+    names = {n.name for n in nodes} | set(disabled)
+    for n in nodes:
+        if n.container in names:
+            raise LaunchError(f"{where}: node {n.name!r}: its container {n.container!r} has the name of a node "
+                              "(the container is a process of its own: give it another name)")
+        if not settings["compose"]:
+            n.container = None
     return Graph(settings=settings, nodes=nodes, source=Path(source) if source is not None else None,
                  disabled=disabled)
 
@@ -385,7 +409,33 @@ def _node_spec(n: dict, variables: dict, label: str) -> NodeSpec:
         quiet=_bool(n, "quiet", False, variables, label),
         outputs={str(k): str(v) for k, v in outputs.items()},
         pass_ros_args=_bool(n, "pass_ros_args", True, variables, label),
+        **_composition(n, variables, label),
     )
+
+
+def _composition(n: dict, variables: dict, label: str) -> dict:
+    """`component` and `container` of a node, checked: a container needs the node's class and a ROS node."""
+    component = substitute(n.get("component"), variables, label)
+    container = substitute(n.get("container"), variables, label)
+    if component is not None and (not isinstance(component, str) or not _COMPONENT_RE.match(component)):
+        raise LaunchError(f"{label}: component must be 'package.module:ClassName', got {component!r}")
+    if container is None:
+        return {"component": component, "container": None}
+    if not isinstance(container, str) or not _NAME_RE.match(container):
+        raise LaunchError(f"{label}: container must be a name (letters, digits, _), got {container!r}")
+    if component is None:
+        raise LaunchError(f"{label}: container {container!r} needs the node's 'component' (module:Class)")
+    return {"component": component, "container": container}
+
+
+def _check_composable(spec: NodeSpec, label: str) -> None:
+    if spec.container is None:
+        return
+    for key, bad in (("args", bool(spec.args)), ("exit_ends_run", spec.exit_ends_run),
+                     ("pass_ros_args: false", not spec.pass_ros_args)):
+        if bad:
+            raise LaunchError(f"{label}: a node in a container cannot set {key} (it is no program of its own; "
+                              "--set compose=false runs it alone)")
 
 
 def _check_param_values(params: dict, label: str, prefix: str = "") -> None:
@@ -567,3 +617,57 @@ def command_line(node: ResolvedNode, generated_params: Path | None) -> list[str]
         argv += ["-r", f"{a}:={b}"]
     argv += spec.ros_args
     return argv
+
+
+# ----------------------------------------------------------------------------------------- containers
+@dataclass
+class Process:
+    """One process of the graph: a node alone, or a container of several (`members`, in graph order)."""
+
+    name: str
+    members: list  # [ResolvedNode]
+    container: bool
+
+
+def group_processes(resolved: list) -> list[Process]:
+    """The graph's processes in start order: each node alone, except the nodes naming the same container, which
+    make one process at the place of its first member."""
+    out, by_name = [], {}
+    for node in resolved:
+        c = node.spec.container
+        if c is None:
+            out.append(Process(node.spec.name, [node], False))
+        elif c in by_name:
+            by_name[c].members.append(node)
+        else:
+            by_name[c] = Process(c, [node], True)
+            out.append(by_name[c])
+    return out
+
+
+def component_ros_args(node: ResolvedNode, generated_params: Path | None) -> list[str]:
+    """The ROS arguments a composed node gets as its own (`Node(cli_args=...)`): the very `--ros-args ...` part of
+    the command line it would have alone, so both ways give it the same name, parameters and remappings."""
+    argv = command_line(node, generated_params)
+    return argv[argv.index("--ros-args"):]
+
+
+def container_document(process: Process, generated_params: dict) -> dict:
+    """The container's spec file: its name and, per member, the node name, component class and ROS arguments.
+    `generated_params`: node name -> its generated params file."""
+    return {"container": process.name,
+            "components": [{"name": m.spec.name, "component": m.spec.component,
+                            "ros_args": component_ros_args(m, generated_params.get(m.spec.name))}
+                           for m in process.members]}
+
+
+def merged_env(process: Process) -> dict:
+    """The members' `env`, merged; LaunchError when two members set one variable differently."""
+    env, owner = {}, {}
+    for m in process.members:
+        for k, v in m.spec.env.items():
+            if k in env and env[k] != v:
+                raise LaunchError(f"container {process.name!r}: nodes {owner[k]!r} and {m.spec.name!r} set "
+                                  f"{k} differently ({env[k]!r}, {v!r}); one process has one environment")
+            env[k], owner[k] = v, m.spec.name
+    return env

@@ -21,14 +21,23 @@ def spin_node(node_factory, args=None) -> None:
     off here and both signals raise KeyboardInterrupt instead; the spin returns to Python at least every 0.1 s so
     the signal is seen even when no message arrives.
     """
+    spin_nodes([node_factory], args)
+
+
+def spin_nodes(node_factories, args=None) -> None:
+    """`spin_node` for several nodes in one process and one executor (a container): created in order, their
+    `on_shutdown()` called in the same order at the end (each even when an earlier one failed), then destroyed.
+    A factory that raises stops the process; the nodes already created still get their last word."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
-    node = None
+    nodes = []
     executor = SingleThreadedExecutor()
     try:
-        node = node_factory()
-        executor.add_node(node)
+        for factory in node_factories:
+            node = factory()
+            nodes.append(node)
+            executor.add_node(node)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -37,13 +46,14 @@ def spin_node(node_factory, args=None) -> None:
         # No second signal while we clean up.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
+        for node in nodes:
             hook = getattr(node, "on_shutdown", None)
             if hook is not None and rclpy.ok():
                 try:
                     hook()
                 except Exception as exc:  # noqa: BLE001 - a failing last word must not hide the exit
                     node.get_logger().error(f"on_shutdown failed: {exc}")
+        for node in nodes:
             executor.remove_node(node)
             node.destroy_node()
         executor.shutdown()
