@@ -110,6 +110,9 @@ def variants(compare: str, methods: list) -> list[tuple[str, str, list]]:
     """(label, method, extra launcher overrides) of each measured variant."""
     if compare == "composition":
         return [("composed", "potential_field", ["compose=true"]), ("separate", "potential_field", ["compose=false"])]
+    if compare == "executor":
+        return [(f"{kind} container", "potential_field", ["compose=true", f"container_executor={kind}"])
+                for kind in ("events", "single_threaded")]
     return [(m, m, []) for m in methods]
 
 
@@ -226,9 +229,10 @@ def merge_rounds(rounds: list[dict]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--methods", nargs="+", default=["potential_field", "baseline"])
-    ap.add_argument("--compare", choices=("methods", "composition"), default="methods",
+    ap.add_argument("--compare", choices=("methods", "composition", "executor"), default="methods",
                     help="methods: the --methods in the default graph; composition: the potential field with the "
-                         "control chain composed in one process and with a process per node")
+                         "control chain composed in one process and with a process per node; executor: the "
+                         "container with rclpy's EventsExecutor and with its SingleThreadedExecutor")
     ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per variant (all rounds)")
     ap.add_argument("--rounds", type=int, default=2,
                     help="alternate the variants this many times (A B A B ...), duration/rounds each, so that a "
@@ -276,7 +280,7 @@ def main(argv=None) -> int:
             if proc in rb["cpu"] and proc.split("[")[0] in ("planner", "control") and rb["cpu"][proc] > 0:
                 print(f"  {proc} CPU {ra['cpu'][proc]:7.3f} / {rb['cpu'][proc]:7.3f}    = "
                       f"{ra['cpu'][proc] / rb['cpu'][proc]:.3f}")
-        if args.compare == "composition":
+        if args.compare != "methods":
             total = {label: sum(v for k, v in r["cpu"].items() if not k.startswith("probe")) for label, r in
                      results.items()}
             print(f"  graph CPU (every node)  {total[la]:7.3f} / {total[lb]:7.3f}    = {total[la] / total[lb]:.3f}")

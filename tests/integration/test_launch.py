@@ -15,6 +15,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 import rclpy
 import yaml
 from rclpy.context import Context
@@ -274,11 +275,12 @@ class NozzleListener(Node):
         self.create_subscription(Bool, topic, self.nozzle.append, qos.COMMAND_QOS)
 
 
-def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp_path):
-    """The planner and the driver composed in one process: each has its name, its params files and inline
-    parameters (method from --set), its remappings (the planner's nozzle moved to /test/nozzle); at SIGTERM both
-    say their last word (the planner closes the nozzle, the driver zeroes), and nothing is left behind."""
-    domain = 68
+@pytest.mark.parametrize("executor_kind, domain", [("single_threaded", 68), ("events", 69)])
+def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp_path, executor_kind, domain):
+    """The planner and the driver composed in one process, with either executor: each has its name, its params
+    files and inline parameters (method from --set), its remappings (the planner's nozzle moved to
+    /test/nozzle); at SIGTERM both say their last word (the planner closes the nozzle, the driver zeroes), and
+    nothing is left behind."""
     graph = write_graph(tmp_path, [
         {"name": "planner", "package": "spray_planner", "executable": "planner",
          "component": "spray_planner.planner_node:PlannerNode", "container": "control",
@@ -287,7 +289,7 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
         {"name": "velocity_driver", "package": "spray_arm_driver", "executable": "velocity_driver",
          "component": "spray_arm_driver.driver_node:VelocityDriverNode", "container": "control",
          "params_files": ["pkg://spray_arm_driver/config/driver.yaml"]},
-    ], domain_id=domain, mode="realtime", record=False)
+    ], domain_id=domain, mode="realtime", record=False, container_executor=executor_kind)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     listener = NozzleListener(context, "/test/nozzle")
@@ -300,6 +302,8 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
 
         pid = int(launcher.wait_for(r"started control \(pid (\d+)\) \[planner, velocity_driver\]", 10.0,
                                     spin).group(1))
+        launcher.wait_for(rf"\[control\] container control \({executor_kind} executor\): planner, "
+                          r"velocity_driver", 25.0, spin)
         launcher.wait_for(r"\[control\] .*\[planner\]: planner up: method=baseline", 25.0, spin)
         launcher.wait_for(r"\[control\] .*\[velocity_driver\]: velocity driver:", 10.0, spin)
         def discovered():  # node names come with the graph info, a little after the endpoints

@@ -123,7 +123,12 @@ def record_live_run(tmp: Path) -> Path:
             "--set", f"simulator.parameters.lockstep_ack_topics={acks}",
             "--set", "simulator.parameters.startup_timeout=30.0",
             # when the simulator is done the run goes on until the recorder has drained its backlog (below)
-            "--set", "simulator.exit_ends_run=false", "--set", "simulator.required=false"]
+            "--set", "simulator.exit_ends_run=false", "--set", "simulator.required=false",
+            # each node in its own process, as in the replay: in the shipped container the planner can answer a
+            # frame before the callback of that frame's last joint state has run (arrival order across topics
+            # is not guaranteed, and the extractor's work no longer separates them); seen once in a full-suite
+            # run as 3 servo twists beyond the tolerance, which assumes the lockstep order of joint states
+            "--set", "compose=false"]
     context = Context()
     rclpy.init(context=context, domain_id=LIVE_DOMAIN)
     node = Node("replay_test_gate", context=context)

@@ -31,6 +31,7 @@ GOOD = {"container": "control", "components": [
     ({"container": "c", "components": []}, "'components' must be a non-empty list"),
     ({"container": "c", "components": [{"name": "a", "component": "m:C"}]}, "components[0] needs 'name'"),
     ({"container": "c", "components": [{"name": "a", "component": "m:C", "ros_args": [1]}]}, "components[0]"),
+    ({**GOOD, "executor": "multi"}, "executor must be one of single_threaded, events"),
 ])
 def test_bad_spec_files_are_rejected(tmp_path, data, message):
     with pytest.raises(ContainerError) as exc:
@@ -108,3 +109,27 @@ def test_supervisor_runs_a_container_as_one_child(tmp_path):
     assert summary["nodes"]["driver"]["argv"][:3] == [sys.executable, "-m", "pkg.driver_node"]  # how it runs alone
     assert summary["processes"] == {"sim": {"argv": sim.argv, "nodes": ["sim"]},
                                     "control": {"argv": control.argv, "nodes": ["planner", "driver"]}}
+
+
+def test_executor_kinds():
+    from spray_core.ros.node import make_executor, spin_nodes
+
+    assert load_spec.__module__ == "spray_launch.container"
+    with pytest.raises(ValueError, match="unknown executor 'multi'"):
+        make_executor("multi")
+    with pytest.raises(ValueError, match="unknown executor 'multi'"):
+        spin_nodes([], executor_kind="multi")  # before rclpy.init: nothing to clean up
+
+
+def test_the_container_executor_setting_reaches_the_spec_file(tmp_path):
+    from spray_launch.graph import LaunchError
+
+    nodes = [{"name": "p", "module": "m", "component": "m:P", "container": "c"}]
+    with pytest.raises(LaunchError, match="settings.container_executor must be one of"):
+        build_graph({"settings": {"container_executor": "multi"}, "nodes": nodes})
+    for kind in ("single_threaded", "events"):
+        run_dir = tmp_path / kind
+        g = build_graph({"settings": {"log_dir": str(tmp_path), "container_executor": kind}, "nodes": nodes},
+                        run_dir=run_dir)
+        Supervisor(g, run_dir, stop_command=["true"]).prepare()
+        assert load_spec(run_dir / "params" / "c.container.yaml")["executor"] == kind

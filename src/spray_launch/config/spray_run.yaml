@@ -14,6 +14,7 @@ settings:
     args: ["--all"]             # spray_bag record options after the output path (--topics ..., -e REGEX, ...)
   shutdown_timeout: 5.0
   compose: true                 # the control chain in one process (container `control`); false: a process each
+  container_executor: events    # rclpy's EventsExecutor in the container (single_threaded: its default one)
   stop_arm: on_failure          # on_failure | always | never
 
 nodes:
@@ -56,9 +57,10 @@ nodes:
     exit_ends_run: true         # exit 0 when the row is done: the run is complete
 
   # The control chain (hand image -> features -> twist -> joint command): one process, one executor, so a
-  # frame's answer is passed along without process switches (docs/RESULTS.md §4). Listed downstream first: the
-  # executor serves ready callbacks in node order, so the driver answers a twist before the extractor starts on
-  # the next image (the planner publishes its twist before the rest of its frame for the same reason). The scene
+  # frame's answer is passed along without process switches (docs/RESULTS.md §4), by rclpy's EventsExecutor
+  # (callbacks in arrival order, no wait set rebuilt per callback: half the latency of the single-threaded
+  # one in the container). Listed downstream first: the single-threaded executor serves ready callbacks in node
+  # order, so with it the driver answers a twist before the extractor starts on the next image. The scene
   # localizer stays out: its scene frames (tens of ms of work each) would hold up the chain.
   - name: velocity_driver
     package: spray_arm_driver

@@ -5,6 +5,7 @@
 The spec file is written by the launcher (graph.container_document):
 
     container: control
+    executor: events                # or single_threaded (settings.container_executor)
     components:
       - name: planner
         component: spray_planner.planner_node:PlannerNode
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-from spray_core.ros.node import spin_nodes
+from spray_core.ros.node import EXECUTORS, spin_nodes
 
 
 class ContainerError(ValueError):
@@ -47,6 +48,8 @@ def load_spec(path) -> dict:
     if not isinstance(spec, dict) or not isinstance(spec.get("container"), str):
         raise ContainerError(f"{path}: expected a mapping with 'container' (a name) and 'components'")
     comps = spec.get("components")
+    if spec.setdefault("executor", "single_threaded") not in EXECUTORS:
+        raise ContainerError(f"{path}: executor must be one of {', '.join(EXECUTORS)}, got {spec['executor']!r}")
     if not isinstance(comps, list) or not comps:
         raise ContainerError(f"{path}: 'components' must be a non-empty list")
     for i, c in enumerate(comps):
@@ -91,9 +94,10 @@ def main(argv=None) -> int:
         print(f"container: error: {exc}", file=sys.stderr)
         return 2
     names = ", ".join(c["name"] for c in spec["components"])
-    print(f"container {spec['container']}: {names}", flush=True)
+    print(f"container {spec['container']} ({spec['executor']} executor): {names}", flush=True)
     try:
-        spin_nodes(factories, args=[sys.argv[0]])  # no global ROS arguments: each node has its own
+        # no global ROS arguments: each node has its own
+        spin_nodes(factories, args=[sys.argv[0]], executor_kind=spec["executor"])
     except Exception as exc:  # noqa: BLE001 - a node that cannot be built: say which, exit 2
         print(f"container {spec['container']}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2

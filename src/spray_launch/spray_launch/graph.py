@@ -11,6 +11,7 @@ A graph file:
       record: true                  # nodes with `enabled: ${record}` (the recorder) start only when true
       record_options: {}            # free mapping, read by the recorder node's args/parameters via ${record_options.x}
       compose: true                 # nodes with a `container` run in it; false: every node in its own process
+      container_executor: events    # single_threaded (default) | events: the containers' rclpy executor
     nodes:
       - name: simulator             # ROS node name (-r __node:=name), log file name, params file key
         package: spray_sim          # with `executable`: ros2_ws/install/<package>/lib/<package>/<executable>
@@ -68,6 +69,7 @@ class LaunchError(ValueError):
 MODES = ("lockstep", "realtime")
 METHODS = ("potential_field", "baseline")
 STOP_ARM_POLICIES = ("on_failure", "always", "never")
+CONTAINER_EXECUTORS = ("single_threaded", "events")  # spray_core.ros.node.EXECUTORS (no rclpy import here)
 
 SETTINGS_DEFAULTS: dict = {
     "mode": "lockstep",
@@ -84,6 +86,7 @@ SETTINGS_DEFAULTS: dict = {
     "python": None,  # interpreter for `module` and `program` nodes; None: the launcher's
     "log_tail_lines": 20,  # last log lines shown when a node dies
     "compose": True,  # nodes naming a `container` run in it (one process); false: each node in its own
+    "container_executor": "single_threaded",  # a container's executor: single_threaded | events (rclpy's)
 }
 
 NODE_KEYS = ("name", "package", "executable", "module", "program", "params_files", "parameters", "remappings",
@@ -234,6 +237,9 @@ def validate_settings(given: dict | None, source: str) -> dict:
         raise LaunchError(f"{source}: settings.mode must be one of {list(MODES)}, got {s['mode']!r}")
     if s["method"] not in METHODS:
         raise LaunchError(f"{source}: settings.method must be one of {list(METHODS)}, got {s['method']!r}")
+    if s["container_executor"] not in CONTAINER_EXECUTORS:
+        raise LaunchError(f"{source}: settings.container_executor must be one of {list(CONTAINER_EXECUTORS)}, "
+                          f"got {s['container_executor']!r}")
     if s["stop_arm"] not in STOP_ARM_POLICIES:
         raise LaunchError(f"{source}: settings.stop_arm must be one of {list(STOP_ARM_POLICIES)}, "
                           f"got {s['stop_arm']!r}")
@@ -652,10 +658,10 @@ def component_ros_args(node: ResolvedNode, generated_params: Path | None) -> lis
     return argv[argv.index("--ros-args"):]
 
 
-def container_document(process: Process, generated_params: dict) -> dict:
-    """The container's spec file: its name and, per member, the node name, component class and ROS arguments.
-    `generated_params`: node name -> its generated params file."""
-    return {"container": process.name,
+def container_document(process: Process, generated_params: dict, executor: str = "single_threaded") -> dict:
+    """The container's spec file: its name, executor and, per member, the node name, component class and ROS
+    arguments. `generated_params`: node name -> its generated params file."""
+    return {"container": process.name, "executor": executor,
             "components": [{"name": m.spec.name, "component": m.spec.component,
                             "ros_args": component_ros_args(m, generated_params.get(m.spec.name))}
                            for m in process.members]}

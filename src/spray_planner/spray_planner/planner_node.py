@@ -124,8 +124,6 @@ class PlannerNode(Node):
         self.v_platform_stamp = None
         self.last_features_time = None  # node clock (sim time in lockstep: a paused simulator is no outage)
         self.nozzle_open = False
-        self._after_twist = None  # (stamp, decision, ms) of the last frame, published by _flush_after_twist
-        self._after_twist_gc = self.create_guard_condition(self._flush_after_twist)
 
         self.pub_twist = self.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         self.pub_nozzle = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
@@ -223,24 +221,13 @@ class PlannerNode(Node):
             self.diag.error(f"planning failed: {exc}")
             self._publish(stamp, np.zeros(3), False)
             return
-        self._publish(stamp, d.twist, d.nozzle_open)
-        # The rest of the frame (events, state, plan preview, diagnostics) in a callback of its own: in a
-        # container whose driver is spun before the planner, the driver answers the twist first.
-        self._flush_after_twist()
-        self._after_twist = (stamp, d, (time.perf_counter() - t0) * 1e3)
-        self._after_twist_gc.trigger()
-
-    def _flush_after_twist(self) -> None:
-        pending, self._after_twist = self._after_twist, None
-        if pending is None:
-            return
-        stamp, d, ms = pending
+        self._publish(stamp, d.twist, d.nozzle_open)  # first: the driver waits for it
         for state, reason, crop_id in d.events:
             self.get_logger().info(f"[{state}] crop {crop_id}: {reason}")
         self._publish_state(stamp, d)
         if d.replanned and d.plan is not None:
             self._publish_plan(stamp, d.plan)
-        self.diag.ok("planning", state=d.state, crop=d.crop_id, ms=ms)
+        self.diag.ok("planning", state=d.state, crop=d.crop_id, ms=(time.perf_counter() - t0) * 1e3)
 
     def _publish(self, stamp, twist, nozzle_open: bool) -> None:
         v = np.zeros(6)
@@ -289,7 +276,6 @@ class PlannerNode(Node):
             self.diag.error("features stopped: nozzle closed", age_s=age)
 
     def on_shutdown(self) -> None:
-        self._flush_after_twist()
         self.pub_nozzle.publish(Bool(data=False))
         self.pub_twist.publish(array_to_twist_stamped(np.zeros(6), self.get_clock().now().to_msg(),
                                                       topics.HAND_CAMERA_OPTICAL))

@@ -24,15 +24,32 @@ def spin_node(node_factory, args=None) -> None:
     spin_nodes([node_factory], args)
 
 
-def spin_nodes(node_factories, args=None) -> None:
+EXECUTORS = ("single_threaded", "events")
+
+
+def make_executor(kind: str = "single_threaded"):
+    """rclpy's SingleThreadedExecutor, or its EventsExecutor (rclpy.experimental: C++, no wait set rebuilt per
+    callback; about 6x less CPU per callback with a container's ~80 entities, measured in docs/RESULTS.md §4)."""
+    if kind == "single_threaded":
+        return SingleThreadedExecutor()
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    raise ValueError(f"unknown executor {kind!r}: one of {', '.join(EXECUTORS)}")
+
+
+def spin_nodes(node_factories, args=None, executor_kind: str = "single_threaded") -> None:
     """`spin_node` for several nodes in one process and one executor (a container): created in order, their
     `on_shutdown()` called in the same order at the end (each even when an earlier one failed), then destroyed.
     A factory that raises stops the process; the nodes already created still get their last word."""
+    if executor_kind not in EXECUTORS:  # before init: nothing to clean up
+        raise ValueError(f"unknown executor {executor_kind!r}: one of {', '.join(EXECUTORS)}")
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     nodes = []
-    executor = SingleThreadedExecutor()
+    executor = make_executor(executor_kind)
     try:
         for factory in node_factories:
             node = factory()
