@@ -365,3 +365,38 @@ def test_record_all_discovers_late_topics_excludes_and_splits(tmp_path):
     assert latched["qos"][0]["durability"] == "transient_local" and latched["type_hash"].startswith("RIHS01_")
     with AnyReader([out], default_typestore=TS) as reader:
         assert sum(1 for _ in reader.messages()) == 13
+
+
+def test_a_second_stop_drops_the_backlog_and_still_closes_a_valid_bag(tmp_path):
+    """The launcher's SIGTERM after its SIGINT (abandon) while a long backlog waits for a slow disk: the recorder
+    drops what is still queued and closes the bag at once; the bag is valid and holds what was written."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Bool
+
+    from spray_bag.reader import Bag
+    from spray_bag.recorder_node import RecorderNode, RecorderOptions
+
+    ctx = make_context(57)
+    node = RecorderNode(RecorderOptions(output=str(tmp_path / "rec"), topics=["/slow"]), context=ctx)
+    try:
+        real_write = node.writer.write
+
+        def slow_write(*a):  # a disk that takes 20 ms a message: 200 messages queue 4 s of work
+            time.sleep(0.02)
+            real_write(*a)
+
+        node.writer.write = slow_write
+        node.queue.put(("__topic__", "/slow", "std_msgs/msg/Bool", [], ""))
+        data = serialize_message(Bool(data=True))
+        for i in range(200):
+            node.queue.put(("/slow", data, 10**9 + i, 10**9 + i))
+        time.sleep(0.3)
+        node.abandon()
+        node.stop()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    written = node.written["/slow"]
+    assert 0 < written < 200 and node.dropped == 200 - written, (written, node.dropped)  # the rest not written
+    with Bag(tmp_path / "rec") as bag:
+        assert sum(1 for _ in bag.messages(["/slow"])) == written

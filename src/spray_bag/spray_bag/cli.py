@@ -65,9 +65,17 @@ def run_record(args) -> int:
                            queue_depth=args.queue_depth)
     stop = threading.Event()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     node = None
+
+    def on_signal(*_):
+        # first: stop, drain and close; again (the launcher's SIGTERM after its SIGINT): close now, a valid bag
+        # without the backlog, rather than the SIGKILL's cut file
+        if stop.is_set() and node is not None:
+            node.abandon()
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     try:
         node = RecorderNode(opts)
         executor = SingleThreadedExecutor()
@@ -78,7 +86,7 @@ def run_record(args) -> int:
         # them; what still waits in the subscriptions' queues belongs in the bag. Take it until the topics have
         # been quiet for a moment (bounded, so a publisher that goes on cannot keep us forever).
         deadline, quiet_since, last = time.monotonic() + args.drain_timeout, time.monotonic(), None
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not node.abandoned:
             executor.spin_once(timeout_sec=0.05)
             count = sum(node.received.values())
             if count != last:
@@ -86,8 +94,8 @@ def run_record(args) -> int:
             elif time.monotonic() - quiet_since > 0.3:
                 break
         node.stop()
-        print(json.dumps({"output": output, "received": dict(node.received), "written": dict(node.written)}),
-              flush=True)
+        print(json.dumps({"output": output, "received": dict(node.received), "written": dict(node.written),
+                          "dropped": node.dropped}), flush=True)
     finally:
         if node is not None:
             node.stop()

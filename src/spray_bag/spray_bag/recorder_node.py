@@ -72,6 +72,8 @@ class RecorderNode(Node):
         self.subscriptions_by_topic: dict = {}
         self._refused: set[str] = set()
         self._stopped = False
+        self._abandoned = False  # set by abandon(): the writer drops what is still queued
+        self.dropped = 0  # messages received but dropped by abandon()
         self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self._thread.start()
         self._discover()
@@ -127,6 +129,8 @@ class RecorderNode(Node):
                 if item[0] == "__topic__":
                     _, name, type_name, offers, type_hash = item
                     self.writer.add_topic(name, type_name, offers, type_hash)
+                elif self._abandoned:
+                    self.dropped += 1
                 else:
                     topic, data, recv, src = item
                     self.writer.write(topic, data, recv, src)
@@ -137,11 +141,25 @@ class RecorderNode(Node):
                     self.get_logger().error(f"write failed: {exc}")
 
     @property
+    def abandoned(self) -> bool:
+        return self._abandoned
+
+    @property
     def backlog(self) -> int:
         return self.queue.qsize()
 
+    def abandon(self) -> None:
+        """Drop the messages still queued for writing (a second stop request: the supervisor's SIGTERM after its
+        SIGINT). The bag is then closed at once, valid, without them, instead of being cut by the SIGKILL that
+        follows while a long backlog is written (seen: a 2 GB run bag left without its footer)."""
+        if not self._abandoned:
+            self._abandoned = True
+            self.get_logger().warning(f"stop requested again: dropping the {self.queue.qsize()} queued messages "
+                                      "and closing the bag now")
+
     def stop(self):
-        """Stop subscribing, drain the queue, close the bag. Idempotent; returns the bag metadata."""
+        """Stop subscribing, drain the queue (unless abandoned), close the bag. Idempotent; returns the bag
+        metadata."""
         if not self._stopped:
             self._stopped = True
             for sub in list(self.subscriptions_by_topic.values()):
@@ -151,5 +169,6 @@ class RecorderNode(Node):
             meta = self.writer.close()
             self.get_logger().info(
                 f"closed {self.options.output}: {meta.message_count} messages in {len(meta.files)} file(s); "
-                f"received {sum(self.received.values())}, written {sum(self.written.values())}")
+                f"received {sum(self.received.values())}, written {sum(self.written.values())}"
+                + (f", dropped {self.dropped} (stop requested twice)" if self.dropped else ""))
         return self.writer.metadata()
