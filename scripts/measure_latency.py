@@ -106,8 +106,15 @@ class Probe(Node):
             self.states[deserialize_message(bytes(data), SprayTaskState).state] += 1
 
 
-def variants(compare: str, methods: list) -> list[tuple[str, str, list]]:
-    """(label, method, extra launcher overrides) of each measured variant."""
+def variants(compare: str, methods: list, custom=()) -> list[tuple[str, str, list]]:
+    """(label, method, extra launcher overrides) of each measured variant; `custom`: "label=over,over" strings
+    (potential field)."""
+    if custom:
+        out = []
+        for text in custom:
+            label, _, overs = text.partition("=")
+            out.append((label, "potential_field", [o for o in overs.split(",") if o]))
+        return out
     if compare == "composition":
         return [("composed", "potential_field", ["compose=true"]), ("separate", "potential_field", ["compose=false"])]
     if compare == "executor":
@@ -233,6 +240,9 @@ def main(argv=None) -> int:
                     help="methods: the --methods in the default graph; composition: the potential field with the "
                          "control chain composed in one process and with a process per node; executor: the "
                          "container with rclpy's EventsExecutor and with its SingleThreadedExecutor")
+    ap.add_argument("--variant", action="append", default=[], metavar="LABEL=SET,SET",
+                    help="instead of --compare: a variant of the potential field with these launcher overrides "
+                         "(repeat; e.g. --variant composed=compose=true --variant separate=compose=false)")
     ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per variant (all rounds)")
     ap.add_argument("--rounds", type=int, default=2,
                     help="alternate the variants this many times (A B A B ...), duration/rounds each, so that a "
@@ -247,7 +257,7 @@ def main(argv=None) -> int:
     if args.rounds < 1 or args.duration <= 0:
         ap.error("--rounds must be >= 1 and --duration > 0")
     per_round = argparse.Namespace(**{**vars(args), "duration": args.duration / args.rounds})
-    todo = variants(args.compare, args.methods)
+    todo = variants(args.compare, args.methods, args.variant)
     rounds: dict = {label: [] for label, _, _ in todo}
     for k in range(args.rounds):
         for label, method, overrides in todo:
@@ -280,7 +290,7 @@ def main(argv=None) -> int:
             if proc in rb["cpu"] and proc.split("[")[0] in ("planner", "control") and rb["cpu"][proc] > 0:
                 print(f"  {proc} CPU {ra['cpu'][proc]:7.3f} / {rb['cpu'][proc]:7.3f}    = "
                       f"{ra['cpu'][proc] / rb['cpu'][proc]:.3f}")
-        if args.compare != "methods":
+        if args.compare != "methods" or args.variant:
             total = {label: sum(v for k, v in r["cpu"].items() if not k.startswith("probe")) for label, r in
                      results.items()}
             print(f"  graph CPU (every node)  {total[la]:7.3f} / {total[lb]:7.3f}    = {total[la] / total[lb]:.3f}")
