@@ -83,7 +83,8 @@ def test_supervisor_runs_a_container_as_one_child(tmp_path):
     raw = {"settings": {"log_dir": str(tmp_path), "domain_id": 66},
            "nodes": [{"name": "sim", "module": "some.sim", "exit_ends_run": True},
                      {"name": "planner", "module": "pkg.planner_node", "component": "pkg.planner_node:PlannerNode",
-                      "container": "control", "required": False, "outputs": {"log": "p.txt"}},
+                      "container": "control", "required": False, "outputs": {"log": "p.txt"},
+                      "shutdown_timeout": 7.0},
                      {"name": "driver", "module": "pkg.driver_node", "component": "pkg.driver_node:DriverNode",
                       "container": "control", "parameters": {"rate": 100}}]}
     run_dir = tmp_path / "run"
@@ -95,6 +96,8 @@ def test_supervisor_runs_a_container_as_one_child(tmp_path):
     assert control.label == "container control [planner, driver]"
     assert control.node.spec.required is True  # one required member is enough
     assert control.node.spec.outputs == {"planner.log": "p.txt"}
+    assert control.node.spec.shutdown_timeout == 7.0  # the longest of its members'
+    assert sim.node.spec.shutdown_timeout is None  # the setting's
     spec_file = run_dir / "params" / "control.container.yaml"
     assert control.argv == [sys.executable, "-m", "spray_launch.container", str(spec_file)]
     assert control.log_path == run_dir / "logs" / "control.log"

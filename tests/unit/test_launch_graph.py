@@ -69,6 +69,7 @@ def test_domain_id_defaults_to_the_environment(monkeypatch):
     (graph([mod("a")], domain_id=300), "domain_id must be an integer in 0..232"),
     (graph([mod("a")], record="yes"), "settings.record must be true or false"),
     (graph([mod("a")], shutdown_timeout=-1), "shutdown_timeout must be a number >= 0"),
+    (graph([mod("a", shutdown_timeout="long")]), "node 'a': shutdown_timeout must be a number >= 0 (seconds) or null"),
     (graph([]), "'nodes' must be a non-empty list"),
     (graph([mod("a"), mod("a")]), "two nodes are named 'a'"),
     (graph([{"name": "a"}]), "give exactly one of 'executable'"),
@@ -284,6 +285,7 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
     assert by_name["simulator"].exit_ends_run and by_name["simulator"].parameters["mode"] == "lockstep"
     assert by_name["planner"].parameters["method"] == "potential_field"
     assert by_name["recorder"].outputs == {"bag": "/tmp/r/bag"}
+    assert by_name["recorder"].shutdown_timeout == 30.0 and by_name["planner"].shutdown_timeout is None
     g = build_graph(raw, source=SPRAY_RUN, overrides=["method=baseline", "mode=realtime", "record=false"])
     assert g.node("planner").parameters["method"] == "baseline"
     assert g.node("simulator").parameters["mode"] == "realtime" and not g.use_sim_time

@@ -134,3 +134,23 @@ def test_children_hear_the_sigint_when_the_launcher_was_started_with_it_ignored(
         signal.signal(signal.SIGINT, previous)
     assert result.code == 0, out
     assert result.exit_codes["other"] == -signal.SIGINT, out
+
+
+def test_a_node_with_a_longer_shutdown_timeout_may_finish_its_work(tmp_path):
+    """The recorder writes its backlog after the SIGINT: with its own shutdown_timeout it is not SIGTERMed at the
+    graph's timeout, while a node without one is."""
+    slow = program(tmp_path, "slow", "import signal\ndone = []\n"
+                                     "signal.signal(signal.SIGINT, lambda *a: done.append(1))\n"
+                                     "print('up', flush=True)\nwhile not done:\n    time.sleep(0.01)\n"
+                                     "time.sleep(1.5)\nprint('drained', flush=True)\n")
+    stubborn = program(tmp_path, "stubborn", "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+                                             "print('up', flush=True)\ntime.sleep(60)\n")
+    done = program(tmp_path, "done", "time.sleep(1.0)\n")
+    result, out, _ = supervise(tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True},
+                                          {"name": "recorder", "program": slow, "shutdown_timeout": 5.0},
+                                          {"name": "stubborn", "program": stubborn}],
+                               shutdown_timeout=0.5)
+    assert result.exit_codes["recorder"] == 0, out
+    assert "[recorder] drained" in out
+    assert "still running after SIGINT: stubborn: SIGTERM" in out and "recorder: SIGTERM" not in out, out
+    assert result.exit_codes["stubborn"] == -signal.SIGTERM

@@ -30,6 +30,7 @@ A graph file:
         pass_ros_args: true         # false: a program that is no ROS node gets no --ros-args (nor params file)
         component: spray_planner.planner_node:PlannerNode   # the node class (module:Class), for a container
         container: control          # nodes naming the same container run in one process (settings.compose)
+        shutdown_timeout: 30.0      # this node's s after SIGINT (and SIGTERM); null: settings.shutdown_timeout
 
 Containers (the project's component composition, rclpy has none): with `settings.compose` true (the default),
 the nodes naming the same `container` run as one process, `spray_launch.container`, each built from its
@@ -91,7 +92,7 @@ SETTINGS_DEFAULTS: dict = {
 
 NODE_KEYS = ("name", "package", "executable", "module", "program", "params_files", "parameters", "remappings",
              "args", "ros_args", "env", "required", "exit_ends_run", "enabled", "quiet", "outputs", "pass_ros_args",
-             "component", "container")
+             "component", "container", "shutdown_timeout")
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _VAR_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_.]*)\}")
@@ -121,6 +122,7 @@ class NodeSpec:
     pass_ros_args: bool = True
     component: str | None = None  # "module:Class" of the node, built by a container
     container: str | None = None  # the container it runs in (None: its own process, or compose is off)
+    shutdown_timeout: float | None = None  # s it gets after SIGINT, then after SIGTERM (None: the setting's)
 
 
 @dataclass
@@ -415,8 +417,18 @@ def _node_spec(n: dict, variables: dict, label: str) -> NodeSpec:
         quiet=_bool(n, "quiet", False, variables, label),
         outputs={str(k): str(v) for k, v in outputs.items()},
         pass_ros_args=_bool(n, "pass_ros_args", True, variables, label),
+        shutdown_timeout=_seconds_or_none(n, "shutdown_timeout", variables, label),
         **_composition(n, variables, label),
     )
+
+
+def _seconds_or_none(n: dict, key: str, variables: dict, label: str) -> float | None:
+    v = substitute(n.get(key), variables, label)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+        raise LaunchError(f"{label}: {key} must be a number >= 0 (seconds) or null, got {v!r}")
+    return float(v)
 
 
 def _composition(n: dict, variables: dict, label: str) -> dict:

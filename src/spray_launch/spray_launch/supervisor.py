@@ -10,7 +10,8 @@ Plain Python (subprocess, threads, signals), no rclpy: the arm stop is a separat
     # from a signal handler: sup.request_stop("SIGTERM")
 
 Each child runs in its own process group (start_new_session), so a stop reaches its own children too:
-SIGINT to every group, `shutdown_timeout` s, SIGTERM, `shutdown_timeout` s, SIGKILL; then every group that still
+SIGINT to every group, `shutdown_timeout` s (the node's own, else the setting's), SIGTERM, the timeout again,
+SIGKILL; then every group that still
 has a member is killed (no process left behind).
 """
 
@@ -117,7 +118,9 @@ def container_node(process: Process) -> ResolvedNode:
     env = merged_env(process)
     # spray_launch importable (a source checkout too), after the members' own PYTHONPATH (their components)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [env.get("PYTHONPATH"), _python_path_for_helper()]))
+    timeouts = [s.shutdown_timeout for s in specs if s.shutdown_timeout is not None]
     spec = NodeSpec(name=process.name, module="spray_launch.container", env=env,
+                    shutdown_timeout=max(timeouts) if timeouts else None,
                     required=any(s.required for s in specs), quiet=all(s.quiet for s in specs),
                     outputs={f"{s.name}.{k}": v for s in specs for k, v in s.outputs.items()})
     return ResolvedNode(spec, [], [])
@@ -371,16 +374,6 @@ class Supervisor:
         except (ProcessLookupError, PermissionError):
             return False
 
-    def _wait_all(self, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if all(c.proc.poll() is not None for c in self.children if c.proc is not None):
-                return True
-            if self._signals >= 2 and self._shutting_down:
-                return False
-            time.sleep(POLL_S)
-        return all(c.proc.poll() is not None for c in self.children if c.proc is not None)
-
     def _shutdown(self, stop_arm: bool) -> list[int]:
         """Stop the arm if asked, then SIGINT / SIGTERM / SIGKILL every child's process group; returns the pids
         found alive in a group after its leader ended (killed)."""
@@ -391,19 +384,7 @@ class Supervisor:
         started = [c for c in self.children if c.proc is not None]
         if stop_arm:
             self.arm_stopped = self.stop_arm()
-        timeout = self.s["shutdown_timeout"]
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            alive = [c for c in started if c.proc.poll() is None]
-            if not alive:
-                break
-            if sig == signal.SIGTERM:
-                self.say(f"still running after SIGINT: {', '.join(c.name for c in alive)}: SIGTERM")
-            for c in reversed(alive):
-                self._kill_group(c.proc.pid, sig)
-            self._wait_all(timeout)
-        alive = [c for c in started if c.proc.poll() is None]
-        if alive:
-            self.say(f"still running after SIGTERM: {', '.join(c.name for c in alive)}: SIGKILL")
+        self._escalate(started)
         leftovers = []
         for c in started:  # leaders and whatever they left in their group
             members = _group_members(c.proc.pid)
@@ -420,6 +401,40 @@ class Supervisor:
         if leftovers:
             self.say(f"killed {len(leftovers)} process(es) left behind in the nodes' groups: {leftovers}")
         return leftovers
+
+    def _timeout(self, child: Child) -> float:
+        t = child.node.spec.shutdown_timeout
+        return self.s["shutdown_timeout"] if t is None else t
+
+    def _escalate(self, started: list) -> None:
+        """SIGINT to every child; a child still running after its shutdown timeout gets SIGTERM, and after the
+        timeout again it is left for the SIGKILL (each child on its own clock: the recorder may need longer to
+        write its backlog than the nodes need to stop). A second stop request skips the waits."""
+        now = time.monotonic()
+        deadline, termed = {}, set()
+        for c in reversed(started):
+            if c.proc.poll() is None:
+                self._kill_group(c.proc.pid, signal.SIGINT)
+            deadline[c.name] = now + self._timeout(c)
+        while True:
+            alive = [c for c in started if c.proc.poll() is None]
+            if not alive:
+                break
+            now = time.monotonic()
+            hurry = self._signals >= 2 and self._shutting_down  # asked again: no more waiting
+            due = [c for c in alive if (hurry or now >= deadline[c.name]) and c.name not in termed]
+            if due:
+                self.say(f"still running after SIGINT: {', '.join(c.name for c in due)}: SIGTERM")
+                for c in due:
+                    self._kill_group(c.proc.pid, signal.SIGTERM)
+                    termed.add(c.name)
+                    deadline[c.name] = now + self._timeout(c)
+            if hurry or all(c.name in termed and now >= deadline[c.name] for c in alive):
+                break
+            time.sleep(POLL_S)
+        alive = [c for c in started if c.proc.poll() is None]
+        if alive:
+            self.say(f"still running after SIGTERM: {', '.join(c.name for c in alive)}: SIGKILL")
 
     def _summary(self, result: RunResult) -> None:
         lines = ["nodes:"]
