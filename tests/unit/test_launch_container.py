@@ -136,3 +136,19 @@ def test_the_container_executor_setting_reaches_the_spec_file(tmp_path):
                         run_dir=run_dir)
         Supervisor(g, run_dir, stop_command=["true"]).prepare()
         assert load_spec(run_dir / "params" / "c.container.yaml")["executor"] == kind
+
+
+def test_without_an_events_executor_the_container_falls_back(monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from spray_core.ros.node import make_executor
+
+    monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy older than Jazzy's 7.1.4
+    rclpy.init(domain_id=67)
+    try:
+        executor = make_executor("events")
+        assert type(executor) is SingleThreadedExecutor
+        executor.shutdown()
+    finally:
+        rclpy.shutdown()

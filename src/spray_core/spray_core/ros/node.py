@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 
 import rclpy
+import rclpy.logging
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -33,8 +34,13 @@ def make_executor(kind: str = "single_threaded"):
     if kind == "single_threaded":
         return SingleThreadedExecutor()
     if kind == "events":
-        from rclpy.experimental import EventsExecutor
-
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # rclpy before Jazzy's 7.1.4 (2025-04) has none: run, but say so
+            rclpy.logging.get_logger("spray_core").warning(
+                "this rclpy has no EventsExecutor (rclpy.experimental, Jazzy >= 7.1.4): using the "
+                "SingleThreadedExecutor")
+            return SingleThreadedExecutor()
         return EventsExecutor()
     raise ValueError(f"unknown executor {kind!r}: one of {', '.join(EXECUTORS)}")
 
