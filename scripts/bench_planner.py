@@ -13,6 +13,12 @@ its obstacles) for a few seeds at one speed; the timing covers the step only (re
 timed). Scene-camera updates (`update_crops`) are timed too.
 
     scripts/run.sh python scripts/bench_planner.py [--seeds 3] [--leaves 6] [--speed 0.275]
+    scripts/run.sh python scripts/bench_planner.py --compare methods
+
+`--compare methods` times the code as it is for the two methods instead: the improved potential field and the
+image-moment baseline (`LoopConfig(method=...)`), each in its own closed loops (the arm then moves differently,
+so their sprays differ): the planner's compute per frame, the part of the paper's "sampling period" that the
+method changes, free of the scheduling noise of the ROS graph (scripts/measure_latency.py).
 """
 
 from __future__ import annotations
@@ -77,12 +83,15 @@ def timed_steps(samples: list, crop_samples: list):
 
 def run_variant(name: str, args) -> dict:
     samples, crop_samples, results = [], [], []
-    with variant(name), timed_steps(samples, crop_samples):
+    # a variant is a version of the code ("now", "before") or a method (with the code as it is)
+    method = name if name in ("potential_field", "baseline") else "potential_field"
+    code = name if name in ("now", "before") else "now"
+    with variant(code), timed_steps(samples, crop_samples):
         for seed in range(args.seed, args.seed + args.seeds):
-            cfg = closed_loop.LoopConfig(seed=seed, overrides={
+            cfg = closed_loop.LoopConfig(seed=seed, method=method, overrides={
                 "row": {"num_leaves": args.leaves},
                 "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, args.speed]]}}})
-            res = closed_loop.run(cfg, TaskConfig())
+            res = closed_loop.run(cfg, TaskConfig())  # the loop sets the task's method from cfg
             results.append([(lf["leaf_id"], not lf["reason"], round(lf["max_horizontal"], 6)) for lf in res.leaves])
     return {"samples": samples, "crops": crop_samples, "results": results}
 
@@ -98,9 +107,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1, help="first seed")
     ap.add_argument("--leaves", type=int, default=6)
     ap.add_argument("--speed", type=float, default=0.275, help="platform speed, m/s")
+    ap.add_argument("--compare", choices=("code", "methods"), default="code",
+                    help="code: now vs before (potential field); methods: potential field vs baseline (now)")
     args = ap.parse_args(argv)
+    names = ("potential_field", "baseline") if args.compare == "methods" else ("now", "before")
     out = {}
-    for name in ("now", "before"):
+    for name in names:
         out[name] = run_variant(name, args)
         steps = out[name]["samples"]
         print(f"== {name}: {args.seeds} runs x {args.leaves} leaves at {args.speed} m/s")
@@ -110,6 +122,18 @@ def main(argv=None) -> int:
         print(f"  update_crops     : {summary(out[name]['crops'])}")
         effective = sum(e for run in out[name]["results"] for _, e, _ in run)
         print(f"  effective sprays : {effective} of {sum(len(run) for run in out[name]['results'])}")
+    if args.compare == "methods":
+        # All states pooled mixes in how long each method spends in each state (the baseline lags: mostly
+        # TARGET); TARGET, where both servo the leaf, compares the methods' own work frame for frame.
+        period = 1.0 / 30
+        for label, keep in (("all states", lambda s: True), ("TARGET", lambda s: s == "TARGET")):
+            pf, bl = ([dt for st, dt in out[k]["samples"] if keep(st)] for k in names)
+            extra = np.median(pf) - np.median(bl)
+            print(f"{label:>10}: potential_field / baseline median {np.median(pf) * 1e3:.2f} / "
+                  f"{np.median(bl) * 1e3:.2f} ms ({np.median(pf) / np.median(bl):.2f}), p99 "
+                  f"{np.percentile(pf, 99) / np.percentile(bl, 99):.2f}; {extra * 1e3:+.2f} ms per frame = "
+                  f"{extra / period:+.1%} of the {period * 1e3:.1f} ms frame period")
+        return 0
     now, before = ([dt for _, dt in out[k]["samples"]] for k in ("now", "before"))
     ratios = (np.median(before) / np.median(now), np.percentile(before, 99) / np.percentile(now, 99),
               max(before) / max(now))
