@@ -164,12 +164,14 @@ def write_graph(tmp_path: Path, nodes: list, **settings) -> Path:
 
 
 class StopListener(Node):
-    def __init__(self, context):
+    """The arm's commands as received: joint velocities and nozzle (on `nozzle_topic`)."""
+
+    def __init__(self, context, nozzle_topic: str = topics.NOZZLE):
         super().__init__("launch_test_listener", context=context)
         self.velocity: list[JointState] = []
         self.nozzle: list[Bool] = []
         self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self.velocity.append, qos.COMMAND_QOS)
-        self.create_subscription(Bool, topics.NOZZLE, self.nozzle.append, qos.COMMAND_QOS)
+        self.create_subscription(Bool, nozzle_topic, self.nozzle.append, qos.COMMAND_QOS)
 
 
 def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path):
@@ -267,14 +269,6 @@ def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path):
     assert_nothing_left(launcher.descendants, tmp_path)
 
 
-class NozzleListener(Node):
-    def __init__(self, context, topic):
-        super().__init__("launch_test_nozzle_listener", context=context)
-        self.nozzle: list[Bool] = []
-        self.topic = topic
-        self.create_subscription(Bool, topic, self.nozzle.append, qos.COMMAND_QOS)
-
-
 @pytest.mark.parametrize("executor_kind, domain", [("single_threaded", 68), ("events", 69)])
 def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp_path, executor_kind, domain):
     """The planner and the driver composed in one process, with either executor: each has its name, its params
@@ -292,7 +286,7 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
     ], domain_id=domain, mode="realtime", record=False, container_executor=executor_kind)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
-    listener = NozzleListener(context, "/test/nozzle")
+    listener = StopListener(context, nozzle_topic="/test/nozzle")
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(listener)
     launcher = Launcher(graph, domain, "--set", "method=baseline")
