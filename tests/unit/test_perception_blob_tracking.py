@@ -205,3 +205,23 @@ def test_roi_mode_at_the_image_border_matches_full_frame():
         assert rr.features.area == pytest.approx(rf.features.area, rel=0.005)
         assert rr.features.xg == pytest.approx(rf.features.xg, abs=0.05)
     assert statuses[0] == STATUS_OK and statuses[-1] == STATUS_TOUCHES_BORDER
+
+
+@pytest.mark.parametrize("use_roi", [False, True])
+def test_leaf_sweeping_in_over_the_border_is_tracked_in_every_frame(use_roi):
+    """A leaf comes into view fast (~40 px per frame, as at 0.275 m/s 0.13 m above it): its visible part grows by
+    more than max_area_ratio per frame while it crosses the border. Once seen it is tracked in every frame, under
+    one id (found in the closed loop: three frames without features right after the first sight, then a new id)."""
+    leaf = _leaf(0.205, 0.0, d=0.05, seed=16)
+    rng = np.random.default_rng(17)
+    tracker = TargetTracker(use_roi=use_roi)
+    seen = []
+    for k in range(9):
+        pose = syn.down_looking_pose(0.012 * k, 0.0, 0.3)
+        r = tracker.process(syn.render_rgb(CAM, pose, [leaf], rng, noise_sigma=3.0))
+        if seen or r.status != STATUS_NO_TARGET:
+            seen.append((r.status, r.blob_id))
+    statuses = [s for s, _ in seen]
+    assert len(seen) >= 6 and STATUS_NO_TARGET not in statuses, seen
+    assert statuses[0] == STATUS_TOUCHES_BORDER and statuses[-1] == STATUS_OK
+    assert len({i for _, i in seen}) == 1, seen

@@ -257,3 +257,42 @@ def test_an_error_swinging_through_zero_is_no_convergence(robot_arm):
         states.append(task.step(t, matched_features(t), q, np.zeros(3)).state)
         t += PERIOD
     assert states[-1] == SPRAY
+
+
+def _shifted(obs, ds):
+    return FeatureObservation(obs.stamp, obs.status, obs.s + np.asarray(ds, dtype=float), obs.enclosing_diameter)
+
+
+def test_a_leaf_still_cut_by_the_border_is_met_by_the_rendezvous_not_the_servo(robot_arm):
+    """While the leaf sweeps into view its blob is cut by the image border and its moments are biased (the
+    visible part's centroid, a fraction of the size): the task is in TARGET with the nozzle closed and goes on
+    with the rendezvous, whatever the cut blob's moments; once the leaf is wholly in view the servo acts on its
+    features."""
+    v_platform = np.array([0.275, 0.0, 0.0])
+    q = spray_pose_q(robot_arm, 0.10)
+
+    def first_sight():
+        task = make_task(robot_arm, min_window_time=0.0, acquire_deadline=0.0)
+        task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+        d = task.step(0.0, matched_features(0.0, STATUS_TOUCHES_BORDER), q, v_platform)
+        assert d.state == TARGET and not d.nozzle_open
+        return task
+
+    cut = matched_features(PERIOD, STATUS_TOUCHES_BORDER)
+    d1 = first_sight().step(PERIOD, cut, q, v_platform)
+    d2 = first_sight().step(PERIOD, _shifted(cut, (0.0, -80.0, -60.0)), q, v_platform)
+    assert d1.state == d2.state == TARGET and not (d1.nozzle_open or d2.nozzle_open)
+    np.testing.assert_allclose(d1.twist, d2.twist, atol=1e-12)
+    # the rendezvous' twist: what a task that has not seen the leaf yet commands
+    twin = make_task(robot_arm, min_window_time=0.0, acquire_deadline=0.0)
+    twin.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    twin.step(0.0, None, q, v_platform)
+    d0 = twin.step(PERIOD, None, q, v_platform)
+    assert d0.state == PREPOSITION
+    np.testing.assert_allclose(d1.twist, d0.twist, atol=1e-12)
+    # wholly in view: the servo, which answers the features
+    whole = matched_features(PERIOD)
+    d3 = first_sight().step(PERIOD, whole, q, v_platform)
+    d4 = first_sight().step(PERIOD, _shifted(whole, (0.0, -80.0, -60.0)), q, v_platform)
+    assert d3.state in (TARGET, SPRAY) and d4.state == TARGET  # (s = s*: converged at once)
+    assert np.linalg.norm(d3.twist[:3] - d4.twist[:3]) > 0.05

@@ -6,10 +6,12 @@ Continuity rule
 While a target is tracked, the candidate blobs are those whose centroid lies within ``gate_px`` of the
 predicted centroid (last centroid + last per-frame displacement) and whose area is within a factor
 ``max_area_ratio`` of the last area; the one with the lowest cost distance/gate + |ln(area
-ratio)|/ln(max_area_ratio) keeps the blob id. When no candidate passes for more than ``max_missed`` frames, or
-on the first frame, the target is (re)acquired with a new id: the blob with the highest score area · (1 − 0.5
-· r/r_max) (r: distance of the centroid from the image centre, r_max: half the diagonal), preferring blobs
-that do not touch the border.
+ratio)|/ln(max_area_ratio) keeps the blob id. A blob that touched the image border may grow by any factor: it
+is a leaf coming into view, whose visible part grows with each frame (at 0.275 m/s a leaf sweeps in at ~40 px
+per frame and its area more than doubles per frame while it crosses the border). When no candidate passes for
+more than ``max_missed`` frames, or on the first frame, the target is (re)acquired with a new id: the blob with
+the highest score area · (1 − 0.5 · r/r_max) (r: distance of the centroid from the image centre, r_max: half
+the diagonal), preferring blobs that do not touch the border.
 """
 
 from dataclasses import dataclass, field
@@ -94,6 +96,7 @@ class _TrackState:
     area: float
     bbox_full: tuple[int, int, int, int]
     missed: int = 0
+    at_border: bool = False  # cut by the image border: only part of the leaf was seen
 
 
 @dataclass
@@ -151,6 +154,8 @@ class TargetTracker:
         for b in blobs:
             d = float(np.linalg.norm(np.asarray(b.centroid) - pred))
             ratio = abs(np.log(b.area / self._state.area))
+            if self._state.at_border and b.area > self._state.area:
+                ratio = 0.0  # more of a leaf that was cut by the border
             if d > self.config.gate_px or ratio > log_r:
                 continue
             cost = d / self.config.gate_px + ratio / log_r
@@ -204,6 +209,7 @@ class TargetTracker:
             st = self._state
             st.velocity = (c - st.centroid) / (1 + st.missed)
             st.centroid, st.area, st.bbox_full, st.missed = c, features.area, bbox_full, 0
+        self._state.at_border = bool(blob.touches_border)
         status = STATUS_TOUCHES_BORDER if blob.touches_border else STATUS_OK
         sub, bx, by = seg.blob_mask(blob)
         d_px = enclosing_diameter_from_mask(sub, c, offset=np.array([bx, by]) * s + np.asarray(seg.offset), scale=s)

@@ -376,8 +376,8 @@ class SprayTask:
         events: list = []
         fresh = features is not None and t - features.stamp <= self.cfg.feature_max_age
         valid = fresh and features.status == STATUS_OK and features.enclosing_diameter > 0
-        # A blob cut by the image border has biased moments: good enough to pull the leaf into view, never to
-        # spray on or to call converged.
+        # A blob cut by the image border has biased moments: good enough to acquire the leaf, never to spray on,
+        # to call converged or (with the rendezvous) to servo on, below.
         usable = valid or (fresh and features.status == STATUS_TOUCHES_BORDER and features.enclosing_diameter > 0)
         if usable:
             self._last_valid = t
@@ -439,6 +439,14 @@ class SprayTask:
             # A short gap: keep moving with the crop, nozzle closed.
             R_cam = self.robot_arm.camera_in_base(q)[:3, :3]
             return Decision(self.state, self.reason, crop.crop_id, False, R_cam.T @ -v_platform, events=events)
+
+        # The leaf is still sweeping into view: its blob, cut by the border, has the visible part's centroid and a
+        # fraction of its size, and a servo on them drove the camera at the leaf (closing at the platform's speed
+        # plus its own) and past it. The rendezvous that brought the arm here goes on until the leaf is wholly in
+        # view (PLANNER_DECISIONS.md §9).
+        if not valid and self.cfg.rendezvous:
+            return Decision(self.state, self.reason, crop.crop_id, False,
+                            self._rendezvous_twist(crop, t, q, v_platform), events=events)
 
         # s* for this leaf, from its shape ratio s3/d_px averaged over its first valid frames and its diameter d:
         # the scene camera's (4 % RMS off) blended with the hand camera's d_px·(z_camera − z_leaf)/fx over the
