@@ -3,7 +3,8 @@
 median and p99, on rendered frames, each with two variants in the same run and their ratio.
 
 * moment extraction: segmentation of the full frame every time vs. segmentation of an ROI around the last
-  target (the node's default, tracking.use_roi), target <= 3 ms;
+  target (the node's default, tracking.use_roi), target <= 3 ms; and the full frame's segmentation alone at
+  full vs. half resolution (what the frames without a tracked leaf cost, and a coarse pass would);
 * scene localization: segmentation at full resolution vs. at half resolution with each blob's outline
   re-segmented at full resolution in its bounding box (the node's default), target <= 15 ms.
 
@@ -29,7 +30,7 @@ from spray_core.scene import Leaf, leaf_outline, projected_moments
 from spray_perception import synthetic as syn
 from spray_perception.blob_tracking import STATUS_OK, TargetTracker
 from spray_perception.crop_localization import CropLocalizer, CropTrackerConfig
-from spray_perception.segmentation import SegmentationConfig
+from spray_perception.segmentation import SegmentationConfig, segment
 
 
 def stats_ms(samples) -> tuple[float, float]:
@@ -87,6 +88,19 @@ def bench_hand(n: int) -> None:
         print(f"  {name:<26} median {med:6.2f} ms   p99 {p99:6.2f} ms   ({rois} ROI frames; {err})")
     ratio = results["full frame"] / results["ROI around last target"]
     print(f"  speed-up ROI vs full frame: x{ratio:.2f}   (target <= 3 ms per frame)")
+    # Without a tracked leaf (pre-positioning: most frames of a spray run) the node segments the whole frame.
+    # What a coarse-to-fine acquisition would start from: the segmentation alone at full and at half resolution,
+    # alternated frame by frame (not used by the node).
+    seg_times = {1: [], 2: []}
+    configs = {scale: SegmentationConfig(scale=scale) for scale in seg_times}
+    for img, _ in frames:
+        for scale, cfg in configs.items():
+            t0 = time.perf_counter()
+            segment(img, cfg)
+            seg_times[scale].append(time.perf_counter() - t0)
+    (full_med, _), (half_med, _) = stats_ms(seg_times[1]), stats_ms(seg_times[2])
+    print(f"  full-frame segmentation alone: median {full_med:.2f} ms at full resolution, {half_med:.2f} ms at half "
+          f"resolution (x{half_med / full_med:.2f})")
 
 
 def _in_view(cam, pose, leaf) -> bool:
