@@ -2,7 +2,7 @@
 rosbags and mcap-ros2-support), kill -9 leaves a file that `recover` reads, the player replays with timing,
 remapping, topic selection, start offset and /clock, and the CLI fails fast and clearly on bad bags.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_bag_nodes.py -q   (ROS_DOMAIN_ID 50-55)
+Run: scripts/run.sh python -m pytest tests/integration/test_bag_nodes.py -q
 """
 
 import json
@@ -99,8 +99,8 @@ def start_recorder(tmp_path, domain_id, topics, *extra):
     return proc, out
 
 
-def test_recorded_messages_equal_published(tmp_path):
-    ctx = make_context(50)
+def test_recorded_messages_equal_published(ros_domain, tmp_path):
+    ctx = make_context(ros_domain)
     node = Node("bag_test_publisher", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -111,7 +111,7 @@ def test_recorded_messages_equal_published(tmp_path):
         from spray_interfaces.msg import MomentFeatures
         streams["/perception/features"] = (MomentFeatures, qos.COMMAND_QOS, make_features, 15)
     pubs = {t: node.create_publisher(c, t, p) for t, (c, p, _, _) in streams.items()}
-    proc, out = start_recorder(tmp_path, 50, list(streams))
+    proc, out = start_recorder(tmp_path, ros_domain, list(streams))
     sent = {t: [] for t in streams}
     try:
         assert wait_matched(ex, pubs.values()), "recorder did not subscribe to every topic"
@@ -161,14 +161,15 @@ def test_recorded_messages_equal_published(tmp_path):
     assert [list(m.velocity) for m in js] == [list(b.velocity) for b in sent["/joint_states"]]
 
 
-def test_kill_9_leaves_a_recoverable_bag(tmp_path):
-    ctx = make_context(51)
+def test_kill_9_leaves_a_recoverable_bag(ros_domain, tmp_path):
+    ctx = make_context(ros_domain)
     node = Node("bag_test_kill", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     pub_j = node.create_publisher(JointState, "/joint_states", qos.SENSOR_QOS)
     pub_i = node.create_publisher(Image, "/hand_camera/image_raw", qos.SENSOR_QOS)
-    proc, out = start_recorder(tmp_path, 51, ["/joint_states", "/hand_camera/image_raw"], "--chunk-size", "200000")
+    proc, out = start_recorder(tmp_path, ros_domain, ["/joint_states", "/hand_camera/image_raw"],
+                               "--chunk-size", "200000")
     n = 0
     try:
         assert wait_matched(ex, [pub_j, pub_i])
@@ -226,9 +227,9 @@ def write_play_bag(path, n_joints=100, n_images=10):
     return start
 
 
-def test_play_cli_with_remap_rate_and_clock(tmp_path):
+def test_play_cli_with_remap_rate_and_clock(ros_domain, tmp_path):
     start = write_play_bag(tmp_path / "p")
-    ctx = make_context(52)
+    ctx = make_context(ros_domain)
     node = Node("bag_test_sink", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -238,7 +239,7 @@ def test_play_cli_with_remap_rate_and_clock(tmp_path):
     node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(stamp_to_ns(m.clock)), 100)
     proc = subprocess.Popen([*BAG_CLI, "play", str(tmp_path / "p"), "--remap", "/joint_states:=/replayed",
                              "--rate", "2", "--clock", "50", "--wait-for-subscribers", "10"],
-                            env=child_env(52), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=child_env(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 25
         while proc.poll() is None and time.monotonic() < end:
@@ -258,9 +259,9 @@ def test_play_cli_with_remap_rate_and_clock(tmp_path):
     assert len(clock) >= 10 and clock == sorted(clock) and start <= clock[0] and clock[-1] <= start + 1.1e9
 
 
-def test_player_api_start_offset_topic_selection_and_loop(tmp_path):
+def test_player_api_start_offset_topic_selection_and_loop(ros_domain, tmp_path):
     start = write_play_bag(tmp_path / "p", n_joints=50, n_images=5)
-    ctx = make_context(53)
+    ctx = make_context(ros_domain)
     node = Node("bag_test_api", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -292,7 +293,7 @@ def test_player_api_start_offset_topic_selection_and_loop(tmp_path):
         rclpy.shutdown(context=ctx)
 
 
-def test_cli_fails_fast_and_clearly_on_bad_bags(tmp_path):
+def test_cli_fails_fast_and_clearly_on_bad_bags(tmp_path, ros_domain):
     write_play_bag(tmp_path / "good", n_joints=300, n_images=0)
     data = (tmp_path / "good" / "good_0.mcap").read_bytes()
     (tmp_path / "trunc.mcap").write_bytes(data[: len(data) // 2])
@@ -305,7 +306,7 @@ def test_cli_fails_fast_and_clearly_on_bad_bags(tmp_path):
     cases = [("info", "trunc.mcap", "truncated or not closed"), ("play", "trunc.mcap", "truncated or not closed"),
              ("play", "corrupt.mcap", "corrupt chunk"), ("play", "unknown", "unknown message type 'nope_msgs"),
              ("info", "missing_dir", "no such bag"), ("recover", "nothing", "no such bag")]
-    env = child_env(54)
+    env = child_env(ros_domain)
     for command, name, words in cases:
         t0 = time.monotonic()
         r = subprocess.run([*BAG_CLI, command, str(tmp_path / name)], capture_output=True, text=True, timeout=30,
@@ -315,29 +316,29 @@ def test_cli_fails_fast_and_clearly_on_bad_bags(tmp_path):
         assert time.monotonic() - t0 < 15
 
 
-def test_full_rate_stream_loses_nothing_and_sigterm_closes_the_bag():
+def test_full_rate_stream_loses_nothing_and_sigterm_closes_the_bag(ros_domain):
     """Both cameras (640x480 and 1296x966 rgb8), joint states at 200 Hz and small topics for 3 s, from another
     process, through scripts/bench_recorder.py; the recorder is stopped with SIGTERM and must have written (and
     closed, or the bag would not open) every published message."""
     script = Path(__file__).resolve().parents[2] / "scripts" / "bench_recorder.py"
-    r = subprocess.run([sys.executable, str(script), "--seconds", "3", "--compressions", "zstd", "--domain", "55",
-                        "--stop-signal", "TERM", "--json"], capture_output=True, text=True, timeout=90,
-                       env=child_env(55))
+    r = subprocess.run([sys.executable, str(script), "--seconds", "3", "--compressions", "zstd",
+                        "--domain", str(ros_domain), "--stop-signal", "TERM", "--json"],
+                       capture_output=True, text=True, timeout=90, env=child_env(ros_domain))
     assert r.returncode == 0, r.stderr[-2000:]
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["published"] > 500 and result["lost"] == {}
     assert result["in_file"] == result["published"] == result["written"]
 
 
-def test_record_all_discovers_late_topics_excludes_and_splits(tmp_path):
-    ctx = make_context(56)
+def test_record_all_discovers_late_topics_excludes_and_splits(ros_domain, tmp_path):
+    ctx = make_context(ros_domain)
     node = Node("bag_test_all", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     out = tmp_path / "all"
     proc = subprocess.Popen([*BAG_CLI, "record", "-a", "-o", str(out), "--exclude", "^/(rosout|parameter_events|skip)",
                              "--compression", "lz4", "--max-bag-size", "5000", "--chunk-size", "1000"],
-                            env=child_env(56), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=child_env(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         spin_for(ex, 1.0)  # the recorder is up before these topics exist
         pub_i = node.create_publisher(Image, "/late/image", qos.SENSOR_QOS)
@@ -367,7 +368,7 @@ def test_record_all_discovers_late_topics_excludes_and_splits(tmp_path):
         assert sum(1 for _ in reader.messages()) == 13
 
 
-def test_a_second_stop_drops_the_backlog_and_still_closes_a_valid_bag(tmp_path):
+def test_a_second_stop_drops_the_backlog_and_still_closes_a_valid_bag(ros_domain, tmp_path):
     """The launcher's SIGTERM after its SIGINT (abandon) while a long backlog waits for a slow disk: the recorder
     drops what is still queued and closes the bag at once; the bag is valid and holds what was written."""
     from rclpy.serialization import serialize_message
@@ -376,7 +377,7 @@ def test_a_second_stop_drops_the_backlog_and_still_closes_a_valid_bag(tmp_path):
     from spray_bag.reader import Bag
     from spray_bag.recorder_node import RecorderNode, RecorderOptions
 
-    ctx = make_context(57)
+    ctx = make_context(ros_domain)
     node = RecorderNode(RecorderOptions(output=str(tmp_path / "rec"), topics=["/slow"]), context=ctx)
     try:
         real_write = node.writer.write

@@ -1,5 +1,5 @@
 """scripts/bench_executor.py, briefly: both executors serve the timer (the figure is per callback, so a variant
-that served none would print a meaningless one) and the comparison line is printed. ROS_DOMAIN_ID 58."""
+that served none would print a meaningless one) and the comparison line is printed."""
 
 import importlib.util
 import re
@@ -8,11 +8,11 @@ from pathlib import Path
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench_executor.py"
 
 
-def test_both_executors_serve_the_timer(capfd):
+def test_both_executors_serve_the_timer(capfd, ros_domain):
     spec = importlib.util.spec_from_file_location("bench_executor", SCRIPT)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    assert bench.main(["--seconds", "0.3", "--rounds", "1", "--domain", "58"]) == 0
+    assert bench.main(["--seconds", "0.3", "--rounds", "1", "--domain", str(ros_domain)]) == 0
     out = capfd.readouterr().out
     counts = {m.group(1): int(m.group(2)) for m in re.finditer(r"(single_threaded|events)\s+\d+ us CPU per "
                                                                  r"callback \((\d+) callbacks", out)}

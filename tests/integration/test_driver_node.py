@@ -1,7 +1,7 @@
 """The velocity driver node as a process: commands follow the twists with their stamps, the watchdog stops the arm,
 bad twists are rejected on /diagnostics while the node keeps running, SIGTERM sends a zero command.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_driver_node.py -q   (ROS_DOMAIN_ID 40-41)
+Run: scripts/run.sh python -m pytest tests/integration/test_driver_node.py -q
 """
 
 from __future__ import annotations
@@ -128,12 +128,12 @@ def _values(s: DiagnosticStatus) -> dict:
 
 
 @pytest.fixture
-def driver_and_harness(tmp_path):
+def driver_and_harness(tmp_path, ros_domain):
     log = tmp_path / "driver.log"
     # The harness's joints stand still: the Jacobian belongs at the measured joints (no lookahead), so the
     # commands can be checked against the kinematics at Q exactly.
-    proc = _driver(40, log, "-p", "command_timeout:=0.2", "-p", "jacobian_lookahead:=0.0")
-    h = Harness(40)
+    proc = _driver(ros_domain, log, "-p", "command_timeout:=0.2", "-p", "jacobian_lookahead:=0.0")
+    h = Harness(ros_domain)
     try:
         yield proc, h, log
     finally:
@@ -213,9 +213,9 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     assert "zero velocity sent" in log.read_text()
 
 
-def test_unknown_backend_fails_at_startup(tmp_path):
+def test_unknown_backend_fails_at_startup(ros_domain, tmp_path):
     log = tmp_path / "driver.log"
-    proc = _driver(41, log, "-p", "backend:=serial")
+    proc = _driver(ros_domain, log, "-p", "backend:=serial")
     try:
         code = proc.wait(timeout=20.0)
     finally:
@@ -226,7 +226,7 @@ def test_unknown_backend_fails_at_startup(tmp_path):
     assert "backend" in text and "'serial'" in text and "sim" in text
 
 
-def test_lockstep_with_the_simulator_under_sim_time(tmp_path):
+def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
     """Simulator in lockstep (/clock) + driver with use_sim_time + a stand-in planner that answers every hand frame
     (one answer 0.3 s of wall time late, within the lockstep timeout: a lockstep pause), then stops answering.
     Every answered frame gets a command with its stamp before the simulator moves on (no late commands, no
@@ -235,7 +235,7 @@ def test_lockstep_with_the_simulator_under_sim_time(tmp_path):
     pytest.importorskip("spray_sim.sim_node", reason="spray_sim is not installed")
     from sensor_msgs.msg import Image
 
-    domain, pause_at, stop_at = 42, 20, 45
+    domain, pause_at, stop_at = ros_domain, 20, 45
     h = Harness(domain, joint_states=False)  # the simulator publishes /joint_states; twists answer frames here
     frames: list[int] = []
     pending: list[tuple[float, int]] = []  # (wall time due, stamp) of answers to send

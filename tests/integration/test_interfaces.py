@@ -1,7 +1,7 @@
 """spray_interfaces messages: build products, serialization, delivery between two processes; the Fast DDS
 profile; the rosidl export-path fix of setup.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_interfaces.py -q   (ROS_DOMAIN_ID 15 and 16)
+Run: scripts/run.sh python -m pytest tests/integration/test_interfaces.py -q
 """
 
 import os
@@ -89,7 +89,7 @@ ECHO = textwrap.dedent("""
 """)
 
 
-def test_messages_travel_between_processes():
+def test_messages_travel_between_processes(ros_domain):
     """A child process echoes each message back; what returns equals what was sent."""
     import time
 
@@ -97,7 +97,7 @@ def test_messages_travel_between_processes():
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    domain = 15
+    domain = ros_domain
     echo = subprocess.Popen([sys.executable, "-c", ECHO], env=child_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     ctx = rclpy.Context()
@@ -154,11 +154,11 @@ def test_profile_content():
     assert sorted(used) == sorted(descriptors)
 
 
-def test_profile_loads_without_parser_errors():
+def test_profile_loads_without_parser_errors(ros_domain):
     """Fast DDS prints XMLPARSER errors (and ignores the profile) for a misspelt element; ours has none."""
     code = ("import rclpy; rclpy.init(); n = rclpy.create_node('profile_check'); "
             "print('NODE_OK', flush=True); n.destroy_node(); rclpy.shutdown()")
-    env = child_env(16, FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE))
+    env = child_env(ros_domain, FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE))
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert "NODE_OK" in proc.stdout, proc.stderr
     assert "XMLPARSER" not in proc.stdout + proc.stderr, proc.stdout + proc.stderr  # Fast DDS logs to stdout
@@ -209,5 +209,5 @@ def test_fix_rosidl_cmake_paths(tmp_path):
 def test_venv_export_files_are_fixed():
     """setup.sh ran the fix on this venv: no export file still points at the wheel build machine."""
     proc = subprocess.run([str(ROOT / ".venv" / "bin" / "python"), str(FIX_SCRIPT), "--check"],
-                          env=child_env(16), capture_output=True, text=True)
+                          env=child_env(), capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -3,7 +3,7 @@ into tmp_path: logs and generated params, a non-required death reported while th
 that makes the stop helper publish zero joint velocities and a closed nozzle (received here), SIGTERM with a
 stubborn child, and no process left behind (checked in /proc).
 
-Run: scripts/run.sh python -m pytest tests/integration/test_launch.py -q   (ROS_DOMAIN_ID 60-61)
+Run: scripts/run.sh python -m pytest tests/integration/test_launch.py -q
 """
 
 import os
@@ -174,8 +174,8 @@ class StopListener(Node):
         self.create_subscription(Bool, nozzle_topic, self.nozzle.append, qos.COMMAND_QOS)
 
 
-def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path):
-    domain = 60
+def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_domain):
+    domain = ros_domain
     graph = write_graph(tmp_path, [
         {"name": "alpha", "program": "dummy.py", "required": True, "parameters": {"greeting": "${method}"}},
         {"name": "beta", "program": "dummy.py", "required": False, "args": ["--spawn"]},
@@ -238,8 +238,8 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path):
     assert_nothing_left(launcher.descendants, tmp_path)
 
 
-def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path):
-    domain = 61
+def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path, ros_domain):
+    domain = ros_domain
     graph = write_graph(tmp_path, [
         {"name": "alpha", "program": "dummy.py", "args": ["--spawn"]},
         {"name": "stubborn", "program": "stubborn.py", "pass_ros_args": False, "quiet": True},
@@ -269,8 +269,9 @@ def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path):
     assert_nothing_left(launcher.descendants, tmp_path)
 
 
-@pytest.mark.parametrize("executor_kind, domain", [("single_threaded", 68), ("events", 69)])
-def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp_path, executor_kind, domain):
+@pytest.mark.parametrize("executor_kind", ["single_threaded", "events"])
+def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp_path, executor_kind, ros_domain):
+    domain = ros_domain
     """The planner and the driver composed in one process, with either executor: each has its name, its params
     files and inline parameters (method from --set), its remappings (the planner's nozzle moved to
     /test/nozzle); at SIGTERM both say their last word (the planner closes the nozzle, the driver zeroes), and

@@ -241,8 +241,8 @@ def _run_bad_input_sequence(
     assert "image rejected" in out and "camera_info rejected" in out
 
 
-def test_moment_extractor_rejects_bad_input_and_keeps_running(tmp_path):
-    domain = 30
+def test_moment_extractor_rejects_bad_input_and_keeps_running(ros_domain, tmp_path):
+    domain = ros_domain
     proc = _start_node(tmp_path, "moment_extractor", domain)
     h = Harness(domain, "bad_input_hand")
     try:
@@ -290,8 +290,8 @@ def test_moment_extractor_rejects_bad_input_and_keeps_running(tmp_path):
         proc.stop()
 
 
-def test_scene_localizer_rejects_bad_input_and_keeps_running(tmp_path):
-    domain = 31
+def test_scene_localizer_rejects_bad_input_and_keeps_running(ros_domain, tmp_path):
+    domain = ros_domain
     proc = _start_node(tmp_path, "scene_localizer", domain)
     h = Harness(domain, "bad_input_scene")
     try:
@@ -382,7 +382,7 @@ def _ns(stamp) -> int:
     return stamp.sec * 10**9 + stamp.nanosec
 
 
-def test_lockstep_with_simulator_accuracy_against_truth(tmp_path):
+def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
     sim_exe = _script("spray_sim", "simulator")
     if sim_exe is None:
         pytest.skip(
@@ -396,7 +396,7 @@ def test_lockstep_with_simulator_accuracy_against_truth(tmp_path):
 
     from spray_core import transforms as tf
 
-    domain, t_end, t_step = 32, 4.0, 2.0
+    domain, t_end, t_step = ros_domain, 4.0, 2.0
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text(LOCKSTEP_SCENARIO)
     sim_params = tmp_path / "sim.yaml"

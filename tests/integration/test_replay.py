@@ -41,7 +41,7 @@ Found while writing this test (reported, not fixed here: spray_bag / spray_launc
   loses scene frames (seen: 4 of 92 scene frames without crops in the bag), and its tracker state depends on
   the frames it processed. The replay gets the scene frames the live localizer answered (a filtered copy).
 
-Run: scripts/run.sh python -m pytest tests/integration/test_replay.py -q -s   (ROS_DOMAIN_ID 84-85, ~1-1.5 min)
+Run: scripts/run.sh python -m pytest tests/integration/test_replay.py -q -s   (~1-1.5 min)
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ from spray_interfaces.msg import CropArray, MomentFeatures, SprayTaskState
 
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "scripts" / "launch.py"
-LIVE_DOMAIN, REPLAY_DOMAIN = 84, 85
+LIVE_DOMAIN = REPLAY_DOMAIN = -1  # set by the test from the ros_domains fixture (tests/conftest.py)
 RATE = 0.5  # replay at half the recorded pace: room for the nodes on a shared 2-core machine
 REPLAYED = [topics.HAND_IMAGE, topics.HAND_INFO, topics.SCENE_IMAGE, topics.SCENE_INFO, topics.JOINT_STATES,
             topics.CLOCK]
@@ -509,7 +509,9 @@ def collapse(seq) -> list:
 
 
 # -------------------------------------------------------------------------------------------------------- test
-def test_replay_reproduces_the_recorded_run(tmp_path):
+def test_replay_reproduces_the_recorded_run(tmp_path, ros_domains):
+    global LIVE_DOMAIN, REPLAY_DOMAIN
+    LIVE_DOMAIN, REPLAY_DOMAIN = ros_domains(2)
     compare_replay(record_live_run(tmp_path), tmp_path)
 
 

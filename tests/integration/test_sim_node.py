@@ -1,7 +1,7 @@
 """The simulator node as a process: lockstep with an in-test acknowledger, rates in sim time, truth topics,
 rejection of a bad command, clean exit; and a short realtime run.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_sim_node.py -q   (ROS_DOMAIN_ID 20-26)
+Run: scripts/run.sh python -m pytest tests/integration/test_sim_node.py -q
 """
 
 import subprocess
@@ -146,9 +146,9 @@ def diag_values(msgs, component):
 
 
 @pytest.fixture(scope="module")
-def lockstep_run():
+def lockstep_run(module_ros_domain):
     params = ["mode:=lockstep", "num_leaves:=2", "max_sim_time:=3.0", "seed:=1", "lockstep_timeout:=2.0"]
-    return run_simulator(20, params, ack=True, bad_command_at=10, nozzle_frames=15)
+    return run_simulator(module_ros_domain, params, ack=True, bad_command_at=10, nozzle_frames=15)
 
 
 def test_lockstep_exits_cleanly(lockstep_run):
@@ -247,24 +247,24 @@ def test_the_nozzle_closes_itself_when_its_commands_stop(lockstep_run):
 
 
 @pytest.mark.parametrize("observer, waits", [("sim_test_recorder", False), ("no_such_node", True)])
-def test_startup_waits_for_the_named_observers(observer, waits):
+def test_startup_waits_for_the_named_observers(ros_domain, observer, waits):
     """`startup_wait_for_nodes`: the first frame only once the named node subscribes (this test's recorder
     does); a node that never comes is waited for `startup_timeout` and reported, and the run goes on."""
     params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=0.5", "seed:=1", "startup_timeout:=2.0",
               f"startup_wait_for_nodes:=[{observer}]"]
-    code, output, msgs = run_simulator(25 if waits else 26, params, ack=True)
+    code, output, msgs = run_simulator(ros_domain, params, ack=True)
     assert code == 0, output
     warned = any("startup" in m for m, _ in diag_values(msgs, "lockstep"))
     assert warned == waits, (observer, diag_values(msgs, "lockstep"))
     assert len(msgs[topics.HAND_IMAGE]) >= 14  # the run happened either way
 
 
-def test_lockstep_is_deterministic_with_image_driven_commands():
+def test_lockstep_is_deterministic_with_image_driven_commands(ros_domain):
     """Two runs with the same seed and a graph whose commands depend on the pixels give the same arm motion:
     the lockstep gate (with the next frame computed while the graph answers) loses no determinism."""
     params = ["mode:=lockstep", "num_leaves:=2", "max_sim_time:=1.5", "seed:=3", "lockstep_timeout:=5.0",
               "publish_scene_camera:=false"]
-    runs = [run_simulator(22, params, ack=True, image_driven=True) for _ in range(2)]
+    runs = [run_simulator(ros_domain, params, ack=True, image_driven=True) for _ in range(2)]
     truth = []
     for code, output, msgs in runs:
         assert code == 0, output
@@ -275,18 +275,19 @@ def test_lockstep_is_deterministic_with_image_driven_commands():
     assert np.array_equal(truth[0], truth[1])
 
 
-def test_acks_from_any_stamped_topic_read_raw():
+def test_acks_from_any_stamped_topic_read_raw(ros_domains):
     """A TwistStamped ack topic is resolved from the graph and read raw; a Bool topic (no header) is refused
     on /diagnostics, so waiting for it times out every frame."""
     base = ["mode:=lockstep", "num_leaves:=2", "max_sim_time:=0.5", "publish_scene_camera:=false"]
+    first, second = ros_domains(2)
     code, output, msgs = run_simulator(
-        23, base + ['lockstep_ack_topics:=["/arm/joint_velocity_cmd", "/sim_test/twist_ack"]'], ack=True)
+        first, base + ['lockstep_ack_topics:=["/arm/joint_velocity_cmd", "/sim_test/twist_ack"]'], ack=True)
     assert code == 0, output
     assert "acks from /sim_test/twist_ack (geometry_msgs/msg/TwistStamped" in output
     final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")][-1]
     assert int(final["lockstep_timeouts"]) == 0 and int(final["hand_frames"]) == 16
     code, output, msgs = run_simulator(
-        24, base + ['lockstep_ack_topics:=["/sim_test/bool_ack"]', "lockstep_timeout:=0.05",
+        second, base + ['lockstep_ack_topics:=["/sim_test/bool_ack"]', "lockstep_timeout:=0.05",
                     "startup_timeout:=3.0"], ack=True)
     assert code == 0, output
     errors = [m for m, _ in diag_values(msgs, ": lockstep") if "cannot acknowledge" in m]
@@ -295,12 +296,12 @@ def test_acks_from_any_stamped_topic_read_raw():
     assert int(final["lockstep_timeouts"]) == int(final["hand_frames"]) == 16
 
 
-def test_realtime_mode_runs_on_the_wall_clock():
+def test_realtime_mode_runs_on_the_wall_clock(ros_domain):
     # 4 s: in realtime nothing waits for this test's subscription to match; on a loaded machine discovery took
     # longer than a 1.5 s run once (0 frames received), so at least 30 of the 120 frames must arrive
     params = ["mode:=realtime", "num_leaves:=2", "max_sim_time:=4.0", "publish_scene_camera:=false"]
     t0 = time.time_ns()
-    code, output, msgs = run_simulator(21, params, ack=False, timeout=30.0)
+    code, output, msgs = run_simulator(ros_domain, params, ack=False, timeout=30.0)
     assert code == 0, output
     assert not msgs[topics.CLOCK]
     st = stamps(msgs, topics.HAND_IMAGE)

@@ -19,7 +19,7 @@ at RTF >= 0.9 it fails.
 First, the evaluator node alone on synthetic messages: results.json at the simulator's `finished` status and
 again on SIGTERM (on_shutdown), the spray attributed to the leaf, a nozzle left open without features counted.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_spray_run.py -q   (ROS_DOMAIN_ID 74-76; ~1.5 min)
+Run: scripts/run.sh python -m pytest tests/integration/test_spray_run.py -q   (~1.5 min)
 """
 
 import json
@@ -50,8 +50,8 @@ from spray_interfaces.msg import MomentFeatures, SprayTaskState
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_sigterm(tmp_path):
-    domain, dt = 76, 1.0 / 30.0
+def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_sigterm(ros_domain, tmp_path):
+    domain, dt = ros_domain, 1.0 / 30.0
     out = tmp_path / "eval"
     proc = subprocess.Popen([sys.executable, "-m", "spray_eval.evaluator_node", "--ros-args", "-p",
                              f"output_dir:={out}"], env=child_env(domain), stdout=subprocess.PIPE,
@@ -185,8 +185,8 @@ def assert_safe(results: dict, text: str, nozzle_opened: bool = True) -> str:
     return ""
 
 
-def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(tmp_path):
-    code, text, results, run_dir = spray_run(tmp_path, 74, "--leaves", "5", "--speed", "0.12", "--seed", "1",
+def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_domain, tmp_path):
+    code, text, results, run_dir = spray_run(tmp_path, ros_domain, "--leaves", "5", "--speed", "0.12", "--seed", "1",
                                              "--method", "potential_field")
     assert code == 0, text
     assert results is not None and results["complete"], text
@@ -221,9 +221,9 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(tmp_pa
         pytest.xfail(hard_stop)
 
 
-def test_realtime_short_run_of_the_full_graph(tmp_path):
+def test_realtime_short_run_of_the_full_graph(ros_domain, tmp_path):
     # 3 leaves from 0.8 m, 0.45 m apart: about 14 s of sim time; three chances for the one spray asserted
-    code, text, results, _ = spray_run(tmp_path, 75, "--mode", "realtime", "--leaves", "3",
+    code, text, results, _ = spray_run(tmp_path, ros_domain, "--mode", "realtime", "--leaves", "3",
                                        "--scenario-set", "row.first_leaf_x=0.8",
                                        "--scenario-set", "row.spacing=[0.45, 0.45]", timeout=150.0)
     assert code == 0, text

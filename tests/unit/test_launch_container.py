@@ -79,8 +79,8 @@ def test_main_exits_2_with_the_reason(tmp_path, capsys):
     assert "cannot import nope_xyz" in capsys.readouterr().err
 
 
-def test_supervisor_runs_a_container_as_one_child(tmp_path):
-    raw = {"settings": {"log_dir": str(tmp_path), "domain_id": 66},
+def test_supervisor_runs_a_container_as_one_child(tmp_path, ros_domain):
+    raw = {"settings": {"log_dir": str(tmp_path), "domain_id": ros_domain},
            "nodes": [{"name": "sim", "module": "some.sim", "exit_ends_run": True},
                      {"name": "planner", "module": "pkg.planner_node", "component": "pkg.planner_node:PlannerNode",
                       "container": "control", "required": False, "outputs": {"log": "p.txt"},
@@ -138,14 +138,14 @@ def test_the_container_executor_setting_reaches_the_spec_file(tmp_path):
         assert load_spec(run_dir / "params" / "c.container.yaml")["executor"] == kind
 
 
-def test_without_an_events_executor_the_container_falls_back(monkeypatch):
+def test_without_an_events_executor_the_container_falls_back(monkeypatch, ros_domain):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from spray_core.ros.node import make_executor
 
     monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # an rclpy older than Jazzy's 7.1.4
-    rclpy.init(domain_id=67)
+    rclpy.init(domain_id=ros_domain)
     try:
         executor = make_executor("events")
         assert type(executor) is SingleThreadedExecutor

@@ -1,7 +1,8 @@
 """spray_core.ros: conversions (every bad-image case), topics, QoS, diagnostics, parameter helpers.
 
 Run: scripts/run.sh python -m pytest tests/unit/test_ros_conversions.py -q
-The parameter tests create real rclpy nodes in-process, in domain 14 with localhost discovery.
+The parameter tests create real rclpy nodes in-process, in a domain of their own (tests/conftest.py)
+with localhost discovery.
 """
 
 import array
@@ -287,11 +288,8 @@ def test_qos_profiles():
 
 # Nodes --------------------------------------------------------------------------------------------------
 
-DOMAIN_ID = 14
-
-
 @pytest.fixture
-def make_node(tmp_path, monkeypatch):
+def make_node(tmp_path, monkeypatch, ros_domain):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     made = []
 
@@ -303,7 +301,7 @@ def make_node(tmp_path, monkeypatch):
             args += ["--params-file", str(path)]
         args += list(extra_args)
         ctx = rclpy.Context()
-        rclpy.init(args=args, context=ctx, domain_id=DOMAIN_ID)
+        rclpy.init(args=args, context=ctx, domain_id=ros_domain)
         node = rclpy.create_node(name, context=ctx)
         made.append((node, ctx))
         return node

@@ -1,0 +1,67 @@
+"""Shared fixtures: ROS domain ids handed out so that no two tests (nor two test runs on this machine) share one.
+
+    def test_x(ros_domain):              # one id, held for the test
+    def test_y(ros_domains):             # several: ros_domains(2) -> [a, b]
+
+An id is held by an flock on `<tmp>/spray_ros_domains/<id>.lock` for the test's duration, so concurrent pytest
+runs (two checkouts, a CI job beside a developer's run) pick different ids; a crashed run's locks vanish with its
+process. Ids 1..101 (0 is what a user's own graph uses by default; the ROS 2 docs keep 0..101 safe on Linux).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+DOMAIN_RANGE = range(1, 102)
+LOCK_DIR = Path(tempfile.gettempdir()) / "spray_ros_domains"
+
+
+class DomainPool:
+    def __init__(self):
+        self._held: list = []
+
+    def take(self) -> int:
+        LOCK_DIR.mkdir(parents=True, exist_ok=True)
+        for domain in DOMAIN_RANGE:
+            fd = os.open(LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            self._held.append(fd)
+            return domain
+        raise RuntimeError(f"no free ROS domain id in {DOMAIN_RANGE} (locks in {LOCK_DIR})")
+
+    def release(self) -> None:
+        for fd in self._held:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+        self._held.clear()
+
+
+@pytest.fixture
+def ros_domains():
+    """A factory: ros_domains(n) -> n distinct domain ids, held until the test ends."""
+    pool = DomainPool()
+    yield lambda n=1: [pool.take() for _ in range(n)]
+    pool.release()
+
+
+@pytest.fixture
+def ros_domain(ros_domains) -> int:
+    """One ROS domain id of the test's own."""
+    return ros_domains(1)[0]
+
+
+@pytest.fixture(scope="module")
+def module_ros_domain():
+    """One ROS domain id for a module-scoped fixture (a run shared by several tests)."""
+    pool = DomainPool()
+    yield pool.take()
+    pool.release()
