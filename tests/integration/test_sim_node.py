@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, TwistStamped, Vector3Stamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 
 from spray_core.arm_model import ACTIVE_JOINTS
 from spray_core.ros import qos, topics
-from spray_core.ros.conversions import stamp_to_ns
+from spray_core.ros.conversions import ns_to_stamp, stamp_to_ns
 from spray_core.ros.process import child_env, stop_process
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,9 +49,12 @@ class Recorder(Node):
     """Records what the simulator publishes; in lockstep it answers each hand frame with a zero command."""
 
     def __init__(self, context, ack: bool, bad_command_at: int = -1, image_driven: bool = False,
-                 nozzle_frames: int = 0):
+                 nozzle_frames: int = 0, future_at: int = -1, silent_after: int = 10**9, velocity=None):
         super().__init__("sim_test_recorder", context=context)
         self.image_driven = image_driven
+        self.future_at = future_at  # the answer to this frame is stamped 100 s ahead (and nothing else is sent)
+        self.silent_after = silent_after  # a control chain that dies after answering this many frames
+        self.velocity = [0.0] * 4 if velocity is None else list(velocity)
         # a planner that opens the nozzle with its first `nozzle_frames` answers, then goes silent about it
         self.nozzle_frames = nozzle_frames
         self.nozzle_pub = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
@@ -66,8 +69,10 @@ class Recorder(Node):
         self.create_subscription(Image, topics.HAND_IMAGE, self._on_hand, qos.SENSOR_QOS)
         subs = [(Image, topics.SCENE_IMAGE, qos.SENSOR_QOS), (CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS),
                 (CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS),
-                (JointState, topics.JOINT_STATES, qos.SENSOR_QOS), (Clock, topics.CLOCK, qos.CLOCK_QOS),
-                (DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS)]
+                # deep: the rate is checked on what arrives, and this test's process is slow on a busy machine
+                (JointState, topics.JOINT_STATES, qos.AUDIT_QOS), (Clock, topics.CLOCK, qos.CLOCK_QOS),
+                (DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS),
+                (DiagnosticArray, topics.truth_topic("events"), qos.AUDIT_QOS)]
         subs += [(t, topics.truth_topic(n), qos.LATCHED_QOS if n == "leaves" else qos.TRUTH_QOS)
                  for n, t in TRUTH.items()]
         for msg_type, topic, profile in subs:
@@ -83,13 +88,20 @@ class Recorder(Node):
         if not self.ack:
             return
         n = len(self.msgs[topics.HAND_IMAGE])
+        if n > self.silent_after:
+            return
+        if n == self.future_at:
+            future = JointState(name=list(ACTIVE_JOINTS), velocity=self.velocity)
+            future.header.stamp = ns_to_stamp(stamp_to_ns(msg.header.stamp) + 100 * 10**9)
+            self.cmd_pub.publish(future)
+            return
         if n == self.bad_command_at:
             bad = JointState(name=["waist", "elbow"], velocity=[0.0, float("nan")])
             bad.header.stamp = msg.header.stamp
             self.cmd_pub.publish(bad)
         if n <= self.nozzle_frames:
             self.nozzle_pub.publish(Bool(data=True))  # before the ack: it answers this frame
-        velocity = [0.0] * 4
+        velocity = list(self.velocity)
         if self.image_driven:  # a command that depends on the pixels: any change in what was seen shows
             img = np.frombuffer(msg.data, np.uint8)
             velocity = [0.4 * np.sin(float(img[::97].mean())), -0.2, 0.3 * np.cos(n / 7.0), 0.5]
@@ -103,10 +115,12 @@ class Recorder(Node):
 
 
 def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: int = -1,
-                  timeout: float = 40.0, image_driven: bool = False, nozzle_frames: int = 0):
+                  timeout: float = 40.0, image_driven: bool = False, nozzle_frames: int = 0, during=None,
+                  **recorder):
+    """Run the simulator process against the Recorder; `during(proc, recorder)` is called while it runs."""
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
-    node = Recorder(context, ack, bad_command_at, image_driven, nozzle_frames)
+    node = Recorder(context, ack, bad_command_at, image_driven, nozzle_frames, **recorder)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML)]
@@ -118,6 +132,8 @@ def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: 
         deadline = time.monotonic() + timeout
         while proc.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+            if during is not None:
+                during(proc, node)
         end = time.monotonic() + 0.5
         while time.monotonic() < end:  # drain what is in flight
             executor.spin_once(timeout_sec=0.05)
@@ -134,6 +150,16 @@ def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: 
 
 def stamps(msgs, topic):
     return np.array([stamp_to_ns(m.header.stamp) for _, m in msgs[topic]], dtype=np.int64)
+
+
+def event_log(msgs) -> list:
+    """/sim/truth/events as [(kind, sim time s, values)]."""
+    out = []
+    for _, arr in msgs[topics.truth_topic("events")]:
+        for st in arr.status:
+            values = {kv.key: kv.value for kv in st.values}
+            out.append((arr.header.frame_id, float(values["sim_time"]), values))
+    return out
 
 
 def diag_values(msgs, component):
@@ -235,13 +261,15 @@ def test_lockstep_answers_and_the_bad_command_is_rejected(lockstep_run):
 
 def test_the_nozzle_closes_itself_when_its_commands_stop(lockstep_run):
     """The recorder opened the nozzle with its first 15 answers (the last acting at 15/30 s + 10 ms of sim
-    time), then sent no more nozzle commands: the simulator's deadman closes it 0.1 s of sim time later, once,
-    and says so on /diagnostics."""
+    time), then sent no more nozzle commands: the simulator's deadman closes it 50 ms of sim time later, once,
+    and says so on /diagnostics and /sim/truth/events (the closure at the deadline itself)."""
     _, _, msgs = lockstep_run
     closed = [v for msg, v in diag_values(msgs, ": commands") if msg.startswith("nozzle closed by its deadman")]
     assert len(closed) == 1, closed
     last_open_acts = 15 / 30 + 0.010
-    assert last_open_acts + 0.1 < float(closed[0]["sim_time"]) < last_open_acts + 0.1 + 0.01
+    assert last_open_acts + 0.05 < float(closed[0]["sim_time"]) < last_open_acts + 0.05 + 0.01
+    events = event_log(msgs)
+    assert ("nozzle_closed", pytest.approx(last_open_acts + 0.05, abs=1e-6)) in [(k, t) for k, t, _ in events]
     final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")]
     assert int(final[-1]["nozzle_deadman_closures"]) == 1
 
@@ -326,3 +354,82 @@ def test_cdr_header_stamp_of_serialized_messages():
     assert cdr_header_stamp_ns(big_endian) == 5_000_000_007
     with pytest.raises(ValueError):
         cdr_header_stamp_ns(b"\x00\x01\x00\x00\x01")
+
+
+def test_a_future_stamped_command_is_rejected_and_acknowledges_nothing(ros_domain):
+    """The answer to frame 10 is stamped 100 s ahead: rejected, it acknowledges no frame (before: it opened the
+    gate for every later frame, whose commands then all came late); frame 10 times out, the arm is stopped,
+    and the run goes on in lockstep."""
+    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=1.0", "seed:=1", "lockstep_timeout:=0.3",
+              "publish_scene_camera:=false"]
+    code, output, msgs = run_simulator(ros_domain, params, ack=True, future_at=10)
+    assert code == 0, output
+    final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")][-1]
+    assert int(final["rejected_commands"]) == 1, final
+    assert int(final["lockstep_timeouts"]) == 1 and int(final["lockstep_halts"]) == 1, final
+    assert int(final["late_commands"]) == 0, final
+    rejected = [m for m, _ in diag_values(msgs, ": commands") if "in the future" in m]
+    assert rejected, diag_values(msgs, ": commands")
+    assert [k for k, _, _ in event_log(msgs)].count("arm_halt") == 1
+
+
+def test_a_silent_control_chain_stops_the_arm_and_closes_the_nozzle_at_the_first_timeout(ros_domain):
+    """The chain moves the arm with the nozzle open for 20 frames, then dies: at the first lockstep timeout the
+    simulator halts the arm and closes the nozzle, within 50 ms of sim time after the last command acted, and the
+    arm comes to rest within its braking time (from 0.3 rad/s, with its deceleration limits and motor lag) + 50 ms."""
+    from spray_sim.arm_dynamics import ArmDynamics
+
+    braking = ArmDynamics(np.zeros(4)).braking_time(np.array([0.3, -0.3, 0.3, 0.3]))
+    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=1.2", "seed:=1", "lockstep_timeout:=0.3",
+              "publish_scene_camera:=false"]
+    code, output, msgs = run_simulator(ros_domain, params, ack=True, nozzle_frames=20, silent_after=20,
+                                       velocity=[0.3, -0.3, 0.3, 0.3])
+    assert code == 0, output
+    last_acts = 19 / 30 + 1 / 30 + 0.010  # the 20th answer (frame stamped 19/30 s) acts a frame + 10 ms later
+    events = event_log(msgs)
+    kinds = [k for k, _, _ in events]
+    assert "arm_halt" in kinds and "nozzle_closed" in kinds, events
+    t_halt = next(t for k, t, _ in events if k == "arm_halt")
+    t_closed = next(t for k, t, _ in events if k == "nozzle_closed")
+    t_rest = next(t for k, t, _ in events if k == "arm_rest" and t >= t_halt)
+    assert last_acts < t_halt <= last_acts + 0.05, (t_halt, last_acts)
+    assert last_acts < t_closed <= last_acts + 0.05, (t_closed, last_acts)
+    assert t_rest - t_halt <= braking + 0.05, (t_halt, t_rest, braking)
+    final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")][-1]
+    assert int(final["lockstep_halts"]) == int(final["lockstep_timeouts"]) >= 1, final
+
+
+def test_realtime_keeps_the_wall_clock_through_a_stall_of_its_own_process(ros_domain):
+    """SIGSTOP of the simulator for 0.4 s: when it runs again it integrates the whole interval, drops the frames
+    it could not produce in time (their successors were due), reports the stall at ERROR, and its sim time is
+    the wall clock's again: the run of 3 s of sim time ends about 3 s after it started."""
+    import signal
+
+    state = {"stopped": None}
+
+    def stall(proc, recorder):
+        if state["stopped"] is None and len(recorder.msgs[topics.HAND_IMAGE]) >= 30:  # a second into the run
+            proc.send_signal(signal.SIGSTOP)
+            state["stopped"] = time.monotonic()
+        elif state["stopped"] and state["stopped"] > 0 and time.monotonic() - state["stopped"] > 0.4:
+            proc.send_signal(signal.SIGCONT)
+            state["stopped"] = -1.0
+
+    params = ["mode:=realtime", "num_leaves:=1", "max_sim_time:=4.0", "publish_scene_camera:=false"]
+    code, output, msgs = run_simulator(ros_domain, params, ack=False, timeout=40.0, during=stall)
+    assert code == 0, output
+    assert state["stopped"] == -1.0, "the stall was not injected"
+    final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")][-1]
+    assert int(final["stalls"]) >= 1 and float(final["longest_stall_ms"]) >= 350.0, final
+    assert int(final["hand_frames_dropped"]) >= 10, final  # 0.4 s at 30 Hz, less the newest one
+    assert float(final["real_time_factor"]) > 0.97, final  # sim time kept up with the wall clock
+    errors = [m for m, _ in diag_values(msgs, ": realtime") if m.startswith("simulator stalled")]
+    assert errors, diag_values(msgs, ": realtime")
+    levels = [st.level for _, arr in msgs[topics.DIAGNOSTICS] for st in arr.status if st.name.endswith(": realtime")]
+    assert DiagnosticStatus.ERROR in levels
+    st = stamps(msgs, topics.HAND_IMAGE)
+    gaps = np.diff(st) * 1e-9
+    assert gaps.max() > 0.35, gaps.max()  # the frames of the stall were never rendered
+    # every frame that was published left within a frame period of its stamp: no backlog of old frames
+    ages = [(msgs.published[topics.HAND_IMAGE][s] - s) * 1e-9 for s in st if s in msgs.published[topics.HAND_IMAGE]]
+    assert max(ages) < 1 / 30, max(ages)

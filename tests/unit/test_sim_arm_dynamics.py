@@ -66,8 +66,8 @@ def test_queue_applies_commands_at_their_effective_time_in_order():
     q.push(50, [3, 0, 0, 0])
     assert q.pop_due(9) == []
     due = q.pop_due(50)
-    assert [t for t, _ in due] == [10, 50, 50]
-    assert [v[0] for _, v in due] == [1, 2, 3]  # ties keep arrival order
+    assert [t for t, _, _ in due] == [10, 50, 50]
+    assert [v[0] for _, v, _ in due] == [1, 2, 3]  # ties keep arrival order
     with pytest.raises(InvalidInputError):
         q.push(0, [np.nan, 0, 0, 0])
     with pytest.raises(InvalidInputError):
@@ -102,3 +102,57 @@ def test_advance_splits_steps_at_command_times():
     arm.advance_to(6 * MS, max_step_ns=2 * MS)
     # acceleration-limited from 3.3 ms: 2.7 ms at 6 rad/s^2
     assert arm.qd[0] == pytest.approx(QDD_MAX[0] * 0.0027, rel=1e-9)
+
+
+def test_the_watchdog_stops_the_arm_50_ms_after_the_last_command_and_logs_it():
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0))
+    assert arm.config.command_timeout == pytest.approx(0.05)
+    arm.push_command(0, [0.5, 0.0, 0.0, 0.0])
+    run(arm, 40 * MS)
+    moving = arm.qd[0]
+    run(arm, 49 * MS)
+    assert arm.qd[0] >= moving - 1e-9  # still following the command at 49 ms
+    run(arm, 400 * MS)
+    kinds = [k for k, _ in arm.events]
+    assert kinds == ["watchdog", "rest"]
+    t_watchdog = dict(arm.events)["watchdog"]
+    assert 50 * MS < t_watchdog <= 51 * MS
+    assert np.allclose(arm.qd, 0.0, atol=1e-3)
+
+
+def test_halt_drops_queued_commands_and_stops_at_once():
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(tau=0.0, encoder_noise=0.0))
+    arm.push_command(0, [1.0, 0.0, 0.0, 0.0])
+    arm.push_command(30 * MS, [2.0, 0.0, 0.0, 0.0])  # queued, must never act
+    run(arm, 20 * MS)
+    arm.halt(20 * MS)
+    _, qd = run(arm, 300 * MS, record=True)
+    assert np.all(qd[:, 0] <= qd[0, 0] + 1e-12)  # only slows down after the halt
+    assert abs(arm.qd[0]) < 1e-3 and arm.halts == 1 and ("halt", 20 * MS) in arm.events
+
+
+def test_commands_acting_on_stale_frames_are_counted_unless_they_brake():
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0))
+    arm.stale_after_ns = 67 * MS
+    arm.push_command(10 * MS, [0.5, 0.0, 0.0, 0.0], stamp_ns=0)  # 10 ms after its frame: fresh
+    arm.push_command(100 * MS, [0.8, 0.0, 0.0, 0.0], stamp_ns=20 * MS)  # 80 ms after: stale, speeds up
+    arm.push_command(200 * MS, [0.4, 0.0, 0.0, 0.0], stamp_ns=20 * MS)  # stale stamp, but only brakes
+    arm.push_command(300 * MS, [-0.4, 0.0, 0.0, 0.0], stamp_ns=20 * MS)  # reverses: stale control
+    arm.push_command(400 * MS, [-0.2, 0.0, 0.0, 0.0], stamp_ns=None)  # answers no frame
+    run(arm, 500 * MS)
+    assert arm.stale_commands == 2
+
+
+def test_braking_time_is_the_time_to_rest_under_a_zero_command():
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=10.0))
+    t = arm.braking_time(np.array([2.0, 0.0, 0.0, 0.0]))
+    assert 2.0 / QDD_MAX[0] < t < 2.0 / QDD_MAX[0] + 0.2  # the deceleration limit, then the motor lag's tail
+    arm.push_command(0, [2.0, 0.0, 0.0, 0.0])
+    run(arm, 450 * MS)  # at full speed, short of the stop
+    assert arm.qd[0] == pytest.approx(2.0, abs=0.01)
+    qd0 = arm.qd.copy()
+    arm.push_command(arm.t_ns, [0.0, 0.0, 0.0, 0.0])
+    t0 = arm.t_ns
+    while abs(arm.qd[0]) >= 0.01:
+        arm.step(MS)
+    assert (arm.t_ns - t0) * 1e-9 == pytest.approx(arm.braking_time(qd0), abs=0.002)

@@ -56,3 +56,22 @@ def test_a_closed_valve_never_counts_a_deadman_closure():
 def test_bad_timeout(timeout):
     with pytest.raises(InvalidInputError):
         NozzleValve(timeout)
+
+
+def test_the_default_deadman_is_50_ms_and_its_closure_is_logged_at_the_deadline():
+    valve = NozzleValve()
+    assert valve.timeout_ns == 50 * MS
+    valve.command(True, effective_ns=10 * MS)
+    for t in range(0, 100, 8):  # the simulator's updates come at its events (joint states every 8 ms)
+        valve.update(t * MS)
+    assert valve.changes == [(10 * MS, True, "command"), (60 * MS, False, "deadman")]
+
+
+def test_close_now_closes_and_drops_queued_opens():
+    valve = NozzleValve()
+    valve.command(True, effective_ns=0)
+    assert valve.update(5 * MS)
+    valve.command(True, effective_ns=20 * MS)
+    valve.close_now(6 * MS)
+    assert not valve.update(30 * MS)
+    assert valve.changes[-1] == (6 * MS, False, "halt")

@@ -4,14 +4,20 @@ Per joint: the commanded velocity is clipped to +-QD_MAX, followed through a fir
 constant `tau`, exact exponential discretisation), with the acceleration clipped to +-QDD_MAX; positions stop
 hard at the joint limits (position clamped, velocity zeroed). Commands wait in a time-ordered queue until
 their effective time (the latency model), and the arm stops (command -> 0) when no command took effect for
-`command_timeout`, as real drivers do. The published positions carry Gaussian encoder noise. Time is integer
-nanoseconds. No ROS.
+`command_timeout`, as real drivers do (50 ms: a dead or stalled controller must not keep the arm going). The
+published positions carry Gaussian encoder noise. Time is integer nanoseconds. No ROS.
+
+What the arm saw is kept for the audit (tests, the benchmark): each watchdog stop and each return to rest as
+(kind, time) in `events`, and the commands that acted on stale information: a command stamped with the frame it
+answers that takes effect more than `stale_after` after that stamp and does not merely brake (some joint speeds
+up or reverses against the command in effect) is counted in `stale_commands`. Braking commands (a driver's
+deceleration to zero after its inputs stopped) carry an old stamp by nature and are no stale control.
 """
 
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -22,7 +28,7 @@ from spray_core.errors import InvalidInputError
 @dataclass(frozen=True)
 class ArmDynamicsConfig:
     tau: float = 0.03  # s, motor lag time constant
-    command_timeout: float = 0.1  # s without a new command taking effect -> velocity command 0
+    command_timeout: float = 0.05  # s without a new command taking effect -> velocity command 0
     encoder_noise: float = 0.0005  # rad, std of the published positions (0: off)
     velocity_noise: float = 0.0  # rad/s, std of the published velocities
     qd_max: tuple = tuple(QD_MAX)
@@ -38,27 +44,34 @@ class ArmDynamicsConfig:
             raise InvalidInputError("noise levels must be >= 0")
 
 
+REST_SPEED = 0.01  # rad/s: every joint slower than this is at rest (the motor lag makes the approach exponential)
+
+
 class CommandQueue:
-    """Velocity commands ordered by effective time (ns); ties keep the arrival order."""
+    """Velocity commands ordered by effective time (ns); ties keep the arrival order. Each may carry the stamp
+    (ns) of the frame it answers (None: it answers none)."""
 
     def __init__(self):
         self._heap: list = []
         self._seq = 0
 
-    def push(self, t_effective_ns: int, velocity) -> None:
+    def push(self, t_effective_ns: int, velocity, stamp_ns: int | None = None) -> None:
         v = np.asarray(velocity, float)
         if v.shape != (4,) or not np.all(np.isfinite(v)):
             raise InvalidInputError(f"joint velocity command must be 4 finite values, got {velocity!r}")
-        heapq.heappush(self._heap, (int(t_effective_ns), self._seq, v.copy()))
+        heapq.heappush(self._heap, (int(t_effective_ns), self._seq, v.copy(), stamp_ns))
         self._seq += 1
 
-    def pop_due(self, t_ns: int) -> list[tuple[int, np.ndarray]]:
-        """All commands with effective time <= t_ns, in time order."""
+    def pop_due(self, t_ns: int) -> list[tuple[int, np.ndarray, int | None]]:
+        """All commands with effective time <= t_ns, in time order: (effective time, velocity, stamp)."""
         out = []
         while self._heap and self._heap[0][0] <= t_ns:
-            t, _, v = heapq.heappop(self._heap)
-            out.append((t, v))
+            t, _, v, stamp = heapq.heappop(self._heap)
+            out.append((t, v, stamp))
         return out
+
+    def clear(self) -> None:
+        self._heap.clear()
 
     def next_time(self) -> int | None:
         """Effective time of the earliest queued command, None when empty."""
@@ -88,13 +101,38 @@ class ArmDynamics:
         self.rng = rng or np.random.default_rng(0)
         self.timeouts = 0  # times the watchdog stopped the arm
         self.limit_hits = 0  # integration steps that ended on a hard stop while pushing into it
+        self.stale_after_ns: int | None = None  # see the module docstring; None: not checked
+        self.stale_commands = 0
+        self.halts = 0  # forced stops (halt)
+        self.events: list[tuple[str, int]] = []  # ("watchdog" | "halt" | "rest", t_ns), bounded
         self._timed_out = True
+        self._moving = False
 
-    def push_command(self, t_effective_ns: int, velocity) -> None:
-        self.queue.push(t_effective_ns, velocity)
+    def push_command(self, t_effective_ns: int, velocity, stamp_ns: int | None = None) -> None:
+        self.queue.push(t_effective_ns, velocity, stamp_ns)
+
+    def halt(self, t_ns: int) -> None:
+        """Stop now: drop every queued command, command zero from t_ns (the controller is gone)."""
+        self.queue.clear()
+        self.queue.push(max(int(t_ns), self.t_ns), np.zeros(4))
+        self.halts += 1
+        self._event("halt", max(int(t_ns), self.t_ns))
+
+    def _event(self, kind: str, t_ns: int) -> None:
+        self.events.append((kind, int(t_ns)))
+        if len(self.events) > 10000:
+            del self.events[:5000]
+
+    def _is_braking(self, v: np.ndarray) -> bool:
+        """Every joint keeps its direction and slows down (or holds) against the command in effect."""
+        c = self.command
+        return bool(np.all((np.abs(v) <= np.abs(c) + 1e-9) & (v * c >= 0.0)))
 
     def _update_command(self) -> None:
-        for t, v in self.queue.pop_due(self.t_ns):
+        for t, v, stamp in self.queue.pop_due(self.t_ns):
+            if (self.stale_after_ns is not None and stamp is not None and t - stamp > self.stale_after_ns
+                    and not self._is_braking(v)):
+                self.stale_commands += 1
             self.command = v
             self.last_command_ns = t
             self._timed_out = False
@@ -103,6 +141,7 @@ class ArmDynamics:
         if stale and not self._timed_out:
             self.timeouts += 1
             self._timed_out = True
+            self._event("watchdog", self.t_ns)
         if stale:
             self.command = np.zeros(4)
 
@@ -127,6 +166,10 @@ class ArmDynamics:
             qd_new = np.where(stop, 0.0, qd_new)
         self.q, self.qd = q_new, qd_new
         self.t_ns += int(dt_ns)
+        moving = bool(np.any(np.abs(qd_new) >= REST_SPEED))
+        if self._moving and not moving:
+            self._event("rest", self.t_ns)
+        self._moving = moving
 
     def advance_to(self, t_ns: int, max_step_ns: int = 1_000_000) -> None:
         """Integrate to t_ns in steps of at most max_step_ns, split at the queued commands' effective times
@@ -137,6 +180,18 @@ class ArmDynamics:
             if due is not None and self.t_ns < due < self.t_ns + step:
                 step = due - self.t_ns
             self.step(step)
+
+    def braking_time(self, qd=None, max_s: float = 5.0) -> float:
+        """Seconds this arm needs from velocity `qd` (default: its own) to rest (every joint below REST_SPEED)
+        when commanded zero: its deceleration limit and motor lag, integrated on a copy (1 ms steps)."""
+        qd = self.qd if qd is None else np.asarray(qd, float)
+        mid = 0.5 * (self.q_min + self.q_max)
+        arm = ArmDynamics(mid, replace(self.config, encoder_noise=0.0, command_timeout=max_s + 1.0))
+        arm.qd = qd.copy()
+        arm.push_command(0, np.zeros(4))
+        while np.any(np.abs(arm.qd) >= REST_SPEED) and arm.t_ns < max_s * 1e9:
+            arm.step(1_000_000)
+        return arm.t_ns * 1e-9
 
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
         """(positions, velocities) as the encoders report them (with noise)."""

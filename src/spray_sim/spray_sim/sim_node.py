@@ -15,7 +15,19 @@ Modes (parameter `mode`):
   Nothing stamped after a frame is published before that frame is answered; but since a command answering
   the frame stamped t acts at t + frame period + command_latency, the next frame is already computed
   (rendered) while the graph answers, which keeps both cores busy.
-* `realtime`: sim time follows the wall clock; stamps are wall time (ROS time); commands act on arrival.
+* `realtime`: sim time follows the wall clock; stamps are wall time (ROS time); commands act on arrival (their
+  DDS reception time). The world does not wait (`pacing.py`): each time the loop runs it integrates the physics up
+  to the wall clock's present, a camera frame or joint state whose successor is already due is dropped (counted),
+  and every episode of running more than `stall_threshold` behind is a stall, reported at ERROR.
+
+Commands are checked before they act or acknowledge anything: 4 finite velocities of the arm's joints, and a stamp
+that is no later than the newest published frame (lockstep) or the wall clock plus `future_stamp_tolerance`
+(realtime); a rejected command acknowledges no frame. When a frame's joint command does not come within
+`lockstep_timeout`, the simulator stops the arm and closes the nozzle at once (the chain is stalled or dead), and
+goes on waiting frame by frame. Watchdogs of their own stop the arm (`command_timeout`) and close the nozzle
+(`nozzle_timeout`) when their commands stop, 50 ms each. What the arm and the valve did (watchdog stops, halts,
+coming to rest, nozzle openings and closings with the cause) is published on /sim/truth/events, one
+DiagnosticArray per event stamped with its sim time, for tests and the audit.
 
 The node exits 0 after a final /diagnostics status when the platform has passed the last leaf (+ end_margin)
 or `max_sim_time` is reached.
@@ -34,6 +46,7 @@ import time
 import cv2
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, PoseStamped, TwistStamped, Vector3Stamped
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -53,6 +66,7 @@ from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_param
 from .arm_dynamics import ArmDynamicsConfig
 from .nozzle import DEFAULT_TIMEOUT as NOZZLE_TIMEOUT
 from .nozzle import NozzleValve
+from .pacing import RealtimePacer
 from .scenario import load_scenario
 from .simulation import SimConfig, Simulation
 
@@ -90,7 +104,16 @@ PARAMS = [
     ParamSpec("command_latency", 0.010,
               "s: a command stamped t acts at t + hand frame period + command_latency (lockstep)",
               range=(0.0, 1.0)),
-    ParamSpec("command_timeout", 0.1, "s of sim time without a new command -> the arm stops",
+    ParamSpec("command_timeout", 0.05, "s of sim time without a new command -> the arm stops",
+              range=(0.001, 10.0)),
+    ParamSpec("stale_command_age", 2.0 / 30.0,
+              "s: a command acting later than this after the frame it answers is counted as stale (unless it "
+              "only brakes)", range=(0.001, 10.0)),
+    ParamSpec("future_stamp_tolerance", 0.01,
+              "realtime: s a command's stamp may lie ahead of the wall clock (clock offsets between hosts)",
+              range=(0.0, 10.0)),
+    ParamSpec("stall_threshold", 1.0 / 30.0,
+              "realtime: s behind the wall clock from which the simulator counts itself as stalled",
               range=(0.001, 10.0)),
     ParamSpec("nozzle_timeout", NOZZLE_TIMEOUT,
               "s of sim time without a nozzle command -> the open nozzle closes itself", range=(0.001, 10.0)),
@@ -160,6 +183,7 @@ class SimulatorNode(Node):
         config = SimConfig(
             physics_dt=p.physics_dt, joint_state_rate=p.joint_state_rate, truth_rate=p.truth_rate,
             command_latency=p.command_latency, end_margin=p.end_margin, max_sim_time=p.max_sim_time,
+            stale_command_age=p.stale_command_age,
             render_scene=p.publish_scene_camera, pixel_noise=p.pixel_noise, motion_blur=p.motion_blur,
             arm=ArmDynamicsConfig(tau=p.motor_time_constant, command_timeout=p.command_timeout,
                                   encoder_noise=p.encoder_noise),
@@ -182,7 +206,12 @@ class SimulatorNode(Node):
         self._wall_start_ns = time.time_ns()
         self.valve = NozzleValve(p.nozzle_timeout)  # the nozzle, with its own deadman
         self._awaiting_stamp = None  # stamp of the hand frame the graph is answering (lockstep)
-        self.stats = {"frames": 0, "scene_frames": 0, "lockstep_timeouts": 0, "commands": 0,
+        self._published_ns = -1  # sim time of the newest event published: no valid stamp lies beyond it
+        self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
+        self.pacing_diag = DiagnosticsReporter(self, "realtime", publisher=self.diag.publisher)
+        self._command_ages: list[float] = []  # realtime: s from a command's stamp to its arrival (a window)
+        self._events_sent = {"arm": 0, "valve": 0}
+        self.stats = {"frames": 0, "scene_frames": 0, "lockstep_timeouts": 0, "lockstep_halts": 0, "commands": 0,
                       "rejected_commands": 0, "late_commands": 0, "ack_wait_s": 0.0,
                       "compute_s": 0.0, "publish_s": 0.0}
 
@@ -204,6 +233,7 @@ class SimulatorNode(Node):
             "spray_target": self.create_publisher(PointStamped, T("spray_target"), qos.TRUTH_QOS),
             "spray_error": self.create_publisher(Vector3Stamped, T("spray_error"), qos.TRUTH_QOS),
             "joint_states": self.create_publisher(JointState, T("joint_states"), qos.TRUTH_QOS),
+            "events": self.create_publisher(DiagnosticArray, T("events"), qos.AUDIT_QOS),
         }
         self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_command, qos.COMMAND_QOS)
         self.create_subscription(Bool, topics.NOZZLE, self._on_nozzle, qos.COMMAND_QOS)
@@ -238,44 +268,67 @@ class SimulatorNode(Node):
         self.cmd_diag.error(f"rejected joint velocity command: {why}",
                             rejected=self.stats["rejected_commands"])
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, msg: JointState, info) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
-        try:
-            self._apply_command(msg, stamp)
-        finally:  # the ack only after the command is queued: the gate must not open before it is in
+        received = info.get("received_timestamp") if isinstance(info, dict) else None
+        # the ack only for an accepted command, and only after it is queued: the gate must not open before
+        if self._apply_command(msg, stamp, received or time.time_ns()):
             self._ack(topics.JOINT_VELOCITY_CMD, stamp)
 
-    def _apply_command(self, msg: JointState, stamp: int) -> None:
+    def _stamp_bound_ns(self) -> int:
+        """Latest sim time a stamp may name: the newest published event (lockstep), the wall clock's present
+        plus the tolerance (realtime)."""
+        if self.lockstep:
+            return self._published_ns
+        return self._now_sim_ns() + int(round(self.p.future_stamp_tolerance * 1e9))
+
+    def _apply_command(self, msg: JointState, stamp: int, received_wall_ns: int) -> bool:
+        """Check and queue a joint velocity command; False (counted, on /diagnostics) when rejected."""
         names, vel = list(msg.name), list(msg.velocity)
         if len(vel) != len(ACTIVE_JOINTS) or len(names) != len(ACTIVE_JOINTS):
-            return self._reject(f"need {len(ACTIVE_JOINTS)} names and velocities {list(ACTIVE_JOINTS)}, "
-                                f"got {len(names)} names and {len(vel)} velocities")
+            self._reject(f"need {len(ACTIVE_JOINTS)} names and velocities {list(ACTIVE_JOINTS)}, "
+                         f"got {len(names)} names and {len(vel)} velocities")
+            return False
         if sorted(names) != sorted(ACTIVE_JOINTS):
-            return self._reject(f"joint names {names} are not {list(ACTIVE_JOINTS)}")
+            self._reject(f"joint names {names} are not {list(ACTIVE_JOINTS)}")
+            return False
         v = np.array([vel[names.index(j)] for j in ACTIVE_JOINTS], float)
         if not np.all(np.isfinite(v)):
-            return self._reject(f"non-finite velocities {v.tolist()}")
+            self._reject(f"non-finite velocities {v.tolist()}")
+            return False
         stamp_sim = self._sim_ns_of_stamp(stamp)
         with self._cond:
-            now = self._now_sim_ns()
+            bound = self._stamp_bound_ns()
+            if stamp_sim > bound:
+                self._reject(f"stamp {stamp * 1e-9:.3f} s lies in the future (latest valid "
+                             f"{self.stamp_ns(max(bound, 0)) * 1e-9:.3f} s): it answers no frame published")
+                return False
             if self.lockstep:
-                if stamp_sim > now + self.sim.hand_period_ns:
-                    return self._reject(
-                        f"stamp {stamp * 1e-9:.3f} s is in the future (sim time {now * 1e-9:.3f} s)")
                 eff = self.sim.push_command(stamp_sim, v)
-                if eff < now:
+                if eff < self.sim.t_ns:
                     self.stats["late_commands"] += 1
             else:
-                self.sim.push_command(stamp_sim, v, effective_ns=now)
+                arrival = self._sim_ns_of_stamp(received_wall_ns)
+                if arrival < self.sim.t_ns:  # the physics already passed its arrival: it acts now, late
+                    self.stats["late_commands"] += 1
+                self.sim.push_command(stamp_sim, v, effective_ns=max(arrival, self.sim.t_ns))
+                self._command_ages.append((received_wall_ns - stamp) * 1e-9)
+                if len(self._command_ages) > 2000:
+                    del self._command_ages[:1000]
             self.stats["commands"] += 1
+        return True
 
-    def _on_nozzle(self, msg: Bool) -> None:
+    def _on_nozzle(self, msg: Bool, info) -> None:
         """std_msgs/Bool carries no stamp: in lockstep it answers the frame being awaited, and acts with the same
-        latency as that frame's joint command (frame period + command_latency); in realtime, on arrival."""
+        latency as that frame's joint command (frame period + command_latency); in realtime, on arrival (its DDS
+        reception time, or the next update when the physics already passed it)."""
+        received = info.get("received_timestamp") if isinstance(info, dict) else None
         with self._cond:
             if self.lockstep and self._awaiting_stamp is not None:
                 effective = (self._sim_ns_of_stamp(self._awaiting_stamp) + self.sim.hand_period_ns
                              + int(round(self.sim.config.command_latency * 1e9)))
+            elif not self.lockstep and received:
+                effective = max(self._sim_ns_of_stamp(received), self.sim.t_ns)
             else:
                 effective = -1
             self.valve.command(bool(msg.data), effective)
@@ -318,7 +371,10 @@ class SimulatorNode(Node):
 
     def _on_raw_ack(self, topic: str, data: bytes) -> None:
         try:
-            self._ack(topic, cdr_header_stamp_ns(bytes(data)))
+            stamp = cdr_header_stamp_ns(bytes(data))
+            if self._sim_ns_of_stamp(stamp) > self._stamp_bound_ns():
+                raise InvalidInputError(f"stamp {stamp * 1e-9:.3f} s lies in the future: it answers no frame")
+            self._ack(topic, stamp)
         except InvalidInputError as exc:
             self.ack_diag.error(f"bad ack on {topic}: {exc}")
 
@@ -454,6 +510,32 @@ class SimulatorNode(Node):
         js.velocity = [float(v) for v in sim.arm.qd]
         self._emit(self.pub_truth["joint_states"], js)
 
+    def _build_arm_events(self) -> None:
+        """/sim/truth/events: what the arm and the valve did since the last call, one message per event."""
+        arm_events = self.sim.arm.events[self._events_sent["arm"]:]
+        valve_changes = self.valve.changes[self._events_sent["valve"]:]
+        self._events_sent["arm"] = len(self.sim.arm.events)
+        self._events_sent["valve"] = len(self.valve.changes)
+        names = {"watchdog": "arm stopped by its watchdog (no command for command_timeout)",
+                 "halt": "arm halted by the simulator (lockstep timeout)", "rest": "arm at rest"}
+        items = [(t, f"arm_{kind}", names[kind], {}) for kind, t in arm_events]
+        items += [(t, "nozzle_open" if is_open else "nozzle_closed",
+                   f"nozzle {'opened' if is_open else 'closed'} ({why})", {"cause": why})
+                  for t, is_open, why in valve_changes]
+        for t, kind, text, values in sorted(items, key=lambda item: item[0]):
+            self._emit(self.pub_truth["events"], self._event_message(t, kind, text, values))
+
+    def _event_message(self, t_ns: int, kind: str, text: str, values: dict) -> DiagnosticArray:
+        msg = DiagnosticArray()
+        msg.header.stamp = ns_to_stamp(self.stamp_ns(t_ns))
+        msg.header.frame_id = kind
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"simulator: {kind}", message=text,
+                                  hardware_id=self.get_fully_qualified_name())
+        status.values = [KeyValue(key="sim_time", value=f"{t_ns * 1e-9:.6f}")]
+        status.values += [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        msg.status = [status]
+        return msg
+
     def publish_leaves(self) -> None:
         arr = MarkerArray()
         stamp = ns_to_stamp(self.stamp_ns(self.sim.t_ns))
@@ -477,6 +559,12 @@ class SimulatorNode(Node):
             arr.markers.append(o)
         self.pub_truth["leaves"].publish(arr)
 
+    def _command_age_ms(self, percentile: float) -> float:
+        """Realtime: the stamp -> arrival age of the recent commands (image exposure -> joint command), ms."""
+        with self._cond:
+            ages = list(self._command_ages)
+        return float(np.percentile(ages, percentile) * 1e3) if ages else float("nan")
+
     def _status(self, level: str, message: str, wall_elapsed: float) -> None:
         sim = self.sim
         rtf = sim.t / wall_elapsed if wall_elapsed > 0 else float("nan")
@@ -489,6 +577,13 @@ class SimulatorNode(Node):
             joint_limit_hits=sim.arm.limit_hits, render_ms_hand=sim.render_cost_ms("hand"),
             render_ms_scene=sim.render_cost_ms("scene"),
             platform_x=float(sim.platform.profile.distance(sim.t)),
+            lockstep_halts=self.stats["lockstep_halts"], stale_commands=sim.arm.stale_commands,
+            hand_frames_dropped=self.pacer.stats.dropped["hand"],
+            scene_frames_dropped=self.pacer.stats.dropped["scene"],
+            joint_states_dropped=self.pacer.stats.dropped["joint_state"], stalls=self.pacer.stats.stalls,
+            longest_stall_ms=self.pacer.stats.longest_stall_ns * 1e-6,
+            max_behind_ms=self.pacer.stats.max_behind_ns * 1e-6,
+            command_age_ms_median=self._command_age_ms(50), command_age_ms_p99=self._command_age_ms(99),
             ack_wait_fraction=self.stats["ack_wait_s"] / max(wall_elapsed, 1e-9),
             compute_fraction=self.stats["compute_s"] / max(wall_elapsed, 1e-9),
             publish_fraction=self.stats["publish_s"] / max(wall_elapsed, 1e-9),
@@ -531,6 +626,7 @@ class SimulatorNode(Node):
     def _build_event(self, t_ns: int, events: list[str], stamp) -> None:
         if self.pub_clock is not None:
             self._emit(self.pub_clock, Clock(clock=stamp))
+        self._build_arm_events()
         if "joint_state" in events:
             self._publish_joint_states(stamp)
         if "hand" in events:
@@ -591,25 +687,66 @@ class SimulatorNode(Node):
         if answered or not rclpy.ok():
             return
         self.stats["lockstep_timeouts"] += 1
-        missing = [t for t in self.ack_topics if self._acks[t] < stamp_ns]
-        missing += [t for t in self.scene_ack_topics if self._acks[t] < self._scene_required]
+        control = [t for t in self.ack_topics if self._acks[t] < stamp_ns]
+        missing = control + [t for t in self.scene_ack_topics if self._acks[t] < self._scene_required]
         self.ack_diag.warn(f"lockstep timeout: no ack from {missing}",
                            lockstep_timeouts=self.stats["lockstep_timeouts"])
+        if control:
+            # The control chain did not answer the frame: it is stalled or dead. The arm must not go on at its
+            # last velocity (with the nozzle open) for each second-long wait: stop it and close the nozzle now.
+            with self._cond:
+                t_ns = self.sim.t_ns
+                self.sim.arm.halt(t_ns)
+                self.valve.close_now(t_ns)
+                self.sim.nozzle_open = False
+            self.stats["lockstep_halts"] += 1
+            self.ack_diag.error("lockstep timeout: no joint command for the frame: arm stopped, nozzle closed",
+                                lockstep_halts=self.stats["lockstep_halts"], sim_time=t_ns * 1e-9)
 
     def run(self) -> str:
-        """The simulation loop (call from the main thread while an executor spins the node elsewhere).
-
-        Lockstep pipelining: a command answering the frame stamped t acts at t + frame period + latency, i.e.
-        after the next frame, so the next frame (and the joint states, truth and clock before it) can be
-        computed while the graph is still answering; it is only published once the graph has answered.
-        """
-        sim = self.sim
+        """The simulation loop (call from the main thread while an executor spins the node elsewhere)."""
         self.publish_leaves()
         if self.lockstep:
             self._wait_startup()
         self._wall_start_ns = time.time_ns()
         wall0 = time.monotonic()
-        next_status = wall0 + self.p.status_period
+        reason = (self._run_lockstep if self.lockstep else self._run_realtime)(wall0)
+        if self._publisher_thread is not None:
+            self._publish_queue.put(None)
+            self._publisher_thread.join(timeout=5.0)
+        reason = reason or "shut down"
+        if rclpy.ok():
+            self._status("ok", f"finished: {reason}", time.monotonic() - wall0)
+        self.get_logger().info(
+            f"simulation finished at t = {self.sim.t:.3f} s: {reason}; {self.stats['frames']} hand frames, "
+            f"{self.stats['lockstep_timeouts']} lockstep timeouts, {self.pacer.stats.dropped['hand']} hand frames "
+            f"dropped, {self.pacer.stats.stalls} stalls, RTF {self.sim.t / max(time.monotonic() - wall0, 1e-9):.2f}"
+        )
+        return reason
+
+    def _periodic_status(self, wall0: float) -> None:
+        now = time.monotonic()
+        if now < self._next_status:
+            return
+        self._next_status = now + self.p.status_period
+        stats = self.pacer.stats
+        dropped = stats.dropped["hand"] + stats.dropped["scene"]
+        level, message = "ok", "running"
+        if stats.stalls > self._status_seen["stalls"]:
+            level, message = "error", "running: the simulator stalled (see the realtime status)"
+        elif dropped > self._status_seen["dropped"]:
+            level, message = "warn", "running: camera frames dropped (the simulator could not keep up)"
+        self._status_seen = {"stalls": stats.stalls, "dropped": dropped}
+        self._status(level, message, now - wall0)
+        self.publish_leaves()
+
+    def _run_lockstep(self, wall0: float) -> str | None:
+        """Lockstep pipelining: a command answering the frame stamped t acts at t + frame period + latency, i.e.
+        after the next frame, so the next frame (and the joint states, truth and clock before it) can be
+        computed while the graph is still answering; it is only published once the graph has answered."""
+        sim = self.sim
+        self._next_status = wall0 + self.p.status_period
+        self._status_seen = {"stalls": 0, "dropped": 0}
         reason = None
         awaiting: int | None = None  # stamp of the published hand frame not yet answered
         while rclpy.ok():
@@ -621,39 +758,67 @@ class SimulatorNode(Node):
             self.stats["compute_s"] += time.monotonic() - t0
             if awaiting is not None:
                 self._await(awaiting)
-            if not self.lockstep:
-                delay = (self._wall_start_ns + t_ns - time.time_ns()) * 1e-9
-                if delay > 0:
-                    time.sleep(delay)
             t0 = time.monotonic()
+            with self._cond:  # before the frame goes out: its answer may come back at once
+                self._awaiting_stamp = hand_stamp
+                self._published_ns = t_ns
             self._flush()
             self.stats["publish_s"] += time.monotonic() - t0
             awaiting = hand_stamp
-            with self._cond:
-                self._awaiting_stamp = hand_stamp
             self._send_after_hand()
             if self._pending_scene_stamp is not None:
                 with self._cond:
                     self._scene_required = self._pending_scene_stamp
                 self._pending_scene_stamp = None
-            now = time.monotonic()
-            if now >= next_status:
-                next_status = now + self.p.status_period
-                self._status("ok", "running", now - wall0)
-                self.publish_leaves()
+            self._periodic_status(wall0)
         if awaiting is not None and rclpy.ok():
             self._await(awaiting)
-        if self._publisher_thread is not None:
-            self._publish_queue.put(None)
-            self._publisher_thread.join(timeout=5.0)
-        reason = reason or "shut down"
-        if rclpy.ok():
-            self._status("ok", f"finished: {reason}", time.monotonic() - wall0)
-        self.get_logger().info(
-            f"simulation finished at t = {sim.t:.3f} s: {reason}; {self.stats['frames']} hand frames, "
-            f"{self.stats['lockstep_timeouts']} lockstep timeouts, "
-            f"RTF {sim.t / max(time.monotonic() - wall0, 1e-9):.2f}"
-        )
+        return reason
+
+    def _run_realtime(self, wall0: float) -> str | None:
+        """Realtime: sleep until the next event is due, then integrate to it and produce what is still worth
+        producing (`pacing.RealtimePacer`); when the loop comes back late it catches up event by event."""
+        sim = self.sim
+        self._next_status = wall0 + self.p.status_period
+        self._status_seen = {"stalls": 0, "dropped": 0}
+        reason = None
+        while rclpy.ok():
+            reason = sim.finished()
+            if reason:
+                break
+            wait_ns = sim.next_event_ns() - self._now_sim_ns()
+            if wait_ns > 0:
+                time.sleep(min(wait_ns * 1e-9, 0.05))
+                continue
+            t0 = time.monotonic()
+            with self._cond:
+                t_ns, events = sim.advance()  # the commands that arrived meanwhile act at their arrival times
+                closures = self.valve.deadman_closures
+                sim.nozzle_open = self.valve.update(t_ns)
+            kept, dropped = self.pacer.select(t_ns, events, self._now_sim_ns(), sim.next_times())
+            if self.valve.deadman_closures > closures:
+                self.cmd_diag.error("nozzle closed by its deadman: no nozzle command for "
+                                    f"{self.p.nozzle_timeout:.3f} s", sim_time=t_ns * 1e-9,
+                                    deadman_closures=self.valve.deadman_closures)
+            if dropped and ("hand" in dropped or "scene" in dropped):
+                self.pacing_diag.warn("camera frames dropped: the simulator is behind the wall clock",
+                                      hand_dropped=self.pacer.stats.dropped["hand"],
+                                      scene_dropped=self.pacer.stats.dropped["scene"],
+                                      behind_ms=(self._now_sim_ns() - t_ns) * 1e-6)
+            for stall in self.pacer.pop_finished_stalls():
+                self.pacing_diag.error(
+                    f"simulator stalled: {stall.behind_ns * 1e-6:.0f} ms behind the wall clock at sim time "
+                    f"{stall.start_ns * 1e-9:.3f} s ({stall.hand_dropped} hand, {stall.scene_dropped} scene frames "
+                    "dropped)", stalls=self.pacer.stats.stalls, behind_ms=stall.behind_ns * 1e-6)
+            self._build_event(t_ns, kept, ns_to_stamp(self.stamp_ns(t_ns)))
+            self.stats["compute_s"] += time.monotonic() - t0
+            t0 = time.monotonic()
+            with self._cond:
+                self._published_ns = t_ns
+            self._flush()
+            self.stats["publish_s"] += time.monotonic() - t0
+            self._send_after_hand()
+            self._periodic_status(wall0)
         return reason
 
 

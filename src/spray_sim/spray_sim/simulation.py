@@ -39,6 +39,9 @@ class SimConfig:
     command_latency: float = 0.010  # s, after the frame period (lockstep latency model)
     end_margin: float = 0.3  # m: done when base_link x > last leaf x + end_margin
     max_sim_time: float = 0.0  # s, 0: no limit
+    # s: a command taking effect longer than this after the frame it answers acts on stale information (counted
+    # unless it only brakes; ArmDynamics.stale_commands): two hand frame periods
+    stale_command_age: float = 2.0 / 30.0
     render_hand: bool = True  # build the hand camera renderer (render("hand") raises without it)
     render_scene: bool = True  # build the scene camera renderer (saves its set-up when off)
     pixel_noise: bool = True
@@ -73,6 +76,7 @@ class Simulation:
         self.last_leaf_x = float(max(lf.leaf.position[0] for lf in self.leaves))
         self.platform = PlatformMotion.from_scenario(scenario, self.last_leaf_x + 5.0)
         self.arm = ArmDynamics(scenario.initial_q, self.config.arm, scenario.rng("encoders"))
+        self.arm.stale_after_ns = int(round(self.config.stale_command_age * 1e9))
         self.t_ns = 0
         self.nozzle_open = False
         self._next = dict.fromkeys(EVENTS, 0)
@@ -131,6 +135,10 @@ class Simulation:
     def next_event_ns(self) -> int:
         return min(self._next.values())
 
+    def next_times(self) -> dict[str, int]:
+        """The next time (ns) of each event stream."""
+        return dict(self._next)
+
     def advance(self) -> tuple[int, list[str]]:
         """Integrate to the next event; return (t_ns, events due at t_ns) and schedule their next ones."""
         t_next = self.next_event_ns()
@@ -143,10 +151,11 @@ class Simulation:
         return t_next, due
 
     def push_command(self, stamp_ns: int, velocity, effective_ns: int | None = None) -> int:
-        """Queue a joint velocity command (4 values, ACTIVE_JOINTS order); returns its effective time (ns)."""
+        """Queue a joint velocity command (4 values, ACTIVE_JOINTS order) answering the frame stamped stamp_ns;
+        returns its effective time (ns): the lockstep latency model's, or `effective_ns` (realtime: arrival)."""
         if effective_ns is None:
             effective_ns = int(stamp_ns) + self.hand_period_ns + int(round(self.config.command_latency * 1e9))
-        self.arm.push_command(effective_ns, velocity)
+        self.arm.push_command(effective_ns, velocity, int(stamp_ns))
         return effective_ns
 
     def finished(self) -> str | None:
