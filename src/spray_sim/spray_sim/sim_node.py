@@ -235,8 +235,11 @@ class SimulatorNode(Node):
             "joint_states": self.create_publisher(JointState, T("joint_states"), qos.TRUTH_QOS),
             "events": self.create_publisher(DiagnosticArray, T("events"), qos.AUDIT_QOS),
         }
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_command, qos.COMMAND_QOS)
+        # The nozzle first: when a frame's nozzle command and joint command are both waiting, the executor takes
+        # them in this order, so the nozzle command is timed by its own frame before the joint command opens the
+        # gate to the next one (a 50 ms deadman does not forgive a frame's shift).
         self.create_subscription(Bool, topics.NOZZLE, self._on_nozzle, qos.COMMAND_QOS)
+        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_command, qos.COMMAND_QOS)
         if any(t != topics.JOINT_VELOCITY_CMD for t in self.ack_topics + self.scene_ack_topics):
             self._resolve_ack_topics()
             self.create_timer(0.2, self._resolve_ack_topics)
