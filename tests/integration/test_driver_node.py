@@ -34,6 +34,7 @@ PARAMS = ROOT / "src" / "spray_arm_driver" / "config" / "driver.yaml"
 DRIVER_STATUS = "/arm/driver_status"
 Q = np.array([-0.6, -1.0, 1.45, 0.2])
 TWIST = np.array([0.04, -0.03, 0.02, 0.0, 0.0, 0.2])  # (vx, vy, vz, wx, wy, wz) in hand_camera_optical
+ATOL = 1e-9
 
 
 def _driver(domain: int, log_path: Path, *extra: str) -> subprocess.Popen:
@@ -84,12 +85,13 @@ class Harness:
         msg.velocity = [0.0] * 4
         self.pub_js.publish(msg)
 
-    def next_stamp(self) -> int:
+    def next_stamp(self, age: float = 0.005) -> int:
+        """The stamp of the "image" a twist answers: `age` s before now (the driver runs on the wall clock)."""
         self._k += 1
-        return 1_000_000_000_000 + self._k * 33_333_333  # "image" stamps, far from the wall clock on purpose
+        return max(time.time_ns() - int(age * 1e9), self.sent_stamps[-1] + 1 if self.sent_stamps else 0)
 
-    def send_twist(self, values, frame=CAMERA_FRAME) -> int:
-        stamp = self.next_stamp()
+    def send_twist(self, values, frame=CAMERA_FRAME, age: float = 0.005) -> int:
+        stamp = self.next_stamp(age)
         msg = array_to_twist_stamped(np.zeros(6), stamp=ns_to_stamp(stamp), frame_id=frame)
         t = msg.twist
         t.linear.x, t.linear.y, t.linear.z = (float(v) for v in values[:3])  # NaN allowed here on purpose
@@ -128,18 +130,30 @@ def _values(s: DiagnosticStatus) -> dict:
 
 
 @pytest.fixture
-def driver_and_harness(tmp_path, ros_domain):
-    log = tmp_path / "driver.log"
-    # The harness's joints stand still: the Jacobian belongs at the measured joints (no lookahead), so the
-    # commands can be checked against the kinematics at Q exactly.
-    proc = _driver(ros_domain, log, "-p", "command_timeout:=0.2", "-p", "jacobian_lookahead:=0.0")
-    h = Harness(ros_domain)
-    try:
-        yield proc, h, log
-    finally:
+def make_driver_and_harness(tmp_path, ros_domain):
+    """The driver process with the given extra parameters, and the harness; both stopped at the end."""
+    started = []
+
+    def make(*extra):
+        log = tmp_path / "driver.log"
+        # The harness's joints stand still: the Jacobian belongs at the measured joints (no lookahead), so the
+        # commands can be checked against the kinematics at Q exactly.
+        proc = _driver(ros_domain, log, "-p", "jacobian_lookahead:=0.0", *extra)
+        h = Harness(ros_domain)
+        started.append((proc, h))
+        return proc, h, log
+
+    yield make
+    for proc, h in started:
         h.close()
         if proc.poll() is None:
             stop_process(proc)
+
+
+@pytest.fixture
+def driver_and_harness(make_driver_and_harness):
+    # command_timeout and max_twist_age 0.2 s: twists from this harness may come that far apart on a loaded machine
+    return make_driver_and_harness("-p", "command_timeout:=0.2", "-p", "max_twist_age:=0.2")
 
 
 def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_and_harness):
@@ -154,7 +168,7 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
 
     # 1. Commands follow the twist, at the control rate plus one answer per twist, stamped with the twists.
     h.twist_enabled = True
-    assert h.spin_until(lambda: len(h.commands) > 5 and np.allclose(h.commands[-1][3], expected, atol=1e-9),
+    assert h.spin_until(lambda: len(h.commands) > 5 and np.allclose(h.commands[-1][3], expected, atol=ATOL),
                         5.0), (h.commands[-3:], expected, log.read_text())
     n0, t0 = len(h.commands), time.monotonic()
     h.spin_for(1.0)
@@ -162,7 +176,7 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     assert len(window) / (time.monotonic() - t0) > 70.0  # 100 Hz timer + 30 Hz answers (loose: shared CPU)
     for _, stamp, names, qd in window:
         assert names == list(ACTIVE_JOINTS)
-        np.testing.assert_allclose(qd, expected, atol=1e-9)
+        np.testing.assert_allclose(qd, expected, atol=ATOL)
         assert stamp in h.sent_stamps
     answered = {c[1] for c in h.commands}
     assert all(s in answered for s in h.sent_stamps[1:-1])  # every twist got a command with its stamp
@@ -183,7 +197,7 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
 
     # 3. A NaN twist: rejected with a /diagnostics error; the command (with its stamp) decays; the node goes on.
     h.twist_enabled = True
-    assert h.spin_until(lambda: np.allclose(h.commands[-1][3], expected, atol=1e-9), 3.0)
+    assert h.spin_until(lambda: np.allclose(h.commands[-1][3], expected, atol=ATOL), 3.0)
     h.twist_enabled = False
     n_diag = len(h.diagnostics)
     nan_stamp = h.send_twist([math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -196,7 +210,7 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     assert h.spin_until(lambda: any(c[1] == wrong for c in h.commands), 2.0)
     assert proc.poll() is None
     h.twist_enabled = True  # good twists are followed again
-    assert h.spin_until(lambda: h.commands[-1][1] > wrong and np.allclose(h.commands[-1][3], expected, atol=1e-9),
+    assert h.spin_until(lambda: h.commands[-1][1] > wrong and np.allclose(h.commands[-1][3], expected, atol=ATOL),
                         3.0)
     rejected = [s for s in h.statuses if int(_values(s).get("rejected_twists", "0")) >= 2]
     assert rejected
@@ -300,3 +314,32 @@ def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
     after = [s for s in h.statuses if int(_values(s)["stamp_ns"]) == last_answered]
     assert any(s.message == "STALE" and "twist stale" in _values(s)["reason"] for s in after)
     assert h.commands[-1][1] == last_answered and not np.any(h.commands[-1][3]), driver_log.read_text()
+
+
+def test_after_a_stall_the_queued_twists_of_old_frames_are_not_executed(make_driver_and_harness):
+    """A planner stalled 1.5 s (SIGSTOP/SIGCONT) used to hand the driver ten queued twists answering frames up
+    to 327 ms old, all executed. Here a burst of ten twists answering frames 330 ms to 30 ms old: only the one
+    within the bound (two frame periods) is executed; the others are counted as late (status LATE, not lost)."""
+    proc, h, log = make_driver_and_harness()  # the shipped bounds
+    assert h.spin_until(lambda: h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0
+                        and h.node.count_subscribers(topics.TWIST_CMD) > 0, 15.0), log.read_text()
+    h.spin_for(0.3)
+    burst_twist = TWIST * 2.0
+    expected = twist_to_joint_velocities(ArmModel().reduced_camera_jacobian(Q), burst_twist[[0, 1, 2, 5]],
+                                         QD_MAX).qd
+    stamps = []
+    for k in range(10):
+        stamps.append(h.send_twist(burst_twist, age=0.330 - 0.033 * k))
+    fresh = stamps[-1]
+    assert h.spin_until(lambda: any(c[1] == fresh and np.any(c[3]) for c in h.commands), 3.0), log.read_text()
+    h.spin_for(0.1)
+    for _, stamp, _, qd in h.commands:
+        if stamp in stamps[:-2]:  # answering frames older than 67 ms: never a motion
+            assert not np.any(qd), (stamp, qd)
+    moving = [qd for _, stamp, _, qd in h.commands if stamp == fresh and np.any(qd)]
+    assert moving and np.all(np.sign(moving[0]) == np.sign(expected))
+    late = [s for s in h.statuses if int(_values(s).get("late_twists", "0")) >= 8]
+    assert late, [_values(s).get("late_twists") for s in h.statuses[-5:]]
+    assert any(s.message == "LATE" for s in h.statuses) or any(
+        "late" in d.message for d in h.diagnostics), [s.message for s in h.statuses[-10:]]
+    assert any(_level(d) == DiagnosticStatus.WARN[0] and "twist late" in d.message for d in h.diagnostics)

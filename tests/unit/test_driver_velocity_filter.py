@@ -17,13 +17,13 @@ from spray_arm_driver.velocity_filter import (
     rate_limit,
 )
 from spray_core.arm_model import CAMERA_FRAME, Q_MAX, Q_MIN, QD_MAX, QDD_MAX, ArmModel
-from spray_core.errors import InvalidInputError
+from spray_core.errors import InvalidInputError, StaleInputError
 
 H = 0.01
 Q_MID = np.array([-0.6, -1.0, 1.45, 0.2])
 ARM = ArmModel()
 # These tests integrate the outputs at once (q += qd h): for that plant the Jacobian belongs at the measured joints.
-UNDELAYED = DriverConfig(jacobian_lookahead=0.0)
+UNDELAYED = DriverConfig(jacobian_lookahead=0.0, backend_watchdog=0.0, measure_delay=False)
 
 
 def six(v4):
@@ -105,7 +105,7 @@ def test_at_or_past_a_limit_a_joint_may_only_move_back_and_motion_away_is_untouc
     for k in range(30):
         t = 0.01 * (k + 1)
         driver.set_joint_state(t, q)
-        driver.set_twist(t, six(J @ away), stamp_ns=2 + k)
+        driver.set_twist(t, six(J @ away), stamp_ns=int(t * 1e9))
         out = driver.step(t)
     np.testing.assert_allclose(out.qd, away, atol=1e-9)  # the full requested speed back
     assert out.status == DriverStatus.OK and out.limit_scale == 1.0
@@ -138,7 +138,7 @@ def test_singular_pose_speeds_bounded_and_reported(q3):
         driver = VelocityDriver(wide)
         for k in range(100):
             driver.set_joint_state(k * H, q)
-            driver.set_twist(k * H, six(twist), stamp_ns=1 + k)
+            driver.set_twist(k * H, six(twist), stamp_ns=int(k * H * 1e9))
             out = driver.step(k * H)
         assert out.status == DriverStatus.DECELERATING_SINGULARITY
         assert out.damping > 0 and out.min_singular_value == pytest.approx(s[-1], abs=1e-9)
@@ -153,14 +153,14 @@ def test_no_damping_away_from_singularities():
     twist = np.array([0.05, -0.02, 0.01, 0.1])
     for k in range(50):
         driver.set_joint_state(k * H, Q_MID)
-        driver.set_twist(k * H, six(twist), stamp_ns=1 + k)
+        driver.set_twist(k * H, six(twist), stamp_ns=int(k * H * 1e9))
         out = driver.step(k * H)
     assert out.status == DriverStatus.OK and out.damping == 0.0
     np.testing.assert_allclose(ARM.reduced_camera_jacobian(Q_MID) @ out.qd, twist, atol=1e-12)
 
 
 # --------------------------------------------------------------------------------------------- watchdog
-def _moving_driver(q=Q_MID, twist4=(0.25, -0.2, 0.1, 1.0), cfg=None):
+def _moving_driver(q=Q_MID, twist4=(0.25, -0.2, 0.1, 1.0), cfg=UNDELAYED):
     driver = VelocityDriver(cfg)
     t = 0.0
     for _ in range(60):
@@ -235,7 +235,7 @@ def test_bad_twists_are_rejected_counted_and_the_arm_decays(twist, frame, words)
     driver, out, t = _moving_driver()
     qd0 = out.qd
     with pytest.raises(InvalidInputError, match=words):
-        driver.set_twist(t + H, twist, frame, stamp_ns=123_000_000_000)
+        driver.set_twist(t + H, twist, frame, stamp_ns=int((t + H) * 1e9))
     assert driver.rejected_twists == 1
     bound = float(np.max(np.abs(qd0) / QDD_MAX))
     prev, t_zero, k = qd0, None, 0
@@ -246,12 +246,13 @@ def test_bad_twists_are_rejected_counted_and_the_arm_decays(twist, frame, words)
         check_acceleration(prev, out.qd, H)
         prev = out.qd
         assert out.status == DriverStatus.STALE and "rejected" in out.reason
-        assert out.stamp_ns == 123_000_000_000  # the answer carries the rejected twist's stamp
+        assert out.stamp_ns == int((t + H) * 1e9)  # the answer carries the rejected twist's stamp
         if np.all(out.qd == 0.0):
             t_zero = k * H
     assert t_zero is not None and t_zero <= bound + H + 1e-9
     # A good twist afterwards is taken again.
-    driver.set_twist(t + (k + 1) * H, six(np.array([0.05, 0.0, 0.0, 0.0])), stamp_ns=124_000_000_000)
+    driver.set_twist(t + (k + 1) * H, six(np.array([0.05, 0.0, 0.0, 0.0])),
+                     stamp_ns=int((t + (k + 1) * H) * 1e9))
     assert driver.step(t + (k + 1) * H).status == DriverStatus.OK
 
 
@@ -307,7 +308,7 @@ def test_answering_only_the_twists_steps_by_the_time_between_them():
     T, prev, outs = 1 / 30, np.zeros(4), []
     for k in range(10):
         driver.set_joint_state(k * T, Q_MID)
-        driver.set_twist(k * T, big, stamp_ns=k)
+        driver.set_twist(k * T, big, stamp_ns=int(k * T * 1e9))
         out = driver.step(k * T)
         check_acceleration(prev, out.qd, T if k else H)
         outs.append(out.qd)
@@ -348,3 +349,151 @@ def test_a_straight_line_twist_through_a_delayed_arm(lookahead):
         assert worst < 0.01, worst  # m/s, against 0.25 m/s
     else:
         assert worst > 0.01, worst  # the lag the lookahead removes (if this fails, the test no longer shows it)
+
+
+# ------------------------------------------------------------------------------------- bad and stale input
+def test_an_overflowing_twist_never_poisons_the_driver():
+    """|v| ~ 1e307 used to give inf * 0 = NaN in the kinematics, which the rate limiter kept for good."""
+    driver, out, t = _moving_driver()
+    with pytest.raises(InvalidInputError, match="implausible"):
+        driver.set_twist(t + H, [1e307, 0, 0, 0, 0, 0], "", stamp_ns=int((t + H) * 1e9))
+    # Even past the plausibility bound, an overflow in the kinematics never reaches the output or the state.
+    loose = VelocityDriver(DriverConfig(max_linear_speed=1e308, jacobian_lookahead=0.0, measure_delay=False))
+    loose.set_joint_state(0.0, Q_MID)
+    loose.set_twist(0.0, six([0.1, 0, 0, 0]), stamp_ns=0)
+    first = loose.step(0.0)
+    loose.set_twist(H, [1e307, 0, 0, 0, 0, 0], "", stamp_ns=int(H * 1e9))
+    bad = loose.step(H)
+    assert bad.status == DriverStatus.HALTED and "non-finite" in bad.reason and loose.non_finite_outputs == 1
+    for k, drv in enumerate((driver, loose)):
+        for j in range(2, 30):
+            tj = (t if k == 0 else 0.0) + j * H
+            drv.set_joint_state(tj, Q_MID)
+            o = drv.step(tj)
+            assert np.all(np.isfinite(o.qd)) and np.all(np.isfinite(drv.qd))
+        tj += H
+        drv.set_joint_state(tj, Q_MID)
+        drv.set_twist(tj, six([0.05, 0.0, 0.0, 0.0]), stamp_ns=int(tj * 1e9))
+        assert drv.step(tj).status == DriverStatus.OK  # the next valid twist is executed again
+    assert np.all(np.isfinite(first.qd))
+
+
+def test_an_implausible_twist_is_rejected_and_the_arm_decelerates():
+    driver, out, t = _moving_driver()
+    with pytest.raises(InvalidInputError, match="implausible twist: .v. = 1e\\+06 m/s"):
+        driver.set_twist(t + H, [1e6, 0, 0, 0, 0, 0], "", stamp_ns=int((t + H) * 1e9))
+    prev = out.qd
+    for k in range(1, 100):
+        driver.set_joint_state(t + k * H, Q_MID)
+        o = driver.step(t + k * H)
+        assert o.status == DriverStatus.STALE and "implausible" in o.reason
+        assert np.all(np.abs(o.qd) <= np.abs(prev) + 1e-12)  # only ever slower
+        prev = o.qd
+    assert np.allclose(prev, 0.0)
+
+
+def test_a_future_stamped_twist_is_rejected_and_its_stamp_never_leaves():
+    driver, out, t = _moving_driver()
+    with pytest.raises(InvalidInputError, match="in the future"):
+        driver.set_twist(t + H, six([0.05, 0, 0, 0]), stamp_ns=int((t + 100.0) * 1e9))
+    driver.set_joint_state(t + H, Q_MID)
+    o = driver.step(t + H)
+    assert o.stamp_ns == out.stamp_ns == int(t * 1e9) and o.status == DriverStatus.STALE
+    with pytest.raises(InvalidInputError, match="in the future"):
+        driver.set_joint_state(t + 2 * H, Q_MID, stamp=t + 1.0)
+    assert driver.rejected_joint_states == 1
+
+
+def test_a_late_twist_is_not_executed_and_late_is_told_from_lost():
+    driver, out, t = _moving_driver()
+    t += H
+    driver.set_joint_state(t, Q_MID)
+    with pytest.raises(StaleInputError, match="late"):  # answers a frame 100 ms old
+        driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.1) * 1e9))
+    o = driver.step(t)
+    assert o.status == DriverStatus.LATE and driver.late_twists == 1 and driver.accepted_twists == 60
+    assert np.all(np.abs(o.qd) <= np.abs(out.qd) + 1e-12)
+    # an accepted twist that ages past the bound before the next one comes is not executed any more either
+    driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.06) * 1e9))
+    assert driver.step(t).status in (DriverStatus.OK, DriverStatus.DECELERATING_LIMIT)
+    driver.set_joint_state(t + 0.01, Q_MID)
+    assert driver.step(t + 0.01).status == DriverStatus.LATE
+    # then nothing at all comes: lost, not late
+    for k in range(2, 10):
+        driver.set_joint_state(t + k * 0.01, Q_MID)
+        o = driver.step(t + k * 0.01)
+    assert o.status == DriverStatus.STALE and "none for" in o.reason
+
+
+def test_joint_states_are_dated_by_their_stamp():
+    driver, out, t = _moving_driver()
+    t += H
+    driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int(t * 1e9))
+    driver.set_joint_state(t, Q_MID, stamp=t - 0.2)  # arrives now, measured 0.2 s ago: older than held
+    assert driver.step(t).status != DriverStatus.STALE  # the newer measurement held stands
+    driver.set_joint_state(t + 0.1, Q_MID, stamp=t + 0.1 - 0.08)  # measured 80 ms before it arrived
+    driver.set_twist(t + 0.1, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t + 0.1) * 1e9))
+    o = driver.step(t + 0.1)
+    assert o.status == DriverStatus.STALE and "joint states stale" in o.reason
+    assert o.joint_state_age == pytest.approx(0.08)
+
+
+# ------------------------------------------------------------------ against the simulated arm (ground truth)
+def _arm_loop(driver, arm, seconds, twist_of, delay_ns, stall=None, js_every_ns=8_000_000, period_ns=10_000_000):
+    """The driver at `period_ns` against spray_sim's arm (motor lag, limits, its own 50 ms watchdog) with a
+    transport delay: joint states every 8 ms (stamped when measured), each command acting delay_ns after it was
+    sent. stall=(t0, t1): the driver sends nothing in [t0, t1) s (a SIGSTOP)."""
+    next_js, next_cmd = 0, 0
+    while arm.t_ns < seconds * 1e9:
+        t = arm.t_ns * 1e-9
+        if arm.t_ns >= next_js:
+            q, qd = arm.measured()
+            driver.set_joint_state(t, q, stamp=t, qd=qd)
+            next_js += js_every_ns
+        if arm.t_ns >= next_cmd:
+            next_cmd += period_ns
+            if stall is None or not stall[0] <= t < stall[1]:
+                twist = twist_of(t, arm.q)
+                if twist is not None:
+                    driver.set_twist(t, twist, stamp_ns=arm.t_ns)
+                arm.push_command(arm.t_ns + delay_ns, driver.step(t).qd)
+        arm.advance_to(arm.t_ns + 1_000_000, 1_000_000)
+
+
+def test_the_command_to_effect_delay_is_measured_and_used():
+    from spray_sim.arm_dynamics import ArmDynamics, ArmDynamicsConfig
+
+    rng = np.random.default_rng(5)
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0))
+    driver = VelocityDriver(DriverConfig(jacobian_lookahead=0.075, actuation_delay=0.075))
+    state = {"v": np.zeros(4), "next": 0.0}
+
+    def wander(t, q):  # a new random camera velocity every 0.1 s, back towards the middle of the ranges
+        if t >= state["next"]:
+            state["v"] = rng.normal(0.0, 0.08, 4) * np.array([1, 1, 1, 3])
+            state["next"] = t + 0.1
+        return six(ARM.reduced_camera_jacobian(q) @ (0.5 * (Q_MID - q)) + state["v"])
+
+    _arm_loop(driver, arm, 6.0, wander, delay_ns=20_000_000)
+    typical, conservative = driver.effect_delay()
+    assert driver.delay.measured
+    assert 0.020 < typical < 0.020 + 0.03 and conservative >= typical  # transport + part of the 30 ms lag
+    assert driver.step(arm.t_ns * 1e-9).effect_delay == pytest.approx(typical)
+
+
+@pytest.mark.parametrize("stall_at", [0.6, 0.9, 1.2, 1.5])
+def test_a_stalled_driver_never_drives_a_joint_onto_its_hard_stop(stall_at):
+    """A planner that drives the elbow towards its upper limit at full speed; the driver stalls for 300 ms at some
+    point of the approach. The arm holds the last command for its watchdog's 50 ms, then brakes by itself: the
+    simulated arm's hard stop is never touched (its own count of hits)."""
+    from spray_sim.arm_dynamics import ArmDynamics, ArmDynamicsConfig
+
+    q0 = Q_MID.copy()
+    q0[2] = 1.0
+    arm = ArmDynamics(q0, ArmDynamicsConfig(encoder_noise=0.0))
+    driver = VelocityDriver(DriverConfig())
+    push = np.array([0.0, 0.0, QD_MAX[2], 0.0])
+    _arm_loop(driver, arm, 2.5, lambda t, q: six(ARM.reduced_camera_jacobian(q) @ push), delay_ns=2_000_000,
+              stall=(stall_at, stall_at + 0.3))
+    assert arm.limit_hits == 0 and arm.q[2] < Q_MAX[2], (arm.q, arm.limit_hits)
+    assert arm.q[2] > Q_MAX[2] - 0.15  # it did go most of the way

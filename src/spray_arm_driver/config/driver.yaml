@@ -9,8 +9,14 @@ velocity_driver:
     joint_state_timeout: 0.05      # s without /joint_states -> decelerate to zero (STALE)
     joint_limit_margin: 0.02       # rad: commands stop each joint this far inside its limits
     limit_braking_fraction: 0.5    # share of QDD_MAX the joint-limit braking rule plans with
-    actuation_delay: 0.075         # s from a command to its effect (frame + 10 ms + motor lag): braking plans from there
-    jacobian_lookahead: 0.075      # s: the Jacobian is taken where the joints will be when the command acts
+    actuation_delay: 0.075         # s from a command to its effect (frame + 10 ms + motor lag): braking plans from there until measured
+    jacobian_lookahead: 0.075      # s: the Jacobian is taken where the joints will be when the command acts (until measured)
     singular_threshold: 0.02       # sigma_min of the reduced camera Jacobian where damping starts
     max_damping: 0.05              # damping at sigma_min = 0
     status_rate: 10.0              # Hz of /arm/driver_status (and at once on every status change)
+    max_twist_age: 0.0666667       # s: a twist answering a frame older than two frame periods is not executed (LATE)
+    future_stamp_tolerance: 0.05   # s a stamp may lie ahead of the node clock (lockstep: /clock may lag a frame)
+    max_linear_speed: 2.0          # m/s: faster twists are rejected as implausible (the tool reaches about 1 m/s)
+    max_angular_speed: 6.0         # rad/s: plausibility bound of wz
+    backend_watchdog: 0.05         # s the arm holds the last command on its own when commands stop (its watchdog)
+    measure_delay: true            # estimate the command -> effect delay online; the two delays above are its priors

@@ -50,7 +50,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from spray_core.arm_model import ACTIVE_JOINTS
-from spray_core.errors import InvalidInputError
+from spray_core.errors import InvalidInputError, StaleInputError
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter, format_value
@@ -67,6 +67,7 @@ LEVELS = {
     DriverStatus.DECELERATING_LIMIT: DiagnosticStatus.WARN,
     DriverStatus.DECELERATING_SINGULARITY: DiagnosticStatus.WARN,
     DriverStatus.STALE: DiagnosticStatus.STALE,
+    DriverStatus.LATE: DiagnosticStatus.WARN,
     DriverStatus.HALTED: DiagnosticStatus.ERROR,
 }
 
@@ -91,10 +92,27 @@ PARAMS = [
               "smallest singular value of the reduced camera Jacobian below which damping starts",
               range=(1e-4, 1.0)),
     ParamSpec("max_damping", _d.max_damping, "damping factor at a singularity", range=(1e-4, 1.0)),
+    ParamSpec("max_twist_age", _d.max_twist_age,
+              "s: a twist answering an older frame (by its stamp) is not executed (LATE)", range=(0.001, 10.0)),
+    ParamSpec("future_stamp_tolerance", _d.future_stamp_tolerance,
+              "s a stamp may lie ahead of the node clock before the message is rejected", range=(0.0, 10.0)),
+    ParamSpec("max_linear_speed", _d.max_linear_speed, "m/s: twists faster than this are rejected as implausible",
+              range=(0.01, 100.0)),
+    ParamSpec("max_angular_speed", _d.max_angular_speed, "rad/s: twists turning faster are rejected as implausible",
+              range=(0.01, 100.0)),
+    ParamSpec("backend_watchdog", _d.backend_watchdog,
+              "s the backend holds the last command on its own when commands stop (the braking rule's room)",
+              range=(0.0, 1.0)),
+    ParamSpec("measure_delay", _d.measure_delay,
+              "estimate the command -> effect delay online (actuation_delay, jacobian_lookahead: its priors)"),
     ParamSpec("backend", "sim", "where the commands go: sim (/arm/joint_velocity_cmd)", choices=tuple(BACKENDS)),
     ParamSpec("status_rate", 10.0, "Hz of /arm/driver_status (also at once on a status change)",
               range=(0.1, 1000.0)),
 ]
+
+
+def _percentile_ms(values, q) -> float:
+    return float(np.percentile(values, q) * 1e3) if values else float("nan")
 
 
 def make_backend(name: str, node):
@@ -122,6 +140,12 @@ class VelocityDriverNode(Node):
             jacobian_lookahead=p.jacobian_lookahead,
             singular_threshold=p.singular_threshold,
             max_damping=p.max_damping,
+            max_twist_age=p.max_twist_age,
+            future_stamp_tolerance=p.future_stamp_tolerance,
+            max_linear_speed=p.max_linear_speed,
+            max_angular_speed=p.max_angular_speed,
+            backend_watchdog=p.backend_watchdog,
+            measure_delay=p.measure_delay,
         ))
         self.backend = make_backend(p.backend, self)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.DRIVER_STATUS, qos.COMMAND_QOS)
@@ -153,7 +177,10 @@ class VelocityDriverNode(Node):
             if len(msg.position) != len(names):
                 self.core.rejected_joint_states += 1
                 raise InvalidInputError(f"joint state has {len(names)} names but {len(msg.position)} positions")
-            self.core.set_joint_state(self._now(), [msg.position[names.index(j)] for j in ACTIVE_JOINTS])
+            index = [names.index(j) for j in ACTIVE_JOINTS]
+            qd = [msg.velocity[i] for i in index] if len(msg.velocity) == len(names) else None
+            self.core.set_joint_state(self._now(), [msg.position[i] for i in index],
+                                      stamp=stamp_to_ns(msg.header.stamp) * 1e-9, qd=qd)
         except InvalidInputError as exc:  # counted by the core or above
             self.diag_js.error(f"joint state rejected: {exc}", topic=topics.JOINT_STATES,
                                rejected=self.core.rejected_joint_states)
@@ -163,6 +190,9 @@ class VelocityDriverNode(Node):
         raw = [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
         try:
             self.core.set_twist(self._now(), raw, msg.header.frame_id, stamp_to_ns(msg.header.stamp))
+        except StaleInputError as exc:  # well formed but too old: counted, not executed
+            self.diag_twist.warn(str(exc), topic=topics.TWIST_CMD, late=self.core.late_twists,
+                                 accepted=self.core.accepted_twists)
         except InvalidInputError as exc:
             self.diag_twist.error(f"twist rejected: {exc}", topic=topics.TWIST_CMD,
                                   rejected=self.core.rejected_twists, accepted=self.core.accepted_twists)
@@ -203,6 +233,13 @@ class VelocityDriverNode(Node):
             "rejected_twists": self.core.rejected_twists,
             "rejected_joint_states": self.core.rejected_joint_states,
             "limit_overrides": self.core.limit_overrides,
+            "late_twists": self.core.late_twists,
+            "lost": self.core.lost,
+            "non_finite_outputs": self.core.non_finite_outputs,
+            "effect_delay_ms": out.effect_delay * 1e3,
+            "effect_delay_measured": self.core.delay is not None and self.core.delay.measured,
+            "image_to_command_ms_median": _percentile_ms(self.core.image_to_command, 50),
+            "image_to_command_ms_p99": _percentile_ms(self.core.image_to_command, 99),
         }
         level = LEVELS[out.status]
         status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: driver", message=out.status.value,

@@ -2,15 +2,21 @@
 
 Pipeline of `VelocityDriver.step(t)` (t = the caller's clock in seconds: the node clock, i.e. sim time in lockstep):
 
-1. Watchdog. The command is *fresh* while the last accepted twist was received less than `command_timeout` ago
-   and the last joint state less than `joint_state_timeout` ago. Otherwise (no twist yet, a stale twist, a
-   rejected twist, stale joint states) the target is zero and the status STALE. Before any joint state arrived
-   the output is zero and the status HALTED (nothing is known about the arm).
+1. Watchdog. The command is *fresh* while the last accepted twist was received less than `command_timeout` ago,
+   answers a frame (its stamp) at most `max_twist_age` old, and the last joint state was measured (its stamp)
+   less than `joint_state_timeout` ago. Otherwise the target is zero: status STALE when the inputs are lost (no
+   twist yet, none for the timeout, a rejected twist, stale joint states), LATE when twists do come but answer
+   frames older than the bound (a stalled or overloaded chain: such a twist is never executed, and is counted).
+   Before any joint state arrived the output is zero and the status HALTED (nothing is known about the arm).
+   Inputs are checked on arrival: finite, of the right size and frame, no stamp later than the clock plus
+   `future_stamp_tolerance`, and a twist within the plausibility bounds `max_linear_speed`/`max_angular_speed`;
+   a rejected input changes nothing of the driver's state but the reason it is stale.
 2. Kinematics (`kinematics.twist_to_joint_velocities`): (vx, vy, vz, wz) of the twist in `hand_camera_optical`
    through the reduced 4x4 camera Jacobian (`ArmModel.reduced_camera_jacobian`, camera reference), taken at the
    joints predicted `jacobian_lookahead` ahead at the last output (where the arm will be when the command acts:
    on this rotating arm a straight-line twist needs ever-changing joint speeds, and the Jacobian of the measured
-   joints would leave the camera lagging sideways by about J·q̈·delay), with damped least
+   joints would leave the camera lagging sideways by about J·q̈·delay; the lookahead is the joint state's age
+   plus the measured command -> effect delay, see Latency), with damped least
    squares below `singular_threshold`, then the whole vector scaled to QD_MAX (the tool keeps its direction).
    wx and wy cannot be executed (the tool stays level): they are ignored and flagged (`ignored_angular`).
 3. Joint-limit caps (`joint_limit_caps`), per joint and only on the velocity *towards* a limit: a braking-distance
@@ -33,8 +39,15 @@ Guarantee (unit-tested): integrating the outputs over the control period never t
 safety clamp. After a command stops, the output reaches zero within max_i |qd_i| / QDD_MAX[i] plus one
 period of the watchdog tripping.
 
-Times are the receipt times given by the caller (not the message stamps): the stamp of a twist is the image it
-answers, which is older than its arrival by the perception and planning latency.
+Times: the caller's clock (node clock: sim time in lockstep). A twist's receipt time runs the watchdog, its stamp
+(the image it answers) the age bound; a joint state is dated by its stamp (when it was measured).
+
+Latency (`measure_delay`): the delay from a command to its effect on the joints is estimated online
+(`spray_core.delay.DelayEstimator`: the commands sent against the velocities of /joint_states), starting from the
+configured `jacobian_lookahead`; the Jacobian is taken that far ahead (plus the joint state's age), and the
+joint-limit braking rule plans with a conservative quantile of it (plus the joint state's age, and the time the
+backend may hold the last command on its own, `backend_watchdog`, should the driver stall), starting from
+`actuation_delay`.
 """
 
 from __future__ import annotations
@@ -46,7 +59,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spray_core.arm_model import ACTIVE_JOINTS, CAMERA_FRAME, Q_MAX, Q_MIN, QD_MAX, QDD_MAX, ArmModel
-from spray_core.errors import InvalidInputError
+from spray_core.delay import DelayEstimator
+from spray_core.errors import InvalidInputError, StaleInputError
 
 from .kinematics import twist_to_joint_velocities
 
@@ -62,7 +76,8 @@ class DriverStatus(enum.Enum):
     DECELERATING_LIMIT = "DECELERATING_LIMIT"  # a joint-limit cap reduces the command
     DECELERATING_SINGULARITY = "DECELERATING_SINGULARITY"  # damped least squares is damping
     HALTED = "HALTED"  # zero command: pushing into a limit, no joint state, or an error (output decays to 0)
-    STALE = "STALE"  # watchdog: no fresh (accepted) twist or no fresh joint state; decelerating to zero
+    STALE = "STALE"  # watchdog, inputs lost: no fresh (accepted) twist or no fresh joint state; decelerating
+    LATE = "LATE"  # twists come, but answer frames older than max_twist_age: not executed; decelerating
 
 
 @dataclass(frozen=True)
@@ -81,6 +96,12 @@ class DriverConfig:
     jacobian_lookahead: float = 0.075
     singular_threshold: float = 0.02  # σ_min of the reduced Jacobian below which damping starts
     max_damping: float = 0.05  # μ at σ_min = 0
+    max_twist_age: float = 2.0 / 30.0  # s: a twist answering an older frame (by its stamp) is not executed (LATE)
+    future_stamp_tolerance: float = 0.05  # s a stamp may lie ahead of the clock (lockstep: /clock may lag a frame)
+    max_linear_speed: float = 2.0  # m/s: plausibility bound of a twist (the arm's tool reaches about 1 m/s)
+    max_angular_speed: float = 6.0  # rad/s: plausibility bound of a twist's wz
+    backend_watchdog: float = 0.05  # s the backend holds the last command on its own when commands stop
+    measure_delay: bool = True  # estimate the command -> effect delay online (the two delays above: its priors)
     q_min: np.ndarray = field(default_factory=lambda: Q_MIN.copy())
     q_max: np.ndarray = field(default_factory=lambda: Q_MAX.copy())
     qd_max: np.ndarray = field(default_factory=lambda: QD_MAX.copy())
@@ -88,11 +109,12 @@ class DriverConfig:
 
     def __post_init__(self):
         for name in ("control_period", "command_timeout", "joint_state_timeout", "braking_fraction",
-                     "singular_threshold", "max_damping"):
+                     "singular_threshold", "max_damping", "max_twist_age", "max_linear_speed", "max_angular_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and > 0, got {value}")
-        for name in ("limit_margin", "actuation_delay", "jacobian_lookahead"):
+        for name in ("limit_margin", "actuation_delay", "jacobian_lookahead", "future_stamp_tolerance",
+                     "backend_watchdog"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and >= 0, got {value}")
@@ -119,7 +141,8 @@ class DriverOutput:
     damping: float  # μ used (0 away from singularities)
     limit_scale: float  # min over capped components of cap/requested (1.0: no cap active)
     twist_age: float  # s since the last accepted twist (inf: none)
-    joint_state_age: float  # s since the last joint state (inf: none)
+    joint_state_age: float  # s since the last joint state was measured (inf: none)
+    effect_delay: float = math.nan  # s, the command -> effect delay used (measured or the prior)
 
 
 def _braking_speed(distance: np.ndarray, a: np.ndarray, h: float, tau: float = 0.0) -> np.ndarray:
@@ -138,12 +161,14 @@ def _braking_speed(distance: np.ndarray, a: np.ndarray, h: float, tau: float = 0
     return np.where(d > 0.0, v, 0.0)
 
 
-def joint_limit_caps(q: np.ndarray, config: DriverConfig, h: float) -> tuple[np.ndarray, np.ndarray]:
+def joint_limit_caps(q: np.ndarray, config: DriverConfig, h: float,
+                     hold: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(cap_up, cap_down) >= 0: the largest speeds towards q_max and towards q_min allowed at position q, keeping
-    room for the `actuation_delay` during which the joint goes on at its speed."""
+    room for the time `hold` (default: the configured `actuation_delay`) during which the joint goes on at its
+    speed before a new command acts."""
     q = np.asarray(q, dtype=float)
     a = config.braking_fraction * config.qdd_max
-    tau = config.actuation_delay
+    tau = config.actuation_delay if hold is None else float(hold)
     up = _braking_speed((config.q_max - config.limit_margin) - q, a, h, tau)
     down = _braking_speed(q - (config.q_min + config.limit_margin), a, h, tau)
     return np.minimum(up, config.qd_max), np.minimum(down, config.qd_max)
@@ -167,41 +192,84 @@ class VelocityDriver:
 
     def __init__(self, config: DriverConfig | None = None, arm: ArmModel | None = None):
         self.config = config or DriverConfig()
+        cfg = self.config
         self.arm = arm or ArmModel()
         self.qd = np.zeros(4)  # last output
         self._t_out: float | None = None
         self._q: np.ndarray | None = None
-        self._t_js = -math.inf
+        self._qd_measured: np.ndarray | None = None  # the joint velocities of the last joint state, if it had any
+        self._t_js = -math.inf  # when the last joint state was measured
         self._twist: np.ndarray | None = None  # (vx, vy, vz, wz) of the last accepted twist, None if rejected
         self._t_twist = -math.inf
+        self._twist_stamp = -math.inf  # s, the frame the accepted twist answers
         self._no_twist_reason = "no twist received yet"
-        self.stamp_ns: int | None = None  # stamp of the last twist (accepted or rejected)
+        self._late = False  # the twist is missing because it came too late (LATE) rather than not at all
+        self.stamp_ns: int | None = None  # stamp of the last twist (accepted or rejected, never a future one)
         self.ignored_angular = False  # the last accepted twist had non-zero wx or wy (not executable)
         self.last_error = ""
         self.accepted_twists = 0
         self.rejected_twists = 0
+        self.late_twists = 0  # well-formed twists not executed: they answered a frame older than max_twist_age
         self.rejected_joint_states = 0
         self.limit_overrides = 0
+        self.non_finite_outputs = 0  # outputs the kinematics made non-finite (replaced by a deceleration)
+        self.lost = 0  # times the twists stopped coming (the watchdog tripped)
+        self._was_fresh = False
+        self.delay = (DelayEstimator(prior=min(max(cfg.jacobian_lookahead, 0.0), 0.25))
+                      if cfg.measure_delay else None)
+        self.image_to_command: list[float] = []  # s from a twist's frame to its arrival here (recent, bounded)
         # Longest time one output step may take credit for (longer gaps: the arm was not following anyway).
-        self.max_step_time = max(2.0 * self.config.control_period, self.config.command_timeout)
+        self.max_step_time = max(2.0 * cfg.control_period, cfg.command_timeout)
 
     # ------------------------------------------------------------------------------------------- inputs
-    def set_joint_state(self, t: float, q) -> None:
-        """Measured active joint positions (ACTIVE_JOINTS order) received at time t. Raises InvalidInputError."""
+    def _check_stamp(self, what: str, t: float, stamp: float) -> None:
+        if not math.isfinite(stamp):
+            raise InvalidInputError(f"{what} has a non-finite stamp {stamp}")
+        if stamp > t + self.config.future_stamp_tolerance:
+            raise InvalidInputError(f"{what} stamped {stamp:.3f} s lies in the future (clock {t:.3f} s, "
+                                    f"tolerance {self.config.future_stamp_tolerance:.3f} s)")
+
+    def set_joint_state(self, t: float, q, stamp: float | None = None, qd=None) -> None:
+        """Measured active joint positions (ACTIVE_JOINTS order; with their velocities `qd`, the delay estimate)
+        received at time t, measured at `stamp` (s; default t). Raises InvalidInputError (nothing is kept)."""
         arr = np.asarray(q, dtype=float).reshape(-1)
-        if arr.shape != (4,) or not np.all(np.isfinite(arr)):
+        stamp = float(t) if stamp is None else float(stamp)
+        try:
+            if arr.shape != (4,) or not np.all(np.isfinite(arr)):
+                raise InvalidInputError(
+                    f"joint state needs 4 finite positions {list(ACTIVE_JOINTS)}, got {arr.tolist()}")
+            self._check_stamp("joint state", float(t), stamp)
+            vel = None if qd is None else np.asarray(qd, dtype=float).reshape(-1)
+            if vel is not None and (vel.shape != (4,) or not np.all(np.isfinite(vel))):
+                raise InvalidInputError(f"joint state velocities must be 4 finite values, got {vel.tolist()}")
+        except InvalidInputError:
             self.rejected_joint_states += 1
-            raise InvalidInputError(f"joint state needs 4 finite positions {list(ACTIVE_JOINTS)}, got {arr.tolist()}")
-        self._q = arr
-        self._t_js = float(t)
+            raise
+        if stamp < self._t_js:
+            return  # an older measurement than the one held (reordered delivery): nothing new
+        self._q, self._qd_measured = arr, vel
+        self._t_js = stamp
+        if vel is not None and self.delay is not None:
+            self.delay.measure(stamp, vel)
 
     def set_twist(self, t: float, twist, frame_id: str = CAMERA_FRAME, stamp_ns: int | None = None) -> None:
-        """Twist (vx, vy, vz, wx, wy, wz) in the camera frame received at time t, stamped stamp_ns.
+        """Twist (vx, vy, vz, wx, wy, wz) in the camera frame received at time t, stamped stamp_ns (the frame it
+        answers; None: received now).
 
-        A twist with non-finite values, a wrong size or a frame other than hand_camera_optical (or empty,
-        meaning the camera frame) raises InvalidInputError; it is counted, its stamp is still taken (the output
-        answering it carries it) and the command drops to zero as for a stale twist.
+        Raises InvalidInputError for a twist with non-finite values, a wrong size, a frame other than
+        hand_camera_optical (or empty, meaning the camera frame), a speed beyond the plausibility bounds or a
+        stamp in the future, and StaleInputError (a subclass) for one answering a frame older than
+        `max_twist_age`. Each is counted; the stamp is taken unless it lies in the future (the output answering
+        the twist carries it: the lockstep acknowledgement); the command drops to zero (STALE, or LATE).
         """
+        cfg = self.config
+        t = float(t)
+        stamp = t if stamp_ns is None else int(stamp_ns) * 1e-9
+        try:
+            self._check_stamp("twist", t, stamp)
+        except InvalidInputError as exc:
+            self._reject(exc)
+            raise
         if stamp_ns is not None:
             self.stamp_ns = int(stamp_ns)
         try:
@@ -213,23 +281,49 @@ class VelocityDriver:
                 raise InvalidInputError(f"a twist needs 6 values (vx, vy, vz, wx, wy, wz), got {v.size}")
             if not np.all(np.isfinite(v)):
                 raise InvalidInputError(f"twist has non-finite values: {v.tolist()}")
+            speed, turn = math.hypot(*v[:3]), float(abs(v[5]))  # hypot: no overflow for huge components
+            if speed > cfg.max_linear_speed or turn > cfg.max_angular_speed:
+                raise InvalidInputError(
+                    f"implausible twist: |v| = {speed:.4g} m/s, |wz| = {turn:.4g} rad/s (bounds "
+                    f"{cfg.max_linear_speed:g} m/s, {cfg.max_angular_speed:g} rad/s)")
         except InvalidInputError as exc:
-            self.rejected_twists += 1
-            self._twist = None
-            self.last_error = str(exc)
-            self._no_twist_reason = f"last twist rejected: {exc}"
+            self._reject(exc)
             raise
+        age = t - stamp
+        if age > cfg.max_twist_age:
+            self.late_twists += 1
+            self._twist, self._late = None, True
+            self.last_error = (f"twist late: it answers a frame {age * 1e3:.0f} ms old "
+                               f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed")
+            self._no_twist_reason = self.last_error
+            raise StaleInputError(self.last_error)
         self.accepted_twists += 1
         self.ignored_angular = bool(abs(v[3]) > _ZERO_TOL or abs(v[4]) > _ZERO_TOL)
         self._twist = v[[0, 1, 2, 5]]
-        self._t_twist = float(t)
+        self._t_twist, self._twist_stamp, self._late = t, stamp, False
+        self.image_to_command.append(age)
+        if len(self.image_to_command) > 600:
+            del self.image_to_command[:300]
+
+    def _reject(self, exc: Exception) -> None:
+        self.rejected_twists += 1
+        self._twist, self._late = None, False
+        self.last_error = str(exc)
+        self._no_twist_reason = f"last twist rejected: {exc}"
 
     def stop(self) -> None:
         """Forget the command: the next steps decelerate to zero (STALE)."""
-        self._twist = None
+        self._twist, self._late = None, False
         self._no_twist_reason = "stopped"
 
     # ------------------------------------------------------------------------------------------- output
+    def effect_delay(self) -> tuple[float, float]:
+        """(typical, conservative) command -> effect delay, s: measured, or the configured priors."""
+        cfg = self.config
+        if self.delay is None or not self.delay.measured:
+            return cfg.jacobian_lookahead, cfg.actuation_delay
+        return self.delay.value, self.delay.upper
+
     def stale_reason(self, t: float) -> str:
         """Why the command is not fresh at time t ("" when it is): the watchdog of step 1."""
         cfg = self.config
@@ -237,12 +331,16 @@ class VelocityDriver:
             return "no joint state received yet"
         js_age = t - self._t_js
         if js_age > cfg.joint_state_timeout:
-            return f"joint states stale ({js_age:.3f} s > {cfg.joint_state_timeout:.3f} s)"
+            return f"joint states stale (measured {js_age:.3f} s ago > {cfg.joint_state_timeout:.3f} s)"
         if self._twist is None:
             return self._no_twist_reason
         twist_age = t - self._t_twist
         if twist_age > cfg.command_timeout:
-            return f"twist stale ({twist_age:.3f} s > {cfg.command_timeout:.3f} s)"
+            return f"twist stale: none for {twist_age:.3f} s > {cfg.command_timeout:.3f} s"
+        frame_age = t - self._twist_stamp
+        if frame_age > cfg.max_twist_age:
+            return (f"twist late: its frame is {frame_age * 1e3:.0f} ms old "
+                    f"(bound {cfg.max_twist_age * 1e3:.0f} ms)")
         return ""
 
     def step(self, t: float) -> DriverOutput:
@@ -253,16 +351,24 @@ class VelocityDriver:
         twist_age = t - self._t_twist
         js_age = t - self._t_js
         smin, mu, limit_scale = math.nan, 0.0, 1.0
+        effect, effect_upper = self.effect_delay()
 
         if self._q is None:
             return self._emit(t, np.zeros(4), DriverStatus.HALTED, "no joint state received yet",
-                              smin, mu, limit_scale, twist_age, js_age)
+                              smin, mu, limit_scale, twist_age, js_age, effect)
 
         reason = self.stale_reason(t)
+        fresh = not reason
+        if self._was_fresh and not fresh and "stale" in reason:
+            self.lost += 1
+        self._was_fresh = fresh
 
-        q = self._q
+        # Where the joints are now: they went on at their measured velocity (else: the last command) since they
+        # were measured; the new command acts `effect` later still.
+        moving = self.qd if self._qd_measured is None else self._qd_measured
+        q = self._q + moving * max(js_age, 0.0)
         try:
-            J = self.arm.reduced_camera_jacobian(q + self.qd * cfg.jacobian_lookahead, reference="camera")
+            J = self.arm.reduced_camera_jacobian(q + self.qd * effect, reference="camera")
             smin = float(np.linalg.svd(J, compute_uv=False).min())
             if reason:
                 target = np.zeros(4)
@@ -273,9 +379,16 @@ class VelocityDriver:
         except ValueError as exc:  # non-finite Jacobian and the like: stop, say why
             self.last_error = f"kinematics failed: {exc}"
             return self._emit(t, rate_limit(self.qd, np.zeros(4), cfg.qdd_max, h), DriverStatus.HALTED,
-                              self.last_error, smin, mu, limit_scale, twist_age, js_age)
+                              self.last_error, smin, mu, limit_scale, twist_age, js_age, effect)
+        if not np.all(np.isfinite(target)):  # an overflow in the kinematics must never reach the arm or the state
+            self.non_finite_outputs += 1
+            self.last_error = f"kinematics gave non-finite joint velocities {target.tolist()}: decelerating"
+            return self._emit(t, rate_limit(self.qd, np.zeros(4), cfg.qdd_max, h), DriverStatus.HALTED,
+                              self.last_error, smin, mu, limit_scale, twist_age, js_age, effect)
 
-        cap_up, cap_down = joint_limit_caps(q, cfg, h)
+        # the joint keeps its speed until a command acts, and the backend may hold it for its watchdog's time
+        hold = effect_upper + max(0.0, cfg.backend_watchdog - h)
+        cap_up, cap_down = joint_limit_caps(q, cfg, h, hold)
         capped = apply_caps(target, cap_up, cap_down)
         reduced = np.abs(capped) < np.abs(target) - _ZERO_TOL
         if np.any(reduced):
@@ -287,7 +400,7 @@ class VelocityDriver:
         out = clamped
 
         if reason:
-            status = DriverStatus.STALE
+            status = DriverStatus.LATE if reason.startswith("twist late") else DriverStatus.STALE
         elif np.any(reduced) and np.all(np.abs(capped) <= _ZERO_TOL):
             joints = [ACTIVE_JOINTS[i] for i in np.flatnonzero(reduced)]
             # The command is zero after the caps; the output reaches zero within the acceleration bound.
@@ -299,10 +412,12 @@ class VelocityDriver:
             status, reason = DriverStatus.DECELERATING_SINGULARITY, f"near a singularity (σ_min = {smin:.4f})"
         else:
             status = DriverStatus.OK
-        return self._emit(t, out, status, reason, smin, mu, limit_scale, twist_age, js_age)
+        return self._emit(t, out, status, reason, smin, mu, limit_scale, twist_age, js_age, effect)
 
-    def _emit(self, t, qd, status, reason, smin, mu, limit_scale, twist_age, js_age) -> DriverOutput:
+    def _emit(self, t, qd, status, reason, smin, mu, limit_scale, twist_age, js_age, effect) -> DriverOutput:
         self.qd = np.asarray(qd, dtype=float)
         self._t_out = t
+        if self.delay is not None:
+            self.delay.command(t, self.qd)
         return DriverOutput(self.qd.copy(), status, self.stamp_ns, reason, smin, mu, limit_scale,
-                            twist_age, js_age)
+                            twist_age, js_age, effect)

@@ -5,6 +5,10 @@ class InvalidInputError(ValueError):
     """An input is malformed: wrong shape, non-finite values, impossible geometry."""
 
 
+class StaleInputError(InvalidInputError):
+    """An input is well formed but too old to act on (it answers a frame older than the bound)."""
+
+
 class NoTargetError(ValueError):
     """The image holds no target (empty mask, zero area)."""
 
