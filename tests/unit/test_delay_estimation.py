@@ -40,13 +40,14 @@ def test_a_pure_transport_delay_is_found_to_the_grid(delay_ms):
     assert est.upper >= est.value
 
 
-def test_with_the_motor_lag_the_delay_is_the_response_s_lag_behind_the_command():
+def test_with_the_motor_lag_the_delay_is_the_transport_plus_the_lag():
+    """The mean delay of the fitted first-order-plus-dead-time model: d + tau (the arm's acceleration limit adds a
+    little); the lockstep latency model (a frame + 10 ms) and realtime (on arrival) told apart."""
     tau = 0.03
     est = drive(43.0, 33.3, tau=tau)
-    # behind by the transport delay plus part of the lag (the acceleration limit and the lag's own shape)
-    assert 0.043 < est.value < 0.043 + tau
+    assert est.value == pytest.approx(0.043 + tau, abs=0.008) and est.lag == pytest.approx(tau, abs=0.011)
     fast = drive(1.0, 10.0, tau=tau)  # realtime: commands act on arrival
-    assert 0.001 < fast.value < 0.001 + tau and fast.value < est.value - 0.02
+    assert fast.value == pytest.approx(0.001 + tau, abs=0.008) and fast.value < est.value - 0.03
 
 
 def test_without_excitation_the_prior_stands():

@@ -477,7 +477,7 @@ def test_the_command_to_effect_delay_is_measured_and_used():
     _arm_loop(driver, arm, 6.0, wander, delay_ns=20_000_000)
     typical, conservative = driver.effect_delay()
     assert driver.delay.measured
-    assert 0.020 < typical < 0.020 + 0.03 and conservative >= typical  # transport + part of the 30 ms lag
+    assert typical == pytest.approx(0.020 + 0.030, abs=0.01) and conservative >= typical  # transport + 30 ms lag
     assert driver.step(arm.t_ns * 1e-9).effect_delay == pytest.approx(typical)
 
 

@@ -296,3 +296,120 @@ def test_a_leaf_still_cut_by_the_border_is_met_by_the_rendezvous_not_the_servo(r
     d4 = first_sight().step(PERIOD, _shifted(whole, (0.0, -80.0, -60.0)), q, v_platform)
     assert d3.state in (TARGET, SPRAY) and d4.state == TARGET  # (s = s*: converged at once)
     assert np.linalg.norm(d3.twist[:3] - d4.twist[:3]) > 0.05
+
+
+# --------------------------------------------------------------------------------------------- bad input
+def _spraying_task(robot_arm):
+    task = make_task(robot_arm, converge_frames=1)
+    q = spray_pose_q(robot_arm, 0.10)
+    task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER), (2, (0.30, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    t = 0.0
+    for _ in range(3):
+        d = task.step(t, matched_features(t), q, np.zeros(3))
+        t += PERIOD
+    assert d.state == SPRAY and d.nozzle_open
+    return task, q, t
+
+
+@pytest.mark.parametrize("field, value", [("enclosing_diameter", float("inf")), ("enclosing_diameter", 1e-300),
+                                          ("xg", 1e300), ("size", float("nan")), ("size", 0.0)])
+def test_a_bad_feature_field_is_rejected_and_never_planned_on(robot_arm, field, value):
+    """One bad field used to poison the target: inf made planning fail every frame, 1e-300 kept the size from
+    converging (and the settled rule sprayed 0.23-0.31 d off), xg = yg = 1e300 passed as valid while spraying."""
+    task, q, t = _spraying_task(robot_arm)
+    f = matched_features(t)
+    if field == "enclosing_diameter":
+        f.enclosing_diameter = value
+    else:
+        f.s[{"xg": 0, "size": 2}[field]] = value
+        if field == "xg":
+            f.s[1] = value
+    d = task.step(t, f, q, np.zeros(3))
+    assert task.input_errors == 1 and task.last_input_error
+    assert not d.nozzle_open and d.state == ABORT and task.crops[1].outcome == "aborted: lost target"
+    assert np.all(np.isfinite(d.twist))
+
+
+def test_feature_checks_follow_the_camera():
+    ok = matched_features(0.0)
+    ok.check(CAMERA)
+    FeatureObservation(0.0, 1, np.full(3, np.nan), 0.0).check(CAMERA)  # NO_TARGET carries nothing to check
+    for s, e in (((700.0, 200.0, 30.0), 200.0), ((300.0, -1.0, 30.0), 200.0), ((300.0, 200.0, 30.0), 0.5),
+                 ((300.0, 200.0, 5000.0), 200.0)):
+        with pytest.raises(ValueError):
+            FeatureObservation(0.0, STATUS_OK, np.array(s), e).check(CAMERA)
+    with pytest.raises(ValueError, match="status"):
+        FeatureObservation(0.0, 7, ok.s, ok.enclosing_diameter).check(CAMERA)
+
+
+def test_a_planning_failure_aborts_the_crop_and_the_next_one_is_taken(robot_arm):
+    task, q, t = _spraying_task(robot_arm)
+    d = task.fail(t, "singular matrix")
+    assert d.state == ABORT and not d.nozzle_open and not np.any(d.twist)
+    assert task.crops[1].outcome.startswith("aborted: planning failed")
+    d = task.step(t + PERIOD, None, q, np.zeros(3))
+    assert d.state == PREPOSITION and d.crop_id == 2 and not d.nozzle_open
+
+
+@pytest.mark.parametrize("offset_px, size_error", [(30.0, 0.0), (10.0, 0.10)])
+def test_the_settled_rule_never_opens_the_nozzle_outside_the_tolerances(robot_arm, offset_px, size_error):
+    """A servo that has stopped improving (the baseline's steady lag, a leaf held off by a constraint) used to
+    spray with the centroid up to 60 px (about 0.3 d) off and any size error; now only within the spray's
+    tolerances: 0.1 d at the spray height (fx 0.1/2.8 = 20 px here) and the height's 5 %."""
+    task = make_task(robot_arm, converge_px=5.0, converge_size=0.01)
+    q = spray_pose_q(robot_arm, 0.10)
+    task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    t, states = 0.0, []
+    for _ in range(20):  # still, off by the same amount every frame: settled, but outside the tolerance
+        f = matched_features(t)  # the leaf imaged larger (size and diameter): the nozzle too low
+        f.s[0] += offset_px
+        f.s[2] *= 1.0 + size_error
+        f.enclosing_diameter *= 1.0 + size_error
+        states.append(task.step(t, f, q, np.zeros(3)).state)
+        t += PERIOD
+    assert SPRAY not in states
+    t, states = 0.0, []
+    task = make_task(robot_arm, converge_px=5.0, converge_size=0.01)
+    task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    for _ in range(20):  # within the tolerances (15 px, 2 %): the settled rule sprays
+        f = matched_features(t)
+        f.s[0] += 15.0
+        f.s[2] *= 1.02
+        f.enclosing_diameter *= 1.02
+        states.append(task.step(t, f, q, np.zeros(3)).state)
+        t += PERIOD
+    assert SPRAY in states
+
+
+def test_the_frame_to_effect_latency_is_measured_from_the_joint_states(robot_arm):
+    """The twists go to a simulated arm (spray_sim's: motor lag 30 ms, acceleration limits) through the driver's
+    kinematics, acting 43 ms after their frame (the lockstep model); the task measures the latency from the
+    joint states it is shown and uses it instead of the configured one."""
+    from spray_arm_driver.kinematics import twist_to_joint_velocities
+    from spray_core.arm_model import QD_MAX
+    from spray_sim.arm_dynamics import ArmDynamics, ArmDynamicsConfig
+
+    task = make_task(robot_arm, latency=0.15)
+    q0 = spray_pose_q(robot_arm, 0.10)
+    arm = ArmDynamics(q0, ArmDynamicsConfig(encoder_noise=0.0))
+    rng = np.random.default_rng(2)
+    MS = 1_000_000
+    v = np.zeros(3)
+    for k in range(150):  # 5 s at 30 Hz
+        t_ns = int(round(k * 1e9 / 30))
+        while arm.t_ns < t_ns:
+            arm.advance_to(arm.t_ns + 8 * MS, 1 * MS)
+            task.observe_joint_state(arm.t_ns * 1e-9, arm.q, arm.qd)
+        if k % 3 == 0:
+            v = 0.05 * rng.normal(size=3) + 0.5 * (robot_arm.camera_in_base(q0)[:3, 3]
+                                                   - robot_arm.camera_in_base(arm.q)[:3, 3])
+        R = robot_arm.camera_in_base(arm.q)[:3, :3]
+        task._sent.append((t_ns * 1e-9, v))  # what step() records, without a crop to plan for
+        task.latency_estimator.command(t_ns * 1e-9, v)
+        J = robot_arm.arm.reduced_camera_jacobian(arm.q, reference="camera")
+        qd = twist_to_joint_velocities(J, np.append(R.T @ v, 0.0), QD_MAX).qd
+        arm.push_command(t_ns + 43 * MS, qd)
+    assert task.latency_estimator.measured
+    # the transport (43 ms), the motor's lag (30 ms), and a little for the arm's acceleration ramps
+    assert 0.043 + 0.025 < task.latency < 0.043 + 0.030 + 0.030, task.latency
+    assert make_task(robot_arm, latency=0.15, measure_latency=False).latency == 0.15

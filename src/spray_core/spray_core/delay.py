@@ -4,15 +4,20 @@ The stack used to assume fixed latencies (a frame period + 10 ms + the motor lag
 real arm, or in realtime on a busy computer, the delay is what the transport, the scheduler and the motors make
 it. `DelayEstimator` identifies it online: it keeps the commands sent (a vector held from its send time until the
 next one: the piecewise-constant signal the arm is asked to follow) and the measured responses (e.g. the joint
-velocities of /joint_states, stamped when measured), and every `update_interval` finds the delay d that best
-explains the last `window` of measurements as the commands shifted by d:
+velocities of /joint_states, stamped when measured), and every `update_interval` fits a first-order-plus-dead-
+time model, the response as the command delayed by d and low-passed with the time constant tau (the motor's lag),
+to the last `window` of measurements:
 
-    d* = argmin_d  sum_i || y(t_i) - u(t_i - d) ||^2,   d on a grid [min_delay, max_delay] of step `resolution`
+    (d*, tau*) = argmin  sum_i || y(t_i) - F_tau[u](t_i - d) ||^2,   d on a grid [min_delay, max_delay] of step
+                                                                    `resolution`, tau among `lags`
 
-For a first-order motor lag the best pure delay is about the transport delay plus the lag's time constant: the
-time by which the response is behind the command, which is what a predictor or a braking rule needs. A fit is
+and reports the model's mean delay d* + tau* (the first moment of its impulse response): the time by which the
+response is behind the command, which is what a predictor (where the arm will be once this command has acted)
+and a braking rule (how long the joint goes on at its speed) need. A pure-delay fit lands between d and d + tau,
+short of the lag (tried: the rendezvous then predicted about 15 ms short and sprayed 4 of 48 leaves fewer at
+0.275 m/s in the closed loop). A fit is
 taken only when the window holds information: the response varied enough (`min_excitation`, its standard
-deviation) and the shifted commands explain it (the residual at most `max_fit_ratio` of the response's own
+deviation) and the model explains it (the residual at most `max_fit_ratio` of the response's own
 variation); otherwise the previous estimate stands. `value` is the median of the recent fits (the prior until
 the first), `upper` a high quantile of them (for rules that must be conservative, like braking).
 
@@ -25,16 +30,23 @@ from collections import deque
 
 import numpy as np
 
+MAX_SAMPLES = 100  # measurements per fit (the window is thinned to about this many)
+COARSE = 4  # the coarse grid takes every 4th delay candidate
+
 
 class DelayEstimator:
     def __init__(self, prior: float, min_delay: float = 0.0, max_delay: float = 0.25, resolution: float = 0.002,
-                 window: float = 1.5, update_interval: float = 0.25, min_excitation: float = 0.02,
-                 max_fit_ratio: float = 0.5, history: int = 20, upper_quantile: float = 90.0):
+                 window: float = 1.5, update_interval: float = 0.5, min_excitation: float = 0.02,
+                 max_fit_ratio: float = 0.5, history: int = 20, upper_quantile: float = 90.0,
+                 lags=(0.0, 0.01, 0.02, 0.03, 0.04, 0.06, 0.08)):
         if not (0.0 <= min_delay <= prior <= max_delay) or not resolution > 0 or not window > 0:
             raise ValueError(f"need 0 <= min_delay <= prior <= max_delay, resolution > 0, window > 0 "
                              f"(got {min_delay}, {prior}, {max_delay}, {resolution}, {window})")
         self.prior = float(prior)
         self.candidates = np.arange(min_delay, max_delay + 0.5 * resolution, resolution)
+        self.lags = np.asarray(lags, dtype=float)
+        if np.any(self.lags < 0):
+            raise ValueError(f"lags must be >= 0, got {lags}")
         self.window = float(window)
         self.update_interval = float(update_interval)
         self.min_excitation = float(min_excitation)
@@ -45,6 +57,7 @@ class DelayEstimator:
         self._fits: deque = deque(maxlen=int(history))
         self._next_update = -np.inf
         self.fits = 0  # fits taken
+        self.lag = float("nan")  # the lag tau of the last fit, s
         self.skipped = 0  # windows without enough information
 
     # ---------------------------------------------------------------------------------------------- input
@@ -86,29 +99,35 @@ class DelayEstimator:
             return
         tc = np.array([c[0] for c in self._commands])
         uc = np.array([c[1] for c in self._commands])
-        tm = np.array([m[0] for m in self._measured])
-        ym = np.array([m[1] for m in self._measured])
+        measured = list(self._measured)[:: max(1, len(self._measured) // MAX_SAMPLES)]
+        tm = np.array([m[0] for m in measured])
+        ym = np.array([m[1] for m in measured])
         if uc.shape[1] != ym.shape[1]:
             raise ValueError(f"commands have {uc.shape[1]} components, measurements {ym.shape[1]}")
-        shifted = tm[None, :] - self.candidates[:, None]  # (candidates, samples): when each sample's cause was sent
-        idx = np.searchsorted(tc, shifted, side="right") - 1
-        known = idx >= 0  # a sample whose cause precedes the first command kept is no evidence
-        cols = np.all(known, axis=0)
-        if np.count_nonzero(cols) < 8:
+        # a sample whose cause would precede the first command kept is no evidence
+        keep = tm - self.candidates[-1] >= tc[0]
+        tm, y = tm[keep], ym[keep]
+        if len(tm) < 8:
             self.skipped += 1
             return
-        u = uc[np.clip(idx[:, cols], 0, None)]  # (candidates, samples, dims)
-        y = ym[cols][None, :, :]
-        residual = np.sum((y - u) ** 2, axis=(1, 2))
-        best = int(np.argmin(residual))
-        # Evidence: the response itself varied (a still arm says nothing about delays), and the shifted commands
-        # explain most of that variation (a plant that does not follow, e.g. a joint held at its stop, is no fit).
-        variation = float(np.sum((y[0] - y[0].mean(axis=0)) ** 2))
-        excitation = float(np.sqrt(np.mean(np.var(y[0], axis=0))))
-        if excitation < self.min_excitation or residual[best] > self.max_fit_ratio * variation:
+        # Evidence: the response itself varied (a still arm says nothing about delays), and the model explains
+        # most of that variation (a plant that does not follow, e.g. a joint held at its stop, is no fit).
+        variation = float(np.sum((y - y.mean(axis=0)) ** 2))
+        excitation = float(np.sqrt(np.mean(np.var(y, axis=0))))
+        if excitation < self.min_excitation:
             self.skipped += 1
             return
-        self._fits.append(float(self.candidates[best]))
+        lagged = {lag: _lagged_at_switches(tc, uc, lag) if lag > 0 else uc for lag in self.lags}
+        # coarse to fine: every lag on a coarse grid of delays, then the delay to the resolution near the best
+        coarse = self.candidates[::COARSE]
+        res, d, lag = min(_best(tc, uc, lagged[lag], lag, tm, y, coarse) + (lag,) for lag in self.lags)
+        fine = self.candidates[np.abs(self.candidates - d) <= COARSE * (self.candidates[1] - self.candidates[0])]
+        res, d = _best(tc, uc, lagged[lag], lag, tm, y, fine)
+        if res > self.max_fit_ratio * variation:
+            self.skipped += 1
+            return
+        self._fits.append(d + lag)  # the model's mean delay
+        self.lag = lag
         self.fits += 1
 
     # --------------------------------------------------------------------------------------------- output
@@ -127,3 +146,28 @@ class DelayEstimator:
     @property
     def measured(self) -> bool:
         return bool(self._fits)
+
+
+def _best(tc, uc, z, lag, tm, y, delays) -> tuple[float, float]:
+    """(residual, delay) of the best of `delays` for the first-order lag `lag` (z: its state at the switches)."""
+    shifted = tm[None, :] - delays[:, None]  # (delays, samples): when each sample's cause was sent
+    idx = np.clip(np.searchsorted(tc, shifted, side="right") - 1, 0, None)
+    if lag > 0:  # the lag's output: from its state when that command began, towards the command
+        w = np.exp(-(shifted - tc[idx]) / lag)[:, :, None]
+        model = z[idx] * w + uc[idx] * (1.0 - w)
+    else:
+        model = uc[idx]
+    residual = np.sum((y[None, :, :] - model) ** 2, axis=(1, 2))
+    k = int(np.argmin(residual))
+    return float(residual[k]), float(delays[k])
+
+
+def _lagged_at_switches(tc: np.ndarray, uc: np.ndarray, lag: float) -> np.ndarray:
+    """The first-order lag's output (time constant `lag` > 0, starting at the first command) at each command's
+    start time, for the piecewise-constant input uc[j] on [tc[j], tc[j+1])."""
+    z = np.empty_like(uc)
+    z[0] = uc[0]
+    decay = np.exp(-np.diff(tc) / lag)
+    for j in range(1, len(tc)):
+        z[j] = z[j - 1] * decay[j - 1] + uc[j - 1] * (1.0 - decay[j - 1])
+    return z

@@ -86,7 +86,9 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
         t = t_ns * 1e-9
         sim.nozzle_open = valve.update(t_ns)
         if "joint_state" in due:
-            driver.set_joint_state(t, sim.joint_state()[1])
+            _, q_js, qd_js = sim.joint_state()
+            driver.set_joint_state(t, q_js, stamp=t, qd=qd_js)  # as the driver node takes /joint_states
+            task.observe_joint_state(t, q_js, qd_js)  # ... and the planner node (the latency estimate)
         if "scene" in due:
             res = localizer.process(sim.render("scene"), t)
             task.update_crops([(c.track_id, c.position, c.diameter) for c in res.crops], t)

@@ -3,7 +3,15 @@
 A thin shell over `spray_task.SprayTask` (the state machine) and `servo.VisualServo` (the improved potential field
 with IBVS, or the baseline, by the parameter `method`). It answers every eye-in-hand frame: one twist on
 /servo/twist_cmd stamped with that image's stamp (so the simulator's lockstep and the latency measurement can match
-it), one nozzle command, one task state. The nozzle closes when the features stop coming.
+it), one nozzle command, one task state. The nozzle closes when the features stop coming: while it is open the
+planner refreshes the nozzle command every 10 ms as long as the last valid features are at most
+`features_timeout` old, so the valve's own 50 ms deadman closes it only when the planner itself stops.
+
+Every input is checked before it is used: no stamp later than the clock plus `future_stamp_tolerance` (crops,
+platform velocity, joint states, features), features at most `max_features_age` old (older ones answer a frame
+the arm has left: not planned on, counted, nothing published for them, so nothing acknowledges them), every
+feature field finite and possible for the camera (`FeatureObservation.check`). A planning error aborts the crop
+(`SprayTask.fail`): zero twist, nozzle closed, the next crop next.
 """
 
 from __future__ import annotations
@@ -92,7 +100,14 @@ PARAMS = [
     ParamSpec("plan_preview_steps", 15,
               "steps of each new plan published on the plan topics (computed after the twist is sent; the servo "
               "itself computes a plan only as far as it reads it)", range=(1, 200)),
-    ParamSpec("features_timeout", 0.08, "no features for this long closes the nozzle, s", range=(0.01, 5.0)),
+    ParamSpec("features_timeout", 2.0 / 30.0, "no valid features for this long closes the nozzle, s",
+              range=(0.01, 5.0)),
+    ParamSpec("max_features_age", 2.0 / 30.0, "features answering an older frame are not planned on, s",
+              range=(0.001, 10.0)),
+    ParamSpec("future_stamp_tolerance", 0.05,
+              "s a stamp may lie ahead of the node clock before the message is rejected", range=(0.0, 10.0)),
+    ParamSpec("measure_latency", _T.measure_latency,
+              "estimate the frame -> effect latency online (the rendezvous' prediction); `latency` is its prior"),
     ParamSpec("robot_geometry", "", "robot.yaml to use (empty: spray_core's)"),
 ]
 
@@ -115,7 +130,7 @@ class PlannerNode(Node):
             speed_filter=p.speed_filter, converge_px_hurried=p.converge_px_hurried, hurry_time=p.hurry_time,
             converge_frames=p.converge_frames, converge_rate_px=p.converge_rate_px, rendezvous=p.rendezvous,
             rendezvous_accel=p.rendezvous_accel, rendezvous_gain=p.rendezvous_gain, latency=p.latency,
-            hand_diameter_weight=p.hand_diameter_weight)
+            hand_diameter_weight=p.hand_diameter_weight, measure_latency=p.measure_latency)
         self.task: SprayTask | None = None  # made when the hand camera's intrinsics and the joints are known
         self.camera = None
         self.q = None
@@ -123,7 +138,10 @@ class PlannerNode(Node):
         self.v_platform = np.zeros(3)
         self.v_platform_stamp = None
         self.last_features_time = None  # node clock (sim time in lockstep: a paused simulator is no outage)
+        self.last_valid_features_time = None  # ... of the last features the nozzle could be open on
         self.nozzle_open = False
+        self.late_features = 0
+        self.rejected_inputs = 0
 
         self.pub_twist = self.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         self.pub_nozzle = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
@@ -136,10 +154,23 @@ class PlannerNode(Node):
                                  qos.COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joints, qos.SENSOR_QOS)
         self.create_subscription(CameraInfo, topics.HAND_INFO, self.on_camera_info, qos.SENSOR_QOS)
-        self.create_timer(0.02, self.watchdog)
+        self.create_timer(0.01, self.watchdog)
         self.get_logger().info(f"planner up: method={p.method}")
 
     # ------------------------------------------------------------------------------------------------ inputs
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _future(self, what: str, stamp_s: float) -> bool:
+        """True (reported, counted) when `stamp_s` lies later than the clock allows: the message is dropped."""
+        now = self._now_s()
+        if stamp_s <= now + self.p.future_stamp_tolerance:
+            return False
+        self.rejected_inputs += 1
+        self.diag.error(f"{what} rejected: stamp {stamp_s:.3f} s lies in the future (clock {now:.3f} s)",
+                        rejected=self.rejected_inputs)
+        return True
+
     def on_camera_info(self, msg: CameraInfo) -> None:
         try:
             camera = camera_info_to_camera(msg)
@@ -162,16 +193,25 @@ class PlannerNode(Node):
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             self.diag.error("non-finite joint state ignored")
             return
+        stamp = stamp_to_sec(msg.header.stamp)
+        if self._future("joint state", stamp):
+            return
         self.q, self.qd = q, qd
+        if self.task is not None and len(msg.velocity) == len(msg.name):
+            self.task.observe_joint_state(stamp, q, qd)
 
     def on_velocity(self, msg: TwistWithCovarianceStamped) -> None:
         v = np.array([msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z])
         if not np.all(np.isfinite(v)):
             self.diag.error("non-finite platform velocity ignored")
             return
+        if self._future("platform velocity", stamp_to_sec(msg.header.stamp)):
+            return
         self.v_platform, self.v_platform_stamp = v, stamp_to_sec(msg.header.stamp)
 
     def on_crops(self, msg: CropArray) -> None:
+        if self._future("crops", stamp_to_sec(msg.header.stamp)):
+            return
         if self.task is None:
             self._pending_crops = msg
             return
@@ -200,34 +240,44 @@ class PlannerNode(Node):
     # --------------------------------------------------------------------------------------------- the frame
     def on_features(self, msg: MomentFeatures) -> None:
         t0 = time.perf_counter()
-        self.last_features_time = self.get_clock().now()
         stamp = msg.header.stamp
         t = stamp_to_sec(stamp)
+        if self._future("features", t):
+            return  # its stamp must not travel on: nothing answers it
+        age = self._now_s() - t
+        if age > self.p.max_features_age:  # a frame the arm has left (a stall, a queue): not planned on
+            self.late_features += 1
+            self.diag.warn(f"features late: they answer a frame {age * 1e3:.0f} ms old (bound "
+                           f"{self.p.max_features_age * 1e3:.0f} ms); not planned on", late=self.late_features)
+            return
+        self.last_features_time = self.get_clock().now()
         if not self._ensure_task():
             self.diag.warn("waiting for hand camera_info and joint states")
             self._publish(stamp, np.zeros(3), False)
             return
-        s = np.array([msg.xg, msg.yg, msg.size])
-        if msg.status == MomentFeatures.STATUS_OK and not np.all(np.isfinite(s)):
-            self.diag.error("non-finite features ignored")
-            obs = None
-        else:
-            obs = FeatureObservation(t, int(msg.status), s, float(msg.enclosing_diameter))
+        # checked by the task (FeatureObservation.check): a bad field is reported below and never planned on
+        obs = FeatureObservation(t, int(msg.status), np.array([msg.xg, msg.yg, msg.size]),
+                                 float(msg.enclosing_diameter))
         J = self.robot_arm.arm.reduced_camera_jacobian(self.q, reference="camera")
         v_cam = (J @ self.qd)[:3]
+        errors = self.task.input_errors
         try:
             d = self.task.step(t, obs, self.q, self.v_platform, v_cam)
         except (InvalidInputError, ValueError) as exc:
-            self.diag.error(f"planning failed: {exc}")
-            self._publish(stamp, np.zeros(3), False)
-            return
+            self.diag.error(f"planning failed: {exc}; crop aborted, nozzle closed")
+            d = self.task.fail(t, str(exc))
+        if self.task.input_errors > errors:
+            self.diag.error(f"features rejected: {self.task.last_input_error}", rejected=self.task.input_errors)
+        elif obs is not None and obs.status == MomentFeatures.STATUS_OK:
+            self.last_valid_features_time = self.last_features_time
         self._publish(stamp, d.twist, d.nozzle_open)  # first: the driver waits for it
         for state, reason, crop_id in d.events:
             self.get_logger().info(f"[{state}] crop {crop_id}: {reason}")
         self._publish_state(stamp, d)
         if d.replanned and d.plan is not None:
             self._publish_plan(stamp, d.plan)
-        self.diag.ok("planning", state=d.state, crop=d.crop_id, ms=(time.perf_counter() - t0) * 1e3)
+        self.diag.ok("planning", state=d.state, crop=d.crop_id, ms=(time.perf_counter() - t0) * 1e3,
+                     latency_ms=self.task.latency * 1e3, late_features=self.late_features)
 
     def _publish(self, stamp, twist, nozzle_open: bool) -> None:
         v = np.zeros(6)
@@ -267,13 +317,17 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------------------------------------ safety
     def watchdog(self) -> None:
-        if self.last_features_time is None:
+        """While the nozzle is open: refresh it while the valid features are fresh (the valve's deadman is 50 ms,
+        the frames come every 33 ms), close it when they stop."""
+        if not self.nozzle_open or self.last_valid_features_time is None:
             return
-        age = (self.get_clock().now() - self.last_features_time).nanoseconds * 1e-9
-        if age > self.p.features_timeout and self.nozzle_open:
+        age = (self.get_clock().now() - self.last_valid_features_time).nanoseconds * 1e-9
+        if age > self.p.features_timeout:
             self.pub_nozzle.publish(Bool(data=False))
             self.nozzle_open = False
             self.diag.error("features stopped: nozzle closed", age_s=age)
+        else:
+            self.pub_nozzle.publish(Bool(data=True))
 
     def on_shutdown(self) -> None:
         self.pub_nozzle.publish(Bool(data=False))

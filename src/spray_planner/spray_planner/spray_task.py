@@ -24,6 +24,7 @@ import numpy as np
 
 from spray_core.arm_model import NOZZLE_IN_CAMERA
 from spray_core.camera import PinholeCamera
+from spray_core.delay import DelayEstimator
 from spray_core.errors import InvalidInputError
 
 from .arm_bridge import ArmOnRobot
@@ -33,6 +34,8 @@ from .servo import VisualServo
 IDLE, PREPOSITION, TARGET, SPRAY, RELEASE, ABORT = "IDLE", "PREPOSITION", "TARGET", "SPRAY", "RELEASE", "ABORT"
 STATUS_OK, STATUS_NO_TARGET, STATUS_TOUCHES_BORDER = 0, 1, 2  # as in spray_interfaces/MomentFeatures
 HEIGHT_FACTOR = 2.8  # the paper's nozzle height above the leaf: h − h1 = 2.8 d
+SPRAY_TOLERANCE = 0.1  # the spot within 0.1 d of the centroid: an effective spray (DESIGN.md, Table 1)
+HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
 
 
 @dataclass
@@ -65,7 +68,9 @@ class TaskConfig:
     # over the same frames, against the scene camera's in the d that sets s* (0: the scene camera's alone)
     settle_frames: int = 8  # ... or spray once the error has stopped changing for this many frames
     settle_rate_px: float = 1.0  # px per frame: "stopped changing"
-    settle_max_px: float = 60.0  # but never with the centroid further than this from s*
+    settle_max_px: float = 0.0  # but never with the centroid further than this from s*, px (0: the spray
+    # tolerance itself, 0.1 d at the spray height, fx·0.1/2.8 px), nor the size further than the height tolerance:
+    # no rule opens the nozzle where the spray could not be effective
     min_window_time: float = 1.2  # s a crop must stay reachable to be worth starting (reach + converge + spray)
     acquire_deadline: float = 1.0  # s: a crop not yet in view with less than this left in the window is skipped
     # (marked "skipped: cannot be finished in the window"), so the arm goes for the next one in time (0: off)
@@ -81,6 +86,8 @@ class TaskConfig:
     rendezvous: bool = True  # pre-position by a time-optimal rendezvous with the crop (else: park and wait)
     rendezvous_accel: float = 1.2  # m/s², the rendezvous' braking (below the arm's ~1.8 m/s² along the row)
     rendezvous_gain: float = 6.0  # 1/s, its linear zone near the aim
+    measure_latency: bool = True  # estimate `latency` online (the frame stamps of the commands against the camera
+    # velocity of the joint states, `observe_joint_state`; spray_core.delay); `latency` is its prior
     plan_alpha1: float = 0.0  # α1 of the plans this task makes (0: the PotentialFieldParams' own)
     plan_step_max: float = 0.0  # ε_max of the plans, m (0: the PotentialFieldParams' own)
     acquire_gate: float = 0.45  # image fraction: a blob further than this from the crop's predicted pixel is not it
@@ -106,6 +113,28 @@ class FeatureObservation:
     status: int
     s: np.ndarray  # (xg, yg, s3) px
     enclosing_diameter: float  # px
+
+    def check(self, camera: PinholeCamera) -> None:
+        """InvalidInputError unless every field the task reads is finite and physically possible for `camera`:
+        a centroid in the image, a size and an enclosing diameter of at least a pixel and at most twice the image's
+        diagonal. A blob marked NO_TARGET carries nothing to check."""
+        if self.status not in (STATUS_OK, STATUS_NO_TARGET, STATUS_TOUCHES_BORDER):
+            raise InvalidInputError(f"unknown feature status {self.status}")
+        if not np.isfinite(self.stamp):
+            raise InvalidInputError(f"features have a non-finite stamp {self.stamp}")
+        if self.status == STATUS_NO_TARGET:
+            return
+        s = np.asarray(self.s, dtype=float)
+        if s.shape != (3,) or not np.all(np.isfinite(s)) or not np.isfinite(self.enclosing_diameter):
+            raise InvalidInputError(f"features must be finite: s = {s.tolist()}, enclosing diameter "
+                                    f"{self.enclosing_diameter}")
+        diag = float(np.hypot(camera.width, camera.height))
+        if not (0.0 <= s[0] <= camera.width and 0.0 <= s[1] <= camera.height):
+            raise InvalidInputError(f"centroid ({s[0]:.4g}, {s[1]:.4g}) px lies outside the "
+                                    f"{camera.width}x{camera.height} image")
+        for name, value in (("size s3", s[2]), ("enclosing diameter", self.enclosing_diameter)):
+            if not 1.0 <= value <= 2.0 * diag:
+                raise InvalidInputError(f"{name} {value:.4g} px is not in [1, {2.0 * diag:.0f}] px")
 
 
 @dataclass
@@ -163,6 +192,38 @@ class SprayTask:
         self._sent: deque = deque(maxlen=32)  # (t, camera velocity in base_link) of the twists returned
         self._v_now = None  # the camera's measured velocity at this frame, base_link
         self.outcomes: list = []  # (crop_id, outcome, t)
+        # frame -> effect latency, measured: the twists by their frames' stamps against the camera's velocity
+        self.latency_estimator = (DelayEstimator(prior=min(config.latency, 0.25))
+                                  if config.measure_latency and config.latency > 0 else None)
+        self.input_errors = 0  # feature observations rejected by FeatureObservation.check
+        self.last_input_error = ""
+
+    @property
+    def latency(self) -> float:
+        """s from a frame to its command taking effect: measured (`latency_estimator`), else the configured."""
+        if self.latency_estimator is not None and self.latency_estimator.measured:
+            return self.latency_estimator.value
+        return self.cfg.latency
+
+    def observe_joint_state(self, t: float, q, qd) -> None:
+        """A joint state measured at t (s): the camera's velocity it gives is the response to the twists sent."""
+        if self.latency_estimator is None:
+            return
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            return
+        J = self.robot_arm.arm.reduced_camera_jacobian(q, reference="camera")
+        self.latency_estimator.measure(t, self.robot_arm.camera_in_base(q)[:3, :3] @ (J @ qd)[:3])
+
+    def fail(self, t: float, reason: str) -> Decision:
+        """Planning failed for this frame (an error in the cores): the crop is aborted, the nozzle closed, the arm
+        stopped by a zero twist; the next frame selects the next crop."""
+        events: list = []
+        crop_id = self.crop_id
+        if self.state in (PREPOSITION, TARGET, SPRAY):
+            self._enter(ABORT, f"planning failed: {reason}", t, events)
+            self._finish(f"aborted: planning failed ({reason})", t, events)
+        return Decision(self.state, self.reason, crop_id, False, np.zeros(3), events=events)
 
     # ------------------------------------------------------------------------------------------------ crops
     def update_crops(self, crops, stamp: float) -> None:
@@ -289,7 +350,7 @@ class SprayTask:
         cfg = self.cfg
         v_crop = -np.asarray(v_platform, dtype=float)
         lift = np.array([0.0, 0.0, HEIGHT_FACTOR * crop.diameter])
-        aim = crop.predicted(t + cfg.latency, v_platform) + lift
+        aim = crop.predicted(t + self.latency, v_platform) + lift
         nozzle = self.robot_arm.nozzle_in_base(q)[:3, 3] + self.in_flight(t)
         err = aim - nozzle
         dist = float(np.linalg.norm(err))
@@ -345,7 +406,7 @@ class SprayTask:
         frame (from the joints; without one, the command acting now) plus the changes of the commands sent in the
         last `latency` s (each held until the next one) against the one acting now. Only the changes: a command
         the arm does not follow (a joint held at its limit) must not count as motion."""
-        tau = self.cfg.latency
+        tau = self.latency
         if tau <= 0:
             return np.zeros(3)
         sent = list(self._sent)
@@ -362,10 +423,20 @@ class SprayTask:
         """One decision for the frame at time t (s), recorded for the latency prediction (see `_step`)."""
         R_cam = self.robot_arm.camera_in_base(np.asarray(q, dtype=float))[:3, :3]
         self._v_now = None if v_camera is None else R_cam @ np.asarray(v_camera, dtype=float)[:3]
+        if features is not None:
+            try:
+                features.check(self.camera)
+            except InvalidInputError as exc:  # never planned on: as if the frame held nothing (counted)
+                self.input_errors += 1
+                self.last_input_error = str(exc)
+                features = None
         d = self._step(t, features, q, v_platform, v_camera)
         if self._sent and t < self._sent[-1][0]:
             self._sent.clear()  # time went backwards (a replay restarted): the old commands are no history
-        self._sent.append((t, R_cam @ np.asarray(d.twist, dtype=float)[:3]))
+        v_sent = R_cam @ np.asarray(d.twist, dtype=float)[:3]
+        self._sent.append((t, v_sent))
+        if self.latency_estimator is not None:
+            self.latency_estimator.command(t, v_sent)  # by its frame's time: the delay is frame -> effect
         return d
 
     def _step(self, t: float, features: FeatureObservation | None, q, v_platform, v_camera=None) -> Decision:
@@ -489,9 +560,11 @@ class SprayTask:
             # Settled: the servo has done what it can (the baseline's steady lag, a leaf held off by a constraint).
             self._errors.append(err[:2].copy() if valid else np.full(2, np.inf))
             recent = self._errors[-self.cfg.settle_frames:]
+            settle_px = self.cfg.settle_max_px or SPRAY_TOLERANCE * self.camera.fx / HEIGHT_FACTOR
             settled = (len(recent) == self.cfg.settle_frames and np.all(np.isfinite(recent))
                        and np.max(np.abs(np.diff(recent, axis=0))) < self.cfg.settle_rate_px
-                       and np.max(np.abs(recent[-1])) < self.cfg.settle_max_px)
+                       and np.max(np.abs(recent[-1])) < settle_px
+                       and abs(err[2]) < HEIGHT_TOLERANCE * s_star[2])
             if settled and not converged:
                 self._good_frames = self.cfg.converge_frames
                 why = f"settled (error {err[0]:+.1f}, {err[1]:+.1f} px, size {err[2]:+.1f} px)"
