@@ -115,7 +115,8 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
             ex.spin_once(timeout_sec=0.005)
             time.sleep(0.005)
         status = DiagnosticStatus(name="simulator: simulator", message="finished: synthetic row done",
-                                  values=[KeyValue(key="joint_limit_hits", value="0")])
+                                  values=[KeyValue(key="joint_limit_hits", value="0"),
+                                          KeyValue(key="command_age_ms_median", value="nan")])
         pub["diag"].publish(DiagnosticArray(status=[status]))
         results_file = out / "results.json"
         end = time.monotonic() + 10.0
@@ -137,6 +138,7 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
     assert "results (shutdown)" in output, output
     res = json.loads((out / "results.json").read_text())
     assert first["complete"] and res["complete"] and first["finished"] == "finished: synthetic row done"
+    assert res["simulator_status"]["command_age_ms_median"] is None  # a NaN figure is null, never a crash
     by_id = {lf["id"]: lf for lf in res["leaves"]}
     assert by_id[0]["effective"] and by_id[0]["sprays"] == 1 and by_id[0]["max_horizontal"] == pytest.approx(0.03)
     assert not by_id[1]["effective"] and by_id[1]["sprayed"]  # open from frame 45 on, over leaf 1 from frame 40

@@ -12,6 +12,7 @@ every message received until the node was stopped. It never publishes anything b
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -155,9 +156,11 @@ class EvaluatorNode(Node):
             values = {}
             for kv in st.values:
                 try:
-                    values[kv.key] = float(kv.value)
+                    number = float(kv.value)
                 except ValueError:
                     values[kv.key] = kv.value
+                else:  # "nan" (a figure not measured in this mode) is legal here, and null in results.json
+                    values[kv.key] = number if math.isfinite(number) else None
             self.ev.simulator_diagnostics(st.message, values)
             if st.message.startswith("finished"):
                 self.write("simulator finished")
