@@ -512,6 +512,50 @@ def test_diagnostics_rate_limit_and_levels():
     assert diag.suppressed_total == 5 and diag.published_total == 5
 
 
+def test_diagnostics_throttle_per_error_with_its_own_count():
+    """Two errors that alternate at 30 Hz for 3 s: each is published about once a second (not at frame rate), and
+    each publication carries the repeats of that same error since its own last publication."""
+    now = [500.0]
+    node = FakeNode()
+    diag = DiagnosticsReporter(node, "image input", clock=lambda: now[0])
+    calls = {"bad encoding": 0, "image too small": 0}
+    for i in range(90):
+        message = "bad encoding" if i % 2 == 0 else "image too small"
+        calls[message] += 1
+        diag.error(message)
+        now[0] += 1 / 30
+    by_message = {}
+    for published in node.published:
+        s = published.status[0]
+        values = {kv.key: int(kv.value) for kv in s.values if kv.key == "suppressed_repeats"}
+        by_message.setdefault(s.message, []).append(values.get("suppressed_repeats", 0))
+    assert set(by_message) == set(calls)
+    for message, counts in by_message.items():
+        assert len(counts) in (3, 4), (message, counts)  # once a second over 3 s, not 45 times
+        assert counts[0] == 0 and all(13 <= c <= 15 for c in counts[1:]), (message, counts)  # its own repeats
+        # every call is either published or counted on that same message: nothing is attributed elsewhere
+        assert len(counts) + sum(counts) + diag_pending(diag, message) == calls[message], (message, counts)
+    assert len(node.logger.lines) == len(node.published) <= 8
+
+
+def diag_pending(diag, message):
+    """Repeats of an error suppressed since its last publication (they go out with its next one)."""
+    return sum(st.suppressed for (level, m), st in diag._keys.items() if m == message)
+
+
+def test_diagnostics_memory_is_bounded():
+    now = [0.0]
+    node = FakeNode()
+    diag = DiagnosticsReporter(node, "input", clock=lambda: now[0], max_keys=50)
+    for i in range(500):  # every message different (a value in the text): bounded by max_keys
+        diag.warn(f"frame {i} late")
+        now[0] += 0.01
+    assert diag.tracked_keys <= 50 and len(node.published) == 500
+    now[0] += 61.0  # not reported for a minute: forgotten
+    diag.ok("running")
+    assert diag.tracked_keys == 1
+
+
 # Child processes ----------------------------------------------------------------------------------------
 
 def test_child_env(tmp_path, monkeypatch):
