@@ -36,7 +36,6 @@ Clocks (the watchdog and the rate limits use the node clock and the receipt time
 
 from __future__ import annotations
 
-import signal
 import sys
 
 import numpy as np
@@ -54,6 +53,7 @@ from spray_core.errors import InvalidInputError
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter, format_value
+from spray_core.ros.node import SPIN_TIMEOUT_S, StopFlag
 from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_parameters, declare_parameters
 
 from .sim_backend import SimBackend
@@ -229,27 +229,22 @@ class VelocityDriverNode(Node):
 
 
 def main(args=None) -> int:
-    stop = {"signal": None}
-
-    def _on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    # Own handlers: rclpy's would shut the context down before the zero command could be published.
+    # A flag, never an exception, on SIGINT/SIGTERM (spray_core.ros.node.StopFlag); rclpy's own handlers would
+    # shut the context down before the zero command could be published.
+    stop = StopFlag().install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
     node = None
     code = 0
     try:
         node = VelocityDriverNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while stop["signal"] is None and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         if rclpy.ok():
-            node.get_logger().info(f"signal {stop['signal']}")
+            node.get_logger().info(f"signal {stop.signum}")
             node.on_shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except (ParameterError, InvalidInputError) as exc:
         print(f"{NODE_NAME}: invalid configuration: {exc}", file=sys.stderr)

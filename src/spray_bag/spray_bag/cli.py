@@ -64,18 +64,19 @@ def run_record(args) -> int:
                            poll_period_s=args.poll_period, include_hidden=args.include_hidden_topics,
                            queue_depth=args.queue_depth)
     stop = threading.Event()
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
 
     def on_signal(*_):
-        # first: stop, drain and close; again (the launcher's SIGTERM after its SIGINT): close now, a valid bag
-        # without the backlog, rather than the SIGKILL's cut file
+        # Only flags, never an exception (spray_core.ros.node.StopFlag's rule). First: stop, drain and close;
+        # again (a second stop request: the launcher's SIGTERM after its SIGINT): close now, a valid bag without
+        # the backlog, rather than the SIGKILL's cut file.
         if stop.is_set() and node is not None:
             node.abandon()
         stop.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM):  # before init: a signal during startup is not lost
         signal.signal(sig, on_signal)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = RecorderNode(opts)
         executor = SingleThreadedExecutor()

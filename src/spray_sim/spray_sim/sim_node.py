@@ -38,6 +38,7 @@ from geometry_msgs.msg import Point, PointStamped, PoseStamped, TwistStamped, Ve
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, Float64
@@ -48,6 +49,7 @@ from spray_core.errors import InvalidInputError
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import array_to_image, camera_to_camera_info, ns_to_stamp, stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter
+from spray_core.ros.node import StopFlag
 from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_parameters, declare_parameters
 
 from .arm_dynamics import ArmDynamicsConfig
@@ -658,7 +660,12 @@ class SimulatorNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    # SIGINT/SIGTERM only set a flag (no KeyboardInterrupt raised wherever the signal lands, e.g. inside a
+    # take_message, issue 14.10); a helper thread then shuts the context down, which ends the run loop (it watches
+    # rclpy.ok()) and wakes the executor.
+    stop = StopFlag().install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop.on_stop(rclpy.try_shutdown)
     node = None
     executor = SingleThreadedExecutor()
     spinner = None
@@ -670,17 +677,16 @@ def main(args=None) -> int:
         spinner.start()
         node.run()
         time.sleep(0.2)  # let the final messages leave
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except (InvalidInputError, ParameterError) as exc:
         print(f"simulator: invalid configuration: {exc}", file=sys.stderr)
         code = 2
     except Exception:
-        if rclpy.ok():  # a real error; after SIGINT/SIGTERM a publish may race the context shutdown
+        if rclpy.ok() and not stop:  # a real error; after SIGINT/SIGTERM a publish may race the context shutdown
             raise
     finally:
-        if rclpy.ok():
-            rclpy.shutdown()  # wakes the executor
+        rclpy.try_shutdown()  # wakes the executor (the stop thread may be shutting it down too)
         executor.shutdown(timeout_sec=2.0)
         if spinner is not None:
             spinner.join(timeout=2.0)
@@ -692,8 +698,11 @@ def main(args=None) -> int:
 def _spin(executor) -> None:
     try:
         executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
+    except Exception:  # noqa: BLE001 - a callback racing the context shutdown after a stop signal
+        if rclpy.ok():
+            raise
 
 
 if __name__ == "__main__":

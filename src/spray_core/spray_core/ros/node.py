@@ -1,17 +1,75 @@
-"""Running a node: init, spin, a clean exit on Ctrl-C or SIGTERM, and a last word before the context goes."""
+"""Running a node: init, spin, a clean exit on Ctrl-C or SIGTERM, and a last word before the context goes.
+
+The stop signals only set a flag (`StopFlag`): no exception is raised from a signal handler. A KeyboardInterrupt
+raised wherever the signal happens to land (inside rclpy's `take_message`, which turns it into a RuntimeError,
+or inside a C++ executor's callback) made nodes exit 1 with a traceback on clean stops (issue 14.10). The spin
+loop returns to Python every `SPIN_TIMEOUT_S`, sees the flag and leaves; the nodes' `on_shutdown()` run while
+the context still works; the process exits 0.
+"""
 
 from __future__ import annotations
 
 import signal
+import threading
 
 import rclpy
 import rclpy.logging
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+SPIN_TIMEOUT_S = 0.05  # how often the spin loop looks at the stop flag (the latency of a stop)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-def _interrupt(*_):
-    raise KeyboardInterrupt
+
+class StopFlag:
+    """SIGINT / SIGTERM recorded, never raised: `stop = StopFlag().install()`, then `while not stop: spin`.
+
+    The handler only stores the signal, counts it and sets an Event (all safe wherever the interpreter runs it,
+    also in the middle of a C++ call that runs Python code); `on_stop` callbacks, for what must react at once
+    from another thread (e.g. shut a context down to end a loop that watches `rclpy.ok()`), run in a helper
+    thread, never in the handler itself."""
+
+    def __init__(self):
+        self.signum: int | None = None  # the first stop signal
+        self.count = 0  # stop signals received
+        self._event = threading.Event()
+
+    def install(self, signals=STOP_SIGNALS) -> StopFlag:
+        for sig in signals:
+            signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, _frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self.count += 1
+        self._event.set()
+
+    def set(self, signum: int | None = None) -> None:
+        """Request the stop from code (the same as receiving `signum`)."""
+        self._handler(signum, None)
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+    __bool__ = is_set
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return self._event.wait(timeout)
+
+    def on_stop(self, callback) -> threading.Thread:
+        """Run `callback()` in a daemon thread as soon as the flag is set (not from the signal handler)."""
+        def run():
+            self._event.wait()
+            callback()
+
+        thread = threading.Thread(target=run, name="stop-flag", daemon=True)
+        thread.start()
+        return thread
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum else "stop requested"
 
 
 def spin_node(node_factory, args=None) -> None:
@@ -19,8 +77,8 @@ def spin_node(node_factory, args=None) -> None:
     context still works: the place to close the nozzle or zero a command before the node goes.
 
     rclpy's own signal handlers shut the context down first, after which nothing can be published, so they are
-    off here and both signals raise KeyboardInterrupt instead; the spin returns to Python at least every 0.1 s so
-    the signal is seen even when no message arrives.
+    off here; both signals set a StopFlag instead (no KeyboardInterrupt), which the spin loop checks at least
+    every SPIN_TIMEOUT_S, so the signal is seen even when no message arrives.
     """
     spin_nodes([node_factory], args)
 
@@ -51,24 +109,23 @@ def spin_nodes(node_factories, args=None, executor_kind: str = "single_threaded"
     A factory that raises stops the process; the nodes already created still get their last word."""
     if executor_kind not in EXECUTORS:  # before init: nothing to clean up
         raise ValueError(f"unknown executor {executor_kind!r}: one of {', '.join(EXECUTORS)}")
+    stop = StopFlag().install()  # before init: a signal during startup is not lost either
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
     nodes = []
     executor = make_executor(executor_kind)
     try:
         for factory in node_factories:
+            if stop:
+                break
             node = factory()
             nodes.append(node)
             executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+    except ExternalShutdownException:
         pass
     finally:
-        # No second signal while we clean up.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        # A second signal while we clean up only counts on the flag (the launcher's SIGKILL bounds the wait).
         for node in nodes:
             hook = getattr(node, "on_shutdown", None)
             if hook is not None and rclpy.ok():
