@@ -145,7 +145,7 @@ def node_pids(lines: list[str]) -> dict:
     pids = {}
     for line in list(lines):
         m = re.search(r"\] started (\w+) \(pid (\d+)\)(?: \[([^\]]*)\])?", line)
-        if m and m.group(1) != "stop_arm":
+        if m and m.group(1) not in ("stop_arm", "arm_guard"):  # the guard idles (publishes only on a death)
             members = m.group(3)
             label = f"{m.group(1)}[{'+'.join(x.strip() for x in members.split(','))}]" if members else m.group(1)
             pids[label] = int(m.group(2))

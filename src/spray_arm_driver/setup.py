@@ -19,5 +19,6 @@ setup(
     maintainer_email='maintainers@spray-arm.dev',
     description='Arm velocity driver: camera twist to safe joint velocities, with limits and a watchdog.',
     license='Apache-2.0',
-    entry_points={'console_scripts': ['velocity_driver = spray_arm_driver.driver_node:main']},
+    entry_points={'console_scripts': ['velocity_driver = spray_arm_driver.driver_node:main',
+                                    'arm_guard = spray_arm_driver.arm_guard:main']},
 )

@@ -154,12 +154,17 @@ def assert_nothing_left(pids: set[int], tmp_path: Path):
         f"left behind: {alive | in_groups | mentioning} (of {sorted(pids)})")
 
 
-def write_graph(tmp_path: Path, nodes: list, **settings) -> Path:
+GUARD = {"name": "arm_guard", "package": "spray_arm_driver", "executable": "arm_guard", "required": False,
+         "args": ["--duration", "${stop_arm_duration}"]}
+
+
+def write_graph(tmp_path: Path, nodes: list, guard: bool = True, **settings) -> Path:
+    """The graph file of a test: its nodes after the real arm guard (as in the shipped graph)."""
     (tmp_path / "dummy.py").write_text(DUMMY)
     (tmp_path / "stubborn.py").write_text(STUBBORN)
     settings = {"log_dir": str(tmp_path / "runs"), "shutdown_timeout": 2.0, "stop_arm_duration": 0.6, **settings}
     path = tmp_path / "graph.yaml"
-    path.write_text(yaml.safe_dump({"settings": settings, "nodes": nodes}))
+    path.write_text(yaml.safe_dump({"settings": settings, "nodes": ([GUARD] if guard else []) + nodes}))
     return path
 
 
@@ -232,7 +237,7 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
     run_dir = Path(launcher.wait_for(r"run directory \(logs, generated params\): (\S+)", 1.0).group(1))
     assert run_dir.parent == tmp_path / "runs"
     assert "dummy alpha up" in (run_dir / "logs" / "alpha.log").read_text()
-    assert "sent" in (run_dir / "logs" / "stop_arm.log").read_text()
+    assert "arm guard: stop sent" in (run_dir / "logs" / "arm_guard.log").read_text()
     params = yaml.safe_load((run_dir / "params" / "alpha.params.yaml").read_text())
     assert params == {"alpha": {"ros__parameters": {"greeting": "baseline", "use_sim_time": True}}}
     assert_nothing_left(launcher.descendants, tmp_path)
@@ -333,4 +338,171 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
     assert [m.data for m in listener.nozzle] == [False], out  # the planner's last word, remapped
     assert re.search(r"\[velocity_driver\]: stopping: zero velocity sent", out), out
     assert re.search(r"control: (exit code 0|killed by SIGINT)", out), out
+    assert_nothing_left(launcher.descendants, tmp_path)
+
+
+class TimedListener(StopListener):
+    """StopListener that also keeps each message's receive time (time.monotonic(), in the callback)."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.velocity_t: list[float] = []
+        self.nozzle_t: list[float] = []
+        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD,
+                                 lambda m: self.velocity_t.append(time.monotonic()), qos.COMMAND_QOS)
+        self.create_subscription(Bool, topics.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()),
+                                 qos.COMMAND_QOS)
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
+    """Issue 14.5: the zero command and nozzle=false must go out within 50 ms of a required node's death (they took
+    4.3-4.8 s from a freshly started helper). Measured here from the SIGKILL this test sends to the first of each
+    received by this test's own subscriber (receive timestamps); names = ACTIVE_JOINTS, velocity 0, stamp from
+    the guard's clock (wall time in realtime, sim time = 0 in lockstep without a /clock)."""
+    graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py", "required": True}],
+                        domain_id=ros_domain, mode=mode, record=False)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    listener = TimedListener(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    launcher = Launcher(graph, ros_domain)
+    try:
+        def spin(t):
+            executor.spin_once(timeout_sec=t)
+
+        launcher.wait_for(r"\[alpha\] dummy alpha up", 25.0, spin)
+        launcher.wait_for(r"\[arm_guard\] arm guard ready", 25.0, spin)
+        pid = int(launcher.wait_for(r"started alpha \(pid (\d+)\)", 1.0).group(1))
+        end = time.monotonic() + 10.0  # the guard's publishers matched with ours (long before any death)
+        while time.monotonic() < end and not (listener.count_publishers(topics.JOINT_VELOCITY_CMD)
+                                               and listener.count_publishers(topics.NOZZLE)):
+            spin(0.05)
+        spin(0.5)
+        assert not listener.velocity and not listener.nozzle, "the guard published before any death"
+        launcher.descendants |= descendants(launcher.proc.pid)
+        t_kill = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        end = t_kill + 5.0
+        while time.monotonic() < end and not (listener.velocity_t and listener.nozzle_t):
+            spin(0.001)
+        code = launcher.finish(30.0, spin)
+    finally:
+        if launcher.proc.poll() is None:
+            try:
+                launcher.finish(0.1)
+            except AssertionError:
+                pass
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert code == 1, out
+    assert listener.velocity_t and listener.nozzle_t, f"no stop received:\n{out}"
+    to_cmd = (listener.velocity_t[0] - t_kill) * 1e3
+    to_nozzle = (listener.nozzle_t[0] - t_kill) * 1e3
+    print(f"{mode}: death -> first zero command {to_cmd:.1f} ms, nozzle=false {to_nozzle:.1f} ms")
+    assert to_cmd <= 50.0, f"death -> first zero command {to_cmd:.1f} ms (> 50 ms)\n{out}"
+    assert to_nozzle <= 50.0, f"death -> nozzle=false {to_nozzle:.1f} ms (> 50 ms)\n{out}"
+    for msg in listener.velocity:
+        assert tuple(msg.name) == ACTIVE_JOINTS and list(msg.velocity) == [0.0] * len(ACTIVE_JOINTS)
+    assert all(m.data is False for m in listener.nozzle)
+    stamp_s = listener.velocity[0].header.stamp.sec + listener.velocity[0].header.stamp.nanosec * 1e-9
+    if mode == "realtime":
+        assert abs(stamp_s - time.time()) < 60.0, stamp_s  # wall time
+    else:
+        assert stamp_s == 0.0, stamp_s  # sim time, no /clock in this graph
+    assert re.search(r"arm stop sent: arm guard: stop sent: \d+ zero commands", out), out
+    assert_nothing_left(launcher.descendants, tmp_path)
+
+
+COMMANDER = '''
+import signal, sys, time
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from spray_core.arm_model import ACTIVE_JOINTS
+from spray_core.ros import qos, topics
+
+stop = []
+for sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(sig, lambda s, f: stop.append(s))
+rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+node = Node("commander")
+pub = node.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
+print("commander up", flush=True)
+while not stop:  # a driver that goes on commanding the arm at 1.96 rad/s
+    pub.publish(JointState(name=list(ACTIVE_JOINTS), velocity=[1.96, 0.0, 0.0, 0.0]))
+    time.sleep(0.01)
+pub.publish(JointState(name=list(ACTIVE_JOINTS), velocity=[0.0] * len(ACTIVE_JOINTS)))  # its last word
+pub.wait_for_all_acked(Duration(seconds=1.0))
+print(f"commander stopped by signal {stop[0]}", flush=True)
+'''
+
+
+def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_domain):
+    """Issue 14.7: after kill -9 of the launcher its children (each in a session of its own) went on commanding
+    the arm. Now each has a death signal (SIGTERM; the guard's SIGUSR1): every child is gone within a few
+    seconds, the commander's last word and the guard's stop are zero commands, and nothing commands the arm
+    after that."""
+    (tmp_path / "commander.py").write_text(COMMANDER)
+    graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py"},
+                                   {"name": "commander", "program": "commander.py"}],
+                        domain_id=ros_domain, mode="realtime", record=False)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    listener = TimedListener(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    launcher = Launcher(graph, ros_domain)
+    children = {}
+    try:
+        def spin(t):
+            executor.spin_once(timeout_sec=t)
+
+        for name, pattern in (("alpha", "dummy alpha up"), ("commander", "commander up"),
+                              ("arm_guard", "arm guard ready")):
+            launcher.wait_for(rf"\[{name}\] {pattern}", 25.0, spin)
+            children[name] = int(launcher.wait_for(rf"started {name} \(pid (\d+)\)", 1.0).group(1))
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and len(listener.velocity) < 50:
+            spin(0.05)
+        assert len(listener.velocity) >= 50 and listener.velocity[-1].velocity[0] == 1.96, launcher.text
+        launcher.descendants |= descendants(launcher.proc.pid)
+        t_kill = time.monotonic()
+        os.kill(launcher.proc.pid, signal.SIGKILL)
+        launcher.proc.wait()
+        end = t_kill + 10.0
+        alive = set(children.values())
+        while alive and time.monotonic() < end:
+            spin(0.05)
+            table = proc_table()
+            alive = {p for p in alive if p in table and table[p][2] != "Z"}
+        gone_s = time.monotonic() - t_kill
+        n_after_gone = len(listener.velocity)
+        quiet_end = time.monotonic() + 1.0
+        while time.monotonic() < quiet_end:
+            spin(0.05)
+    finally:
+        for pid in children.values():  # the test failed: clean up
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except OSError:
+                pass
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert not alive, f"still running {gone_s:.1f} s after the launcher's kill -9: {alive} of {children}\n{out}"
+    print(f"launcher kill -9 -> every child gone in {gone_s:.2f} s")
+    assert len(listener.velocity) == n_after_gone, "the arm was commanded after every child had gone"
+    after = [m for m, t in zip(listener.velocity, listener.velocity_t, strict=True) if t > t_kill]
+    assert after and list(after[-1].velocity) == [0.0] * len(ACTIVE_JOINTS), [list(m.velocity) for m in after]
+    zeros = [m for m in after if list(m.velocity) == [0.0] * len(ACTIVE_JOINTS)]
+    assert len(zeros) >= 2, "expected the commander's last word and the guard's stop"
+    # only the guard publishes the nozzle here: its stop went out (the logs end with the launcher: no reader)
+    assert any(t > t_kill for t in listener.nozzle_t), "the guard closed no nozzle"
     assert_nothing_left(launcher.descendants, tmp_path)

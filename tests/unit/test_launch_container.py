@@ -89,7 +89,7 @@ def test_supervisor_runs_a_container_as_one_child(tmp_path, ros_domain):
                       "container": "control", "parameters": {"rate": 100}}]}
     run_dir = tmp_path / "run"
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=run_dir)
-    sup = Supervisor(g, run_dir, stop_command=["true"])
+    sup = Supervisor(g, run_dir)
     sim, control = sup.prepare()
     assert sim.name == "sim" and not sim.members
     assert control.name == "control" and control.members == ["planner", "driver"]
@@ -110,8 +110,9 @@ def test_supervisor_runs_a_container_as_one_child(tmp_path, ros_domain):
     summary = yaml.safe_load((run_dir / "launch.yaml").read_text())
     assert summary["nodes"]["driver"]["container"] == "control" and summary["nodes"]["sim"]["container"] is None
     assert summary["nodes"]["driver"]["argv"][:3] == [sys.executable, "-m", "pkg.driver_node"]  # how it runs alone
-    assert summary["processes"] == {"sim": {"argv": sim.argv, "nodes": ["sim"]},
-                                    "control": {"argv": control.argv, "nodes": ["planner", "driver"]}}
+    assert summary["processes"] == {"sim": {"argv": sim.argv, "nodes": ["sim"], "priority": None},
+                                    "control": {"argv": control.argv, "nodes": ["planner", "driver"],
+                                                "priority": None}}
 
 
 def test_executor_kinds():
@@ -134,7 +135,7 @@ def test_the_container_executor_setting_reaches_the_spec_file(tmp_path):
         run_dir = tmp_path / kind
         g = build_graph({"settings": {"log_dir": str(tmp_path), "container_executor": kind}, "nodes": nodes},
                         run_dir=run_dir)
-        Supervisor(g, run_dir, stop_command=["true"]).prepare()
+        Supervisor(g, run_dir).prepare()
         assert load_spec(run_dir / "params" / "c.container.yaml")["executor"] == kind
 
 

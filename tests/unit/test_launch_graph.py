@@ -279,8 +279,11 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
     expected = {"simulator": ("spray_sim", "simulator"), "moment_extractor": ("spray_perception", "moment_extractor"),
                 "scene_localizer": ("spray_perception", "scene_localizer"), "planner": ("spray_planner", "planner"),
                 "velocity_driver": ("spray_arm_driver", "velocity_driver"), "recorder": ("spray_bag", "record"),
-                "evaluator": ("spray_eval", "spray_evaluator")}
+                "evaluator": ("spray_eval", "spray_evaluator"), "arm_guard": ("spray_arm_driver", "arm_guard")}
     assert {k: (v.package, v.executable) for k, v in by_name.items()} == expected
+    assert g.settings["arm_guard"] == "arm_guard" and not by_name["arm_guard"].required
+    assert by_name["arm_guard"].args == ["--duration", "1.0"]  # ${stop_arm_duration}
+    assert all(n.priority is None for n in g.nodes)  # no priorities shipped yet (the realtime benchmark decides)
     assert g.settings["record"] is True and g.settings["mode"] == "lockstep"
     assert by_name["simulator"].exit_ends_run and by_name["simulator"].parameters["mode"] == "lockstep"
     assert by_name["planner"].parameters["method"] == "potential_field"
@@ -364,3 +367,35 @@ def test_shipped_graph_composes_the_control_chain_with_classes_that_exist():
         assert isinstance(getattr(importlib.import_module(module), cls), type), ref
     g = build_graph(raw, source=SPRAY_RUN, overrides=["compose=false"])
     assert all(n.container is None for n in g.nodes)
+
+
+# --------------------------------------------------------------------------------------- priority
+@pytest.mark.parametrize("priority, message", [
+    ({"nice": -21}, "priority.nice must be an integer in -20..19"),
+    ({"nice": "high"}, "priority.nice must be an integer in -20..19"),
+    ({"policy": "deadline", "priority": 5}, "priority.policy must be one of ['fifo', 'rr']"),
+    ({"policy": "fifo", "priority": 0}, "priority.priority (real time) must be an integer in 1..99"),
+    ({"policy": "fifo"}, "priority must be {nice: N} or {policy: fifo|rr, priority: P}"),
+    ({"nice": 1, "policy": "fifo"}, "priority must be {nice: N}"),
+    (10, "priority must be {nice: N}"),
+])
+def test_invalid_priorities_are_rejected(priority, message):
+    with pytest.raises(LaunchError) as exc:
+        build_graph({"nodes": [mod("a", priority=priority)]})
+    assert message in str(exc.value) and "node 'a'" in str(exc.value)
+
+
+def test_priorities_of_nodes_and_containers(tmp_path):
+    from spray_launch.supervisor import Supervisor
+
+    nodes = [mod("sim", priority={"nice": -5}),
+             mod("p", component="m:P", container="c", priority={"nice": -10}),
+             mod("d", component="m:D", container="c", priority={"policy": "fifo", "priority": 10}),
+             mod("e", component="m:E", container="c"),
+             mod("other")]
+    g = build_graph({"settings": {"log_dir": str(tmp_path)}, "nodes": nodes}, run_dir=tmp_path / "run",
+                    overrides=["other.priority.nice=3"])
+    assert g.node("sim").priority == {"nice": -5} and g.node("other").priority == {"nice": 3}
+    by_name = {c.name: c for c in Supervisor(g, tmp_path / "run").prepare()}
+    assert by_name["c"].node.spec.priority == {"policy": "fifo", "priority": 10}  # the highest of its members'
+    assert by_name["sim"].node.spec.priority == {"nice": -5}

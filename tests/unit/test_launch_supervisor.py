@@ -7,8 +7,9 @@ Run: scripts/run.sh python -m pytest tests/unit/test_launch_supervisor.py -q
 
 import datetime
 import io
+import os
+import re
 import signal
-import sys
 
 import pytest
 
@@ -22,15 +23,29 @@ def program(tmp_path, name, body):
     return str(path)
 
 
-def supervise(tmp_path, nodes, **settings):
+FAKE_GUARD = """import signal, sys
+stops = {signal.SIGUSR1, signal.SIGINT, signal.SIGTERM}
+signal.pthread_sigmask(signal.SIG_BLOCK, stops)  # as spray_arm_driver.arm_guard: taken with sigwaitinfo
+print("arm guard ready", flush=True)
+while signal.sigwaitinfo(stops).si_signo == signal.SIGUSR1:
+    open(sys.argv[1], "a").write("stop\\n")
+    print("arm guard: stop sent: fake", flush=True)
+"""
+
+
+def supervise(tmp_path, nodes, guard=True, **settings):
+    """Run a graph of plain programs (plus a fake arm guard that counts its triggers in a marker file)."""
     marker = tmp_path / "stopped"
-    stop = [sys.executable, "-c", f"open({str(marker)!r}, 'a').write('stop\\n')"]
+    guard_nodes = []
+    if guard:
+        guard_nodes = [{"name": "arm_guard", "program": program(tmp_path, "guard", FAKE_GUARD),
+                        "args": [str(marker)], "required": False, "quiet": True}]
     raw = {"settings": {"log_dir": str(tmp_path), "shutdown_timeout": 1.0, "domain_id": 65, **settings},
-           "nodes": [{"pass_ros_args": False, **n} for n in nodes]}
+           "nodes": [{"pass_ros_args": False, **n} for n in guard_nodes + nodes]}
     run_dir = tmp_path / "run"
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=run_dir)
     console = io.StringIO()
-    sup = Supervisor(g, run_dir, console=console, stop_command=stop)
+    sup = Supervisor(g, run_dir, console=console)
     result = sup.run()
     stops = marker.read_text().count("stop") if marker.exists() else 0
     return result, console.getvalue(), stops
@@ -101,7 +116,7 @@ def test_a_program_that_cannot_start_is_an_error(tmp_path):
     raw = {"settings": {"log_dir": str(tmp_path), "python": str(tmp_path / "no_python")},
            "nodes": [{"name": "x", "program": str(bad), "pass_ros_args": False}]}
     g = build_graph(raw, run_dir=tmp_path / "run")
-    result = Supervisor(g, tmp_path / "run", console=io.StringIO(), stop_command=["true"]).run()
+    result = Supervisor(g, tmp_path / "run", console=io.StringIO()).run()
     assert result.code == 1 and "cannot start node 'x'" in result.reason
 
 
@@ -154,3 +169,31 @@ def test_a_node_with_a_longer_shutdown_timeout_may_finish_its_work(tmp_path):
     assert "[recorder] drained" in out
     assert "still running after SIGINT: stubborn: SIGTERM" in out and "recorder: SIGTERM" not in out, out
     assert result.exit_codes["stubborn"] == -signal.SIGTERM
+
+
+NICE_PROBE = """import os, threading
+def nice(path):  # field 19 of /proc/<pid>/stat (after the command name in parentheses)
+    stat = open(path).read()
+    return int(stat[stat.rfind(")") + 2:].split()[16])
+out = {}
+t = threading.Thread(target=lambda: out.update(thread=nice(f"/proc/self/task/{threading.get_native_id()}/stat")))
+t.start(); t.join()
+print(f"nice {nice(f'/proc/{os.getpid()}/stat')} thread {out['thread']}", flush=True)
+"""
+
+
+def test_a_node_with_a_priority_runs_at_it_and_the_launcher_says_so(tmp_path):
+    """Issue 13.5: `priority: {nice: 5}` is applied by the exec wrapper before exec: the process (read from
+    /proc/<pid>/stat) and a thread it creates later run at nice 5; a node without one at the launcher's."""
+    probe = program(tmp_path, "probe", NICE_PROBE)
+    done = program(tmp_path, "done", "time.sleep(1.0)\n")
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    result, out, _ = supervise(tmp_path, [{"name": "niced", "program": probe, "priority": {"nice": 5},
+                                           "required": False},
+                                          {"name": "plain", "program": probe, "required": False},
+                                          {"name": "sim", "program": done, "exit_ends_run": True}])
+    assert result.code == 0, out
+    assert "[niced] nice 5 thread 5" in out, out
+    assert f"[plain] nice {base} thread {base}" in out, out
+    assert re.search(r"\[launch\] started niced \(pid \d+\) at nice 5: ", out), out
+    assert "[launch] niced: running at nice 5" in out, out  # the wrapper's report, on the launcher's console

@@ -15,10 +15,21 @@ settings:
   shutdown_timeout: 5.0
   compose: true                 # the control chain in one process (container `control`); false: a process each
   container_executor: events    # rclpy's EventsExecutor in the container (single_threaded: its default one)
-  stop_arm: on_failure          # on_failure | always | never
+  stop_arm: on_failure          # on_failure | always | never: when the arm guard stops the arm
+  stop_arm_duration: 1.0        # s of zero commands and nozzle=false after a trigger
+  arm_guard: arm_guard          # the node below; the launcher triggers it (SIGUSR1) the moment a required node dies
 
 nodes:
-  # First, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
+  # Stops the arm (zero joint velocities, nozzle closed) when the launcher sees a required node die: started first,
+  # so its publishers are matched long before any death; it publishes nothing until then (spray_arm_driver's
+  # arm_guard.py). Its death signal is SIGUSR1: a launcher killed by kill -9 gets the arm stopped too.
+  - name: arm_guard
+    package: spray_arm_driver
+    executable: arm_guard
+    required: false             # losing it is reported (a death could then not stop the arm), the run goes on
+    args: ["--duration", "${stop_arm_duration}"]
+
+  # Early, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
   - name: recorder
     package: spray_bag
     executable: record

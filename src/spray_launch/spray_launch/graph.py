@@ -12,6 +12,9 @@ A graph file:
       record_options: {}            # free mapping, read by the recorder node's args/parameters via ${record_options.x}
       compose: true                 # nodes with a `container` run in it; false: every node in its own process
       container_executor: events    # single_threaded (default) | events: the containers' rclpy executor
+      stop_arm: on_failure          # on_failure (a required node's death) | always (also at the end) | never
+      stop_arm_duration: 1.0        # s of zero commands (the guard's --duration ${stop_arm_duration})
+      arm_guard: arm_guard          # the node that stops the arm when the launcher triggers it; null: none
     nodes:
       - name: simulator             # ROS node name (-r __node:=name), log file name, params file key
         package: spray_sim          # with `executable`: ros2_ws/install/<package>/lib/<package>/<executable>
@@ -31,6 +34,7 @@ A graph file:
         component: spray_planner.planner_node:PlannerNode   # the node class (module:Class), for a container
         container: control          # nodes naming the same container run in one process (settings.compose)
         shutdown_timeout: 30.0      # this node's s after SIGINT (and SIGTERM); null: settings.shutdown_timeout
+        priority: {nice: -10}       # OS scheduling priority (see below); or {policy: fifo, priority: 10}
 
 Containers (the project's component composition, rclpy has none): with `settings.compose` true (the default),
 the nodes naming the same `container` run as one process, `spray_launch.container`, each built from its
@@ -39,6 +43,14 @@ executor: a message between them skips the process switch and the DDS transport 
 supervised as one child named after the container: required if any member is, its log holds every member's
 output. With `--set compose=false` every node runs alone from its `executable`/`module`/`program`, the same
 parameters. A composed node takes no program `args` and cannot `exit_ends_run`.
+
+Scheduling priority (`priority`, optional; none: the launcher's own): `{nice: N}` (N in -20..19, lower is
+higher priority; below 0 needs CAP_SYS_NICE / root) or `{policy: fifo, priority: P}` (also `rr`; P in 1..99,
+SCHED_FIFO / SCHED_RR where the system permits real time). The launcher's exec wrapper (`spray_launch.child`)
+applies it before exec, so every thread the node creates inherits it; a request the system refuses (EPERM)
+leaves the node at normal priority, and the launcher's console says so. A container gets the highest of its
+members' priorities (real time above any nice value, then the higher priority / the lower nice). The shipped
+graph sets none (the realtime benchmark decides).
 
 Substitutions: `${name}` in any string of a node (settings keys, dotted into mappings such as
 `${record_options.topics}`, plus `run_dir`, `graph_dir`, `use_sim_time`, `mode`, ...). A string that is exactly
@@ -82,7 +94,8 @@ SETTINGS_DEFAULTS: dict = {
     "quiet": False,  # no console copy of any node's output
     "shutdown_timeout": 5.0,  # s after SIGINT before SIGTERM, and again before SIGKILL
     "stop_arm": "on_failure",  # on_failure | always (also on Ctrl-C / normal end) | never
-    "stop_arm_duration": 1.0,  # s the stop helper keeps publishing zero velocity and nozzle closed
+    "stop_arm_duration": 1.0,  # s the arm guard keeps publishing zero velocity and nozzle closed (its --duration)
+    "arm_guard": "arm_guard",  # the node that stops the arm when triggered (spray_arm_driver's arm_guard); null: none
     "install_dir": None,  # colcon install folder; None: $SPRAY_ROOT/ros2_ws/install, then AMENT_PREFIX_PATH
     "python": None,  # interpreter for `module` and `program` nodes; None: the launcher's
     "log_tail_lines": 20,  # last log lines shown when a node dies
@@ -92,7 +105,7 @@ SETTINGS_DEFAULTS: dict = {
 
 NODE_KEYS = ("name", "package", "executable", "module", "program", "params_files", "parameters", "remappings",
              "args", "ros_args", "env", "required", "exit_ends_run", "enabled", "quiet", "outputs", "pass_ros_args",
-             "component", "container", "shutdown_timeout")
+             "component", "container", "shutdown_timeout", "priority")
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _VAR_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_.]*)\}")
@@ -123,6 +136,7 @@ class NodeSpec:
     component: str | None = None  # "module:Class" of the node, built by a container
     container: str | None = None  # the container it runs in (None: its own process, or compose is off)
     shutdown_timeout: float | None = None  # s it gets after SIGINT, then after SIGTERM (None: the setting's)
+    priority: dict | None = None  # {"nice": n} or {"policy": "fifo"|"rr", "priority": p} (None: inherited)
 
 
 @dataclass
@@ -202,7 +216,7 @@ def apply_overrides(raw: dict, overrides) -> dict:
                               f"{', '.join(k for k in NODE_KEYS if k != 'name')} "
                               f"(parameters: {head}.parameters.<name>=value)")
         if sub:
-            if fname not in ("parameters", "env", "outputs"):
+            if fname not in ("parameters", "env", "outputs", "priority"):
                 raise LaunchError(f"--set {key}: node field {fname!r} has no sub-keys")
             if not isinstance(node.get(fname), dict):
                 node[fname] = {}
@@ -262,6 +276,8 @@ def validate_settings(given: dict | None, source: str) -> dict:
         raise LaunchError(f"{source}: settings.log_tail_lines must be an integer >= 0")
     if not isinstance(s["record_options"], dict):
         raise LaunchError(f"{source}: settings.record_options must be a mapping")
+    if s["arm_guard"] is not None and (not isinstance(s["arm_guard"], str) or not _NAME_RE.match(s["arm_guard"])):
+        raise LaunchError(f"{source}: settings.arm_guard must be a node name or null, got {s['arm_guard']!r}")
     if not isinstance(s["log_dir"], str) or not s["log_dir"]:
         raise LaunchError(f"{source}: settings.log_dir must be a non-empty path")
     return s
@@ -418,6 +434,7 @@ def _node_spec(n: dict, variables: dict, label: str) -> NodeSpec:
         outputs={str(k): str(v) for k, v in outputs.items()},
         pass_ros_args=_bool(n, "pass_ros_args", True, variables, label),
         shutdown_timeout=_seconds_or_none(n, "shutdown_timeout", variables, label),
+        priority=_priority(substitute(n.get("priority"), variables, label), label),
         **_composition(n, variables, label),
     )
 
@@ -429,6 +446,47 @@ def _seconds_or_none(n: dict, key: str, variables: dict, label: str) -> float | 
     if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
         raise LaunchError(f"{label}: {key} must be a number >= 0 (seconds) or null, got {v!r}")
     return float(v)
+
+
+PRIORITY_POLICIES = ("fifo", "rr")
+
+
+def _int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _priority(value, label: str) -> dict | None:
+    """The checked `priority` of a node: None, {"nice": n} or {"policy": "fifo"|"rr", "priority": p}."""
+    if value is None:
+        return None
+    if isinstance(value, dict) and set(value) == {"nice"}:
+        if not _int(value["nice"]) or not -20 <= value["nice"] <= 19:
+            raise LaunchError(f"{label}: priority.nice must be an integer in -20..19, got {value['nice']!r}")
+        return {"nice": value["nice"]}
+    if isinstance(value, dict) and set(value) == {"policy", "priority"}:
+        if value["policy"] not in PRIORITY_POLICIES:
+            raise LaunchError(f"{label}: priority.policy must be one of {list(PRIORITY_POLICIES)}, "
+                              f"got {value['policy']!r}")
+        if not _int(value["priority"]) or not 1 <= value["priority"] <= 99:
+            raise LaunchError(f"{label}: priority.priority (real time) must be an integer in 1..99, "
+                              f"got {value['priority']!r}")
+        return {"policy": value["policy"], "priority": value["priority"]}
+    raise LaunchError(f"{label}: priority must be {{nice: N}} or {{policy: fifo|rr, priority: P}}, got {value!r}")
+
+
+def priority_rank(priority: dict | None) -> int:
+    """Orders priorities, higher first: real time (100 + P) above any nice value (-nice), none (0) = nice 0."""
+    if not priority:
+        return 0
+    if "nice" in priority:
+        return -priority["nice"]
+    return 100 + priority["priority"]
+
+
+def highest_priority(priorities) -> dict | None:
+    """The highest of several nodes' priorities (a container's), None when none asks for one."""
+    given = [p for p in priorities if p]
+    return max(given, key=priority_rank) if given else None
 
 
 def _composition(n: dict, variables: dict, label: str) -> dict:

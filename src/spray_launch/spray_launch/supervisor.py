@@ -1,7 +1,8 @@
 """The supervisor: starts the graph's processes, logs them, reacts to a death, stops the arm, shuts down.
 
-Plain Python (subprocess, threads, signals), no rclpy: the arm stop is a separate small process
-(`spray_launch.stop_arm`, an rclpy node) that the supervisor runs like any other child.
+Plain Python (subprocess, threads, signals), no rclpy: the arm stop is the graph's arm guard
+(`spray_arm_driver.arm_guard`, a node of the graph file like any other, named by `settings.arm_guard`), which
+the supervisor triggers with SIGUSR1; the launcher knows nothing of the arm's joints.
 
     graph = build_graph(load_graph_file(path), source=path, run_dir=run_dir, overrides=["method=baseline"])
     sup = Supervisor(graph, run_dir)
@@ -9,10 +10,18 @@ Plain Python (subprocess, threads, signals), no rclpy: the arm stop is a separat
     result = sup.run()       # starts, supervises until the end of the run, shuts down; RunResult
     # from a signal handler: sup.request_stop("SIGTERM")
 
-Each child runs in its own process group (start_new_session), so a stop reaches its own children too:
-SIGINT to every group, `shutdown_timeout` s (the node's own, else the setting's), SIGTERM, the timeout again,
-SIGKILL; then every group that still
-has a member is killed (no process left behind).
+Each child runs in its own process group (start_new_session), so a stop reaches its own children too, and
+through the exec wrapper `spray_launch.child` (child.py): a death signal (SIGTERM; the guard's is SIGUSR1) that
+the kernel sends when the launcher dies, even by kill -9, the launcher's pid checked against the race, SIGINT and
+SIGQUIT at their defaults, the node's scheduling `priority` applied before exec.
+
+Deaths: a thread per child blocks in waitpid, so a death is seen within about a millisecond; a required node's
+death (stop_arm: on_failure / always) triggers the arm guard from that thread at once, before anything else
+(the zero commands go out from a publisher that has been matched since the start), then the run ends.
+
+Stop: SIGINT to every group, `shutdown_timeout` s (the node's own, else the setting's), SIGTERM, the timeout
+again, SIGKILL; then every group that still has a member is killed (no process left behind). A second stop
+request skips the waits.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from __future__ import annotations
 import collections
 import datetime
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -32,6 +42,7 @@ import yaml
 
 from spray_core.ros.process import child_env
 
+from .child import describe_priority
 from .graph import (
     Graph,
     LaunchError,
@@ -41,28 +52,17 @@ from .graph import (
     command_line,
     container_document,
     group_processes,
+    highest_priority,
     merged_env,
     resolve_programs,
     write_params_file,
 )
 
-POLL_S = 0.05
-
-
-def _default_stop_signals() -> None:
-    """In the child before exec: SIGINT and SIGQUIT back to their defaults. A launcher started as a background
-    job of a non-interactive shell (`launch ... &` in a script, nohup) inherits them ignored, exec keeps ignored
-    signals ignored, and Python then installs no KeyboardInterrupt handler: the nodes would not hear the stop's
-    SIGINT (seen: a fresh-clone CI run started that way, nodes ending only at the SIGTERM)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
-
-
-def _child_preexec():
-    """`_default_stop_signals` when this process ignores SIGINT, else nothing (no preexec_fn on the usual path:
-    it is unsafe with threads, and the log readers are threads)."""
-    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN or signal.getsignal(signal.SIGQUIT) is signal.SIG_IGN
-    return _default_stop_signals if ignored else None
+POLL_S = 0.05  # the main loop's wake-up period when nothing happens (a death or a stop request wakes it at once)
+CHILD_WRAPPER = Path(__file__).resolve().with_name("child.py")
+WRAPPER_REPORT = "spray_launch.child: "  # child.REPORT_PREFIX: lines repeated on the launcher's console
+GUARD_STOP_SENT = "arm guard: stop sent"  # spray_arm_driver.arm_guard.STOP_SENT
+GUARD_TRIGGER = signal.SIGUSR1
 
 
 def make_run_dir(log_dir, graph_name: str, now: datetime.datetime | None = None) -> Path:
@@ -91,10 +91,19 @@ def exit_description(code: int | None) -> str:
     return f"exit code {code}"
 
 
-def stop_helper_command(use_sim_time: bool, duration: float, python: str | None = None) -> list[str]:
-    """argv of the arm-stop helper (zero joint velocities on /arm/joint_velocity_cmd, nozzle closed)."""
-    return [python or sys.executable, "-m", "spray_launch.stop_arm", "--duration", f"{duration:g}",
-            "--use-sim-time", "true" if use_sim_time else "false"]
+def wrapper_command(argv: list, parent: int, death_signal: str = "TERM", priority: dict | None = None,
+                    block: str | None = None, python: str | None = None) -> list[str]:
+    """argv of a child through the exec wrapper (child.py: death signal, parent check, default SIGINT/SIGQUIT,
+    priority, then exec of `argv`)."""
+    cmd = [python or sys.executable, "-I", "-S", str(CHILD_WRAPPER), "--parent", str(parent),
+           "--death-signal", death_signal]
+    if block:
+        cmd += ["--block-signal", block]
+    if priority and "nice" in priority:
+        cmd += ["--nice", str(priority["nice"])]
+    elif priority:
+        cmd += ["--policy", priority["policy"], "--priority", str(priority["priority"])]
+    return [*cmd, "--", *argv]
 
 
 def _python_path_for_helper() -> str:
@@ -121,6 +130,7 @@ def container_node(process: Process) -> ResolvedNode:
     timeouts = [s.shutdown_timeout for s in specs if s.shutdown_timeout is not None]
     spec = NodeSpec(name=process.name, module="spray_launch.container", env=env,
                     shutdown_timeout=max(timeouts) if timeouts else None,
+                    priority=highest_priority(s.priority for s in specs),
                     required=any(s.required for s in specs), quiet=all(s.quiet for s in specs),
                     outputs={f"{s.name}.{k}": v for s in specs for k, v in s.outputs.items()})
     return ResolvedNode(spec, [], [])
@@ -136,8 +146,11 @@ class Child:
     proc: subprocess.Popen | None = None
     reader: threading.Thread | None = None
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=200))
-    exit_code: int | None = None
+    exit_code: int | None = None  # set by its waiter thread (waitpid) the moment it ends
     handled: bool = False
+    waiter: threading.Thread | None = None
+    died_at: float | None = None  # time.monotonic() when its waitpid returned
+    stop_sent: threading.Event = field(default_factory=threading.Event)  # the guard's "stop sent" line seen
 
     @property
     def name(self) -> str:
@@ -157,25 +170,28 @@ class RunResult:
     exit_codes: dict  # node -> exit code (negative: killed by that signal)
     outputs: dict  # "node.label" -> path
     failures: list  # names of the nodes that died unexpectedly
-    arm_stopped: bool | None  # None: no stop attempted; True/False: the helper's success
+    arm_stopped: bool | None  # None: no stop attempted; True/False: the arm guard's confirmation
     leftovers: list  # pids killed in the final sweep
+    stop_latency_ms: float | None = None  # a death -> its trigger of the arm guard (the supervisor's part)
 
 
 class Supervisor:
-    def __init__(self, graph: Graph, run_dir, console=None, ament_prefix_path: str | None = None,
-                 stop_command: list[str] | None = None):
+    def __init__(self, graph: Graph, run_dir, console=None, ament_prefix_path: str | None = None):
         self.graph = graph
         self.s = graph.settings
         self.run_dir = Path(run_dir)
         self.console = console if console is not None else sys.stdout
         self.ament_prefix_path = ament_prefix_path
-        self.stop_command = stop_command
         self.children: list[Child] = []
         self._console_lock = threading.Lock()
+        self._state_lock = threading.Lock()  # the waiter threads and the main loop
+        self._wake = threading.Event()  # a child ended or a stop was requested
         self._stop_reason: str | None = None
         self._signals = 0
         self._shutting_down = False
+        self._guard_triggered: float | None = None  # time.monotonic() of the SIGUSR1 to the guard
         self.arm_stopped: bool | None = None
+        self.stop_latency_ms: float | None = None
 
     # ------------------------------------------------------------------------------------- console
     def say(self, text: str) -> None:
@@ -185,6 +201,9 @@ class Supervisor:
             self.console.flush()
 
     def _echo(self, child: Child, line: str) -> None:
+        if line.startswith(WRAPPER_REPORT):  # the exec wrapper's word (priority refused, ...): on the console
+            self.say(f"{child.name}: {line[len(WRAPPER_REPORT):]}")
+            return
         if self.s["quiet"] or child.node.spec.quiet:
             return
         with self._console_lock:
@@ -223,10 +242,18 @@ class Supervisor:
             "nodes": {n.spec.name: {"argv": command_line(n, pfiles[n.spec.name]), "required": n.spec.required,
                                     "exit_ends_run": n.spec.exit_ends_run,
                                     "container": container_of.get(n.spec.name)} for n in resolved},
-            "processes": {c.name: {"argv": c.argv, "nodes": c.members or [c.name]} for c in self.children},
+            "processes": {c.name: {"argv": c.argv, "nodes": c.members or [c.name],
+                                   "priority": c.node.spec.priority} for c in self.children},
+            "arm_guard": self.guard.name if self.guard else None,
         }
         (self.run_dir / "launch.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
         return self.children
+
+    @property
+    def guard(self) -> Child | None:
+        """The arm guard's child (settings.arm_guard), if the graph has it."""
+        name = self.s.get("arm_guard")
+        return next((c for c in self.children if c.name == name and not c.members), None) if name else None
 
     # ---------------------------------------------------------------------------------------- start
     def _env(self, extra: dict) -> dict:
@@ -236,21 +263,66 @@ class Supervisor:
         return env
 
     def _start(self, child: Child) -> None:
+        """Start a child through the exec wrapper (from the thread that runs the supervisor: the death signal is
+        tied to it), with its log reader and its waiter thread."""
+        if shutil.which(child.argv[0]) is None:
+            raise LaunchError(f"cannot start node {child.name!r} ({child.argv[0]}): no such executable program")
+        is_guard = child is self.guard
+        argv = wrapper_command(child.argv, os.getpid(), death_signal="USR1" if is_guard else "TERM",
+                               priority=child.node.spec.priority, block="USR1" if is_guard else None)
         log = open(child.log_path, "ab", buffering=0)  # noqa: SIM115 (closed by the reader thread)
         log.write(f"# {' '.join(child.argv)}\n".encode())
         try:
-            child.proc = subprocess.Popen(child.argv, env=self._env(child.node.spec.env), stdin=subprocess.DEVNULL,
+            child.proc = subprocess.Popen(argv, env=self._env(child.node.spec.env), stdin=subprocess.DEVNULL,
                                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                          start_new_session=True, cwd=str(self.run_dir),
-                                          preexec_fn=_child_preexec())
+                                          start_new_session=True, cwd=str(self.run_dir))
         except OSError as exc:
             log.close()
             raise LaunchError(f"cannot start node {child.name!r} ({child.argv[0]}): {exc}") from exc
         child.reader = threading.Thread(target=self._read, args=(child, log), daemon=True,
                                         name=f"log-{child.name}")
         child.reader.start()
+        child.waiter = threading.Thread(target=self._wait_child, args=(child,), daemon=True,
+                                        name=f"wait-{child.name}")
+        child.waiter.start()
         members = f" [{', '.join(child.members)}]" if child.members else ""
-        self.say(f"started {child.name} (pid {child.proc.pid}){members}: {' '.join(child.argv)}")
+        prio = f" at {describe_priority(child.node.spec.priority)}" if child.node.spec.priority else ""
+        self.say(f"started {child.name} (pid {child.proc.pid}){members}{prio}: {' '.join(child.argv)}")
+
+    def _wait_child(self, child: Child) -> None:
+        """Waiter thread: block in waitpid; on a death that must stop the arm, trigger the guard right here."""
+        rc = child.proc.wait()
+        now = time.monotonic()
+        with self._state_lock:
+            child.died_at = now
+            if self._stops_arm(child, rc):
+                self._trigger_guard(f"{child.label} died ({exit_description(rc)})", now)
+        self._wake.set()
+
+    def _stops_arm(self, child: Child, rc: int) -> bool:
+        """A death the arm must be stopped for: a required node's unexpected end, outside the shutdown."""
+        spec = child.node.spec
+        if self._shutting_down or self.s["stop_arm"] == "never" or child is self.guard:
+            return False
+        return spec.required and not (rc == 0 and spec.exit_ends_run)
+
+    def _trigger_guard(self, why: str, since: float | None = None) -> bool:
+        """SIGUSR1 to the arm guard (once per run); True when it was sent. Safe from any thread."""
+        guard = self.guard
+        if self._guard_triggered is not None:
+            return True
+        if guard is None or guard.proc is None or guard.proc.returncode is not None:
+            return False
+        guard.stop_sent.clear()
+        try:
+            os.kill(guard.proc.pid, GUARD_TRIGGER)
+        except ProcessLookupError:
+            return False
+        self._guard_triggered = time.monotonic()
+        if since is not None:
+            self.stop_latency_ms = (self._guard_triggered - since) * 1e3
+        self.say(f"arm guard {guard.name} triggered: {why}")
+        return True
 
     def _read(self, child: Child, log) -> None:
         try:
@@ -258,6 +330,8 @@ class Supervisor:
                 log.write(raw)
                 line = raw.decode("utf-8", "replace").rstrip("\r\n")
                 child.tail.append(line)
+                if line.startswith(GUARD_STOP_SENT):
+                    child.stop_sent.set()
                 self._echo(child, line)
         finally:
             log.close()
@@ -269,6 +343,7 @@ class Supervisor:
         self._signals += 1
         if self._stop_reason is None:
             self._stop_reason = reason
+        self._wake.set()
 
     def run(self) -> RunResult:
         """Start every node (prepare() first if not done), supervise, shut down; return the RunResult."""
@@ -277,6 +352,9 @@ class Supervisor:
         failures: list[str] = []
         code, reason, stop_arm = 0, "", False
         try:
+            if self.s["stop_arm"] != "never" and self.guard is None:
+                self.say(f"WARNING: no arm guard in the graph (settings.arm_guard: {self.s.get('arm_guard')!r}): "
+                         "a node's death cannot stop the arm")
             for child in self.children:
                 if self._stop_reason is not None:
                     break
@@ -290,7 +368,8 @@ class Supervisor:
                 if ended is not None:
                     code, reason, stop_arm = ended
                     break
-                time.sleep(POLL_S)
+                self._wake.wait(POLL_S)
+                self._wake.clear()
         except LaunchError as exc:
             code, reason, stop_arm = 1, str(exc), self.s["stop_arm"] != "never"
             self.say(f"ERROR: {exc}")
@@ -303,18 +382,17 @@ class Supervisor:
                            exit_codes={c.name: c.exit_code for c in self.children if c.proc is not None},
                            outputs={(k if c.members else f"{c.name}.{k}"): v
                                     for c in self.children for k, v in c.node.spec.outputs.items()},
-                           failures=failures, arm_stopped=self.arm_stopped, leftovers=leftovers)
+                           failures=failures, arm_stopped=self.arm_stopped, leftovers=leftovers,
+                           stop_latency_ms=self.stop_latency_ms)
         self._summary(result)
         return result
 
     def _check_children(self, failures: list) -> tuple | None:
         """React to exits; returns (code, reason, stop_arm) when the run must end, else None."""
         for child in self.children:
-            if child.proc is None or child.handled:
+            if child.proc is None or child.handled or child.died_at is None:
                 continue
-            rc = child.proc.poll()
-            if rc is None:
-                continue
+            rc = child.proc.returncode
             child.handled, child.exit_code = True, rc
             spec = child.node.spec
             if rc == 0 and spec.exit_ends_run:
@@ -330,6 +408,8 @@ class Supervisor:
                      f"({policy}); log {child.log_path}" + (f"; last {len(tail)} lines:" if tail else ""))
             for line in tail:
                 self.say(f"  | {line}")
+            if child is self.guard and self.s["stop_arm"] != "never":
+                self.say("WARNING: the arm guard is gone: a death can no longer stop the arm")
             if spec.required:
                 return 1, f"required node {child.name} died ({exit_description(rc)})", self.s["stop_arm"] != "never"
         if all(c.handled for c in self.children if c.proc is not None):
@@ -338,32 +418,29 @@ class Supervisor:
 
     # ------------------------------------------------------------------------------------ stop, end
     def stop_arm(self) -> bool:
-        """Run the stop helper (zero joint velocities, nozzle closed) while the rest of the graph still runs."""
-        argv = self.stop_command or stop_helper_command(self.graph.use_sim_time, self.s["stop_arm_duration"],
-                                                        self.s.get("python"))
-        log_path = self.run_dir / "logs" / "stop_arm.log"
-        env = self._env({"PYTHONPATH": _python_path_for_helper()})
-        self.say("stopping the arm: zero joint velocities on /arm/joint_velocity_cmd, nozzle closed on /spray/nozzle")
-        with open(log_path, "ab") as log:
-            log.write(f"# {' '.join(argv)}\n".encode())
-            log.flush()
-            try:
-                proc = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                        stderr=subprocess.STDOUT, start_new_session=True, cwd=str(self.run_dir),
-                                        preexec_fn=_child_preexec())
-            except OSError as exc:
-                self.say(f"ERROR: cannot run the arm-stop helper: {exc}")
-                return False
-            deadline = time.monotonic() + self.s["stop_arm_duration"] + 15.0
-            while proc.poll() is None and time.monotonic() < deadline and self._signals < 2:
-                time.sleep(POLL_S)
-            if proc.poll() is None:
-                self._kill_group(proc.pid, signal.SIGKILL)
-                proc.wait()
-        ok = proc.returncode == 0
-        last = log_path.read_text(errors="replace").strip().splitlines()[-1:]
-        self.say(("arm stop sent" if ok else f"ERROR: arm-stop helper failed ({exit_description(proc.returncode)})")
-                 + (f": {last[0]}" if last else "") + f" (log {log_path})")
+        """Stop the arm through the arm guard (triggered now unless a death already did) and wait for its
+        confirmation while the rest of the graph still runs; True when the guard confirmed."""
+        with self._state_lock:
+            sent = self._trigger_guard("the run ends (stop_arm: always)" if self._guard_triggered is None else "")
+        guard = self.guard
+        if not sent:
+            why = ("no arm guard in the graph" if guard is None or guard.proc is None
+                   else f"the arm guard is not running ({exit_description(guard.proc.returncode)})")
+            self.say(f"ERROR: cannot stop the arm: {why}")
+            return False
+        latency = f", {self.stop_latency_ms:.1f} ms after the death" if self.stop_latency_ms is not None else ""
+        self.say(f"stopping the arm: arm guard {guard.name} (pid {guard.proc.pid}) triggered{latency}")
+        deadline = time.monotonic() + self.s["stop_arm_duration"] + 5.0
+        while (not guard.stop_sent.is_set() and guard.proc.returncode is None and time.monotonic() < deadline
+               and self._signals < 2):
+            guard.stop_sent.wait(POLL_S)
+        if not guard.stop_sent.is_set() and guard.reader is not None and guard.proc.returncode is not None:
+            guard.reader.join(timeout=1.0)  # it ended: its last lines
+        ok = guard.stop_sent.is_set()
+        last = next((line for line in reversed(guard.tail) if line.startswith(GUARD_STOP_SENT)), None)
+        self.say(f"arm stop sent: {last}" if ok else
+                 f"ERROR: the arm guard did not confirm the stop ({exit_description(guard.proc.returncode)}); "
+                 f"log {guard.log_path}")
         return ok
 
     @staticmethod
@@ -377,10 +454,11 @@ class Supervisor:
     def _shutdown(self, stop_arm: bool) -> list[int]:
         """Stop the arm if asked, then SIGINT / SIGTERM / SIGKILL every child's process group; returns the pids
         found alive in a group after its leader ended (killed)."""
-        if self._shutting_down:
-            return []
+        with self._state_lock:
+            if self._shutting_down:
+                return []
+            self._shutting_down = True  # from here on, deaths are expected: no more guard triggers
         self._signals = min(self._signals, 1)
-        self._shutting_down = True
         started = [c for c in self.children if c.proc is not None]
         if stop_arm:
             self.arm_stopped = self.stop_arm()
@@ -431,7 +509,8 @@ class Supervisor:
                     deadline[c.name] = now + self._timeout(c)
             if hurry or all(c.name in termed and now >= deadline[c.name] for c in alive):
                 break
-            time.sleep(POLL_S)
+            self._wake.wait(POLL_S)
+            self._wake.clear()
         alive = [c for c in started if c.proc.poll() is None]
         if alive:
             self.say(f"still running after SIGTERM: {', '.join(c.name for c in alive)}: SIGKILL")
