@@ -506,3 +506,82 @@ def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_
     # only the guard publishes the nozzle here: its stop went out (the logs end with the launcher: no reader)
     assert any(t > t_kill for t in listener.nozzle_t), "the guard closed no nozzle"
     assert_nothing_left(launcher.descendants, tmp_path)
+
+
+def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
+    """Issue 14.8: two SIGINTs to the launcher 1 s apart while the real recorder records a stream (camera-sized
+    images and joint states that go on after the stop, so the recorder is still draining at the second one): the
+    second request SIGTERMs it (it drops its backlog) and waits, so the bag is closed: metadata.yaml, an MCAP
+    file with its footer and summary that the mcap reader and `spray_bag info` open."""
+    import json
+
+    import numpy as np
+    from mcap.reader import make_reader
+    from sensor_msgs.msg import Image
+
+    graph = write_graph(tmp_path, [
+        {"name": "recorder", "package": "spray_bag", "executable": "record", "required": False,
+         "pass_ros_args": False, "shutdown_timeout": 30.0,
+         "args": ["-o", "${run_dir}/bag", "--topics", "/cam", topics.JOINT_STATES]},
+        {"name": "alpha", "program": "dummy.py"},
+    ], guard=False, domain_id=ros_domain, mode="realtime", record=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node("bag_stream", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    pub_img = node.create_publisher(Image, "/cam", qos.SENSOR_QOS)
+    pub_js = node.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+    img = Image(height=480, width=640, encoding="rgb8", step=1920,
+                data=np.random.default_rng(3).integers(0, 255, 640 * 480 * 3, dtype=np.uint8).tobytes())
+    launcher = Launcher(graph, ros_domain)
+    sent = 0
+
+    def stream(seconds):
+        nonlocal sent
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pub_js.publish(JointState(name=["a"], position=[float(sent)]))
+            if sent % 3 == 0:
+                pub_img.publish(img)
+            sent += 1
+            executor.spin_once(timeout_sec=0.01)
+
+    try:
+        launcher.wait_for(r"\[recorder\] .*subscribed to /cam", 30.0, stream)
+        launcher.wait_for(rf"\[recorder\] .*subscribed to {topics.JOINT_STATES}", 10.0, stream)
+        stream(2.0)
+        launcher.proc.send_signal(signal.SIGINT)
+        stream(1.0)
+        launcher.proc.send_signal(signal.SIGINT)  # the second request, 1 s later
+        launcher.descendants |= descendants(launcher.proc.pid)
+        code = launcher.finish(40.0, stream)
+    finally:
+        if launcher.proc.poll() is None:
+            try:
+                launcher.finish(0.1)
+            except AssertionError:
+                pass
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert code == 0, out
+    assert "stop requested again: recorder: SIGTERM" in out, out
+    assert "recorder: exit code 0" in out and "SIGKILL" not in out, out
+    bag = Path(launcher.wait_for(r"run directory \(logs, generated params\): (\S+)", 1.0).group(1)) / "bag"
+    assert (bag / "metadata.yaml").is_file(), sorted(bag.iterdir())
+    files = sorted(bag.glob("*.mcap"))
+    with open(files[0], "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()  # needs the footer and summary section
+        assert summary is not None and summary.statistics.message_count > 0
+        counts = {}
+        for _, channel, _ in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts.get("/cam", 0) > 10 and counts.get(topics.JOINT_STATES, 0) > 50, counts
+    info = subprocess.run([sys.executable, "-m", "spray_bag.cli", "info", "--json", str(bag)], capture_output=True,
+                          text=True, timeout=30, env=child_env(ros_domain))
+    assert info.returncode == 0, info.stderr
+    assert sum(t["count"] for t in json.loads(info.stdout)["topics"]) == summary.statistics.message_count
+    assert_nothing_left(launcher.descendants, tmp_path)

@@ -10,6 +10,7 @@ import io
 import os
 import re
 import signal
+import time
 
 import pytest
 
@@ -197,3 +198,58 @@ def test_a_node_with_a_priority_runs_at_it_and_the_launcher_says_so(tmp_path):
     assert f"[plain] nice {base} thread {base}" in out, out
     assert re.search(r"\[launch\] started niced \(pid \d+\) at nice 5: ", out), out
     assert "[launch] niced: running at nice 5" in out, out  # the wrapper's report, on the launcher's console
+
+
+SLOW_CLOSER = """import signal
+got = []
+signal.signal(signal.SIGINT, lambda *a: got.append("INT"))
+signal.signal(signal.SIGTERM, lambda *a: got.append("TERM"))
+print("up", flush=True)
+while "TERM" not in got:  # the SIGINT's work takes long (a recorder's backlog): only the SIGTERM hurries it
+    time.sleep(0.01)
+time.sleep(1.0)  # closing the bag after the SIGTERM
+print("closed", flush=True)
+"""
+
+
+def run_with_requests(tmp_path, times):
+    """A run with a slow closer, stopped by request_stop() at the given times (s after its start)."""
+    import threading
+
+    slow = program(tmp_path, "slow", SLOW_CLOSER)
+    raw = {"settings": {"log_dir": str(tmp_path), "shutdown_timeout": 20.0, "domain_id": 65},
+           "nodes": [{"name": "recorder", "program": slow, "pass_ros_args": False}]}
+    g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=tmp_path / "run")
+    console = io.StringIO()
+    sup = Supervisor(g, tmp_path / "run", console=console)
+
+    def requests():
+        while "[recorder] up" not in console.getvalue():
+            time.sleep(0.01)
+        t0 = time.monotonic()
+        for t in times:
+            time.sleep(max(0.0, t0 + t - time.monotonic()))
+            sup.request_stop("SIGINT received")
+
+    thread = threading.Thread(target=requests, daemon=True)
+    thread.start()
+    result = sup.run()
+    thread.join()
+    return result, console.getvalue()
+
+
+def test_a_second_stop_request_sigterms_at_once_and_still_waits(tmp_path):
+    """Issue 14.8: two Ctrl-C 1 s apart SIGKILLed the recorder 10 ms after its SIGTERM (no footer, no
+    metadata.yaml). The second request SIGTERMs at once (the recorder drops its backlog) and waits for the node
+    to close: it exits 0 and says so."""
+    result, out = run_with_requests(tmp_path, [0.0, 1.0])
+    assert "stop requested again: recorder: SIGTERM" in out, out
+    assert result.exit_codes["recorder"] == 0 and "[recorder] closed" in out, out
+    assert "SIGKILL" not in out, out
+
+
+def test_a_third_stop_request_kills(tmp_path):
+    result, out = run_with_requests(tmp_path, [0.0, 0.5, 0.8])
+    assert "stop requested again: recorder: SIGTERM" in out, out
+    assert "a third stop request: recorder: SIGKILL" in out, out
+    assert result.exit_codes["recorder"] == -signal.SIGKILL and "[recorder] closed" not in out, out

@@ -21,7 +21,8 @@ death (stop_arm: on_failure / always) triggers the arm guard from that thread at
 
 Stop: SIGINT to every group, `shutdown_timeout` s (the node's own, else the setting's), SIGTERM, the timeout
 again, SIGKILL; then every group that still has a member is killed (no process left behind). A second stop
-request skips the waits.
+request (Ctrl-C again, SIGTERM) sends the SIGTERM at once (the recorder then closes a valid bag without its
+backlog) and still waits for the timeouts; only a third request kills at once.
 """
 
 from __future__ import annotations
@@ -458,7 +459,7 @@ class Supervisor:
             if self._shutting_down:
                 return []
             self._shutting_down = True  # from here on, deaths are expected: no more guard triggers
-        self._signals = min(self._signals, 1)
+        self._signals = max(self._signals, 1)  # the shutdown is the first request; the next ones hurry it
         started = [c for c in self.children if c.proc is not None]
         if stop_arm:
             self.arm_stopped = self.stop_arm()
@@ -487,7 +488,9 @@ class Supervisor:
     def _escalate(self, started: list) -> None:
         """SIGINT to every child; a child still running after its shutdown timeout gets SIGTERM, and after the
         timeout again it is left for the SIGKILL (each child on its own clock: the recorder may need longer to
-        write its backlog than the nodes need to stop). A second stop request skips the waits."""
+        write its backlog than the nodes need to stop). A second stop request sends the SIGTERM to every child at
+        once (the recorder drops its backlog and closes a valid bag) and still waits the timeouts; a third one
+        stops waiting (SIGKILL)."""
         now = time.monotonic()
         deadline, termed = {}, set()
         for c in reversed(started):
@@ -496,24 +499,26 @@ class Supervisor:
             deadline[c.name] = now + self._timeout(c)
         while True:
             alive = [c for c in started if c.proc.poll() is None]
-            if not alive:
+            if not alive or self._signals >= 3:
                 break
             now = time.monotonic()
-            hurry = self._signals >= 2 and self._shutting_down  # asked again: no more waiting
+            hurry = self._signals >= 2  # asked again: SIGTERM now, not after the timeout
             due = [c for c in alive if (hurry or now >= deadline[c.name]) and c.name not in termed]
             if due:
-                self.say(f"still running after SIGINT: {', '.join(c.name for c in due)}: SIGTERM")
+                why = "stop requested again" if hurry else "still running after SIGINT"
+                self.say(f"{why}: {', '.join(c.name for c in due)}: SIGTERM")
                 for c in due:
                     self._kill_group(c.proc.pid, signal.SIGTERM)
                     termed.add(c.name)
                     deadline[c.name] = now + self._timeout(c)
-            if hurry or all(c.name in termed and now >= deadline[c.name] for c in alive):
+            if all(c.name in termed and now >= deadline[c.name] for c in alive):
                 break
             self._wake.wait(POLL_S)
             self._wake.clear()
         alive = [c for c in started if c.proc.poll() is None]
         if alive:
-            self.say(f"still running after SIGTERM: {', '.join(c.name for c in alive)}: SIGKILL")
+            why = "a third stop request" if self._signals >= 3 else "still running after SIGTERM"
+            self.say(f"{why}: {', '.join(c.name for c in alive)}: SIGKILL")
 
     def _summary(self, result: RunResult) -> None:
         lines = ["nodes:"]
