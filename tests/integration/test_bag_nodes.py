@@ -401,3 +401,122 @@ def test_a_second_stop_drops_the_backlog_and_still_closes_a_valid_bag(ros_domain
     assert 0 < written < 200 and node.dropped == 200 - written, (written, node.dropped)  # the rest not written
     with Bag(tmp_path / "rec") as bag:
         assert sum(1 for _ in bag.messages(["/slow"])) == written
+
+
+def test_a_crash_loses_at_most_about_a_second(ros_domain, tmp_path):
+    """Issue 14.9: kill -9 of the recorder lost the last 7 s (a backlog held in memory). A known stream, camera-sized
+    images at 10 Hz and joint states at 200 Hz, for 6 s; kill -9; `recover`: everything published up to 1.5 s
+    before the kill is in the recovered bag. The chunk size is 64 MB here, so only the recorder's forced chunk
+    closes (at least every 0.5 s) can have put the last seconds on disk; /diagnostics reports no drop."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    ctx = make_context(ros_domain)
+    node = Node("bag_test_crash", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    pub_j = node.create_publisher(JointState, "/joint_states", qos.SENSOR_QOS)
+    pub_i = node.create_publisher(Image, "/hand_camera/image_raw", qos.SENSOR_QOS)
+    diag = []
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: diag.extend(s for s in m.status if "recorder" in s.name), qos.DIAGNOSTICS_QOS)
+    proc, out = start_recorder(tmp_path, ros_domain, ["/joint_states", "/hand_camera/image_raw", "/diagnostics"],
+                               "--chunk-size", str(64 * 1024 * 1024))
+    sent_j, sent_i = [], []  # (index, wall time published)
+    try:
+        assert wait_matched(ex, [pub_j, pub_i])
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 6.0:
+            k = len(sent_j)
+            pub_j.publish(make_joints(k))
+            sent_j.append((k, time.monotonic()))
+            if k % 20 == 0:
+                pub_i.publish(make_image(len(sent_i)))
+                sent_i.append((len(sent_i), time.monotonic()))
+            next_t = t0 + (k + 1) / 200.0
+            while time.monotonic() < next_t:
+                ex.spin_once(timeout_sec=max(0.0, next_t - time.monotonic()))
+        t_kill = time.monotonic()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=5)
+    finally:
+        stop_process(proc)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert proc.returncode == -signal.SIGKILL
+    rec = subprocess.run([*BAG_CLI, "recover", str(out), "-o", str(tmp_path / "fixed")], capture_output=True,
+                         text=True, timeout=60)
+    assert rec.returncode == 0, rec.stderr
+    with AnyReader([tmp_path / "fixed"], default_typestore=TS) as reader:
+        got_j = {int(reader.deserialize(raw, c.msgtype).velocity[3]) for c, _, raw in reader.messages()
+                 if c.topic == "/joint_states"}
+        got_i = {int(reader.deserialize(raw, c.msgtype).data[0]) for c, _, raw in reader.messages()
+                 if c.topic == "/hand_camera/image_raw"}
+    cutoff = t_kill - 1.5
+    missing_j = [k for k, t in sent_j if t <= cutoff and k not in got_j]
+    # make_image(i)'s first byte is i % 256: the images are told apart by it (fewer than 256 here)
+    missing_i = [i for i, t in sent_i if t <= cutoff and i % 256 not in got_i]
+    lost_s = t_kill - max((t for k, t in sent_j if k in got_j), default=t_kill - 6.0)
+    print(f"kill -9: the recovered bag ends {lost_s:.2f} s before the kill ({len(got_j)} of {len(sent_j)} joint "
+          f"states, {len(got_i)} of {len(sent_i)} images)")
+    assert not missing_j, f"{len(missing_j)} joint states published >= 1.5 s before the kill are missing " \
+                          f"(the bag ends {lost_s:.2f} s before it)"
+    assert not missing_i, f"images missing: {missing_i}"
+    drops = [int(kv.value) for s in diag for kv in s.values if kv.key == "dropped_queue_full"]
+    assert drops and max(drops) == 0, f"the recorder dropped messages: {drops}"  # a loss is not explained by drops
+
+
+def test_a_slow_writer_keeps_the_queue_bounded_and_reports_the_drops(ros_domain, tmp_path):
+    """Issue 14.9, the backlog: a writer slower than the stream (20 ms a message, 100 messages/s of 1 MB offered
+    for 2 s) no longer queues without bound: every message written was handed to the writer within max_queue_s
+    (0.5 s here) of its arrival, the queue's bytes stay within max_queue_bytes; what does not fit is dropped,
+    counted per topic, reported on /diagnostics (WARN, with the count) and the bag holds the rest, in order."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import UInt8MultiArray
+
+    from spray_bag.reader import Bag
+    from spray_bag.recorder_node import RecorderNode, RecorderOptions
+
+    ctx = make_context(ros_domain)
+    opts = RecorderOptions(output=str(tmp_path / "rec"), topics=["/big"], max_queue_s=0.5,
+                           max_queue_bytes=40 * 10**6)
+    node = RecorderNode(opts, context=ctx)
+    published = []
+    node.diag._publisher.publish = published.append  # the /diagnostics arrays the node sends
+    try:
+        real_write = node.writer.write
+
+        enqueued, waits = {}, []
+
+        def slow_write(topic, data, recv, src):  # 20 ms a message: 50 messages/s at most
+            waits.append(time.monotonic() - enqueued[recv])
+            time.sleep(0.02)
+            real_write(topic, data, recv, src)
+
+        node.writer.write = slow_write
+        node.queue.put(("__topic__", "/big", "std_msgs/msg/UInt8MultiArray", [], ""))
+        ages, sizes, accepted = [], [], []
+        t0 = time.monotonic()
+        for i in range(200):
+            data = serialize_message(UInt8MultiArray(data=bytes([i % 256]) * 1_000_000))
+            enqueued[10**9 + i] = time.monotonic()
+            if node.enqueue("/big", data, 10**9 + i, 10**9 + i):
+                accepted.append(i)
+            ages.append(node.queue.age())
+            sizes.append(node.queue.bytes)
+            time.sleep(max(0.0, t0 + (i + 1) * 0.01 - time.monotonic()))
+        node.stop()  # drains: what waited too long is dropped there too
+        node.report_status()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert max(waits) <= 0.5 + 0.05, f"a message waited {max(waits):.2f} s for the writer"
+    assert max(sizes) <= 40 * 10**6 and max(ages) <= 0.5 + 0.05
+    written = node.written["/big"]
+    assert node.overflow["/big"] == 200 - written > 0  # every message offered: written, or dropped and counted
+    status = published[-1].status[0]
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == b"\x01" and "dropping messages" in status.message, status  # WARN
+    assert int(values["dropped_queue_full"]) == node.overflow["/big"]
+    with Bag(tmp_path / "rec") as bag:
+        got = [m.data[-1] for m in bag.messages(["/big"])]  # the message's last byte: i % 256
+    assert len(got) == written and got == sorted(got) and len(set(got)) == written  # in order, no duplicate

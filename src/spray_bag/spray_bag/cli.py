@@ -32,6 +32,12 @@ def _record_args(p: argparse.ArgumentParser):
     p.add_argument("--poll-period", type=float, default=0.1, help="graph polling period, s")
     p.add_argument("--include-hidden-topics", action="store_true")
     p.add_argument("--queue-depth", type=int, default=1000, help="subscription history depth")
+    p.add_argument("--max-queue-seconds", type=float, default=1.0,
+                   help="the writer's queue holds at most this many s (its oldest message); newer ones are dropped "
+                        "and counted (what a crash can lose)")
+    p.add_argument("--max-queue-bytes", type=int, default=256 * 1024 * 1024, help="... and at most this many bytes")
+    p.add_argument("--flush-interval", type=float, default=0.5,
+                   help="s between forced chunk closes (what a crash can lose on top of the queue)")
     p.add_argument("--drain-timeout", type=float, default=4.0,
                    help="s to keep taking queued messages after SIGINT/SIGTERM (until 0.3 s without one)")
 
@@ -62,7 +68,8 @@ def run_record(args) -> int:
                            exclude=args.exclude, compression=args.compression, max_bag_size=args.max_bag_size,
                            max_bag_duration_s=args.max_bag_duration, chunk_size=args.chunk_size,
                            poll_period_s=args.poll_period, include_hidden=args.include_hidden_topics,
-                           queue_depth=args.queue_depth)
+                           queue_depth=args.queue_depth, max_queue_s=args.max_queue_seconds,
+                           max_queue_bytes=args.max_queue_bytes, flush_interval_s=args.flush_interval)
     stop = threading.Event()
     node = None
 
@@ -96,7 +103,7 @@ def run_record(args) -> int:
                 break
         node.stop()
         print(json.dumps({"output": output, "received": dict(node.received), "written": dict(node.written),
-                          "dropped": node.dropped}), flush=True)
+                          "dropped": node.dropped, "dropped_queue_full": dict(node.overflow)}), flush=True)
     finally:
         if node is not None:
             node.stop()

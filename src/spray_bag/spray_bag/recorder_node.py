@@ -5,11 +5,19 @@ through a queue, so compression and disk never block the subscription callbacks.
     rec = RecorderNode(RecorderOptions(output="out/bag", topics=["/joint_states"]), context=ctx)
     ... spin ...
     rec.stop()      # drains the queue, closes the bag (summary + metadata.yaml)
+
+What a crash (kill -9) can lose is bounded to about a second (issue 14.9: 7 s, ~400 MB, were lost when the
+writer ran behind): the queue holds at most `max_queue_s` seconds (the age of its oldest message) and
+`max_queue_bytes` bytes; a message that would exceed either is dropped, counted per topic and reported on
+/diagnostics (WARN) and at the end, so the bag says it has a gap rather than the memory growing without end; and
+the writer closes the chunk in progress at least every `flush_interval_s` seconds, even when it is not full, so
+what was written reaches the file (unbuffered: the OS has it) and `spray_bag recover` gets everything up to
+about `max_queue_s + flush_interval_s` before a crash.
 """
 
 from __future__ import annotations
 
-import queue
+import collections
 import re
 import threading
 import time
@@ -22,6 +30,7 @@ from spray_bag import qos_yaml
 from spray_bag.errors import BagError
 from spray_bag.ros_qos import import_message_class, profile_from_rclpy, rclpy_from_profile
 from spray_bag.writer import DEFAULT_CHUNK_SIZE, BagWriter
+from spray_core.ros.diagnostics import DiagnosticsReporter
 
 
 @dataclass
@@ -39,6 +48,79 @@ class RecorderOptions:
     # Subscription history depth (rosbag2 asks for 10). History does not affect QoS compatibility; a deep queue
     # keeps a 200 Hz topic from overflowing while the executor copies a 3.7 MB image.
     queue_depth: int = 1000
+    # The writer's queue: at most this old (s, its oldest message) and this big (bytes); beyond, new messages
+    # are dropped and counted (what a crash can lose is bounded by it).
+    max_queue_s: float = 1.0
+    max_queue_bytes: int = 256 * 1024 * 1024
+    flush_interval_s: float = 0.5  # the chunk in progress is closed (written) at least this often
+    status_period_s: float = 1.0  # /diagnostics: queue, drops, written
+
+
+class WriteQueue:
+    """The writer thread's FIFO, bounded in seconds and bytes for messages (control items always go in).
+
+    Every message is handed to the writer within `max_s` of its arrival or dropped: messages that waited longer
+    are dropped from the head (by `get` and by `offer`, so a stuck writer does not hold more either), and a new
+    message is refused when it would take the queue past `max_bytes`. `dropped` counts both, per topic (a
+    message item is (topic, data, ...)). put(item): unconditional (topic declarations, the end marker);
+    offer(item, size) -> False when refused; get(timeout) -> the next item, or None on timeout."""
+
+    def __init__(self, max_s: float = float("inf"), max_bytes: int = 0, clock=time.monotonic):
+        self.max_s = float(max_s)
+        self.max_bytes = int(max_bytes)
+        self._clock = clock
+        self._items: collections.deque = collections.deque()  # (item, size, enqueued at, is a message)
+        self._cond = threading.Condition()
+        self.bytes = 0
+        self.dropped: Counter = Counter()
+
+    def put(self, item, size: int = 0) -> None:
+        with self._cond:
+            self._append(item, size, self._clock(), False)
+
+    def offer(self, item, size: int) -> bool:
+        with self._cond:
+            now = self._clock()
+            self._expire(now)
+            if self.max_bytes > 0 and self.bytes + size > self.max_bytes and self._items:
+                self.dropped[item[0]] += 1
+                return False
+            self._append(item, size, now, True)
+            return True
+
+    def _append(self, item, size: int, now: float, message: bool) -> None:
+        self._items.append((item, size, now, message))
+        self.bytes += size
+        self._cond.notify()
+
+    def _expire(self, now: float) -> None:
+        while self._items and self._items[0][3] and now - self._items[0][2] > self.max_s:
+            item, size, _, _ = self._items.popleft()
+            self.bytes -= size
+            self.dropped[item[0]] += 1
+
+    def get(self, timeout: float | None = None):
+        with self._cond:
+            self._expire(self._clock())
+            if not self._items and not self._cond.wait_for(lambda: self._items, timeout):
+                return None
+            self._expire(self._clock())
+            if not self._items:
+                return None
+            item, size, _, _ = self._items.popleft()
+            self.bytes -= size
+            return item
+
+    def age(self) -> float:
+        """Seconds the oldest queued item has waited (0 when empty)."""
+        with self._cond:
+            return self._clock() - self._items[0][2] if self._items else 0.0
+
+    def qsize(self) -> int:
+        return len(self._items)
+
+
+_END = object()  # the writer's end marker
 
 
 class _Sink:
@@ -52,7 +134,7 @@ class _Sink:
         rec.received[self.topic] += 1
         recv = info.get("received_timestamp") or time.time_ns()
         src = info.get("source_timestamp") or recv
-        rec.queue.put((self.topic, data, int(recv), int(src)))
+        rec.enqueue(self.topic, data, int(recv), int(src))
 
 
 class RecorderNode(Node):
@@ -65,7 +147,7 @@ class RecorderNode(Node):
         self.writer = BagWriter(options.output, compression=options.compression, chunk_size=options.chunk_size,
                                 max_bag_size=options.max_bag_size,
                                 max_bag_duration_ns=int(options.max_bag_duration_s * 1e9))
-        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.queue = WriteQueue(options.max_queue_s, options.max_queue_bytes)
         self.received: Counter = Counter()
         self.written: Counter = Counter()
         self.write_errors = 0
@@ -74,10 +156,14 @@ class RecorderNode(Node):
         self._stopped = False
         self._abandoned = False  # set by abandon(): the writer drops what is still queued
         self.dropped = 0  # messages received but dropped by abandon()
+        self.flushes = 0
+        self.diag = DiagnosticsReporter(self, "recorder")
+        self._reported_overflow = 0
         self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self._thread.start()
         self._discover()
         self.create_timer(options.poll_period_s, self._discover)
+        self.create_timer(options.status_period_s, self.report_status)
         what = "all topics" if options.all_topics else ", ".join(options.topics)
         self.get_logger().info(f"recording {what} to {options.output} ({options.compression})")
 
@@ -120,10 +206,53 @@ class RecorderNode(Node):
             self.get_logger().info(f"subscribed to {name} [{type_name}] "
                                    f"{qos_yaml.adapt_request_to_offers(offers)['reliability']}")
 
+    def enqueue(self, topic: str, data, recv_ns: int, src_ns: int) -> bool:
+        """Queue a message for the writer; False (dropped, counted) when the queue is at its byte bound."""
+        return self.queue.offer((topic, data, recv_ns, src_ns), len(data))
+
+    @property
+    def overflow(self) -> Counter:
+        """Per topic: messages dropped because the writer was behind (the queue's bounds)."""
+        return self.queue.dropped
+
+    @property
+    def overflow_dropped(self) -> int:
+        return sum(self.queue.dropped.values())
+
+    def report_status(self) -> None:
+        """/diagnostics: OK while nothing was dropped, WARN (and a log line) when the queue bound dropped
+        messages since the last report."""
+        dropped = self.overflow_dropped
+        values = {"queued": self.queue.qsize(), "queued_mb": self.queue.bytes / 1e6, "backlog_s": self.queue.age(),
+                  "received": sum(self.received.values()), "written": sum(self.written.values()),
+                  "dropped_queue_full": dropped, "write_errors": self.write_errors, "chunk_flushes": self.flushes}
+        if dropped > self._reported_overflow:
+            worst = ", ".join(f"{t} {n}" for t, n in self.overflow.most_common(3))
+            self.diag.warn(f"dropping messages: the writer is behind (queue bound {self.options.max_queue_s:g} s, "
+                           f"{self.options.max_queue_bytes / 1e6:g} MB); dropped {worst}", **values)
+        else:
+            self.diag.ok("recording", **values)
+        self._reported_overflow = dropped
+
+    def _flush_due(self, last: float) -> bool:
+        return time.monotonic() - last >= self.options.flush_interval_s
+
     def _write_loop(self):
+        last_flush = time.monotonic()
         while True:
-            item = self.queue.get()
-            if item is None:
+            item = self.queue.get(timeout=self.options.flush_interval_s / 2)
+            if self._flush_due(last_flush):  # the chunk in progress to the file, full or not
+                try:
+                    self.writer.flush()
+                    self.flushes += 1
+                except (BagError, OSError) as exc:
+                    self.write_errors += 1
+                    if self.write_errors < 10:
+                        self.get_logger().error(f"flush failed: {exc}")
+                last_flush = time.monotonic()
+            if item is None:  # nothing for a while: only the flush above
+                continue
+            if item is _END:
                 return
             try:
                 if item[0] == "__topic__":
@@ -148,6 +277,7 @@ class RecorderNode(Node):
     def backlog(self) -> int:
         return self.queue.qsize()
 
+
     def abandon(self) -> None:
         """Drop the messages still queued for writing (a second stop request: the supervisor's SIGTERM after its
         SIGINT). The bag is then closed at once, valid, without them, instead of being cut by the SIGKILL that
@@ -164,11 +294,14 @@ class RecorderNode(Node):
             self._stopped = True
             for sub in list(self.subscriptions_by_topic.values()):
                 self.destroy_subscription(sub)
-            self.queue.put(None)
+            self.queue.put(_END)
             self._thread.join()
             meta = self.writer.close()
+            over = self.overflow_dropped
             self.get_logger().info(
                 f"closed {self.options.output}: {meta.message_count} messages in {len(meta.files)} file(s); "
                 f"received {sum(self.received.values())}, written {sum(self.written.values())}"
-                + (f", dropped {self.dropped} (stop requested twice)" if self.dropped else ""))
+                + (f", dropped {self.dropped} (stop requested twice)" if self.dropped else "")
+                + (f", dropped {over} while the writer was behind (queue bound): {dict(self.overflow)}"
+                   if over else ""))
         return self.writer.metadata()

@@ -5,7 +5,8 @@ encoding `cdr` and metadata `offered_qos_profiles` + `topic_type_hash`; a `rosba
 beside `<bag>_0.mcap`, `<bag>_1.mcap`, ... when split by size or duration. No rclpy here.
 
 Every chunk goes to the operating system as soon as it is complete (unbuffered file), so after a SIGKILL
-everything up to the last complete chunk is on disk and readable (see reader.recover).
+everything up to the last complete chunk is on disk and readable (see reader.recover); `flush()` closes the chunk
+in progress early (the recorder does at least twice a second, so a crash loses at most that much).
 """
 
 from __future__ import annotations
@@ -171,6 +172,12 @@ class BagWriter:
         self._file_end = max(self._file_end, log_time_ns)
         f.starting_time_ns = self._file_start
         f.duration_ns = self._file_end - self._file_start
+
+    def flush(self) -> None:
+        """Close the chunk in progress (compressed, with its message indexes) and hand it to the OS now, full or
+        not: after a crash, `recover` reads everything written up to here."""
+        if not self._closed and self._writer is not None:
+            self._writer.flush()
 
     def metadata(self) -> BagMetadata:
         files = [f for f in self.files if f.message_count > 0] or self.files[:1]

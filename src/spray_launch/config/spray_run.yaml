@@ -36,8 +36,9 @@ nodes:
     enabled: ${record}
     required: false             # losing the recording is reported, the run goes on
     pass_ros_args: false        # spray_bag's record CLI takes rosbag2-style options, no --ros-args
-    # after the SIGINT it writes what it still holds (seconds of camera frames on a loaded machine): give it the
-    # time rather than SIGTERM it at 5 s (a SIGTERM drops the backlog and closes a valid, shorter bag)
+    # after the SIGINT it drains the subscriptions and writes what it still holds (its queue keeps at most 1 s:
+    # what a crash can lose): give it the time rather than SIGTERM it at 5 s (a SIGTERM, or a second stop
+    # request, drops the backlog and closes a valid, shorter bag)
     shutdown_timeout: 30.0
     args: ["-o", "${run_dir}/bag", "${record_options.args}"]
     outputs: {bag: "${run_dir}/bag"}
