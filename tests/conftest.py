@@ -6,6 +6,9 @@
 An id is held by an flock on `<tmp>/spray_ros_domains/<id>.lock` for the test's duration, so concurrent pytest
 runs (two checkouts, a CI job beside a developer's run) pick different ids; a crashed run's locks vanish with its
 process. Ids 1..101 (0 is what a user's own graph uses by default; the ROS 2 docs keep 0..101 safe on Linux).
+
+At the session's start `fastdds shm clean` removes the Fast DDS shared-memory segments of dead processes (each
+SIGKILLed node of earlier runs left ~35 MB in /dev/shm); a live process's segment stays (its lock is held).
 """
 
 from __future__ import annotations
@@ -43,6 +46,15 @@ class DomainPool:
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
         self._held.clear()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def clean_dead_shared_memory():
+    """Once per test session: the shared memory of dead processes out of /dev/shm (spray_core.ros.process)."""
+    from spray_core.ros.process import clean_shared_memory
+
+    clean_shared_memory()
+    yield
 
 
 @pytest.fixture

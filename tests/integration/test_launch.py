@@ -270,6 +270,7 @@ def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path, ros_domain):
     assert re.search(r"alpha: exit code 0", out) or re.search(r"alpha: killed by SIGINT", out), out
     assert "stubborn: killed by SIGKILL" in out, out
     assert "arm stop" not in out  # stop_arm: on_failure, and nothing failed
+    assert re.search(r"\[launch\] shared memory: removed \d+ shared-memory segment", out), out  # at start
     print(f"SIGTERM to exit: {elapsed:.2f} s")
     assert_nothing_left(launcher.descendants, tmp_path)
 

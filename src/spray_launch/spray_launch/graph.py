@@ -15,6 +15,7 @@ A graph file:
       stop_arm: on_failure          # on_failure (a required node's death) | always (also at the end) | never
       stop_arm_duration: 1.0        # s of zero commands (the guard's --duration ${stop_arm_duration})
       arm_guard: arm_guard          # the node that stops the arm when the launcher triggers it; null: none
+      clean_shm: true               # at start: `fastdds shm clean` (segments of dead processes; live ones stay)
     nodes:
       - name: simulator             # ROS node name (-r __node:=name), log file name, params file key
         package: spray_sim          # with `executable`: ros2_ws/install/<package>/lib/<package>/<executable>
@@ -96,6 +97,7 @@ SETTINGS_DEFAULTS: dict = {
     "stop_arm": "on_failure",  # on_failure | always (also on Ctrl-C / normal end) | never
     "stop_arm_duration": 1.0,  # s the arm guard keeps publishing zero velocity and nozzle closed (its --duration)
     "arm_guard": "arm_guard",  # the node that stops the arm when triggered (spray_arm_driver's arm_guard); null: none
+    "clean_shm": True,  # at start, `fastdds shm clean`: the shared memory of dead processes out of /dev/shm
     "install_dir": None,  # colcon install folder; None: $SPRAY_ROOT/ros2_ws/install, then AMENT_PREFIX_PATH
     "python": None,  # interpreter for `module` and `program` nodes; None: the launcher's
     "log_tail_lines": 20,  # last log lines shown when a node dies
@@ -264,7 +266,7 @@ def validate_settings(given: dict | None, source: str) -> dict:
         s["domain_id"] = int(env_id) if env_id.isdigit() else 0
     if isinstance(s["domain_id"], bool) or not isinstance(s["domain_id"], int) or not 0 <= s["domain_id"] <= 232:
         raise LaunchError(f"{source}: settings.domain_id must be an integer in 0..232, got {s['domain_id']!r}")
-    for key in ("record", "quiet", "compose"):
+    for key in ("record", "quiet", "compose", "clean_shm"):
         if not isinstance(s[key], bool):
             raise LaunchError(f"{source}: settings.{key} must be true or false, got {s[key]!r}")
     for key in ("shutdown_timeout", "stop_arm_duration"):

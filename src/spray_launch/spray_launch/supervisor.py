@@ -41,7 +41,7 @@ from pathlib import Path
 
 import yaml
 
-from spray_core.ros.process import child_env
+from spray_core.ros.process import child_env, clean_shared_memory
 
 from .child import describe_priority
 from .graph import (
@@ -353,6 +353,8 @@ class Supervisor:
         failures: list[str] = []
         code, reason, stop_arm = 0, "", False
         try:
+            if self.s.get("clean_shm", True):
+                self.clean_shm()
             if self.s["stop_arm"] != "never" and self.guard is None:
                 self.say(f"WARNING: no arm guard in the graph (settings.arm_guard: {self.s.get('arm_guard')!r}): "
                          "a node's death cannot stop the arm")
@@ -416,6 +418,15 @@ class Supervisor:
         if all(c.handled for c in self.children if c.proc is not None):
             return (1 if failures else 0), "every node has exited", False
         return None
+
+    def clean_shm(self):
+        """`fastdds shm clean` before the graph starts: every killed process leaves its ~35 MB Fast DDS segment in
+        /dev/shm (204 files after a day of runs, issue 14.12); only segments whose lock is free (their process
+        is dead) go. A missing tool is said, and the run goes on."""
+        result = clean_shared_memory(log=lambda text: self.say(f"WARNING: {text}"))
+        if result is not None:
+            self.say(f"shared memory: {result.text()}")
+        return result
 
     # ------------------------------------------------------------------------------------ stop, end
     def stop_arm(self) -> bool:

@@ -4,6 +4,7 @@
     proc = subprocess.Popen([sys.executable, "-m", "spray_sim.sim_node"], env=env)
     ...
     stop_process(proc)                              # SIGTERM, then SIGKILL after the timeout
+    clean_shared_memory()                           # Fast DDS segments of dead processes out of /dev/shm
 
 Why not simply clear LD_LIBRARY_PATH: the ros-wheels-bootstrapper re-executes Python with the venv's ROS
 library folders, but the workspace's own C libraries (spray_interfaces' typesupport,
@@ -16,8 +17,12 @@ AMENT_PREFIX_PATH, so the child bootstraps cleanly and still finds the workspace
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import signal
 import subprocess
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -69,3 +74,59 @@ def stop_process(proc: subprocess.Popen, timeout: float = 5.0) -> int:
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+@dataclass
+class ShmClean:
+    """What `fastdds shm clean` did: zombie segments and ports removed, those in use (left)."""
+
+    segments_cleaned: int
+    ports_cleaned: int
+    segments_in_use: int
+    ports_in_use: int
+    output: str
+
+    def text(self) -> str:
+        return (f"removed {self.segments_cleaned} shared-memory segment(s) and {self.ports_cleaned} port(s) of dead "
+                f"processes ({self.segments_in_use} segment(s), {self.ports_in_use} port(s) in use left)")
+
+
+def find_fastdds() -> list[str] | None:
+    """The command that runs Fast DDS's `fastdds` tool: its Python script run by this interpreter (the `fastdds`
+    shell wrapper calls whatever `python3` is first on PATH), else `fastdds` on PATH; None when there is none."""
+    for prefix in dict.fromkeys([sys.prefix, *[str(Path(p).parent) for p in filter(None, [shutil.which("fastdds")])]]):
+        script = Path(prefix) / "tools" / "fastdds" / "fastdds.py"
+        if script.is_file():
+            return [sys.executable, str(script)]
+    exe = shutil.which("fastdds")
+    return [exe] if exe else None
+
+
+def clean_shared_memory(command: list[str] | None = None, timeout: float = 30.0, log=None) -> ShmClean | None:
+    """`fastdds shm clean`: removes the Fast DDS shared-memory segments (about 35 MB each with the shipped profile)
+    and ports in /dev/shm whose lock is no longer held, i.e. those of dead processes (a SIGKILLed node leaves its
+    own behind); a live process holds its lock, so its segment stays. Returns what was done, or None (said
+    through `log`, default stderr) when the tool is missing or fails: the caller goes on either way."""
+    def say(text):
+        (log or (lambda t: print(t, file=sys.stderr, flush=True)))(text)
+
+    cmd = command or find_fastdds()
+    if cmd is None:
+        say("fastdds not found: the shared memory of dead processes is not cleaned (/dev/shm/fastrtps_*)")
+        return None
+    try:
+        r = subprocess.run([*cmd, "shm", "clean"], capture_output=True, text=True, timeout=timeout,
+                           stdin=subprocess.DEVNULL)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        say(f"fastdds shm clean failed ({exc}): the shared memory of dead processes is not cleaned")
+        return None
+    numbers = {}
+    for key, pattern in (("ports_in_use", r"(\d+) ports in use"), ("segments_in_use", r"(\d+) segments in use"),
+                         ("ports_cleaned", r"(\d+) zombie ports cleaned"),
+                         ("segments_cleaned", r"(\d+) zombie segments cleaned")):
+        m = re.search(pattern, r.stdout)
+        numbers[key] = int(m.group(1)) if m else 0
+    if r.returncode != 0 or "shm.clean" not in r.stdout:
+        say(f"fastdds shm clean failed (exit code {r.returncode}): {(r.stderr or r.stdout).strip()[-300:]}")
+        return None
+    return ShmClean(output=r.stdout, **numbers)
