@@ -506,6 +506,9 @@ def test_a_slow_writer_keeps_the_queue_bounded_and_reports_the_drops(ros_domain,
             time.sleep(max(0.0, t0 + (i + 1) * 0.01 - time.monotonic()))
         node.stop()  # drains: what waited too long is dropped there too
         node.report_status()
+        n_status = len(published)
+        node.report_status()  # nothing new: no status (the recorder records /diagnostics: an idle bag stays idle)
+        assert len(published) == n_status
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)

@@ -128,7 +128,11 @@ def record_live_run(tmp: Path) -> Path:
             # frame before the callback of that frame's last joint state has run (arrival order across topics
             # is not guaranteed, and the extractor's work no longer separates them); seen once in a full-suite
             # run as 3 servo twists beyond the tolerance, which assumes the lockstep order of joint states
-            "--set", "compose=false"]
+            "--set", "compose=false",
+            # a complete bag rather than crash safety: on this loaded machine the recorder's writer runs seconds
+            # behind (seen: 11 s, 260 MB), and its default queue bound (1 s, 256 MB: what a kill -9 may lose)
+            # would drop what does not fit
+            "--set", "record_options.args=[--all, --max-queue-seconds, '120', --max-queue-bytes, '4000000000']"]
     context = Context()
     rclpy.init(context=context, domain_id=LIVE_DOMAIN)
     node = Node("replay_test_gate", context=context)

@@ -159,6 +159,8 @@ class RecorderNode(Node):
         self.flushes = 0
         self.diag = DiagnosticsReporter(self, "recorder")
         self._reported_overflow = 0
+        self._last_activity: tuple = ()
+        self._last_status = -float("inf")
         self._thread = threading.Thread(target=self._write_loop, name="bag_writer", daemon=True)
         self._thread.start()
         self._discover()
@@ -219,10 +221,16 @@ class RecorderNode(Node):
     def overflow_dropped(self) -> int:
         return sum(self.queue.dropped.values())
 
-    def report_status(self) -> None:
+    def report_status(self, heartbeat_s: float = 10.0) -> None:
         """/diagnostics: OK while nothing was dropped, WARN (and a log line) when the queue bound dropped
-        messages since the last report."""
+        messages since the last report. While nothing comes in, only every `heartbeat_s` (the recorder records
+        /diagnostics too: an idle graph's bag then stays idle)."""
         dropped = self.overflow_dropped
+        activity = (sum(self.received.values()), dropped, self.queue.qsize())
+        now = time.monotonic()
+        if activity == self._last_activity and now - self._last_status < heartbeat_s:
+            return
+        self._last_activity, self._last_status = activity, now
         values = {"queued": self.queue.qsize(), "queued_mb": self.queue.bytes / 1e6, "backlog_s": self.queue.age(),
                   "received": sum(self.received.values()), "written": sum(self.written.values()),
                   "dropped_queue_full": dropped, "write_errors": self.write_errors, "chunk_flushes": self.flushes}
