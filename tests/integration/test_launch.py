@@ -360,7 +360,7 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     """Issue 14.5: the zero command and nozzle=false must go out within 50 ms of a required node's death (they took
     4.3-4.8 s from a freshly started helper). Measured here from the SIGKILL this test sends to the first of each
     received by this test's own subscriber (receive timestamps); names = ACTIVE_JOINTS, velocity 0, stamp from
-    the guard's clock (wall time in realtime, sim time = 0 in lockstep without a /clock)."""
+    the guard's clock (wall time in realtime, in lockstep the sim time of the /clock this test publishes)."""
     graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py", "required": True}],
                         domain_id=ros_domain, mode=mode, record=False)
     context = Context()
@@ -368,9 +368,16 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     listener = TimedListener(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(listener)
+    from rosgraph_msgs.msg import Clock
+
+    clock_pub = listener.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS)  # lockstep: the guard's time source
+    sim_now = Clock()
+    sim_now.clock.sec, sim_now.clock.nanosec = 123, 456_000_000
     launcher = Launcher(graph, ros_domain)
     try:
         def spin(t):
+            if mode == "lockstep":
+                clock_pub.publish(sim_now)
             executor.spin_once(timeout_sec=t)
 
         launcher.wait_for(r"\[alpha\] dummy alpha up", 25.0, spin)
@@ -403,7 +410,11 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     assert listener.velocity_t and listener.nozzle_t, f"no stop received:\n{out}"
     to_cmd = (listener.velocity_t[0] - t_kill) * 1e3
     to_nozzle = (listener.nozzle_t[0] - t_kill) * 1e3
-    print(f"{mode}: death -> first zero command {to_cmd:.1f} ms, nozzle=false {to_nozzle:.1f} ms")
+    own = re.search(r"triggered, ([\d.]+) ms after the death", out)
+    first = re.search(r"the first ([\d.]+) ms after the trigger", out)
+    print(f"{mode}: death -> first zero command {to_cmd:.1f} ms, nozzle=false {to_nozzle:.1f} ms (launcher: "
+          f"waitpid -> SIGUSR1 {own.group(1) if own else '?'} ms; guard: SIGUSR1 -> publish "
+          f"{first.group(1) if first else '?'} ms)")
     assert to_cmd <= 50.0, f"death -> first zero command {to_cmd:.1f} ms (> 50 ms)\n{out}"
     assert to_nozzle <= 50.0, f"death -> nozzle=false {to_nozzle:.1f} ms (> 50 ms)\n{out}"
     for msg in listener.velocity:
@@ -413,7 +424,7 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     if mode == "realtime":
         assert abs(stamp_s - time.time()) < 60.0, stamp_s  # wall time
     else:
-        assert stamp_s == 0.0, stamp_s  # sim time, no /clock in this graph
+        assert stamp_s == pytest.approx(123.456), stamp_s  # sim time: the /clock this test publishes
     assert re.search(r"arm stop sent: arm guard: stop sent: \d+ zero commands", out), out
     assert_nothing_left(launcher.descendants, tmp_path)
 
