@@ -1,7 +1,8 @@
 """The launcher end to end (scripts/launch.py as a process) with a small graph of real rclpy processes written
-into tmp_path: logs and generated params, a non-required death reported while the run goes on, a required death
-that makes the stop helper publish zero joint velocities and a closed nozzle (received here), SIGTERM with a
-stubborn child, and no process left behind (checked in /proc).
+into tmp_path (after the real arm guard): logs and generated params, a non-required death reported while the run
+goes on, a required death that makes the arm guard publish zero joint velocities and a closed nozzle (received
+here, within 50 ms of the death), SIGTERM with a stubborn child, kill -9 of the launcher (its children end, the
+arm is stopped), two stop requests with the real recorder (a valid bag), and no process left behind (/proc).
 
 Run: scripts/run.sh python -m pytest tests/integration/test_launch.py -q
 """

@@ -363,6 +363,7 @@ class Supervisor:
                     break
                 self._start(child)
             while True:
+                self._wake.clear()  # before looking: a death or request after this wakes the wait below
                 if self._stop_reason is not None:
                     reason = self._stop_reason
                     stop_arm = self.s["stop_arm"] == "always"
@@ -372,7 +373,6 @@ class Supervisor:
                     code, reason, stop_arm = ended
                     break
                 self._wake.wait(POLL_S)
-                self._wake.clear()
         except LaunchError as exc:
             code, reason, stop_arm = 1, str(exc), self.s["stop_arm"] != "never"
             self.say(f"ERROR: {exc}")
@@ -524,8 +524,8 @@ class Supervisor:
                     deadline[c.name] = now + self._timeout(c)
             if all(c.name in termed and now >= deadline[c.name] for c in alive):
                 break
-            self._wake.wait(POLL_S)
             self._wake.clear()
+            self._wake.wait(POLL_S)
         alive = [c for c in started if c.proc.poll() is None]
         if alive:
             why = "a third stop request" if self._signals >= 3 else "still running after SIGTERM"
