@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 
 import rclpy
 import rclpy.logging
@@ -18,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 SPIN_TIMEOUT_S = 0.05  # how often the spin loop looks at the stop flag (the latency of a stop)
+LAST_WORD_TIMEOUT_S = 1.0  # at most this long for the subscribers to acknowledge what on_shutdown published
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -70,6 +72,26 @@ class StopFlag:
     @property
     def name(self) -> str:
         return signal.Signals(self.signum).name if self.signum else "stop requested"
+
+
+def _wait_for_acks(nodes, timeout_s: float) -> None:
+    """Wait (at most timeout_s in all) until the reliable publishers' messages are acknowledged by their
+    subscribers: a node destroyed right after its last publish (the planner's nozzle=false) may otherwise take the
+    message with it."""
+    if not rclpy.ok():
+        return
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout_s
+    for node in nodes:
+        for pub in list(node.publishers):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            try:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+            except Exception:  # noqa: BLE001 - a publisher already gone: nothing to wait for
+                pass
 
 
 def spin_node(node_factory, args=None) -> None:
@@ -133,6 +155,7 @@ def spin_nodes(node_factories, args=None, executor_kind: str = "single_threaded"
                     hook()
                 except Exception as exc:  # noqa: BLE001 - a failing last word must not hide the exit
                     node.get_logger().error(f"on_shutdown failed: {exc}")
+        _wait_for_acks(nodes, LAST_WORD_TIMEOUT_S)  # the last words delivered before the publishers go
         for node in nodes:
             executor.remove_node(node)
             node.destroy_node()
