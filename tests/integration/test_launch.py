@@ -1,7 +1,8 @@
 """The launcher end to end (scripts/launch.py as a process) with a small graph of real rclpy processes written
-into tmp_path: logs and generated params, a non-required death reported while the run goes on, a required death
-that makes the stop helper publish zero joint velocities and a closed nozzle (received here), SIGTERM with a
-stubborn child, and no process left behind (checked in /proc).
+into tmp_path (after the real arm guard): logs and generated params, a non-required death reported while the run
+goes on, a required death that makes the arm guard publish zero joint velocities and a closed nozzle (received
+here, within 50 ms of the death), SIGTERM with a stubborn child, kill -9 of the launcher (its children end, the
+arm is stopped), two stop requests with the real recorder (a valid bag), and no process left behind (/proc).
 
 Run: scripts/run.sh python -m pytest tests/integration/test_launch.py -q
 """
@@ -154,12 +155,17 @@ def assert_nothing_left(pids: set[int], tmp_path: Path):
         f"left behind: {alive | in_groups | mentioning} (of {sorted(pids)})")
 
 
-def write_graph(tmp_path: Path, nodes: list, **settings) -> Path:
+GUARD = {"name": "arm_guard", "package": "spray_arm_driver", "executable": "arm_guard", "required": False,
+         "args": ["--duration", "${stop_arm_duration}"]}
+
+
+def write_graph(tmp_path: Path, nodes: list, guard: bool = True, **settings) -> Path:
+    """The graph file of a test: its nodes after the real arm guard (as in the shipped graph)."""
     (tmp_path / "dummy.py").write_text(DUMMY)
     (tmp_path / "stubborn.py").write_text(STUBBORN)
     settings = {"log_dir": str(tmp_path / "runs"), "shutdown_timeout": 2.0, "stop_arm_duration": 0.6, **settings}
     path = tmp_path / "graph.yaml"
-    path.write_text(yaml.safe_dump({"settings": settings, "nodes": nodes}))
+    path.write_text(yaml.safe_dump({"settings": settings, "nodes": ([GUARD] if guard else []) + nodes}))
     return path
 
 
@@ -232,7 +238,7 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
     run_dir = Path(launcher.wait_for(r"run directory \(logs, generated params\): (\S+)", 1.0).group(1))
     assert run_dir.parent == tmp_path / "runs"
     assert "dummy alpha up" in (run_dir / "logs" / "alpha.log").read_text()
-    assert "sent" in (run_dir / "logs" / "stop_arm.log").read_text()
+    assert "arm guard: stop sent" in (run_dir / "logs" / "arm_guard.log").read_text()
     params = yaml.safe_load((run_dir / "params" / "alpha.params.yaml").read_text())
     assert params == {"alpha": {"ros__parameters": {"greeting": "baseline", "use_sim_time": True}}}
     assert_nothing_left(launcher.descendants, tmp_path)
@@ -265,6 +271,7 @@ def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path, ros_domain):
     assert re.search(r"alpha: exit code 0", out) or re.search(r"alpha: killed by SIGINT", out), out
     assert "stubborn: killed by SIGKILL" in out, out
     assert "arm stop" not in out  # stop_arm: on_failure, and nothing failed
+    assert re.search(r"\[launch\] shared memory: removed \d+ shared-memory segment", out), out  # at start
     print(f"SIGTERM to exit: {elapsed:.2f} s")
     assert_nothing_left(launcher.descendants, tmp_path)
 
@@ -333,4 +340,261 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
     assert [m.data for m in listener.nozzle] == [False], out  # the planner's last word, remapped
     assert re.search(r"\[velocity_driver\]: stopping: zero velocity sent", out), out
     assert re.search(r"control: (exit code 0|killed by SIGINT)", out), out
+    assert_nothing_left(launcher.descendants, tmp_path)
+
+
+class TimedListener(StopListener):
+    """StopListener that also keeps each message's receive time (time.monotonic(), in the callback)."""
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.velocity_t: list[float] = []
+        self.nozzle_t: list[float] = []
+        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD,
+                                 lambda m: self.velocity_t.append(time.monotonic()), qos.COMMAND_QOS)
+        self.create_subscription(Bool, topics.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()),
+                                 qos.COMMAND_QOS)
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
+    """Issue 14.5: the zero command and nozzle=false must go out within 50 ms of a required node's death (they took
+    4.3-4.8 s from a freshly started helper). Measured here from the SIGKILL this test sends to the first of each
+    received by this test's own subscriber (receive timestamps); names = ACTIVE_JOINTS, velocity 0, stamp from
+    the guard's clock (wall time in realtime, in lockstep the sim time of the /clock this test publishes)."""
+    graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py", "required": True}],
+                        domain_id=ros_domain, mode=mode, record=False)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    listener = TimedListener(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    from rosgraph_msgs.msg import Clock
+
+    clock_pub = listener.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS)  # lockstep: the guard's time source
+    sim_now = Clock()
+    sim_now.clock.sec, sim_now.clock.nanosec = 123, 456_000_000
+    launcher = Launcher(graph, ros_domain)
+    try:
+        def spin(t):
+            if mode == "lockstep":
+                clock_pub.publish(sim_now)
+            executor.spin_once(timeout_sec=t)
+
+        launcher.wait_for(r"\[alpha\] dummy alpha up", 25.0, spin)
+        launcher.wait_for(r"\[arm_guard\] arm guard ready", 25.0, spin)
+        pid = int(launcher.wait_for(r"started alpha \(pid (\d+)\)", 1.0).group(1))
+        end = time.monotonic() + 10.0  # the guard's publishers matched with ours (long before any death)
+        while time.monotonic() < end and not (listener.count_publishers(topics.JOINT_VELOCITY_CMD)
+                                               and listener.count_publishers(topics.NOZZLE)):
+            spin(0.05)
+        spin(0.5)
+        assert not listener.velocity and not listener.nozzle, "the guard published before any death"
+        launcher.descendants |= descendants(launcher.proc.pid)
+        t_kill = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        end = t_kill + 5.0
+        while time.monotonic() < end and not (listener.velocity_t and listener.nozzle_t):
+            spin(0.001)
+        code = launcher.finish(30.0, spin)
+    finally:
+        if launcher.proc.poll() is None:
+            try:
+                launcher.finish(0.1)
+            except AssertionError:
+                pass
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert code == 1, out
+    assert listener.velocity_t and listener.nozzle_t, f"no stop received:\n{out}"
+    to_cmd = (listener.velocity_t[0] - t_kill) * 1e3
+    to_nozzle = (listener.nozzle_t[0] - t_kill) * 1e3
+    own = re.search(r"triggered, ([\d.]+) ms after the death", out)
+    first = re.search(r"the first ([\d.]+) ms after the trigger", out)
+    print(f"{mode}: death -> first zero command {to_cmd:.1f} ms, nozzle=false {to_nozzle:.1f} ms (launcher: "
+          f"waitpid -> SIGUSR1 {own.group(1) if own else '?'} ms; guard: SIGUSR1 -> publish "
+          f"{first.group(1) if first else '?'} ms)")
+    assert to_cmd <= 50.0, f"death -> first zero command {to_cmd:.1f} ms (> 50 ms)\n{out}"
+    assert to_nozzle <= 50.0, f"death -> nozzle=false {to_nozzle:.1f} ms (> 50 ms)\n{out}"
+    for msg in listener.velocity:
+        assert tuple(msg.name) == ACTIVE_JOINTS and list(msg.velocity) == [0.0] * len(ACTIVE_JOINTS)
+    assert all(m.data is False for m in listener.nozzle)
+    stamp_s = listener.velocity[0].header.stamp.sec + listener.velocity[0].header.stamp.nanosec * 1e-9
+    if mode == "realtime":
+        assert abs(stamp_s - time.time()) < 60.0, stamp_s  # wall time
+    else:
+        assert stamp_s == pytest.approx(123.456), stamp_s  # sim time: the /clock this test publishes
+    assert re.search(r"arm stop sent: arm guard: stop sent: \d+ zero commands", out), out
+    assert_nothing_left(launcher.descendants, tmp_path)
+
+
+COMMANDER = '''
+import signal, sys, time
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from spray_core.arm_model import ACTIVE_JOINTS
+from spray_core.ros import qos, topics
+
+stop = []
+for sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(sig, lambda s, f: stop.append(s))
+rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+node = Node("commander")
+pub = node.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
+print("commander up", flush=True)
+while not stop:  # a driver that goes on commanding the arm at 1.96 rad/s
+    pub.publish(JointState(name=list(ACTIVE_JOINTS), velocity=[1.96, 0.0, 0.0, 0.0]))
+    time.sleep(0.01)
+pub.publish(JointState(name=list(ACTIVE_JOINTS), velocity=[0.0] * len(ACTIVE_JOINTS)))  # its last word
+pub.wait_for_all_acked(Duration(seconds=1.0))
+print(f"commander stopped by signal {stop[0]}", flush=True)
+'''
+
+
+def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_domain):
+    """Issue 14.7: after kill -9 of the launcher its children (each in a session of its own) went on commanding
+    the arm. Now each has a death signal (SIGTERM; the guard's SIGUSR1): every child is gone within a few
+    seconds, the commander's last word and the guard's stop are zero commands, and nothing commands the arm
+    after that."""
+    (tmp_path / "commander.py").write_text(COMMANDER)
+    graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py"},
+                                   {"name": "commander", "program": "commander.py"}],
+                        domain_id=ros_domain, mode="realtime", record=False)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    listener = TimedListener(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    launcher = Launcher(graph, ros_domain)
+    children = {}
+    try:
+        def spin(t):
+            executor.spin_once(timeout_sec=t)
+
+        for name, pattern in (("alpha", "dummy alpha up"), ("commander", "commander up"),
+                              ("arm_guard", "arm guard ready")):
+            launcher.wait_for(rf"\[{name}\] {pattern}", 25.0, spin)
+            children[name] = int(launcher.wait_for(rf"started {name} \(pid (\d+)\)", 1.0).group(1))
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and len(listener.velocity) < 50:
+            spin(0.05)
+        assert len(listener.velocity) >= 50 and listener.velocity[-1].velocity[0] == 1.96, launcher.text
+        launcher.descendants |= descendants(launcher.proc.pid)
+        t_kill = time.monotonic()
+        os.kill(launcher.proc.pid, signal.SIGKILL)
+        launcher.proc.wait()
+        end = t_kill + 10.0
+        alive = set(children.values())
+        while alive and time.monotonic() < end:
+            spin(0.05)
+            table = proc_table()
+            alive = {p for p in alive if p in table and table[p][2] != "Z"}
+        gone_s = time.monotonic() - t_kill
+        n_after_gone = len(listener.velocity)
+        quiet_end = time.monotonic() + 1.0
+        while time.monotonic() < quiet_end:
+            spin(0.05)
+    finally:
+        for pid in children.values():  # the test failed: clean up
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except OSError:
+                pass
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert not alive, f"still running {gone_s:.1f} s after the launcher's kill -9: {alive} of {children}\n{out}"
+    print(f"launcher kill -9 -> every child gone in {gone_s:.2f} s")
+    assert len(listener.velocity) == n_after_gone, "the arm was commanded after every child had gone"
+    after = [m for m, t in zip(listener.velocity, listener.velocity_t, strict=True) if t > t_kill]
+    assert after and list(after[-1].velocity) == [0.0] * len(ACTIVE_JOINTS), [list(m.velocity) for m in after]
+    zeros = [m for m in after if list(m.velocity) == [0.0] * len(ACTIVE_JOINTS)]
+    assert len(zeros) >= 2, "expected the commander's last word and the guard's stop"
+    # only the guard publishes the nozzle here: its stop went out (the logs end with the launcher: no reader)
+    assert any(t > t_kill for t in listener.nozzle_t), "the guard closed no nozzle"
+    assert_nothing_left(launcher.descendants, tmp_path)
+
+
+def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
+    """Issue 14.8: two SIGINTs to the launcher 1 s apart while the real recorder records a stream (camera-sized
+    images and joint states that go on after the stop, so the recorder is still draining at the second one): the
+    second request SIGTERMs it (it drops its backlog) and waits, so the bag is closed: metadata.yaml, an MCAP
+    file with its footer and summary that the mcap reader and `spray_bag info` open."""
+    import json
+
+    import numpy as np
+    from mcap.reader import make_reader
+    from sensor_msgs.msg import Image
+
+    graph = write_graph(tmp_path, [
+        {"name": "recorder", "package": "spray_bag", "executable": "record", "required": False,
+         "pass_ros_args": False, "shutdown_timeout": 30.0,
+         "args": ["-o", "${run_dir}/bag", "--topics", "/cam", topics.JOINT_STATES]},
+        {"name": "alpha", "program": "dummy.py"},
+    ], guard=False, domain_id=ros_domain, mode="realtime", record=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node("bag_stream", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    pub_img = node.create_publisher(Image, "/cam", qos.SENSOR_QOS)
+    pub_js = node.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+    img = Image(height=480, width=640, encoding="rgb8", step=1920,
+                data=np.random.default_rng(3).integers(0, 255, 640 * 480 * 3, dtype=np.uint8).tobytes())
+    launcher = Launcher(graph, ros_domain)
+    sent = 0
+
+    def stream(seconds):
+        nonlocal sent
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pub_js.publish(JointState(name=["a"], position=[float(sent)]))
+            if sent % 3 == 0:
+                pub_img.publish(img)
+            sent += 1
+            executor.spin_once(timeout_sec=0.01)
+
+    try:
+        launcher.wait_for(r"\[recorder\] .*subscribed to /cam", 30.0, stream)
+        launcher.wait_for(rf"\[recorder\] .*subscribed to {topics.JOINT_STATES}", 10.0, stream)
+        stream(2.0)
+        launcher.proc.send_signal(signal.SIGINT)
+        stream(1.0)
+        launcher.proc.send_signal(signal.SIGINT)  # the second request, 1 s later
+        launcher.descendants |= descendants(launcher.proc.pid)
+        code = launcher.finish(40.0, stream)
+    finally:
+        if launcher.proc.poll() is None:
+            try:
+                launcher.finish(0.1)
+            except AssertionError:
+                pass
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    out = launcher.text
+    assert code == 0, out
+    assert "stop requested again: recorder: SIGTERM" in out, out
+    assert "recorder: exit code 0" in out and "SIGKILL" not in out, out
+    bag = Path(launcher.wait_for(r"run directory \(logs, generated params\): (\S+)", 1.0).group(1)) / "bag"
+    assert (bag / "metadata.yaml").is_file(), sorted(bag.iterdir())
+    files = sorted(bag.glob("*.mcap"))
+    with open(files[0], "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()  # needs the footer and summary section
+        assert summary is not None and summary.statistics.message_count > 0
+        counts = {}
+        for _, channel, _ in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts.get("/cam", 0) > 10 and counts.get(topics.JOINT_STATES, 0) > 50, counts
+    info = subprocess.run([sys.executable, "-m", "spray_bag.cli", "info", "--json", str(bag)], capture_output=True,
+                          text=True, timeout=30, env=child_env(ros_domain))
+    assert info.returncode == 0, info.stderr
+    assert sum(t["count"] for t in json.loads(info.stdout)["topics"]) == summary.statistics.message_count
     assert_nothing_left(launcher.descendants, tmp_path)

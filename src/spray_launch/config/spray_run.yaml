@@ -15,18 +15,30 @@ settings:
   shutdown_timeout: 5.0
   compose: true                 # the control chain in one process (container `control`); false: a process each
   container_executor: events    # rclpy's EventsExecutor in the container (single_threaded: its default one)
-  stop_arm: on_failure          # on_failure | always | never
+  stop_arm: on_failure          # on_failure | always | never: when the arm guard stops the arm
+  stop_arm_duration: 1.0        # s of zero commands and nozzle=false after a trigger
+  arm_guard: arm_guard          # the node below; the launcher triggers it (SIGUSR1) the moment a required node dies
 
 nodes:
-  # First, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
+  # Stops the arm (zero joint velocities, nozzle closed) when the launcher sees a required node die: started first,
+  # so its publishers are matched long before any death; it publishes nothing until then (spray_arm_driver's
+  # arm_guard.py). Its death signal is SIGUSR1: a launcher killed by kill -9 gets the arm stopped too.
+  - name: arm_guard
+    package: spray_arm_driver
+    executable: arm_guard
+    required: false             # losing it is reported (a death could then not stop the arm), the run goes on
+    args: ["--duration", "${stop_arm_duration}"]
+
+  # Early, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
   - name: recorder
     package: spray_bag
     executable: record
     enabled: ${record}
     required: false             # losing the recording is reported, the run goes on
     pass_ros_args: false        # spray_bag's record CLI takes rosbag2-style options, no --ros-args
-    # after the SIGINT it writes what it still holds (seconds of camera frames on a loaded machine): give it the
-    # time rather than SIGTERM it at 5 s (a SIGTERM drops the backlog and closes a valid, shorter bag)
+    # after the SIGINT it drains the subscriptions and writes what it still holds (its queue keeps at most 1 s:
+    # what a crash can lose): give it the time rather than SIGTERM it at 5 s (a SIGTERM, or a second stop
+    # request, drops the backlog and closes a valid, shorter bag)
     shutdown_timeout: 30.0
     args: ["-o", "${run_dir}/bag", "${record_options.args}"]
     outputs: {bag: "${run_dir}/bag"}
