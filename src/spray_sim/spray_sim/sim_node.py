@@ -208,6 +208,7 @@ class SimulatorNode(Node):
         self._wall_start_ns = time.time_ns()
         self.valve = NozzleValve(p.nozzle_timeout)  # the nozzle, with its own deadman
         self._awaiting_stamp = None  # stamp of the hand frame the graph is answering (lockstep)
+        self.stop_flag = None  # main's StopFlag: the loops end when it is set, and the final status still goes out
         self._published_ns = -1  # sim time of the newest event published: no valid stamp lies beyond it
         self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
         self.pacing_diag = DiagnosticsReporter(self, "realtime", publisher=self.diag.publisher)
@@ -255,6 +256,10 @@ class SimulatorNode(Node):
             f"simulator ready: mode {p.mode}, {len(self.sim.leaves)} leaves, seed {p.seed}, "
             f"ack topics {self.ack_topics or 'none (free-run)'}"
         )
+
+    def running(self) -> bool:
+        """The loops go on until a stop is requested (the StopFlag of main) or the context is shut down."""
+        return rclpy.ok() and not (self.stop_flag is not None and self.stop_flag.is_set())
 
     # ------------------------------------------------------------------------------------------ time
     def stamp_ns(self, t_ns: int) -> int:
@@ -387,7 +392,7 @@ class SimulatorNode(Node):
         """Block until every ack topic answered stamp_ns; False on timeout."""
         deadline = time.monotonic() + self.p.lockstep_timeout
         with self._cond:
-            while rclpy.ok():
+            while self.running():
                 if (all(self._acks[t] >= stamp_ns for t in self.ack_topics)
                         and all(self._acks[t] >= self._scene_required for t in self.scene_ack_topics)):
                     return True
@@ -408,7 +413,7 @@ class SimulatorNode(Node):
         observers = [n for n in (self.p.startup_wait_for_nodes or []) if n]
         links = [t for t in (self.p.startup_wait_for_topics or []) if t]
         watched = recorded + [pub.topic_name for pub in self.pub_truth.values()]
-        while rclpy.ok() and time.monotonic() < deadline:
+        while self.running() and time.monotonic() < deadline:
             acks = self.ack_topics + self.scene_ack_topics
             ready = all(self.count_publishers(t) > 0 for t in acks)
             if self.p.startup_wait_for_recorder:
@@ -689,7 +694,7 @@ class SimulatorNode(Node):
         t0 = time.monotonic()
         answered = self._wait_acks(stamp_ns)
         self.stats["ack_wait_s"] += time.monotonic() - t0
-        if answered or not rclpy.ok():
+        if answered or not self.running():
             return
         self.stats["lockstep_timeouts"] += 1
         control = [t for t in self.ack_topics if self._acks[t] < stamp_ns]
@@ -719,9 +724,12 @@ class SimulatorNode(Node):
         if self._publisher_thread is not None:
             self._publish_queue.put(None)
             self._publisher_thread.join(timeout=5.0)
-        reason = reason or "shut down"
-        if rclpy.ok():
-            self._status("ok", f"finished: {reason}", time.monotonic() - wall0)
+        if rclpy.ok():  # the last status: how the run ended, and its figures
+            if reason:
+                self._status("ok", f"finished: {reason}", time.monotonic() - wall0)
+            else:
+                self._status("warn", "stopped before the end of the row (stop requested)", time.monotonic() - wall0)
+        reason = reason or "stopped"
         self.get_logger().info(
             f"simulation finished at t = {self.sim.t:.3f} s: {reason}; {self.stats['frames']} hand frames, "
             f"{self.stats['lockstep_timeouts']} lockstep timeouts, {self.pacer.stats.dropped['hand']} hand frames "
@@ -754,7 +762,7 @@ class SimulatorNode(Node):
         self._status_seen = {"stalls": 0, "dropped": 0}
         reason = None
         awaiting: int | None = None  # stamp of the published hand frame not yet answered
-        while rclpy.ok():
+        while self.running():
             reason = sim.finished()
             if reason:
                 break
@@ -776,7 +784,7 @@ class SimulatorNode(Node):
                     self._scene_required = self._pending_scene_stamp
                 self._pending_scene_stamp = None
             self._periodic_status(wall0)
-        if awaiting is not None and rclpy.ok():
+        if awaiting is not None and self.running():
             self._await(awaiting)
         return reason
 
@@ -787,7 +795,7 @@ class SimulatorNode(Node):
         self._next_status = wall0 + self.p.status_period
         self._status_seen = {"stalls": 0, "dropped": 0}
         reason = None
-        while rclpy.ok():
+        while self.running():
             reason = sim.finished()
             if reason:
                 break
@@ -829,17 +837,17 @@ class SimulatorNode(Node):
 
 def main(args=None) -> int:
     # SIGINT/SIGTERM only set a flag (no KeyboardInterrupt raised wherever the signal lands, e.g. inside a
-    # take_message, issue 14.10); a helper thread then shuts the context down, which ends the run loop (it watches
-    # rclpy.ok()) and wakes the executor.
+    # take_message, issue 14.10); the run loop watches it, ends, and publishes the final status (what the run
+    # did until the stop) before the context goes.
     stop = StopFlag().install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop.on_stop(rclpy.try_shutdown)
     node = None
     executor = SingleThreadedExecutor()
     spinner = None
     code = 0
     try:
         node = SimulatorNode()
+        node.stop_flag = stop
         executor.add_node(node)
         spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
         spinner.start()
