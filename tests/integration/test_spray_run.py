@@ -5,16 +5,16 @@ driver, evaluator) through the launcher's supervisor and reads the evaluator's r
   sprayed, as many effective sprays as the same cores give in one process (spray_eval.closed_loop, same seed and
   scenario) less at most one, no joint past its range (true joints, /sim/truth/joint_states), the nozzle never
   open without a tracked target;
-- realtime, 3 leaves with the first one close to the start (< 30 s of sim time): what is robust on a busy machine
-  (the row was completed, frames were answered, at least one spray, the nozzle never open without a target, no
-  joint past its range), not effectiveness rates.
+- realtime, 3 leaves with the first one close to the start (< 30 s of sim time), on the machine as it is and with
+  one busy process beside the graph: what must hold on a busy machine (the row completed, frames answered, the
+  safety properties below), and at least one spray when the simulator could keep up (under a tenth of the hand
+  frames dropped; the figures are printed either way), not effectiveness rates (the realtime benchmark's job).
 
-The simulator's hard stops keep the true joints inside their ranges, so "past the range" is also checked as
-"never on the hard stop" (margin > 0, no joint_limit_hits): when everything else held and only that failed, the
-test is reported as xfail with the times, a known issue of the planner/driver (elbow, found by this test), so it
-is visible in every run and turns into a pass when fixed. In realtime, when the machine cannot keep up (the
-simulator's real-time factor < 0.9) a run without a spray is reported as xfail too, with the RTF and the load;
-at RTF >= 0.9 it fails.
+Safety, asserted in every mode and never excused: no joint on its hard stop (the simulator's own count of
+hard-stop hits is 0 and no true joint sample reaches the end of its range: the simulator clamps the joints, so
+"past the range" alone could not fail), no stale command executed (the simulator's count: a command acting more
+than two frame periods after its frame, other than a braking one), the nozzle never open without a tracked
+target.
 
 First, the evaluator node alone on synthetic messages: results.json at the simulator's `finished` status and
 again on SIGTERM (on_shutdown), the spray attributed to the leaf, a nozzle left open without features counted.
@@ -167,24 +167,23 @@ def spray_run(tmp_path: Path, domain: int, *args, timeout: float = 300.0):
     return proc.returncode, text, results, runs[0]
 
 
-def assert_safe(results: dict, text: str, nozzle_opened: bool = True) -> str:
-    """No joint past its range, the nozzle never open without a tracked target. Returns '' or, when a joint was
-    driven onto its hard stop (at the end of its range, margin 0; the simulator's joint_limit_hits), what happened."""
+def assert_safe(results: dict, text: str, nozzle_opened: bool = True) -> None:
+    """The safety properties (module docstring): no joint on its hard stop, no stale command executed, the nozzle
+    never open without a tracked target. A failure names when and which joint."""
     margins = {n: m["min_margin"] for n, m in results["joint_margins"].items()}
     assert results["joint_samples"] > 100, text
     assert results["joint_samples_out_of_range"] == 0, (margins, text)
-    assert all(m is not None and m >= 0.0 for m in margins.values()), (margins, text)
+    status = results["simulator_status"]
+    t0 = results.get("first_stamp") or 0.0
+    at_stop = {n: round(m["at"] - t0, 2) for n, m in results["joint_margins"].items()
+               if m["min_margin"] is None or m["min_margin"] <= 0.0}
+    assert status.get("joint_limit_hits") == 0 and not at_stop, (
+        f"a joint reached its hard stop (margin 0 at {at_stop} s into the run; simulator joint_limit_hits "
+        f"{status.get('joint_limit_hits')})\n{text}")
+    assert status.get("stale_commands") == 0, (f"{status.get('stale_commands')} stale commands executed", text)
     if nozzle_opened:
         assert results["nozzle_open_checks"] > 0, text  # the check ran while the nozzle was open
     assert results["nozzle_open_without_target"] == 0, (results["nozzle_open_without_target_events"], text)
-    hits = results["simulator_status"].get("joint_limit_hits")
-    t0 = results.get("first_stamp") or 0.0
-    at_stop = {n: round(m["at"] - t0, 2) for n, m in results["joint_margins"].items() if m["min_margin"] <= 0.0}
-    if hits or at_stop:
-        return (f"known issue: a joint reached its hard stop (margin 0 at {at_stop} s into the run; simulator "
-                f"joint_limit_hits {hits}); the planner's joint-limit field and the driver's limit handling must "
-                f"keep it inside")
-    return ""
 
 
 def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_domain, tmp_path):
@@ -202,7 +201,7 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_do
     assert results["summary"]["sprayed"] == 5, text
     assert results["summary"]["effective"] >= reference.summary["effective"] - 1, (reference.summary, text)
     assert results["summary"]["worst_horizontal"] < 0.2, text
-    hard_stop = assert_safe(results, text)
+    assert_safe(results, text)
     status = results["simulator_status"]
     assert status["lockstep_timeouts"] == 0 and status["hand_frames"] > 0, status
     # the evaluator saw (nearly) every truth sample (30 Hz, like the hand frames) and every planner answer
@@ -219,31 +218,30 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_do
     for lf in results["leaves"]:
         assert f"leaf {lf['id']:>2}: " in text
     assert "summary: " in text and f"run directory: {run_dir}" in text
-    if hard_stop:  # everything else held; reported (not hidden) until the arm stays off its stops
-        pytest.xfail(hard_stop)
 
 
-def test_realtime_short_run_of_the_full_graph(ros_domain, tmp_path):
+@pytest.mark.parametrize("busy", [0, 1], ids=["as_it_is", "one_busy_process"])
+def test_realtime_short_run_of_the_full_graph(ros_domain, tmp_path, busy):
     # 3 leaves from 0.8 m, 0.45 m apart: about 14 s of sim time; three chances for the one spray asserted
-    code, text, results, _ = spray_run(tmp_path, ros_domain, "--mode", "realtime", "--leaves", "3",
-                                       "--scenario-set", "row.first_leaf_x=0.8",
-                                       "--scenario-set", "row.spacing=[0.45, 0.45]", timeout=150.0)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)]
+    try:
+        code, text, results, _ = spray_run(tmp_path, ros_domain, "--mode", "realtime", "--leaves", "3",
+                                           "--scenario-set", "row.first_leaf_x=0.8",
+                                           "--scenario-set", "row.spacing=[0.45, 0.45]", timeout=150.0)
+    finally:
+        for hog in hogs:
+            stop_process(hog, timeout=2.0)
     assert code == 0, text
     assert results is not None and results["complete"], text
     status = results["simulator_status"]
     assert status["mode"] == "realtime" and status["sim_time"] < 30.0, status
-    assert status["hand_frames"] > 100 and status["commands"] > 0.5 * status["hand_frames"], status  # answered
+    published, dropped = status["hand_frames"], status["hand_frames_dropped"]
+    assert published > 100 and status["commands"] > 0.5 * published, status  # the frames were answered
     counts = results["counts"]
-    assert counts["features"] > 0.5 * status["hand_frames"] and counts["task_states"] > 0, counts
-    hard_stop = assert_safe(results, text, nozzle_opened=False)
-    issues = [hard_stop] if hard_stop else []
-    if results["summary"]["sprayed"] < 1 or counts.get("nozzle_openings", 0) < 1:
-        issues.append("no leaf was sprayed")
-    if not issues:
-        return
-    rtf = status.get("real_time_factor", 0.0)
-    if rtf < 0.9:  # the machine could not run the graph in real time: what follows is not the stack's doing alone
-        pytest.xfail(f"realtime run at RTF {rtf:.2f} (load average {os.getloadavg()[0]:.1f}): "
-                     + "; ".join(issues))
-    assert results["summary"]["sprayed"] >= 1, text
-    pytest.xfail(hard_stop)
+    assert counts["features"] > 0.5 * published and counts["task_states"] > 0, counts
+    assert_safe(results, text, nozzle_opened=False)
+    figures = (f"load {os.getloadavg()[0]:.1f}, {dropped} of {published + dropped} hand frames dropped, "
+               f"{status['stalls']} stalls, {results['summary']['sprayed']} sprayed")
+    print(figures)
+    if dropped < 0.1 * (published + dropped):  # the simulator kept up: the stack must have sprayed
+        assert results["summary"]["sprayed"] >= 1 and counts.get("nozzle_openings", 0) >= 1, (figures, text)

@@ -381,35 +381,18 @@ def test_the_settled_rule_never_opens_the_nozzle_outside_the_tolerances(robot_ar
     assert SPRAY in states
 
 
-def test_the_frame_to_effect_latency_is_measured_from_the_joint_states(robot_arm):
-    """The twists go to a simulated arm (spray_sim's: motor lag 30 ms, acceleration limits) through the driver's
-    kinematics, acting 43 ms after their frame (the lockstep model); the task measures the latency from the
-    joint states it is shown and uses it instead of the configured one."""
-    from spray_arm_driver.kinematics import twist_to_joint_velocities
-    from spray_core.arm_model import QD_MAX
-    from spray_sim.arm_dynamics import ArmDynamics, ArmDynamicsConfig
+def test_the_measured_latency_replaces_the_configured_one():
+    task = make_task_plain(latency=0.075)
+    assert task.latency == 0.075
+    task.measured_latency = 0.046
+    assert task.latency == 0.046
+    off = make_task_plain(latency=0.075, measure_latency=False)
+    off.measured_latency = 0.046
+    assert off.latency == 0.075
+    none = make_task_plain(latency=0.0)  # the prediction switched off stays off
+    none.measured_latency = 0.046
+    assert none.latency == 0.0
 
-    task = make_task(robot_arm, latency=0.15)
-    q0 = spray_pose_q(robot_arm, 0.10)
-    arm = ArmDynamics(q0, ArmDynamicsConfig(encoder_noise=0.0))
-    rng = np.random.default_rng(2)
-    MS = 1_000_000
-    v = np.zeros(3)
-    for k in range(150):  # 5 s at 30 Hz
-        t_ns = int(round(k * 1e9 / 30))
-        while arm.t_ns < t_ns:
-            arm.advance_to(arm.t_ns + 8 * MS, 1 * MS)
-            task.observe_joint_state(arm.t_ns * 1e-9, arm.q, arm.qd)
-        if k % 3 == 0:
-            v = 0.05 * rng.normal(size=3) + 0.5 * (robot_arm.camera_in_base(q0)[:3, 3]
-                                                   - robot_arm.camera_in_base(arm.q)[:3, 3])
-        R = robot_arm.camera_in_base(arm.q)[:3, :3]
-        task._sent.append((t_ns * 1e-9, v))  # what step() records, without a crop to plan for
-        task.latency_estimator.command(t_ns * 1e-9, v)
-        J = robot_arm.arm.reduced_camera_jacobian(arm.q, reference="camera")
-        qd = twist_to_joint_velocities(J, np.append(R.T @ v, 0.0), QD_MAX).qd
-        arm.push_command(t_ns + 43 * MS, qd)
-    assert task.latency_estimator.measured
-    # the transport (43 ms), the motor's lag (30 ms), and a little for the arm's acceleration ramps
-    assert 0.043 + 0.025 < task.latency < 0.043 + 0.030 + 0.030, task.latency
-    assert make_task(robot_arm, latency=0.15, measure_latency=False).latency == 0.15
+
+def make_task_plain(**cfg):
+    return make_task(ArmOnRobot(ArmModel(), RobotGeometry.load().base_from_arm), **cfg)

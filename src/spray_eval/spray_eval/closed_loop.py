@@ -88,7 +88,6 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
         if "joint_state" in due:
             _, q_js, qd_js = sim.joint_state()
             driver.set_joint_state(t, q_js, stamp=t, qd=qd_js)  # as the driver node takes /joint_states
-            task.observe_joint_state(t, q_js, qd_js)  # ... and the planner node (the latency estimate)
         if "scene" in due:
             res = localizer.process(sim.render("scene"), t)
             task.update_crops([(c.track_id, c.position, c.diameter) for c in res.crops], t)
@@ -104,6 +103,8 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
                 obs = FeatureObservation(t, int(r.status), np.zeros(3), 0.0)
             _, q, qd = sim.joint_state()
             J = robot_arm.arm.reduced_camera_jacobian(q, reference="camera")
+            if driver.delay is not None and driver.delay.measured:  # as the planner node: the frame -> command
+                task.measured_latency = driver.effect_delay()[0]  # time (0 in lockstep) + the driver's delay
             d = task.step(t, obs, q, v_platform, (J @ qd)[:3])
             if d.s_star is not None and obs is not None and obs.enclosing_diameter > 0:
                 image_path.append((round(t, 4), d.state, d.crop_id, *map(float, obs.s[:2]), *map(float, d.s_star[:2])))

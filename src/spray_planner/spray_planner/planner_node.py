@@ -17,8 +17,10 @@ feature field finite and possible for the camera (`FeatureObservation.check`). A
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped, TwistStamped, TwistWithCovarianceStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
@@ -107,7 +109,8 @@ PARAMS = [
     ParamSpec("future_stamp_tolerance", 0.05,
               "s a stamp may lie ahead of the node clock before the message is rejected", range=(0.0, 10.0)),
     ParamSpec("measure_latency", _T.measure_latency,
-              "estimate the frame -> effect latency online (the rendezvous' prediction); `latency` is its prior"),
+              "use the measured frame -> effect latency (this node's frame -> twist time plus the driver's measured "
+              "command -> effect delay, from /arm/driver_status) for the rendezvous' prediction; `latency` until then"),
     ParamSpec("robot_geometry", "", "robot.yaml to use (empty: spray_core's)"),
 ]
 
@@ -142,6 +145,8 @@ class PlannerNode(Node):
         self.nozzle_open = False
         self.late_features = 0
         self.rejected_inputs = 0
+        self._to_twist: deque = deque(maxlen=60)  # s from each frame to its twist leaving this node
+        self._effect_delay: float | None = None  # s, the driver's measured command -> effect delay
 
         self.pub_twist = self.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         self.pub_nozzle = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
@@ -154,6 +159,7 @@ class PlannerNode(Node):
                                  qos.COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joints, qos.SENSOR_QOS)
         self.create_subscription(CameraInfo, topics.HAND_INFO, self.on_camera_info, qos.SENSOR_QOS)
+        self.create_subscription(DiagnosticStatus, topics.DRIVER_STATUS, self.on_driver_status, qos.COMMAND_QOS)
         self.create_timer(0.01, self.watchdog)
         self.get_logger().info(f"planner up: method={p.method}")
 
@@ -197,8 +203,6 @@ class PlannerNode(Node):
         if self._future("joint state", stamp):
             return
         self.q, self.qd = q, qd
-        if self.task is not None and len(msg.velocity) == len(msg.name):
-            self.task.observe_joint_state(stamp, q, qd)
 
     def on_velocity(self, msg: TwistWithCovarianceStamped) -> None:
         v = np.array([msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z])
@@ -208,6 +212,22 @@ class PlannerNode(Node):
         if self._future("platform velocity", stamp_to_sec(msg.header.stamp)):
             return
         self.v_platform, self.v_platform_stamp = v, stamp_to_sec(msg.header.stamp)
+
+    def on_driver_status(self, msg: DiagnosticStatus) -> None:
+        """The driver's measured command -> effect delay: the second part of the frame -> effect latency."""
+        values = {kv.key: kv.value for kv in msg.values}
+        if values.get("effect_delay_measured") != "True":
+            return
+        try:
+            delay = float(values["effect_delay_ms"]) * 1e-3
+        except (KeyError, ValueError):
+            return
+        if np.isfinite(delay) and 0.0 <= delay < 1.0:
+            self._effect_delay = delay
+
+    def _update_latency(self) -> None:
+        if self.task is not None and self._effect_delay is not None and self._to_twist:
+            self.task.measured_latency = float(np.median(self._to_twist)) + self._effect_delay
 
     def on_crops(self, msg: CropArray) -> None:
         if self._future("crops", stamp_to_sec(msg.header.stamp)):
@@ -271,6 +291,8 @@ class PlannerNode(Node):
         elif obs is not None and obs.status == MomentFeatures.STATUS_OK:
             self.last_valid_features_time = self.last_features_time
         self._publish(stamp, d.twist, d.nozzle_open)  # first: the driver waits for it
+        self._to_twist.append(max(0.0, self._now_s() - t))
+        self._update_latency()
         for state, reason, crop_id in d.events:
             self.get_logger().info(f"[{state}] crop {crop_id}: {reason}")
         self._publish_state(stamp, d)

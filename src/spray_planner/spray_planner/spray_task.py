@@ -24,7 +24,6 @@ import numpy as np
 
 from spray_core.arm_model import NOZZLE_IN_CAMERA
 from spray_core.camera import PinholeCamera
-from spray_core.delay import DelayEstimator
 from spray_core.errors import InvalidInputError
 
 from .arm_bridge import ArmOnRobot
@@ -86,8 +85,8 @@ class TaskConfig:
     rendezvous: bool = True  # pre-position by a time-optimal rendezvous with the crop (else: park and wait)
     rendezvous_accel: float = 1.2  # m/s², the rendezvous' braking (below the arm's ~1.8 m/s² along the row)
     rendezvous_gain: float = 6.0  # 1/s, its linear zone near the aim
-    measure_latency: bool = True  # estimate `latency` online (the frame stamps of the commands against the camera
-    # velocity of the joint states, `observe_joint_state`; spray_core.delay); `latency` is its prior
+    measure_latency: bool = True  # use the measured latency (`measured_latency`, set by the shell: the frame ->
+    # command time plus the driver's measured command -> effect delay) once there is one; `latency` until then
     plan_alpha1: float = 0.0  # α1 of the plans this task makes (0: the PotentialFieldParams' own)
     plan_step_max: float = 0.0  # ε_max of the plans, m (0: the PotentialFieldParams' own)
     acquire_gate: float = 0.45  # image fraction: a blob further than this from the crop's predicted pixel is not it
@@ -192,28 +191,23 @@ class SprayTask:
         self._sent: deque = deque(maxlen=32)  # (t, camera velocity in base_link) of the twists returned
         self._v_now = None  # the camera's measured velocity at this frame, base_link
         self.outcomes: list = []  # (crop_id, outcome, t)
-        # frame -> effect latency, measured: the twists by their frames' stamps against the camera's velocity
-        self.latency_estimator = (DelayEstimator(prior=min(config.latency, 0.25))
-                                  if config.measure_latency and config.latency > 0 else None)
+        # s, the frame -> effect latency as measured by the stack (None: not yet); see `latency`
+        self.measured_latency: float | None = None
         self.input_errors = 0  # feature observations rejected by FeatureObservation.check
         self.last_input_error = ""
 
     @property
     def latency(self) -> float:
-        """s from a frame to its command taking effect: measured (`latency_estimator`), else the configured."""
-        if self.latency_estimator is not None and self.latency_estimator.measured:
-            return self.latency_estimator.value
-        return self.cfg.latency
+        """s from a frame to its command taking effect: as measured (`measured_latency`), else the configured.
 
-    def observe_joint_state(self, t: float, q, qd) -> None:
-        """A joint state measured at t (s): the camera's velocity it gives is the response to the twists sent."""
-        if self.latency_estimator is None:
-            return
-        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            return
-        J = self.robot_arm.arm.reduced_camera_jacobian(q, reference="camera")
-        self.latency_estimator.measure(t, self.robot_arm.camera_in_base(q)[:3, :3] @ (J @ qd)[:3])
+        The measurement is split where each part can be seen: the frame -> command time where the twist is sent,
+        and the command -> effect delay by the driver, which sees its own commands and the joints' response
+        (spray_core.delay). A fit of the twists against the camera's motion here would fold the driver's
+        acceleration limit into the delay (tried: 80-200 ms in lockstep instead of the 73 ms of a frame + 10 ms +
+        the motor lag, and 5 of 48 leaves fewer sprayed at 0.275 m/s)."""
+        if self.cfg.measure_latency and self.measured_latency is not None and self.cfg.latency > 0:
+            return float(self.measured_latency)
+        return self.cfg.latency
 
     def fail(self, t: float, reason: str) -> Decision:
         """Planning failed for this frame (an error in the cores): the crop is aborted, the nozzle closed, the arm
@@ -433,10 +427,7 @@ class SprayTask:
         d = self._step(t, features, q, v_platform, v_camera)
         if self._sent and t < self._sent[-1][0]:
             self._sent.clear()  # time went backwards (a replay restarted): the old commands are no history
-        v_sent = R_cam @ np.asarray(d.twist, dtype=float)[:3]
-        self._sent.append((t, v_sent))
-        if self.latency_estimator is not None:
-            self.latency_estimator.command(t, v_sent)  # by its frame's time: the delay is frame -> effect
+        self._sent.append((t, R_cam @ np.asarray(d.twist, dtype=float)[:3]))
         return d
 
     def _step(self, t: float, features: FeatureObservation | None, q, v_platform, v_camera=None) -> Decision:
