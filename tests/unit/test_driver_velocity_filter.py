@@ -409,10 +409,20 @@ def test_a_late_twist_is_not_executed_and_late_is_told_from_lost():
     t += H
     driver.set_joint_state(t, Q_MID)
     with pytest.raises(StaleInputError, match="late"):  # answers a frame 100 ms old
-        driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.1) * 1e9))
-    o = driver.step(t)
-    assert o.status == DriverStatus.LATE and driver.late_twists == 1 and driver.accepted_twists == 60
+        driver.set_twist(t, six([-0.5, 0.4, 0.0, 0.0]), stamp_ns=int((t - 0.1) * 1e9))
+    o = driver.step(t)  # dropped: the fresh twist held (10 ms old) goes on, its stamp on the output
+    assert o.status == DriverStatus.OK and driver.late_twists == 1 and driver.accepted_twists == 60
+    np.testing.assert_allclose(o.qd, out.qd, atol=1e-9)
+    assert o.stamp_ns == out.stamp_ns
+    for k in range(1, 8):  # only late twists from now on: once the held one's frame is too old, LATE
+        tk = t + k * 0.01
+        driver.set_joint_state(tk, Q_MID)
+        with pytest.raises(StaleInputError):
+            driver.set_twist(tk, six([-0.5, 0.4, 0.0, 0.0]), stamp_ns=int((tk - 0.1) * 1e9))
+        o = driver.step(tk)
+    assert o.status == DriverStatus.LATE and driver.late_twists == 8
     assert np.all(np.abs(o.qd) <= np.abs(out.qd) + 1e-12)
+    t = tk
     # an accepted twist that ages past the bound before the next one comes is not executed any more either
     driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.06) * 1e9))
     assert driver.step(t).status in (DriverStatus.OK, DriverStatus.DECELERATING_LIMIT)

@@ -399,3 +399,9 @@ def test_priorities_of_nodes_and_containers(tmp_path):
     by_name = {c.name: c for c in Supervisor(g, tmp_path / "run").prepare()}
     assert by_name["c"].node.spec.priority == {"policy": "fifo", "priority": 10}  # the highest of its members'
     assert by_name["sim"].node.spec.priority == {"nice": -5}
+
+
+def test_a_node_named_like_a_setting_takes_its_sub_key_overrides():
+    raw = load_graph_file(SPRAY_RUN)
+    g = build_graph(raw, source=SPRAY_RUN, overrides=["arm_guard.enabled=false", "arm_guard=arm_guard"])
+    assert "arm_guard" in g.disabled and g.settings["arm_guard"] == "arm_guard"

@@ -190,9 +190,10 @@ class VelocityDriverNode(Node):
         raw = [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
         try:
             self.core.set_twist(self._now(), raw, msg.header.frame_id, stamp_to_ns(msg.header.stamp))
-        except StaleInputError as exc:  # well formed but too old: counted, not executed
+        except StaleInputError as exc:  # well formed but too old: counted, not executed, not answered
             self.diag_twist.warn(str(exc), topic=topics.TWIST_CMD, late=self.core.late_twists,
                                  accepted=self.core.accepted_twists)
+            return
         except InvalidInputError as exc:
             self.diag_twist.error(f"twist rejected: {exc}", topic=topics.TWIST_CMD,
                                   rejected=self.core.rejected_twists, accepted=self.core.accepted_twists)

@@ -258,9 +258,10 @@ class VelocityDriver:
 
         Raises InvalidInputError for a twist with non-finite values, a wrong size, a frame other than
         hand_camera_optical (or empty, meaning the camera frame), a speed beyond the plausibility bounds or a
-        stamp in the future, and StaleInputError (a subclass) for one answering a frame older than
-        `max_twist_age`. Each is counted; the stamp is taken unless it lies in the future (the output answering
-        the twist carries it: the lockstep acknowledgement); the command drops to zero (STALE, or LATE).
+        stamp in the future: counted, the stamp taken unless it lies in the future (the output answering the
+        twist carries it: the lockstep acknowledgement), and the command drops to zero (STALE). StaleInputError (a
+        subclass) for one answering a frame older than `max_twist_age`: counted and dropped; it changes nothing
+        else (a fresher twist held goes on; without one the driver is LATE).
         """
         cfg = self.config
         t = float(t)
@@ -270,6 +271,15 @@ class VelocityDriver:
         except InvalidInputError as exc:
             self._reject(exc)
             raise
+        age = t - stamp
+        if age > cfg.max_twist_age:
+            self.late_twists += 1
+            self.last_error = (f"twist late: it answers a frame {age * 1e3:.0f} ms old "
+                               f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed")
+            if self._twist is None or t - self._twist_stamp > cfg.max_twist_age:
+                self._twist, self._late = None, True
+                self._no_twist_reason = self.last_error
+            raise StaleInputError(self.last_error)
         if stamp_ns is not None:
             self.stamp_ns = int(stamp_ns)
         try:
@@ -289,14 +299,6 @@ class VelocityDriver:
         except InvalidInputError as exc:
             self._reject(exc)
             raise
-        age = t - stamp
-        if age > cfg.max_twist_age:
-            self.late_twists += 1
-            self._twist, self._late = None, True
-            self.last_error = (f"twist late: it answers a frame {age * 1e3:.0f} ms old "
-                               f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed")
-            self._no_twist_reason = self.last_error
-            raise StaleInputError(self.last_error)
         self.accepted_twists += 1
         self.ignored_angular = bool(abs(v[3]) > _ZERO_TOL or abs(v[4]) > _ZERO_TOL)
         self._twist = v[[0, 1, 2, 5]]

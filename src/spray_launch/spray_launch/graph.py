@@ -196,7 +196,9 @@ def apply_overrides(raw: dict, overrides) -> dict:
     for item in overrides:
         key, value = parse_override(item) if isinstance(item, str) else item
         head, _, rest = key.partition(".")
-        if head in SETTINGS_DEFAULTS:
+        named_node = any(isinstance(n, dict) and n.get("name") == head for n in nodes)
+        # a setting, unless it has sub-keys and a node has its name (`arm_guard.enabled`: the node, not the setting)
+        if head in SETTINGS_DEFAULTS and not (rest and head != "record_options" and named_node):
             if rest:
                 if head != "record_options":
                     raise LaunchError(f"--set {key}: setting {head!r} has no sub-keys")
