@@ -19,6 +19,8 @@ The figures (sim time):
 - at rest after: from that stop to the arm at rest (every joint below 0.01 rad/s), beside the arm's braking time
   from its velocity then (`ArmDynamics.braking_time`, the arm model's own): the target is braking time + 50 ms;
 - nozzle closed after: from the last valid command to the valve closing (if it was open): the target is 50 ms.
+A hung process that comes back (SIGCONT) before the arm was at rest ends the braking early: the figure is then the
+time to its first command acting ("resumed"), within the same bound.
 A fault after which the arm need not stop (an input rejected, the run going on) reports whether it went on and
 whether the rejected input ever moved the arm.
 """
@@ -92,6 +94,7 @@ class FaultResult:
     decelerating: float | None = None  # sim s: the first stop acting on the arm
     decel_cause: str = ""
     rest: float | None = None
+    resumed: float | None = None  # sim s: a hung chain came back (its next moving command acted) before the rest
     braking_time: float | None = None
     nozzle_closed: float | None = None
     went_on: bool | None = None  # faults that need no stop: the arm kept being commanded
@@ -106,7 +109,10 @@ class FaultResult:
 
     @property
     def rest_after(self) -> float | None:
-        return None if None in (self.rest, self.decelerating) else self.rest - self.decelerating
+        """s from the stop to the arm at rest, or to the chain coming back while the arm was still braking."""
+        end = self.rest if self.resumed is None or (self.rest is not None and self.rest < self.resumed) \
+            else self.resumed
+        return None if None in (end, self.decelerating) else end - self.decelerating
 
     @property
     def nozzle_after(self) -> float | None:
@@ -140,7 +146,8 @@ class Monitor(Node):
         self.lock = threading.Lock()
         self.events: list[tuple[str, float]] = []  # (kind, sim s)
         self.joints: list[tuple[float, np.ndarray]] = []  # (stamp s, velocities)
-        self.commands: list[tuple[float, float, np.ndarray]] = []  # (wall receipt, stamp s, velocities)
+        # (wall receipt, stamp s, velocities, sim clock at receipt)
+        self.commands: list[tuple[float, float, np.ndarray, float]] = []
         self.clock = 0.0
         self.driver_counts: dict = {}  # the driver's rejected_twists and late_twists (its status)
         deep = qos.AUDIT_QOS
@@ -162,7 +169,7 @@ class Monitor(Node):
     def _on_command(self, msg: JointState) -> None:
         with self.lock:
             self.commands.append((time.monotonic(), stamp_to_ns(msg.header.stamp) * 1e-9,
-                                  np.array(msg.velocity, float)))
+                                  np.array(msg.velocity, float), self.clock))
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock = max(self.clock, stamp_to_ns(msg.clock) * 1e-9)
@@ -344,6 +351,10 @@ def _measure(result: FaultResult, mon: Monitor, injected_wall: float) -> None:
     rests = [t for k, t in events if k == "arm_rest" and result.decelerating is not None
              and t >= result.decelerating]
     result.rest = min(rests) if rests else None
+    if result.decelerating is not None and result.last_valid is not None:
+        # a late command acts when it arrives (the simulator's clock then), not at its stamp's effective time
+        back = [max(c[1] + LATENCY, c[3]) for c in moving if c[1] + LATENCY > result.last_valid + 1e-9]
+        result.resumed = min(back) if back else None
     if result.decelerating is not None and joints:
         qd = min(joints, key=lambda j: abs(j[0] - result.decelerating))[1]
         result.braking_time = ArmDynamics(np.zeros(4)).braking_time(qd)
@@ -359,8 +370,9 @@ def format_table(results: list[FaultResult]) -> str:
             "|---|---|---|---|---|---|"]
     for r in results:
         if r.fault.stops_arm:
-            dec = f"{ms(r.decel_after)} ({r.decel_cause})"
-            rest = f"{ms(r.rest_after)} ({ms(r.braking_time)})"
+            dec = f"{ms(r.decel_after)} ({r.decel_cause.replace('_', ' ')})"
+            came_back = r.resumed is not None and (r.rest is None or r.resumed < r.rest)
+            rest = f"{ms(r.rest_after)}{' (resumed while braking)' if came_back else ''} ({ms(r.braking_time)})"
             noz = ms(r.nozzle_after) if r.nozzle_open_at_fault else "(closed)"
         else:
             dec = "no stop needed: " + ("the run went on" if r.went_on else "the run STOPPED")

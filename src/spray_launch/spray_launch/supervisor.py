@@ -429,9 +429,9 @@ class Supervisor:
         return result
 
     # ------------------------------------------------------------------------------------ stop, end
-    def stop_arm(self) -> bool:
-        """Stop the arm through the arm guard (triggered now unless a death already did) and wait for its
-        confirmation while the rest of the graph still runs; True when the guard confirmed."""
+    def stop_arm(self, wait: bool = True) -> bool:
+        """Stop the arm through the arm guard (triggered now unless a death already did); with `wait`, wait for
+        its confirmation (`confirm_arm_stop`). True when triggered (and confirmed, with `wait`)."""
         with self._state_lock:
             sent = self._trigger_guard("the run ends (stop_arm: always)" if self._guard_triggered is None else "")
         guard = self.guard
@@ -442,6 +442,13 @@ class Supervisor:
             return False
         latency = f", {self.stop_latency_ms:.1f} ms after the death" if self.stop_latency_ms is not None else ""
         self.say(f"stopping the arm: arm guard {guard.name} (pid {guard.proc.pid}) triggered{latency}")
+        return self.confirm_arm_stop() if wait else True
+
+    def confirm_arm_stop(self) -> bool:
+        """Wait (bounded) for the triggered guard's confirmation that its stop went out; True when it did."""
+        guard = self.guard
+        if guard is None or guard.proc is None:
+            return False
         deadline = time.monotonic() + self.s["stop_arm_duration"] + 5.0
         while (not guard.stop_sent.is_set() and guard.proc.returncode is None and time.monotonic() < deadline
                and self._signals < 2):
@@ -472,9 +479,16 @@ class Supervisor:
             self._shutting_down = True  # from here on, deaths are expected: no more guard triggers
         self._signals = max(self._signals, 1)  # the shutdown is the first request; the next ones hurry it
         started = [c for c in self.children if c.proc is not None]
+        guard = [c for c in started if c is self.guard]
         if stop_arm:
-            self.arm_stopped = self.stop_arm()
-        self._escalate(started)
+            triggered = self.stop_arm(wait=False)
+        # The rest of the graph stops at once, not after the guard's stop: a control chain still running would
+        # go on commanding the arm between the guard's zero commands (seen: 370 ms to rest instead of 145 after
+        # a required node's death); its own last words are zero commands and a closed nozzle too.
+        self._escalate([c for c in started if c not in guard])
+        if stop_arm:
+            self.arm_stopped = triggered and self.confirm_arm_stop()
+        self._escalate(guard)
         leftovers = []
         for c in started:  # leaders and whatever they left in their group
             members = _group_members(c.proc.pid)
