@@ -424,7 +424,7 @@ def test_a_late_twist_is_not_executed_and_late_is_told_from_lost():
     assert np.all(np.abs(o.qd) <= np.abs(out.qd) + 1e-12)
     t = tk
     # an accepted twist that ages past the bound before the next one comes is not executed any more either
-    driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.06) * 1e9))
+    driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.05) * 1e9))
     assert driver.step(t).status in (DriverStatus.OK, DriverStatus.DECELERATING_LIMIT)
     driver.set_joint_state(t + 0.01, Q_MID)
     assert driver.step(t + 0.01).status == DriverStatus.LATE

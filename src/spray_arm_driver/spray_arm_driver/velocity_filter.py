@@ -272,11 +272,11 @@ class VelocityDriver:
             self._reject(exc)
             raise
         age = t - stamp
-        if age > cfg.max_twist_age:
+        if age + cfg.control_period > cfg.max_twist_age:  # as in stale_reason: room for the command to travel
             self.late_twists += 1
             self.last_error = (f"twist late: it answers a frame {age * 1e3:.0f} ms old "
                                f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed")
-            if self._twist is None or t - self._twist_stamp > cfg.max_twist_age:
+            if self._twist is None or t - self._twist_stamp + cfg.control_period > cfg.max_twist_age:
                 self._twist, self._late = None, True
                 self._no_twist_reason = self.last_error
             raise StaleInputError(self.last_error)
@@ -339,8 +339,9 @@ class VelocityDriver:
         twist_age = t - self._t_twist
         if twist_age > cfg.command_timeout:
             return f"twist stale: none for {twist_age:.3f} s > {cfg.command_timeout:.3f} s"
+        # a control period of room: the command must reach the arm before its frame is older than the bound
         frame_age = t - self._twist_stamp
-        if frame_age > cfg.max_twist_age:
+        if frame_age + cfg.control_period > cfg.max_twist_age:
             return (f"twist late: its frame is {frame_age * 1e3:.0f} ms old "
                     f"(bound {cfg.max_twist_age * 1e3:.0f} ms)")
         return ""

@@ -103,6 +103,7 @@ class ArmDynamics:
         self.limit_hits = 0  # integration steps that ended on a hard stop while pushing into it
         self.stale_after_ns: int | None = None  # see the module docstring; None: not checked
         self.stale_commands = 0
+        self.stale_ages: list[float] = []  # s from frame to effect of the stale commands (the first 100)
         self.halts = 0  # forced stops (halt)
         self.events: list[tuple[str, int]] = []  # ("watchdog" | "halt" | "rest", t_ns), bounded
         self._timed_out = True
@@ -133,6 +134,8 @@ class ArmDynamics:
             if (self.stale_after_ns is not None and stamp is not None and t - stamp > self.stale_after_ns
                     and not self._is_braking(v)):
                 self.stale_commands += 1
+                if len(self.stale_ages) < 100:
+                    self.stale_ages.append((t - stamp) * 1e-9)
             self.command = v
             self.last_command_ns = t
             self._timed_out = False

@@ -588,6 +588,8 @@ class SimulatorNode(Node):
             render_ms_scene=sim.render_cost_ms("scene"),
             platform_x=float(sim.platform.profile.distance(sim.t)),
             lockstep_halts=self.stats["lockstep_halts"], stale_commands=sim.arm.stale_commands,
+            stale_command_age_ms_max=max(sim.arm.stale_ages, default=0.0) * 1e3,
+            stale_command_ages_ms=" ".join(f"{a * 1e3:.0f}" for a in sim.arm.stale_ages[:20]),
             hand_frames_dropped=self.pacer.stats.dropped["hand"],
             scene_frames_dropped=self.pacer.stats.dropped["scene"],
             joint_states_dropped=self.pacer.stats.dropped["joint_state"], stalls=self.pacer.stats.stalls,
