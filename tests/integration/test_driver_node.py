@@ -318,9 +318,11 @@ def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
 
 def test_after_a_stall_the_queued_twists_of_old_frames_are_not_executed(make_driver_and_harness):
     """A planner stalled 1.5 s (SIGSTOP/SIGCONT) used to hand the driver ten queued twists answering frames up
-    to 327 ms old, all executed. Here a burst of ten twists answering frames 297 ms to 0 ms old: the eight
-    older than the bound (two frame periods, less a control period of room) are counted as late (status LATE,
-    not lost) and never move the arm; the fresh one is executed (unless this machine delivered it late too)."""
+    to 327 ms old, all executed. Now (1) a burst of ten twists answering frames 297 ms to 0 ms old: the driver
+    keeps only the newest (its subscription holds one), none older than the bound ever moves the arm, the newest
+    does (unless this machine delivered it late too); (2) twists that do arrive but answer frames older than the
+    bound (two frame periods, less a control period of room) are counted as late, never executed, and the
+    driver says LATE, not lost."""
     proc, h, log = make_driver_and_harness()  # the shipped bounds
     assert h.spin_until(lambda: h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0
                         and h.node.count_subscribers(topics.TWIST_CMD) > 0, 15.0), log.read_text()
@@ -328,19 +330,23 @@ def test_after_a_stall_the_queued_twists_of_old_frames_are_not_executed(make_dri
     burst_twist = TWIST * 2.0
     expected = twist_to_joint_velocities(ArmModel().reduced_camera_jacobian(Q), burst_twist[[0, 1, 2, 5]],
                                          QD_MAX).qd
-    stamps = []
-    for k in range(10):  # the last one answers the frame of now
-        stamps.append(h.send_twist(burst_twist, age=0.297 - 0.033 * k))
-    fresh = stamps[-1]
+    stamps = [h.send_twist(burst_twist, age=0.297 - 0.033 * k) for k in range(10)]
     h.spin_for(1.0)
     for _, stamp, _, qd in h.commands:
         if stamp in stamps[:-2]:  # answering frames at least 66 ms old when sent: never a motion
             assert not np.any(qd), (stamp, qd)
-    late = [s for s in h.statuses if int(_values(s).get("late_twists", "0")) >= 8]
-    if not any(int(_values(s).get("late_twists", "0")) == 10 for s in h.statuses):  # the fresh one came in time
-        moving = [qd for _, stamp, _, qd in h.commands if stamp == fresh and np.any(qd)]
+    late_now = max((int(_values(s).get("late_twists", "0")) for s in h.statuses), default=0)
+    if late_now == 0:  # the newest came in time: it was executed
+        moving = [qd for _, stamp, _, qd in h.commands if stamp == stamps[-1] and np.any(qd)]
         assert moving and np.all(np.sign(moving[0]) == np.sign(expected)), log.read_text()
-    assert late, [_values(s).get("late_twists") for s in h.statuses[-5:]]
-    assert any(s.message == "LATE" for s in h.statuses) or any(
-        "late" in d.message for d in h.diagnostics), [s.message for s in h.statuses[-10:]]
+    h.spin_for(0.3)  # stopped again
+    old = []
+    for _ in range(3):
+        old.append(h.send_twist(burst_twist, age=0.3))
+        h.spin_for(0.1)
+    h.spin_for(0.3)
+    assert not any(np.any(qd) for _, stamp, _, qd in h.commands if stamp in old)
+    late = max(int(_values(s).get("late_twists", "0")) for s in h.statuses)
+    assert late >= late_now + 3, [_values(s).get("late_twists") for s in h.statuses[-5:]]
+    assert any(s.message == "LATE" for s in h.statuses), [s.message for s in h.statuses[-10:]]
     assert any(_level(d) == DiagnosticStatus.WARN[0] and "twist late" in d.message for d in h.diagnostics)

@@ -150,7 +150,7 @@ class VelocityDriverNode(Node):
         self.backend = make_backend(p.backend, self)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.DRIVER_STATUS, qos.COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos.SENSOR_QOS)
-        self.create_subscription(TwistStamped, topics.TWIST_CMD, self.on_twist, qos.COMMAND_QOS)
+        self.create_subscription(TwistStamped, topics.TWIST_CMD, self.on_twist, qos.LATEST_QOS)
         self.timer = self.create_timer(1.0 / p.control_rate, self.on_timer)
         self._status_period = 1.0 / p.status_rate
         self._answer_only = bool(self.get_parameter("use_sim_time").value)

@@ -80,7 +80,7 @@ class MomentExtractorNode(Node):
         )
         self.pub = self.create_publisher(MomentFeaturesMsg, topics.FEATURES, qos.COMMAND_QOS)
         self.create_subscription(CameraInfo, topics.HAND_INFO, self.intake.on_info, qos.SENSOR_QOS)
-        self.create_subscription(Image, topics.HAND_IMAGE, self.on_image, qos.SENSOR_QOS)
+        self.create_subscription(Image, topics.HAND_IMAGE, self.on_image, qos.LATEST_QOS)
         self.frames = 0
         self._warned_no_info = False
         self.get_logger().info(f"moment extractor: {topics.HAND_IMAGE} -> {topics.FEATURES}")

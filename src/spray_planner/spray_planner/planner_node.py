@@ -153,7 +153,7 @@ class PlannerNode(Node):
         self.pub_state = self.create_publisher(SprayTaskState, topics.TASK_STATE, qos.STATE_QOS)
         self.pub_path = self.create_publisher(Path, topics.PATH, qos.PATH_QOS)
         self.pub_waypoints = self.create_publisher(PolygonStamped, IMAGE_WAYPOINTS, qos.PATH_QOS)
-        self.create_subscription(MomentFeatures, topics.FEATURES, self.on_features, qos.COMMAND_QOS)
+        self.create_subscription(MomentFeatures, topics.FEATURES, self.on_features, qos.LATEST_QOS)
         self.create_subscription(CropArray, topics.CROPS, self.on_crops, qos.COMMAND_QOS)
         self.create_subscription(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, self.on_velocity,
                                  qos.COMMAND_QOS)

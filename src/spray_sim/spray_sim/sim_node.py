@@ -212,7 +212,9 @@ class SimulatorNode(Node):
         self._published_ns = -1  # sim time of the newest event published: no valid stamp lies beyond it
         self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
         self.pacing_diag = DiagnosticsReporter(self, "realtime", publisher=self.diag.publisher)
-        self._command_ages: list[float] = []  # realtime: s from a command's stamp to its arrival (a window)
+        # realtime: s from each frame's stamp (exposure) to the arrival of the first command answering it
+        self._command_ages: list[float] = []
+        self._newest_answered = -1
         self._events_sent = {"arm": 0, "valve": 0}
         self.stats = {"frames": 0, "scene_frames": 0, "lockstep_timeouts": 0, "lockstep_halts": 0, "commands": 0,
                       "rejected_commands": 0, "late_commands": 0, "ack_wait_s": 0.0,
@@ -322,9 +324,11 @@ class SimulatorNode(Node):
                 if arrival < self.sim.t_ns:  # the physics already passed its arrival: it acts now, late
                     self.stats["late_commands"] += 1
                 self.sim.push_command(stamp_sim, v, effective_ns=max(arrival, self.sim.t_ns))
-                self._command_ages.append((received_wall_ns - stamp) * 1e-9)
-                if len(self._command_ages) > 2000:
-                    del self._command_ages[:1000]
+                if stamp > self._newest_answered:  # the first command answering a frame: the end-to-end latency
+                    self._newest_answered = stamp
+                    self._command_ages.append((received_wall_ns - stamp) * 1e-9)
+                    if len(self._command_ages) > 20000:
+                        del self._command_ages[:10000]
             self.stats["commands"] += 1
         return True
 
@@ -699,8 +703,9 @@ class SimulatorNode(Node):
         if answered or not self.running():
             return
         self.stats["lockstep_timeouts"] += 1
-        control = [t for t in self.ack_topics if self._acks[t] < stamp_ns]
-        missing = control + [t for t in self.scene_ack_topics if self._acks[t] < self._scene_required]
+        missing = [t for t in self.ack_topics if self._acks[t] < stamp_ns]
+        control = [t for t in missing if t == topics.JOINT_VELOCITY_CMD]  # the arm's own command did not come
+        missing += [t for t in self.scene_ack_topics if self._acks[t] < self._scene_required]
         self.ack_diag.warn(f"lockstep timeout: no ack from {missing}",
                            lockstep_timeouts=self.stats["lockstep_timeouts"])
         if control:

@@ -30,6 +30,17 @@ COMMAND_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+# The control chain's own inputs (the hand image at the moment extractor, the features at the planner, the twist at
+# the driver): reliable like their publishers, but only the newest sample is kept, so after a stall the chain goes
+# to the newest frame instead of working through a queue of frames the arm has left. Lockstep loses nothing by
+# it: the simulator sends the next frame only once this one is answered.
+LATEST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 # The task-state audit trail: every transition must arrive, bursts included.
 STATE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
