@@ -35,7 +35,7 @@ def drive(delay_ms: float, period_ms: float, tau: float, seconds: float = 6.0, q
 @pytest.mark.parametrize("delay_ms", [5.0, 43.0, 120.0])
 def test_a_pure_transport_delay_is_found_to_the_grid(delay_ms):
     est = drive(delay_ms, 33.3, tau=0.0, qdd=1e6)  # no lag, no acceleration limit: the response is the command
-    assert est.measured and est.fits > 10
+    assert est.measured and est.fits >= 4
     assert est.value == pytest.approx(delay_ms * 1e-3, abs=0.003)
     assert est.upper >= est.value
 

@@ -30,15 +30,15 @@ from collections import deque
 
 import numpy as np
 
-MAX_SAMPLES = 100  # measurements per fit (the window is thinned to about this many)
-COARSE = 4  # the coarse grid takes every 4th delay candidate
+MAX_SAMPLES = 60  # measurements per fit (the window is thinned to about this many)
+COARSE = 4  # the coarse grid takes every 4th delay candidate (8 ms at the default 2 ms resolution)
 
 
 class DelayEstimator:
     def __init__(self, prior: float, min_delay: float = 0.0, max_delay: float = 0.25, resolution: float = 0.002,
-                 window: float = 1.5, update_interval: float = 0.5, min_excitation: float = 0.02,
+                 window: float = 1.5, update_interval: float = 1.0, min_excitation: float = 0.02,
                  max_fit_ratio: float = 0.5, history: int = 20, upper_quantile: float = 90.0,
-                 lags=(0.0, 0.01, 0.02, 0.03, 0.04, 0.06, 0.08)):
+                 lags=(0.0, 0.015, 0.03, 0.045, 0.06)):
         if not (0.0 <= min_delay <= prior <= max_delay) or not resolution > 0 or not window > 0:
             raise ValueError(f"need 0 <= min_delay <= prior <= max_delay, resolution > 0, window > 0 "
                              f"(got {min_delay}, {prior}, {max_delay}, {resolution}, {window})")
@@ -102,6 +102,9 @@ class DelayEstimator:
         measured = list(self._measured)[:: max(1, len(self._measured) // MAX_SAMPLES)]
         tm = np.array([m[0] for m in measured])
         ym = np.array([m[1] for m in measured])
+        # the commands that can matter: from the one in effect a delay and a few lags before the first sample
+        first = max(0, int(np.searchsorted(tc, tm[0] - self.candidates[-1] - 5.0 * self.lags.max())) - 1)
+        tc, uc = tc[first:], uc[first:]
         if uc.shape[1] != ym.shape[1]:
             raise ValueError(f"commands have {uc.shape[1]} components, measurements {ym.shape[1]}")
         # a sample whose cause would precede the first command kept is no evidence
@@ -118,11 +121,14 @@ class DelayEstimator:
             self.skipped += 1
             return
         lagged = {lag: _lagged_at_switches(tc, uc, lag) if lag > 0 else uc for lag in self.lags}
-        # coarse to fine: every lag on a coarse grid of delays, then the delay to the resolution near the best
-        coarse = self.candidates[::COARSE]
-        res, d, lag = min(_best(tc, uc, lagged[lag], lag, tm, y, coarse) + (lag,) for lag in self.lags)
-        fine = self.candidates[np.abs(self.candidates - d) <= COARSE * (self.candidates[1] - self.candidates[0])]
-        res, d = _best(tc, uc, lagged[lag], lag, tm, y, fine)
+        # coarse to fine for each lag: a coarse grid of delays, then the delay to the resolution near its best
+        coarse, step = self.candidates[::COARSE], COARSE * (self.candidates[1] - self.candidates[0])
+        fits = []
+        for lag in self.lags:
+            _, d0 = _best(tc, uc, lagged[lag], lag, tm, y, coarse)
+            fine = self.candidates[np.abs(self.candidates - d0) <= step]
+            fits.append(_best(tc, uc, lagged[lag], lag, tm, y, fine) + (lag,))
+        res, d, lag = min(fits)
         if res > self.max_fit_ratio * variation:
             self.skipped += 1
             return
@@ -164,10 +170,14 @@ def _best(tc, uc, z, lag, tm, y, delays) -> tuple[float, float]:
 
 def _lagged_at_switches(tc: np.ndarray, uc: np.ndarray, lag: float) -> np.ndarray:
     """The first-order lag's output (time constant `lag` > 0, starting at the first command) at each command's
-    start time, for the piecewise-constant input uc[j] on [tc[j], tc[j+1])."""
+    start time, for the piecewise-constant input uc[j] on [tc[j], tc[j+1]).
+
+    The recursion z[j] = z[j-1] a[j-1] + u[j-1] (1 - a[j-1]), a[k] = exp(-(tc[k+1] - tc[k]) / lag), in closed
+    form: z[j] = E[j]^-1 (u[0] + sum_{k<j} u[k] (E[k+1] - E[k])), E[k] = exp((tc[k] - tc[0]) / lag): one cumulative
+    sum instead of a Python loop (the window's few seconds keep E far from overflowing above a lag of 5 ms)."""
+    e = np.exp((tc - tc[0]) / max(lag, 0.005))
+    steps = uc[:-1] * (e[1:] - e[:-1])[:, None]
     z = np.empty_like(uc)
     z[0] = uc[0]
-    decay = np.exp(-np.diff(tc) / lag)
-    for j in range(1, len(tc)):
-        z[j] = z[j - 1] * decay[j - 1] + uc[j - 1] * (1.0 - decay[j - 1])
+    z[1:] = (uc[0] + np.cumsum(steps, axis=0)) / e[1:, None]
     return z

@@ -248,6 +248,9 @@ class SimulatorNode(Node):
         if any(t != topics.JOINT_VELOCITY_CMD for t in self.ack_topics + self.scene_ack_topics):
             self._resolve_ack_topics()
             self.create_timer(0.2, self._resolve_ack_topics)
+        # Realtime: the scene camera (1296x966, the costliest render: 15 ms and more) is rendered and sent by a
+        # thread of its own, so it never holds up a hand frame; cv2 releases the GIL, and the second core works.
+        self._scene_worker = (SceneWorker(self) if not self.lockstep and p.publish_scene_camera else None)
         self._out: list = []  # (publisher, message) computed ahead, published when the lockstep gate opens
         self._publish_queue: queue.Queue = queue.Queue(maxsize=4)  # bounded: free-run cannot run away
         self._publisher_thread = None
@@ -660,7 +663,11 @@ class SimulatorNode(Node):
         if "hand" in events:
             self._publish_hand_features(stamp)
         if "scene" in events and self.sim.config.render_scene:
-            self._publish_camera("scene", stamp)
+            if self._scene_worker is not None:  # realtime: rendered beside the loop (the hand camera first)
+                if not self._scene_worker.submit(self.sim.t, stamp):
+                    self.pacer.stats.dropped["scene"] += 1  # the last one is still being rendered: dropped
+            else:
+                self._publish_camera("scene", stamp)
 
     def _send_after_hand(self) -> None:
         """Build and publish what `_build_event` held back from the hand frame just published."""
@@ -731,6 +738,8 @@ class SimulatorNode(Node):
         if self._publisher_thread is not None:
             self._publish_queue.put(None)
             self._publisher_thread.join(timeout=5.0)
+        if self._scene_worker is not None:
+            self._scene_worker.stop()
         if rclpy.ok():  # the last status: how the run ended, and its figures
             if reason:
                 self._status("ok", f"finished: {reason}", time.monotonic() - wall0)
@@ -840,6 +849,49 @@ class SimulatorNode(Node):
             self._send_after_hand()
             self._periodic_status(wall0)
         return reason
+
+
+class SceneWorker:
+    """Renders and publishes the scene camera's frames in a thread of their own (realtime): one at a time; a frame
+    due while the previous one is still being rendered is dropped (counted by the caller), as a camera drops it."""
+
+    def __init__(self, node: SimulatorNode):
+        self.node = node
+        self._jobs: queue.Queue = queue.Queue(maxsize=1)
+        self._busy = threading.Event()
+        self.thread = threading.Thread(target=self._work, daemon=True, name="scene-camera")
+        self.thread.start()
+
+    def submit(self, t: float, stamp) -> bool:
+        if self._busy.is_set():
+            return False
+        self._busy.set()
+        self._jobs.put((t, stamp))
+        return True
+
+    def stop(self) -> None:
+        self._jobs.put(None)
+        self.thread.join(timeout=2.0)
+
+    def _work(self) -> None:
+        node = self.node
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            t, stamp = job
+            try:
+                img = node.sim.render("scene", t)
+                frame = topics.SCENE_CAMERA_OPTICAL
+                node.pub_scene_info.publish(camera_to_camera_info(node.sim.scenario.scene.camera, stamp=stamp,
+                                                                  frame_id=frame))
+                node.pub_scene.publish(array_to_image(img, "rgb8", stamp=stamp, frame_id=frame))
+                node.stats["scene_frames"] += 1
+            except Exception as exc:  # noqa: BLE001 - the context shut down mid-frame, or a render error: say it
+                if rclpy.ok():
+                    node.get_logger().error(f"scene camera frame failed: {exc}")
+            finally:
+                self._busy.clear()
 
 
 def main(args=None) -> int:

@@ -172,9 +172,9 @@ class Simulation:
         q, qd = self.arm.measured()
         return ACTIVE_JOINTS, q, qd
 
-    def _camera_poses(self, which: str) -> tuple[np.ndarray, np.ndarray | None]:
+    def _camera_poses(self, which: str, t: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         cfg = self.scenario.hand if which == "hand" else self.scenario.scene
-        t_end = self.t - cfg.exposure_delay
+        t_end = (self.t if t is None else t) - cfg.exposure_delay
         q_end = self.arm.q - self.arm.qd * cfg.exposure_delay
         pose = self.hand_camera_pose if which == "hand" else (lambda t, q=None: self.scene_camera_pose(t))
         end = pose(t_end, q_end) if which == "hand" else pose(t_end)
@@ -184,13 +184,17 @@ class Simulation:
             start = pose(t0, q_end - self.arm.qd * cfg.exposure) if which == "hand" else pose(t0)
         return end, start
 
-    def render(self, which: str) -> np.ndarray:
-        """The current image of camera `which` ("hand" or "scene"), RGB uint8."""
+    def render(self, which: str, t: float | None = None) -> np.ndarray:
+        """The current image of camera `which` ("hand" or "scene"), RGB uint8. The scene camera sees no arm, only
+        the platform's motion, which is a function of time: `t` (s) renders its image of that instant later (the
+        realtime simulator renders it beside its loop); the hand camera's is always the current one."""
         t0 = time.perf_counter()
         renderer = self.hand_renderer if which == "hand" else self.scene_renderer
         if renderer is None:
             raise InvalidInputError(f"the {which} camera is disabled (SimConfig.render_{which})")
-        end, start = self._camera_poses(which)
+        if t is not None and which != "scene":
+            raise InvalidInputError("only the scene camera's image can be rendered for another instant")
+        end, start = self._camera_poses(which, t)
         img = renderer.render(end, start, noise=self.config.pixel_noise)
         ms = self.render_ms[which]
         ms.append((time.perf_counter() - t0) * 1e3)
