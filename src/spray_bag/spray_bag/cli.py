@@ -36,6 +36,10 @@ def _record_args(p: argparse.ArgumentParser):
                    help="the writer's queue holds at most this many s (its oldest message); newer ones are dropped "
                         "and counted (what a crash can lose)")
     p.add_argument("--max-queue-bytes", type=int, default=256 * 1024 * 1024, help="... and at most this many bytes")
+    p.add_argument("--progress-topic", default="",
+                   help="publish sensor_msgs/TimeReference here after each --progress-source message written (the "
+                        "lockstep simulator waits for it: a lockstep recording loses nothing)")
+    p.add_argument("--progress-source", default="/hand_camera/image_raw", help="the topic whose stamps it reports")
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="s between forced chunk closes (what a crash can lose on top of the queue)")
     p.add_argument("--drain-timeout", type=float, default=4.0,
@@ -69,7 +73,8 @@ def run_record(args) -> int:
                            max_bag_duration_s=args.max_bag_duration, chunk_size=args.chunk_size,
                            poll_period_s=args.poll_period, include_hidden=args.include_hidden_topics,
                            queue_depth=args.queue_depth, max_queue_s=args.max_queue_seconds,
-                           max_queue_bytes=args.max_queue_bytes, flush_interval_s=args.flush_interval)
+                           max_queue_bytes=args.max_queue_bytes, flush_interval_s=args.flush_interval,
+                           progress_topic=args.progress_topic, progress_source=args.progress_source)
     stop = threading.Event()
     node = None
 

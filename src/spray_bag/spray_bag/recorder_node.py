@@ -13,6 +13,12 @@ writer ran behind): the queue holds at most `max_queue_s` seconds (the age of it
 the writer closes the chunk in progress at least every `flush_interval_s` seconds, even when it is not full, so
 what was written reaches the file (unbuffered: the OS has it) and `spray_bag recover` gets everything up to
 about `max_queue_s + flush_interval_s` before a crash.
+
+Progress (`progress_topic`, e.g. /recorder/progress): after writing a message of `progress_source` (the hand
+camera's images) the writer publishes a sensor_msgs/TimeReference whose header.stamp is that message's stamp: "the
+bag holds the run up to here". A lockstep simulator that takes it as an acknowledgement (its
+`lockstep_wait_for_recorder`) paces the run to the writer, so a recording in lockstep loses nothing while the
+queue, and what a crash can lose, stays at about a frame.
 """
 
 from __future__ import annotations
@@ -25,11 +31,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from rclpy.node import Node
+from sensor_msgs.msg import TimeReference
 
 from spray_bag import qos_yaml
 from spray_bag.errors import BagError
 from spray_bag.ros_qos import import_message_class, profile_from_rclpy, rclpy_from_profile
 from spray_bag.writer import DEFAULT_CHUNK_SIZE, BagWriter
+from spray_core.ros import qos
+from spray_core.ros.conversions import ns_to_stamp
 from spray_core.ros.diagnostics import DiagnosticsReporter
 
 
@@ -54,6 +63,8 @@ class RecorderOptions:
     max_queue_bytes: int = 256 * 1024 * 1024
     flush_interval_s: float = 0.5  # the chunk in progress is closed (written) at least this often
     status_period_s: float = 1.0  # /diagnostics: queue, drops, written
+    progress_topic: str = ""  # sensor_msgs/TimeReference after each progress_source message written ("": none)
+    progress_source: str = "/hand_camera/image_raw"
 
 
 class WriteQueue:
@@ -158,6 +169,8 @@ class RecorderNode(Node):
         self.dropped = 0  # messages received but dropped by abandon()
         self.flushes = 0
         self.diag = DiagnosticsReporter(self, "recorder")
+        self.progress_pub = (self.create_publisher(TimeReference, options.progress_topic, qos.COMMAND_QOS)
+                             if options.progress_topic else None)
         self._reported_overflow = 0
         self._last_activity: tuple = ()
         self._last_status = -float("inf")
@@ -272,10 +285,29 @@ class RecorderNode(Node):
                     topic, data, recv, src = item
                     self.writer.write(topic, data, recv, src)
                     self.written[topic] += 1
+                    if self.progress_pub is not None and topic == self.options.progress_source:
+                        self._progress(data)
             except (BagError, OSError) as exc:
                 self.write_errors += 1
                 if self.write_errors < 10:
                     self.get_logger().error(f"write failed: {exc}")
+
+    def _progress(self, data) -> None:
+        """The bag holds the run up to this message's stamp (its CDR header's, read without deserializing)."""
+        import struct
+
+        raw = bytes(data[:12])
+        if len(raw) < 12:
+            return
+        sec, nsec = struct.unpack_from("<iI" if raw[1] & 0x01 else ">iI", raw, 4)
+        msg = TimeReference(source=self.options.progress_source)
+        msg.header.stamp = ns_to_stamp(int(sec) * 1_000_000_000 + int(nsec))
+        msg.time_ref = msg.header.stamp
+        try:
+            self.progress_pub.publish(msg)
+        except Exception as exc:  # noqa: BLE001 - the context went away at the end: the bag matters, not this
+            if self.context.ok():
+                self.get_logger().error(f"progress not published: {exc}")
 
     @property
     def abandoned(self) -> bool:

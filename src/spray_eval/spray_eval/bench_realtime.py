@@ -140,7 +140,8 @@ def realtime_run(run: RtRun, domain: int, out: Path, overrides: list[str], timeo
                sprayed=int(s.get("sprayed", 0)), hits=_num(st.get("joint_limit_hits")),
                stale=_num(st.get("stale_commands")), hand_frames=_num(st.get("hand_frames")),
                dropped=_num(st.get("hand_frames_dropped")), sim_stalls=_num(st.get("stalls")),
-               longest_stall_ms=_num(st.get("longest_stall_ms")), latency_median_ms=_num(st.get("command_age_ms_median")),
+               longest_stall_ms=_num(st.get("longest_stall_ms")),
+               latency_median_ms=_num(st.get("command_age_ms_median")),
                latency_p99_ms=_num(st.get("command_age_ms_p99")), rtf=_num(st.get("real_time_factor")),
                nozzle_without_target=int(res.get("nozzle_open_without_target", 0)))
     return row
@@ -218,7 +219,8 @@ def markdown(rows: list[dict], refs: dict, meta: dict) -> str:
                     f"| {method} | {speed:.3f} | {cond} | {_pct(k, n)} | {_pct(rk, rn)} | {diff:+.0f} | "
                     f"{sum(r['hits'] for r in sel):.0f} | {sum(r['stale'] for r in sel):.0f} | "
                     f"{dropped:.0f} of {frames:.0f} ({100.0 * dropped / max(frames, 1):.1f} %) | "
-                    f"{sum(r['sim_stalls'] for r in sel):.0f} (longest {np.nanmax([r['longest_stall_ms'] for r in sel]):.0f} ms) | "
+                    f"{sum(r['sim_stalls'] for r in sel):.0f} "
+                    f"(longest {np.nanmax([r['longest_stall_ms'] for r in sel]):.0f} ms) | "
                     f"{med:.1f} / {p99:.1f} | {np.nanmin([r['rtf'] for r in sel]):.3f} |")
     failed = [r for r in rows if not r.get("ok")]
     if failed:

@@ -40,7 +40,10 @@ nodes:
     # what a crash can lose): give it the time rather than SIGTERM it at 5 s (a SIGTERM, or a second stop
     # request, drops the backlog and closes a valid, shorter bag)
     shutdown_timeout: 30.0
-    args: ["-o", "${run_dir}/bag", "${record_options.args}"]
+    # lz4: zstd compresses the noisy camera frames by 14 % only, at 3x the CPU (211 against 638 MB/s here), and
+    # the recorder shares 2 cores with the graph
+    args: ["-o", "${run_dir}/bag", "--compression", "lz4", "--progress-topic", "/recorder/progress",
+           "${record_options.args}"]
     outputs: {bag: "${run_dir}/bag"}
 
   # Judges the run from the simulator's truth; writes ${run_dir}/results.json when the simulator reports
@@ -64,6 +67,9 @@ nodes:
       mode: ${mode}
       use_sim_time: false       # it publishes /clock in lockstep; its own clock stays the wall clock
       startup_wait_for_recorder: ${record}   # the bag then holds the run from its first frame
+      # ... and each frame waits for the bag to hold it (the recorder's progress): in lockstep the recording then
+      # loses nothing, and its queue (what a crash can lose) stays at about a frame
+      lockstep_wait_for_recorder: ${record}
       startup_wait_for_nodes: ["evaluator"]  # ... and the evaluator judges it from its first frame
       # the chain that answers a frame connected inside too: a first frame's features or twist sent before
       # their subscriber matched are lost, and the frame times out (seen under load)

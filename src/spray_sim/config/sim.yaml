@@ -12,6 +12,8 @@ simulator:
     lockstep_scene_ack_topics: [""]   # e.g. ["/perception/crops"]: wait for the scene localizer's answer too
     lockstep_timeout: 1.0          # wall s per frame
     startup_wait_for_recorder: false   # the launcher sets it when it records: the bag then holds the first frame
+    lockstep_wait_for_recorder: false  # the launcher sets it when it records: each frame waits for the bag too
+    recorder_progress_topic: "/recorder/progress"   # the recorder's TimeReference: the bag holds the run up to it
     recorder_node: "spray_bag_recorder"
     startup_wait_for_topics: [""]      # lockstep: topics to see with a publisher and a subscriber before the first frame
     startup_wait_for_nodes: [""]       # lockstep: nodes to see subscribed before the first frame (the launcher: the evaluator)

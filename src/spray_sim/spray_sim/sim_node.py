@@ -89,6 +89,12 @@ PARAMS = [
     ParamSpec("startup_wait_for_recorder", False,
               "lockstep: before the first frame, wait (up to startup_timeout) until the recorder subscribed"),
     ParamSpec("recorder_node", "spray_bag_recorder", "node name of the recorder that startup waits for"),
+    ParamSpec("lockstep_wait_for_recorder", False,
+              "lockstep: each frame also waits for the recorder's progress (recorder_progress_topic) to reach it, so "
+              "the recording keeps up and loses nothing; a recorder that does not answer within lockstep_timeout "
+              "is waited for no more"),
+    ParamSpec("recorder_progress_topic", "/recorder/progress",
+              "the recorder's sensor_msgs/TimeReference: the stamp up to which the bag holds the run"),
     ParamSpec("startup_wait_for_topics", [""],
               "lockstep: before the first frame, wait (up to startup_timeout) until each of these topics has a "
               "publisher and a subscriber, e.g. the inner links of the chain that answers a frame, whose first "
@@ -131,6 +137,7 @@ PARAMS = [
 ]
 
 _HEADER_TYPES = ("std_msgs/Header", "std_msgs/msg/Header")
+RECORDER_MISSES = 3  # lockstep timeouts in a row after which a silent recorder is waited for no more
 
 
 def cdr_header_stamp_ns(data: bytes) -> int:
@@ -194,6 +201,11 @@ class SimulatorNode(Node):
         self.lockstep = p.mode == "lockstep"
         # a YAML [] arrives as an unset value (rclpy cannot type an empty list): free-run, like [""]
         self.ack_topics = [t for t in (p.lockstep_ack_topics or []) if t] if self.lockstep else []
+        self._recorder_ack = (p.recorder_progress_topic if self.lockstep and self.ack_topics
+                              and p.lockstep_wait_for_recorder and p.recorder_progress_topic else "")
+        if self._recorder_ack and self._recorder_ack not in self.ack_topics:
+            self.ack_topics.append(self._recorder_ack)
+        self._recorder_misses = 0  # consecutive frames the recorder's progress did not come for
         # Scene frames are acknowledged too (by the scene localizer's crops, stamped with the scene image), so a
         # slow localizer is waited for instead of dropping frames: the run stays deterministic under load.
         self.scene_ack_topics = ([t for t in (p.lockstep_scene_ack_topics or []) if t]
@@ -715,6 +727,16 @@ class SimulatorNode(Node):
         missing += [t for t in self.scene_ack_topics if self._acks[t] < self._scene_required]
         self.ack_diag.warn(f"lockstep timeout: no ack from {missing}",
                            lockstep_timeouts=self.stats["lockstep_timeouts"])
+        if self._recorder_ack in missing:  # a recorder that stopped answering must not slow the run to a crawl
+            self._recorder_misses += 1
+            if self._recorder_misses >= RECORDER_MISSES:
+                self.ack_topics.remove(self._recorder_ack)
+                self.ack_diag.warn(f"the recorder's progress ({self._recorder_ack}) did not come within the lockstep "
+                                   f"timeout {RECORDER_MISSES} frames in a row: the run goes on without waiting for "
+                                   "it (the bag may miss frames)")
+                self._recorder_ack = ""
+        else:
+            self._recorder_misses = 0
         if control:
             # The control chain did not answer the frame: it is stalled or dead. The arm must not go on at its
             # last velocity (with the nozzle open) for each second-long wait: stop it and close the nozzle now.
