@@ -3,7 +3,7 @@ SHELL := /bin/bash
 RUN := scripts/run.sh
 OUT ?= out
 
-.PHONY: setup demo test lint paper-sim spray-run bench clean
+.PHONY: setup demo test lint paper-sim spray-run bench bench-realtime faults clean
 
 setup:
 	@scripts/setup.sh
@@ -23,6 +23,14 @@ spray-run: setup
 # The paper's Table 1 in simulation and beyond (both methods, four speed bands, 10 runs x 10 leaves per cell).
 bench: setup
 	$(RUN) python -m spray_eval.benchmark --out $(OUT)/bench
+
+# The whole ROS graph in realtime under load and stalls, beside the lockstep closed loop (docs/RESULTS.md §5).
+bench-realtime: setup
+	$(RUN) python -m spray_eval.bench_realtime --out $(OUT)/bench_realtime $(BENCH_REALTIME_ARGS)
+
+# Each fault injected mid-spray and what the arm did (docs/RESULTS.md §6).
+faults: setup
+	$(RUN) python -m spray_eval.faults
 
 lint: setup
 	$(RUN) ruff check src scripts tests
