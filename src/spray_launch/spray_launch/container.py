@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import functools
 import importlib
+import os
 import sys
 from pathlib import Path
 
@@ -95,12 +96,23 @@ def main(argv=None) -> int:
         return 2
     names = ", ".join(c["name"] for c in spec["components"])
     print(f"container {spec['container']} ({spec['executor']} executor): {names}", flush=True)
+    profile = os.environ.get("SPRAY_PROFILE")  # a file: the container's cProfile statistics, written at its end
+    profiler = None
+    if profile:
+        import cProfile
+
+        profiler = cProfile.Profile()
+        profiler.enable()
     try:
         # no global ROS arguments: each node has its own
         spin_nodes(factories, args=[sys.argv[0]], executor_kind=spec["executor"])
     except Exception as exc:  # noqa: BLE001 - a node that cannot be built: say which, exit 2
         print(f"container {spec['container']}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if profiler is not None:
+            profiler.disable()
+            profiler.dump_stats(profile)
     return 0
 
 
