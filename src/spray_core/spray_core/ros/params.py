@@ -12,21 +12,28 @@
 A float parameter given an integer in YAML (`rate: 30`) is accepted as 30.0 (rclpy would refuse it as a type
 mismatch). An out-of-range or not-allowed value raises `ParameterError` (a ValueError) naming the parameter;
 later `set_parameters` calls outside the range or choices are refused by the node.
+
+A node whose settings are a typed configuration (`spray_core.config`: dataclass fields with unit, range and
+description) declares them all from the class and gets the instance back:
+
+    self.config = declare_config(self, PlannerConfig)     # every setting of PlannerConfig, with descriptors
+    check_unknown_parameters(self, diagnostics=self.diag)
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 
+from spray_core.config import ConfigError, describe, from_values, params_file_values
 
-class ParameterError(ValueError):
-    """A parameter specification or value is invalid."""
+
+class ParameterError(ConfigError):
+    """A parameter specification or value is invalid (a ConfigError, so a ValueError)."""
 
 
 @dataclass(frozen=True)
@@ -194,54 +201,34 @@ def check_unknown_parameters(node, declared_names: Iterable[str] = (), diagnosti
     return unknown
 
 
+def declare_config(node, cls):
+    """Declare every setting of the config class `cls` (`spray_core.config.describe`) as a parameter with its
+    descriptor (description with unit, range, choices) and return the instance built from the values the node
+    got (params files, -p, constructor overrides) with `from_values`, the same function that builds it from the
+    graph without ROS. Raises ParameterError naming the parameter for a wrong type, range or choice.
+    """
+    settings = describe(cls)
+    specs = [ParamSpec(s.name, list(s.default) if s.type is tuple else s.default, s.text, range=s.range,
+                       choices=s.choices) for s in settings]
+    values = declare_parameters(node, specs)
+    for s in settings:
+        if s.type is tuple and not values[s.name]:
+            values[s.name] = ()  # a YAML [] arrives unset (rclpy cannot type an empty list)
+    try:
+        return from_values(cls, values, where=f"node {node.get_name()!r}")
+    except ConfigError as exc:
+        raise ParameterError(str(exc)) from exc
+
+
 def load_yaml_parameters(path, node_name: str) -> dict:
     """Read the `ros__parameters` of `node_name` from a ROS 2 params YAML file (for core-only scripts).
 
     Merges, in the order rcl applies them: `/**` (every node), then the node's own entry, with or without a
     leading slash or namespace (`/ns/node_name`). Nested dicts are flattened to dotted names like rcl does
     (`camera: {fx: 1}` -> `camera.fx`). Raises ParameterError for a missing file, a malformed layout, or a
-    file with neither an entry for the node nor `/**`.
+    file with neither an entry for the node nor `/**`. (`spray_core.config.params_file_values` without rclpy.)
     """
-    import yaml
-
-    path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ParameterError(f"parameter file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"parameter file {path} is not valid YAML: {exc}") from exc
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ParameterError(f"parameter file {path}: top level must map node names to ros__parameters")
-    bare = node_name.strip("/").rsplit("/", 1)[-1]
-    result: dict = {}
-    matched = False
-    keys = [k for k in data if k in ("/**", "**")]
-    keys += [k for k in data if k not in ("/**", "**") and str(k).strip("/").rsplit("/", 1)[-1] == bare]
-    for key in keys:
-        entry = data[key]
-        if not isinstance(entry, dict) or "ros__parameters" not in entry:
-            raise ParameterError(f"parameter file {path}: entry {key!r} has no 'ros__parameters' mapping")
-        params = entry["ros__parameters"] or {}
-        if not isinstance(params, dict):
-            raise ParameterError(f"parameter file {path}: {key!r}.ros__parameters must be a mapping")
-        result.update(_flatten(params))
-        matched = True
-    if not matched:
-        raise ParameterError(
-            f"parameter file {path} has no entry for node {node_name!r} nor '/**' (entries: {list(data)})"
-        )
-    return result
-
-
-def _flatten(params: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in params.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, name + "."))
-        else:
-            out[name] = v
-    return out
+        return params_file_values(path, node_name)
+    except ConfigError as exc:
+        raise ParameterError(str(exc)) from exc
