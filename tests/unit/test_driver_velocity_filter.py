@@ -43,7 +43,7 @@ def test_pushing_a_joint_into_its_limit_never_passes_it(joint, direction):
     """A planner that keeps asking for full speed of one joint into its limit: the integrated joint stops at the
     stop margin, never past it, and every step keeps the acceleration bound."""
     driver = VelocityDriver(UNDELAYED)
-    margin = driver.config.limit_margin
+    margin = driver.config.joint_limit_margin
     q = Q_MID.copy()
     want = np.zeros(4)
     want[joint] = direction * QD_MAX[joint]
@@ -70,7 +70,7 @@ def test_random_commands_keep_every_joint_inside_its_range():
     rng = np.random.default_rng(3)
     for _ in range(15):
         driver = VelocityDriver(UNDELAYED)
-        margin = driver.config.limit_margin
+        margin = driver.config.joint_limit_margin
         q = rng.uniform(Q_MIN + 0.2, Q_MAX - 0.2)
         qd_prev, t = np.zeros(4), 0.0
         for k in range(300):
@@ -293,8 +293,8 @@ def test_rate_limit_keeps_the_direction_of_the_change():
 def test_invalid_configuration_and_joint_state():
     with pytest.raises(InvalidInputError, match="command_timeout"):
         DriverConfig(command_timeout=0.0)
-    with pytest.raises(InvalidInputError, match="braking_fraction"):
-        DriverConfig(braking_fraction=1.5)
+    with pytest.raises(InvalidInputError, match="limit_braking_fraction"):
+        DriverConfig(limit_braking_fraction=1.5)
     driver = VelocityDriver(UNDELAYED)
     with pytest.raises(InvalidInputError, match="4 finite"):
         driver.set_joint_state(0.0, [0.0, np.nan, 1.0, 0.0])

@@ -49,18 +49,20 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from spray_core.arm_model import ACTIVE_JOINTS
+from spray_core.config import to_values
 from spray_core.errors import InvalidInputError, StaleInputError
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter, format_value
 from spray_core.ros.node import SPIN_TIMEOUT_S, StopFlag
-from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_parameters, declare_parameters
+from spray_core.ros.params import ParameterError, Params, check_unknown_parameters, declare_config
 
+from .config import DriverNodeConfig
 from .sim_backend import SimBackend
-from .velocity_filter import DriverConfig, DriverOutput, DriverStatus, VelocityDriver
+from .velocity_filter import DriverOutput, DriverStatus, VelocityDriver
 
 NODE_NAME = "velocity_driver"
-BACKENDS = {"sim": SimBackend}
+BACKENDS = {"sim": SimBackend}  # by the names of config.BACKENDS (the parameter's choices)
 
 LEVELS = {
     DriverStatus.OK: DiagnosticStatus.OK,
@@ -70,46 +72,6 @@ LEVELS = {
     DriverStatus.LATE: DiagnosticStatus.WARN,
     DriverStatus.HALTED: DiagnosticStatus.ERROR,
 }
-
-_d = DriverConfig()
-PARAMS = [
-    ParamSpec("control_rate", 100.0, "control and publishing rate, Hz (node clock)", range=(1.0, 1000.0)),
-    ParamSpec("command_timeout", _d.command_timeout,
-              "s without an accepted twist before the arm decelerates to zero (STALE)", range=(0.001, 10.0)),
-    ParamSpec("joint_state_timeout", _d.joint_state_timeout,
-              "s without /joint_states before the arm decelerates to zero (STALE)", range=(0.001, 10.0)),
-    ParamSpec("joint_limit_margin", _d.limit_margin,
-              "rad: commands stop every joint this far inside its limits", range=(0.0, 0.3)),
-    ParamSpec("limit_braking_fraction", _d.braking_fraction,
-              "share of QDD_MAX the joint-limit braking rule plans with", range=(0.05, 1.0)),
-    ParamSpec("actuation_delay", _d.actuation_delay,
-              "s from a command to its effect on the joints (the joint-limit braking rule plans from there)",
-              range=(0.0, 1.0)),
-    ParamSpec("jacobian_lookahead", _d.jacobian_lookahead,
-              "s ahead of the measured joints at which the Jacobian is taken (the command acts that much later)",
-              range=(0.0, 1.0)),
-    ParamSpec("singular_threshold", _d.singular_threshold,
-              "smallest singular value of the reduced camera Jacobian below which damping starts",
-              range=(1e-4, 1.0)),
-    ParamSpec("max_damping", _d.max_damping, "damping factor at a singularity", range=(1e-4, 1.0)),
-    ParamSpec("max_twist_age", _d.max_twist_age,
-              "s: a twist answering an older frame (by its stamp) is not executed (LATE)", range=(0.001, 10.0)),
-    ParamSpec("future_stamp_tolerance", _d.future_stamp_tolerance,
-              "s a stamp may lie ahead of the node clock before the message is rejected", range=(0.0, 10.0)),
-    ParamSpec("max_linear_speed", _d.max_linear_speed, "m/s: twists faster than this are rejected as implausible",
-              range=(0.01, 100.0)),
-    ParamSpec("max_angular_speed", _d.max_angular_speed, "rad/s: twists turning faster are rejected as implausible",
-              range=(0.01, 100.0)),
-    ParamSpec("backend_watchdog", _d.backend_watchdog,
-              "s the backend holds the last command on its own when commands stop (the braking rule's room)",
-              range=(0.0, 1.0)),
-    ParamSpec("measure_delay", _d.measure_delay,
-              "estimate the command -> effect delay online (actuation_delay, jacobian_lookahead: its priors)"),
-    ParamSpec("backend", "sim", "where the commands go: sim (/arm/joint_velocity_cmd)", choices=tuple(BACKENDS)),
-    ParamSpec("status_rate", 10.0, "Hz of /arm/driver_status (also at once on a status change)",
-              range=(0.1, 1000.0)),
-]
-
 
 def _percentile_ms(values, q) -> float:
     return float(np.percentile(values, q) * 1e3) if values else float("nan")
@@ -124,29 +86,14 @@ def make_backend(name: str, node):
 class VelocityDriverNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.p = p = declare_parameters(self, PARAMS)
+        self.config = declare_config(self, DriverNodeConfig)
+        self.p = p = Params(to_values(self.config))  # the same values by parameter name
         # The status; /arm/driver_status has every change.
         self.diag = DiagnosticsReporter(self, "driver", min_interval=5.0)
         self.diag_twist = DiagnosticsReporter(self, "twist input", publisher=self.diag.publisher)
         self.diag_js = DiagnosticsReporter(self, "joint state input", publisher=self.diag.publisher)
         check_unknown_parameters(self, p.names(), diagnostics=self.diag)
-        self.core = VelocityDriver(DriverConfig(
-            control_period=1.0 / p.control_rate,
-            command_timeout=p.command_timeout,
-            joint_state_timeout=p.joint_state_timeout,
-            limit_margin=p.joint_limit_margin,
-            braking_fraction=p.limit_braking_fraction,
-            actuation_delay=p.actuation_delay,
-            jacobian_lookahead=p.jacobian_lookahead,
-            singular_threshold=p.singular_threshold,
-            max_damping=p.max_damping,
-            max_twist_age=p.max_twist_age,
-            future_stamp_tolerance=p.future_stamp_tolerance,
-            max_linear_speed=p.max_linear_speed,
-            max_angular_speed=p.max_angular_speed,
-            backend_watchdog=p.backend_watchdog,
-            measure_delay=p.measure_delay,
-        ))
+        self.core = VelocityDriver(self.config.driver)
         self.backend = make_backend(p.backend, self)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.DRIVER_STATUS, qos.COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos.SENSOR_QOS)

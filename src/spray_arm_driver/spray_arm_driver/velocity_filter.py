@@ -21,8 +21,8 @@ Pipeline of `VelocityDriver.step(t)` (t = the caller's clock in seconds: the nod
    wx and wy cannot be executed (the tool stays level): they are ignored and flagged (`ignored_angular`).
 3. Joint-limit caps (`joint_limit_caps`), per joint and only on the velocity *towards* a limit: a braking-distance
    rule for the discrete controller. Joint i may move towards its limit at most at the speed v from which
-   decelerating by `braking_fraction * QDD_MAX[i] * h` per control period stops it at `limit_margin` inside the
-   limit (holding v for the current period included). The velocity away from a limit is untouched; a joint at
+   decelerating by `limit_braking_fraction * QDD_MAX[i] * h` per control period stops it at `joint_limit_margin`
+   inside the limit (holding v for the current period included). The velocity away from a limit is untouched; a joint at
    or past the stop position may only move back. Status DECELERATING_LIMIT while a cap reduces a component;
    HALTED when the caps reduce a non-zero command to zero (pushing into a limit).
 4. Acceleration limit (`rate_limit`): the output moves towards the target by at most QDD_MAX[i] * h per joint,
@@ -35,7 +35,7 @@ Pipeline of `VelocityDriver.step(t)` (t = the caller's clock in seconds: the nod
    `joint_limit_caps`); it can after a jump of the measured position, and is counted in `limit_overrides`.
 
 Guarantee (unit-tested): integrating the outputs over the control period never takes a joint past
-`limit - limit_margin`, and consecutive outputs never differ by more than QDD_MAX * h, except through the
+`limit - joint_limit_margin`, and consecutive outputs never differ by more than QDD_MAX * h, except through the
 safety clamp. After a command stops, the output reaches zero within max_i |qd_i| / QDD_MAX[i] plus one
 period of the watchdog tripping.
 
@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spray_core.arm_model import ACTIVE_JOINTS, CAMERA_FRAME, Q_MAX, Q_MIN, QD_MAX, QDD_MAX, ArmModel
+from spray_core.config import setting
 from spray_core.delay import DelayEstimator
 from spray_core.errors import InvalidInputError, StaleInputError
 
@@ -82,44 +83,68 @@ class DriverStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class DriverConfig:
-    control_period: float = 0.01  # s (100 Hz)
-    command_timeout: float = 0.05  # s without an accepted twist -> STALE
-    joint_state_timeout: float = 0.05  # s without a joint state -> STALE
-    limit_margin: float = 0.02  # rad: the command stops joints this far inside their limits
-    braking_fraction: float = 0.5  # share of QDD_MAX the limit braking rule plans with (0, 1]
-    # s from a command to its effect on the joint (the frame + 10 ms the simulator models, plus the motor's lag):
-    # the joint keeps its speed that long, so the braking rule measures the distance left from where it will be.
-    actuation_delay: float = 0.075
-    # s ahead of the measured joints at which the Jacobian is taken: the command acts that much later, when the
-    # arm has moved on (at the last output), and on a rotating arm the same twist needs other joint speeds there
-    # (0: at the measured joints)
-    jacobian_lookahead: float = 0.075
-    singular_threshold: float = 0.02  # σ_min of the reduced Jacobian below which damping starts
-    max_damping: float = 0.05  # μ at σ_min = 0
-    max_twist_age: float = 2.0 / 30.0  # s: a twist answering an older frame (by its stamp) is not executed (LATE)
-    future_stamp_tolerance: float = 0.05  # s a stamp may lie ahead of the clock (lockstep: /clock may lag a frame)
-    max_linear_speed: float = 2.0  # m/s: plausibility bound of a twist (the arm's tool reaches about 1 m/s)
-    max_angular_speed: float = 6.0  # rad/s: plausibility bound of a twist's wz
-    backend_watchdog: float = 0.05  # s the backend holds the last command on its own when commands stop
-    measure_delay: bool = True  # estimate the command -> effect delay online (the two delays above: its priors)
+    """The driver core's settings (the velocity driver's ROS parameters; the limit arrays are not parameters)."""
+
+    control_rate: float = setting(100.0, "control and publishing rate (node clock)", unit="Hz", range=(1.0, 1000.0))
+    command_timeout: float = setting(0.05, "without an accepted twist this long the arm decelerates to zero (STALE)",
+                                     unit="s", range=(0.001, 10.0))
+    joint_state_timeout: float = setting(0.05, "without /joint_states this long the arm decelerates to zero (STALE)",
+                                         unit="s", range=(0.001, 10.0))
+    joint_limit_margin: float = setting(0.02, "commands stop every joint this far inside its limits", unit="rad",
+                                        range=(0.0, 0.3))
+    limit_braking_fraction: float = setting(0.5, "share of QDD_MAX the joint-limit braking rule plans with",
+                                            range=(0.05, 1.0))
+    # The frame + 10 ms the simulator models, plus the motor's lag: the joint keeps its speed that long, so the
+    # braking rule measures the distance left from where it will be.
+    actuation_delay: float = setting(0.075, "from a command to its effect on the joints (the joint-limit braking "
+                                     "rule plans from there)", unit="s", range=(0.0, 1.0))
+    # The command acts that much later, when the arm has moved on (at the last output), and on a rotating arm the
+    # same twist needs other joint speeds there (0: at the measured joints).
+    jacobian_lookahead: float = setting(0.075, "ahead of the measured joints at which the Jacobian is taken",
+                                        unit="s", range=(0.0, 1.0))
+    singular_threshold: float = setting(0.02, "smallest singular value of the reduced camera Jacobian below which "
+                                        "damping starts", range=(1e-4, 1.0))
+    max_damping: float = setting(0.05, "damping factor μ at a singularity", range=(1e-4, 1.0))
+    # s: by its stamp; two frame periods
+    max_twist_age: float = setting(2.0 / 30.0, "a twist answering an older frame is not executed (LATE)", unit="s",
+                                   range=(0.001, 10.0))
+    # lockstep: /clock may lag a frame
+    future_stamp_tolerance: float = setting(0.05, "how far a stamp may lie ahead of the node clock before the "
+                                            "message is rejected", unit="s", range=(0.0, 10.0))
+    # the arm's tool reaches about 1 m/s
+    max_linear_speed: float = setting(2.0, "twists faster than this are rejected as implausible", unit="m/s",
+                                      range=(0.01, 100.0))
+    max_angular_speed: float = setting(6.0, "twists turning faster (wz) are rejected as implausible", unit="rad/s",
+                                       range=(0.01, 100.0))
+    # the braking rule's room
+    backend_watchdog: float = setting(0.05, "the backend holds the last command on its own this long when "
+                                      "commands stop", unit="s", range=(0.0, 1.0))
+    # actuation_delay and jacobian_lookahead are its priors
+    measure_delay: bool = setting(True, "estimate the command -> effect delay online")
     q_min: np.ndarray = field(default_factory=lambda: Q_MIN.copy())
     q_max: np.ndarray = field(default_factory=lambda: Q_MAX.copy())
     qd_max: np.ndarray = field(default_factory=lambda: QD_MAX.copy())
     qdd_max: np.ndarray = field(default_factory=lambda: QDD_MAX.copy())
 
+    @property
+    def control_period(self) -> float:
+        """s between control steps, 1 / control_rate."""
+        return 1.0 / self.control_rate
+
     def __post_init__(self):
-        for name in ("control_period", "command_timeout", "joint_state_timeout", "braking_fraction",
+        for name in ("control_rate", "command_timeout", "joint_state_timeout", "limit_braking_fraction",
                      "singular_threshold", "max_damping", "max_twist_age", "max_linear_speed", "max_angular_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and > 0, got {value}")
-        for name in ("limit_margin", "actuation_delay", "jacobian_lookahead", "future_stamp_tolerance",
+        for name in ("joint_limit_margin", "actuation_delay", "jacobian_lookahead", "future_stamp_tolerance",
                      "backend_watchdog"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and >= 0, got {value}")
-        if self.braking_fraction > 1.0:
-            raise InvalidInputError(f"DriverConfig.braking_fraction must be <= 1, got {self.braking_fraction}")
+        if self.limit_braking_fraction > 1.0:
+            raise InvalidInputError(
+                f"DriverConfig.limit_braking_fraction must be <= 1, got {self.limit_braking_fraction}")
         for name in ("q_min", "q_max", "qd_max", "qdd_max"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (4,) or not np.all(np.isfinite(arr)):
@@ -127,8 +152,8 @@ class DriverConfig:
             object.__setattr__(self, name, arr)
         if np.any(self.qd_max <= 0) or np.any(self.qdd_max <= 0):
             raise InvalidInputError("DriverConfig.qd_max and qdd_max must be > 0")
-        if np.any(self.q_max - self.q_min <= 2 * self.limit_margin):
-            raise InvalidInputError("DriverConfig: every joint range must be wider than 2 * limit_margin")
+        if np.any(self.q_max - self.q_min <= 2 * self.joint_limit_margin):
+            raise InvalidInputError("DriverConfig: every joint range must be wider than 2 * joint_limit_margin")
 
 
 @dataclass(frozen=True)
@@ -167,10 +192,10 @@ def joint_limit_caps(q: np.ndarray, config: DriverConfig, h: float,
     room for the time `hold` (default: the configured `actuation_delay`) during which the joint goes on at its
     speed before a new command acts."""
     q = np.asarray(q, dtype=float)
-    a = config.braking_fraction * config.qdd_max
+    a = config.limit_braking_fraction * config.qdd_max
     tau = config.actuation_delay if hold is None else float(hold)
-    up = _braking_speed((config.q_max - config.limit_margin) - q, a, h, tau)
-    down = _braking_speed(q - (config.q_min + config.limit_margin), a, h, tau)
+    up = _braking_speed((config.q_max - config.joint_limit_margin) - q, a, h, tau)
+    down = _braking_speed(q - (config.q_min + config.joint_limit_margin), a, h, tau)
     return np.minimum(up, config.qd_max), np.minimum(down, config.qd_max)
 
 
