@@ -80,7 +80,7 @@ def test_hand_features_on_sim_frames():
             "row": {"num_leaves": 2, "first_leaf_x": 0.30},
             "platform": {"jolts": {"enabled": False}, "speed_profile": {"type": "constant", "speed": 0.15}},
         },
-        render_scene=False,
+        publish_scene_camera=False,
     )
     tracker = TargetTracker(use_roi=True)
     checked = []

@@ -22,7 +22,7 @@ def run(arm, until_ns, record=False):
 
 
 def test_velocity_and_acceleration_limits():
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(tau=0.0, command_timeout=10.0, encoder_noise=0.0))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(motor_time_constant=0.0, command_timeout=10.0, encoder_noise=0.0))
     arm.push_command(0, [100.0, -100.0, 100.0, -100.0])
     q, qd = run(arm, 300 * MS, record=True)
     acc = np.diff(qd, axis=0) / 1e-3
@@ -33,7 +33,7 @@ def test_velocity_and_acceleration_limits():
 
 
 def test_hard_stops_clamp_position_and_zero_velocity():
-    arm = ArmDynamics(Q_MAX - 0.01, ArmDynamicsConfig(tau=0.0, command_timeout=10.0, encoder_noise=0.0))
+    arm = ArmDynamics(Q_MAX - 0.01, ArmDynamicsConfig(motor_time_constant=0.0, command_timeout=10.0, encoder_noise=0.0))
     arm.push_command(0, [1.0, 1.0, 1.0, 1.0])
     q, qd = run(arm, 500 * MS, record=True)
     assert np.all(q <= Q_MAX + 1e-12)
@@ -48,7 +48,7 @@ def test_hard_stops_clamp_position_and_zero_velocity():
 
 def test_motor_lag_step_response_time_constant():
     tau = 0.03
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(tau=tau, command_timeout=10.0, encoder_noise=0.0,
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(motor_time_constant=tau, command_timeout=10.0, encoder_noise=0.0,
                                                qdd_max=(1e6,) * 4))
     u = 0.2
     arm.push_command(0, [u, 0.0, 0.0, 0.0])
@@ -75,7 +75,7 @@ def test_queue_applies_commands_at_their_effective_time_in_order():
 
 
 def test_command_takes_effect_at_its_time_then_the_watchdog_stops_the_arm():
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(tau=0.0, command_timeout=0.1, encoder_noise=0.0))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(motor_time_constant=0.0, command_timeout=0.1, encoder_noise=0.0))
     arm.push_command(43 * MS, [0.5, 0, 0, 0])
     run(arm, 43 * MS)
     assert arm.qd[0] == 0.0
@@ -97,7 +97,7 @@ def test_encoder_noise_on_published_positions_only():
 
 
 def test_advance_splits_steps_at_command_times():
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(tau=0.0, command_timeout=1.0, encoder_noise=0.0))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(motor_time_constant=0.0, command_timeout=1.0, encoder_noise=0.0))
     arm.push_command(3_300_000, [0.1, 0, 0, 0])  # due in the middle of a 2 ms step
     arm.advance_to(6 * MS, max_step_ns=2 * MS)
     # acceleration-limited from 3.3 ms: 2.7 ms at 6 rad/s^2
@@ -121,7 +121,7 @@ def test_the_watchdog_stops_the_arm_50_ms_after_the_last_command_and_logs_it():
 
 
 def test_halt_drops_queued_commands_and_stops_at_once():
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(tau=0.0, encoder_noise=0.0))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(motor_time_constant=0.0, encoder_noise=0.0))
     arm.push_command(0, [1.0, 0.0, 0.0, 0.0])
     arm.push_command(30 * MS, [2.0, 0.0, 0.0, 0.0])  # queued, must never act
     run(arm, 20 * MS)

@@ -34,7 +34,7 @@ def test_event_rates_over_one_second():
 
 
 def test_command_latency_frame_period_plus_10ms():
-    sim = _sim(arm=ArmDynamicsConfig(tau=0.0, encoder_noise=0.0))
+    sim = _sim(arm=ArmDynamicsConfig(motor_time_constant=0.0, encoder_noise=0.0))
     _run_until(sim, 100_000_000)  # to the hand frame at t = 100 ms
     assert sim.t_ns == 100_000_000
     eff = sim.push_command(sim.t_ns, [0.3, 0.0, 0.0, 0.0])

@@ -1,9 +1,9 @@
 """Joint-level dynamics of the simulated arm: what the motor drivers do with a joint velocity command.
 
 Per joint: the commanded velocity is clipped to +-QD_MAX, followed through a first-order motor lag (time
-constant `tau`, exact exponential discretisation), with the acceleration clipped to +-QDD_MAX; positions stop
-hard at the joint limits (position clamped, velocity zeroed). Commands wait in a time-ordered queue until
-their effective time (the latency model), and the arm stops (command -> 0) when no command took effect for
+constant `motor_time_constant`, exact exponential discretisation), with the acceleration clipped to +-QDD_MAX;
+positions stop hard at the joint limits (position clamped, velocity zeroed). Commands wait in a time-ordered queue
+until their effective time (the latency model), and the arm stops (command -> 0) when no command took effect for
 `command_timeout`, as real drivers do (50 ms: a dead or stalled controller must not keep the arm going). The
 published positions carry Gaussian encoder noise. Time is integer nanoseconds. No ROS.
 
@@ -22,14 +22,19 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from spray_core.arm_model import Q_MAX, Q_MIN, QD_MAX, QDD_MAX
+from spray_core.config import setting
 from spray_core.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
 class ArmDynamicsConfig:
-    tau: float = 0.03  # s, motor lag time constant
-    command_timeout: float = 0.05  # s without a new command taking effect -> velocity command 0
-    encoder_noise: float = 0.0005  # rad, std of the published positions (0: off)
+    """The simulated arm's settings (the simulator's parameters; the limits and velocity noise are not)."""
+
+    motor_time_constant: float = setting(0.03, "first-order motor lag", unit="s", range=(0.0, 1.0))
+    command_timeout: float = setting(0.05, "sim time without a new command taking effect -> the arm stops", unit="s",
+                                     range=(0.001, 10.0))
+    encoder_noise: float = setting(0.0005, "std of the published joint positions (0: off)", unit="rad",
+                                   range=(0.0, 0.1))
     velocity_noise: float = 0.0  # rad/s, std of the published velocities
     qd_max: tuple = tuple(QD_MAX)
     qdd_max: tuple = tuple(QDD_MAX)
@@ -37,9 +42,9 @@ class ArmDynamicsConfig:
     q_max: tuple = tuple(Q_MAX)
 
     def __post_init__(self):
-        if not self.tau >= 0.0 or not self.command_timeout > 0.0:
-            raise InvalidInputError(
-                f"need tau >= 0 and command_timeout > 0, got {self.tau}, {self.command_timeout}")
+        if not self.motor_time_constant >= 0.0 or not self.command_timeout > 0.0:
+            raise InvalidInputError(f"need motor_time_constant >= 0 and command_timeout > 0, got "
+                                    f"{self.motor_time_constant}, {self.command_timeout}")
         if not (self.encoder_noise >= 0.0 and self.velocity_noise >= 0.0):
             raise InvalidInputError("noise levels must be >= 0")
 
@@ -156,7 +161,7 @@ class ArmDynamics:
         dt = dt_ns * 1e-9
         # np.minimum/np.maximum: np.clip costs ~5x more on 4-vectors, and this runs at 1 kHz
         target = np.minimum(np.maximum(self.command, -self.qd_max), self.qd_max)
-        tau = self.config.tau
+        tau = self.config.motor_time_constant
         alpha = 1.0 if tau <= 0.0 else 1.0 - np.exp(-dt / tau)
         step = self.qdd_max * dt
         dqd = np.minimum(np.maximum((target - self.qd) * alpha, -step), step)

@@ -58,77 +58,18 @@ from std_msgs.msg import Bool, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
 from spray_core.arm_model import ACTIVE_JOINTS
+from spray_core.config import to_values
 from spray_core.errors import InvalidInputError
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import array_to_image, camera_to_camera_info, ns_to_stamp, stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.node import StopFlag
-from spray_core.ros.params import ParameterError, ParamSpec, check_unknown_parameters, declare_parameters
+from spray_core.ros.params import ParameterError, Params, check_unknown_parameters, declare_config
 
-from .arm_dynamics import ArmDynamicsConfig
-from .nozzle import DEFAULT_TIMEOUT as NOZZLE_TIMEOUT
+from .config import SimulatorConfig
 from .nozzle import NozzleValve
 from .pacing import RealtimePacer
-from .scenario import load_scenario
-from .simulation import SimConfig, Simulation
-
-PARAMS = [
-    ParamSpec("mode", "lockstep", "lockstep (publishes /clock, waits for acks) or realtime (wall clock)",
-              choices=("lockstep", "realtime")),
-    ParamSpec("scenario_file", "", "scenario YAML; '' = the package's config/default_scenario.yaml"),
-    ParamSpec("seed", 0, "random seed of the scenario, jolts and noise", range=(0, 2**31 - 1)),
-    ParamSpec("num_leaves", 0, "leaves in the row; 0 = the scenario's row.num_leaves", range=(0, 10000)),
-    ParamSpec("max_sim_time", 0.0, "s of sim time at which the node exits (0: no limit)", range=(0.0, 1e6)),
-    ParamSpec("end_margin", 0.3, "m: done when base_link passed the last leaf by this", range=(0.0, 100.0)),
-    ParamSpec("lockstep_ack_topics", [topics.JOINT_VELOCITY_CMD],
-              "topics whose header.stamp acknowledges a hand frame ([''] = free-run)"),
-    ParamSpec("lockstep_scene_ack_topics", [""],
-              "topics whose header.stamp acknowledges a scene frame, e.g. ['/perception/crops'] so the scene "
-              "localizer keeps up ([''] = none)"),
-    ParamSpec("lockstep_timeout", 1.0, "wall s to wait for the acks of a frame", range=(0.001, 600.0)),
-    ParamSpec("startup_wait_for_recorder", False,
-              "lockstep: before the first frame, wait (up to startup_timeout) until the recorder subscribed"),
-    ParamSpec("recorder_node", "spray_bag_recorder", "node name of the recorder that startup waits for"),
-    ParamSpec("startup_wait_for_topics", [""],
-              "lockstep: before the first frame, wait (up to startup_timeout) until each of these topics has a "
-              "publisher and a subscriber, e.g. the inner links of the chain that answers a frame, whose first "
-              "messages are lost if sent before they connect ([''] = none)"),
-    ParamSpec("startup_wait_for_nodes", [""],
-              "lockstep: before the first frame, wait (up to startup_timeout) until each of these nodes subscribes "
-              "to one of the simulator's topics, e.g. ['evaluator'] so that it judges the run from its first frame "
-              "([''] = none)"),
-    ParamSpec("startup_timeout", 10.0, "wall s to wait for the ack publishers and image subscribers",
-              range=(0.0, 600.0)),
-    ParamSpec("physics_dt", 0.002, "s, arm integration step (split at command times)",
-              range=(1e-5, 0.01)),
-    ParamSpec("joint_state_rate", 125.0, "Hz of /joint_states", range=(100.0, 2000.0)),
-    ParamSpec("truth_rate", 30.0, "Hz of the platform/nozzle/spray truth", range=(0.1, 2000.0)),
-    ParamSpec("command_latency", 0.010,
-              "s: a command stamped t acts at t + hand frame period + command_latency (lockstep)",
-              range=(0.0, 1.0)),
-    ParamSpec("command_timeout", 0.05, "s of sim time without a new command -> the arm stops",
-              range=(0.001, 10.0)),
-    ParamSpec("stale_command_age", 2.0 / 30.0,
-              "s: a command acting later than this after the frame it answers is counted as stale (unless it "
-              "only brakes)", range=(0.001, 10.0)),
-    ParamSpec("future_stamp_tolerance", 0.01,
-              "realtime: s a command's stamp may lie ahead of the wall clock (clock offsets between hosts)",
-              range=(0.0, 10.0)),
-    ParamSpec("stall_threshold", 1.0 / 30.0,
-              "realtime: s behind the wall clock from which the simulator counts itself as stalled",
-              range=(0.001, 10.0)),
-    ParamSpec("nozzle_timeout", NOZZLE_TIMEOUT,
-              "s of sim time without a nozzle command -> the open nozzle closes itself", range=(0.001, 10.0)),
-    ParamSpec("motor_time_constant", 0.03, "s, first-order motor lag", range=(0.0, 1.0)),
-    ParamSpec("encoder_noise", 0.0005, "rad, std of the published joint positions", range=(0.0, 0.1)),
-    ParamSpec("pixel_noise", True, "add Gaussian pixel noise (sigma from the scenario)"),
-    ParamSpec("motion_blur", True, "blur images along the camera motion during the exposure"),
-    ParamSpec("publish_scene_camera", True, "render and publish the scene camera"),
-    ParamSpec("opencv_threads", 2, "cv2.setNumThreads for rendering (0: OpenCV's default)",
-              range=(0, 16)),
-    ParamSpec("publish_thread", False, "publish from a second thread (overlaps cv2 rendering with sending)"),
-    ParamSpec("status_period", 1.0, "wall s between /diagnostics status reports", range=(0.05, 60.0)),
-]
+from .simulation import Simulation
 
 _HEADER_TYPES = ("std_msgs/Header", "std_msgs/msg/Header")
 
@@ -173,24 +114,15 @@ def _point(p) -> Point:
 class SimulatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("simulator", **kwargs)
-        self.p = declare_parameters(self, PARAMS)
+        self.config = declare_config(self, SimulatorConfig)
+        self.p = Params(to_values(self.config))  # the same values by parameter name
         self.diag = DiagnosticsReporter(self, "simulator")
         self.cmd_diag = DiagnosticsReporter(self, "commands", publisher=self.diag.publisher)
         self.ack_diag = DiagnosticsReporter(self, "lockstep", publisher=self.diag.publisher)
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         p = self.p
         cv2.setNumThreads(int(p.opencv_threads))
-        overrides = {"row": {"num_leaves": int(p.num_leaves)}} if p.num_leaves > 0 else None
-        scenario = load_scenario(p.scenario_file or None, int(p.seed), overrides)
-        config = SimConfig(
-            physics_dt=p.physics_dt, joint_state_rate=p.joint_state_rate, truth_rate=p.truth_rate,
-            command_latency=p.command_latency, end_margin=p.end_margin, max_sim_time=p.max_sim_time,
-            stale_command_age=p.stale_command_age,
-            render_scene=p.publish_scene_camera, pixel_noise=p.pixel_noise, motion_blur=p.motion_blur,
-            arm=ArmDynamicsConfig(tau=p.motor_time_constant, command_timeout=p.command_timeout,
-                                  encoder_noise=p.encoder_noise),
-        )
-        self.sim = Simulation(scenario, config)
+        self.sim = Simulation(self.config.scenario(), self.config.sim)
         self.lockstep = p.mode == "lockstep"
         # a YAML [] arrives as an unset value (rclpy cannot type an empty list): free-run, like [""]
         self.ack_topics = [t for t in (p.lockstep_ack_topics or []) if t] if self.lockstep else []
@@ -659,7 +591,7 @@ class SimulatorNode(Node):
             self._publish_truth(stamp)
         if "hand" in events:
             self._publish_hand_features(stamp)
-        if "scene" in events and self.sim.config.render_scene:
+        if "scene" in events and self.sim.config.publish_scene_camera:
             self._publish_camera("scene", stamp)
 
     def _send_after_hand(self) -> None:

@@ -12,13 +12,14 @@ node apply a command on arrival instead.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from spray_core import transforms as tf
 from spray_core.arm_model import ACTIVE_JOINTS, ArmModel
+from spray_core.config import group, setting
 from spray_core.errors import InvalidInputError, NoTargetError
 from spray_core.moments import MomentFeatures, features_from_moments, polygon_moments
 
@@ -33,20 +34,28 @@ EVENTS = ("joint_state", "hand", "scene", "truth")
 
 @dataclass(frozen=True)
 class SimConfig:
-    physics_dt: float = 0.002  # s, arm integration step (split at command times)
-    joint_state_rate: float = 125.0  # Hz
-    truth_rate: float = 30.0  # Hz, platform/nozzle/spray truth (hand-camera features come with each frame)
-    command_latency: float = 0.010  # s, after the frame period (lockstep latency model)
-    end_margin: float = 0.3  # m: done when base_link x > last leaf x + end_margin
-    max_sim_time: float = 0.0  # s, 0: no limit
-    # s: a command taking effect longer than this after the frame it answers acts on stale information (counted
-    # unless it only brakes; ArmDynamics.stale_commands): two hand frame periods
-    stale_command_age: float = 2.0 / 30.0
+    """The simulation core's settings (the simulator node's parameters, but for `render_hand`)."""
+
+    physics_dt: float = setting(0.002, "arm integration step (split at command times)", unit="s",
+                                range=(1e-5, 0.01))
+    joint_state_rate: float = setting(125.0, "rate of /joint_states", unit="Hz", range=(100.0, 2000.0))
+    # hand-camera features come with each frame
+    truth_rate: float = setting(30.0, "rate of the platform, nozzle and spray truth", unit="Hz",
+                                range=(0.1, 2000.0))
+    command_latency: float = setting(0.010, "a command stamped t acts at t + hand frame period + this (lockstep)",
+                                     unit="s", range=(0.0, 1.0))
+    end_margin: float = setting(0.3, "done when base_link passed the last leaf by this", unit="m",
+                                range=(0.0, 100.0))
+    max_sim_time: float = setting(0.0, "sim time at which the run ends (0: no limit)", unit="s", range=(0.0, 1e6))
+    # ArmDynamics.stale_commands; two hand frame periods
+    stale_command_age: float = setting(2.0 / 30.0, "a command acting later than this after the frame it answers is "
+                                       "counted as stale (unless it only brakes)", unit="s", range=(0.001, 10.0))
     render_hand: bool = True  # build the hand camera renderer (render("hand") raises without it)
-    render_scene: bool = True  # build the scene camera renderer (saves its set-up when off)
-    pixel_noise: bool = True
-    motion_blur: bool = True
-    arm: ArmDynamicsConfig = field(default_factory=ArmDynamicsConfig)
+    # off: the scene camera's renderer is not even set up
+    publish_scene_camera: bool = setting(True, "render (and publish) the scene camera")
+    pixel_noise: bool = setting(True, "add Gaussian pixel noise (sigma from the scenario)")
+    motion_blur: bool = setting(True, "blur images along the camera motion during the exposure")
+    arm: ArmDynamicsConfig = group(ArmDynamicsConfig, prefix="")
 
     def __post_init__(self):
         if not 1e-5 <= self.physics_dt <= 0.01:
@@ -98,7 +107,7 @@ class Simulation:
             self.hand_renderer = CameraRenderer(
                 hand.camera, soil, res, self.leaves, textures, hand.noise_sigma, scenario.rng("hand_noise"),
                 hand.ground_interpolation, hand.psf_sigma, hand.ground_scale)
-        if self.config.render_scene:
+        if self.config.publish_scene_camera:
             # The scene camera sees the ground from further away: a 2x coarser tile avoids aliasing.
             half = (soil.shape[1] // 2, soil.shape[0] // 2)
             soil_half = cv2.resize(soil, half, interpolation=cv2.INTER_AREA)
@@ -189,7 +198,8 @@ class Simulation:
         t0 = time.perf_counter()
         renderer = self.hand_renderer if which == "hand" else self.scene_renderer
         if renderer is None:
-            raise InvalidInputError(f"the {which} camera is disabled (SimConfig.render_{which})")
+            flag = "render_hand" if which == "hand" else "publish_scene_camera"
+            raise InvalidInputError(f"the {which} camera is disabled (SimConfig.{flag})")
         end, start = self._camera_poses(which)
         img = renderer.render(end, start, noise=self.config.pixel_noise)
         ms = self.render_ms[which]
