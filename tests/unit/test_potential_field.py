@@ -181,12 +181,12 @@ def test_a_lazy_plan_read_step_by_step_is_the_complete_plan(v_rel):
     assert len(lazy.waypoints) == 1 and not lazy.done
     for k in range(5):
         assert np.array_equal(lazy.waypoint(k), full.waypoint(k))
-        assert np.array_equal(lazy.waypoint_rate(k, params.period), full.waypoint_rate(k, params.period))
+        assert np.array_equal(lazy.waypoint_rate(k, params.visual_period), full.waypoint_rate(k, params.visual_period))
     assert len(lazy.waypoints) == 6 < len(full.waypoints)  # waypoint_rate(4) needs s_0* .. s_5*; nothing more
     n = len(full.waypoints)
     for k in range(5, n + 3):  # past the end: the last waypoint, zero rate
         assert np.array_equal(lazy.waypoint(k), full.waypoint(k))
-        assert np.array_equal(lazy.waypoint_rate(k, params.period), full.waypoint_rate(k, params.period))
+        assert np.array_equal(lazy.waypoint_rate(k, params.visual_period), full.waypoint_rate(k, params.visual_period))
     assert lazy.done and lazy.converged == full.converged
     assert np.array_equal(lazy.displacements, full.displacements)
     assert all(np.array_equal(lazy.forces[key], full.forces[key]) for key in full.forces)

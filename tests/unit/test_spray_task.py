@@ -36,7 +36,7 @@ def robot_arm():
 
 
 def make_task(robot_arm, **cfg):
-    pf = PotentialFieldParams(period=PERIOD, dof=3, fov_band=60.0, joint_band=0.1,
+    pf = PotentialFieldParams(visual_period=PERIOD, dof=3, fov_band=60.0, joint_band=0.1,
                               fov_region=(60.0, CAMERA.width - 61.0, 60.0, CAMERA.height - 61.0))
     return SprayTask(TaskConfig(**cfg), robot_arm, CAMERA, pf, tool_yaw=TOOL_YAW)
 

@@ -64,7 +64,7 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
     hand_cam = scenario.hand.camera
     period = 1.0 / scenario.hand.rate
     robot_arm = ArmOnRobot(ArmModel(), scenario.base_from_arm)
-    pf = PotentialFieldParams(period=period, dof=3, fov_band=cfg.fov_band, joint_band=cfg.joint_band,
+    pf = PotentialFieldParams(visual_period=period, dof=3, fov_band=cfg.fov_band, joint_band=cfg.joint_band,
                               fov_region=(cfg.fov_margin, hand_cam.width - 1 - cfg.fov_margin,
                                           cfg.fov_margin, hand_cam.height - 1 - cfg.fov_margin))
     tcfg = task_config or TaskConfig()

@@ -108,7 +108,7 @@ class PaperSimulation:
         self.mount = tf.make_transform(tf.rot_z(MOUNT_YAW))  # base_link <- arm_base_link
         self.robot_arm = ArmOnRobot(self.arm, self.mount)
         self.v_target_base = -ROBOT_VELOCITY  # the crop moves toward the still robot
-        self.params = pf_params or PotentialFieldParams(period=PERIOD)
+        self.params = pf_params or PotentialFieldParams(visual_period=PERIOD)
         self.params = replace(self.params, use_fov=scenario.use_fov, use_joint_limits=scenario.use_joint_limits,
                               dof=scenario.dof)
         self.dof = scenario.dof

@@ -28,112 +28,34 @@ from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Bool
 
 from spray_core.arm_model import ACTIVE_JOINTS, ArmModel
+from spray_core.config import to_values
 from spray_core.errors import InvalidInputError
 from spray_core.robot import RobotGeometry
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import array_to_twist_stamped, camera_info_to_camera, stamp_to_sec
 from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.node import spin_node
-from spray_core.ros.params import ParamSpec, check_unknown_parameters, declare_parameters
+from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import CropArray, MomentFeatures, SprayTaskState
 
 from .arm_bridge import ArmOnRobot
-from .potential_field import PotentialFieldParams
-from .servo import METHODS
-from .spray_task import FeatureObservation, SprayTask, TaskConfig
+from .config import PlannerConfig
+from .spray_task import FeatureObservation, SprayTask
 
 NODE_NAME = "planner"
 IMAGE_WAYPOINTS = "/planner/image_waypoints"  # geometry_msgs/PolygonStamped: (u, v, s3) px per planned step
-
-_T, _P = TaskConfig(), PotentialFieldParams()
-PARAMS = [
-    ParamSpec("method", _T.method, "potential_field (the paper's method) or baseline (ref. [6])", choices=METHODS),
-    ParamSpec("servo_gain", _T.servo_gain, "IBVS gain λ, 1/s", range=(0.1, 30.0)),
-    ParamSpec("visual_period", _P.period, "eye-in-hand frame period, s", range=(0.005, 0.2)),
-    ParamSpec("alpha1", _P.alpha1, "position attraction α1 (eq. 7), fraction per step", range=(0.01, 1.0)),
-    ParamSpec("alpha2", _P.alpha2, "velocity attraction α2 (eq. 8), s", range=(0.0, 1.0)),
-    ParamSpec("beta", _P.beta, "field-of-view repulsion scale β (eq. 14)", range=(0.0, 100.0)),
-    ParamSpec("gamma", _P.gamma, "joint-limit repulsion scale γ (eq. 14)", range=(0.0, 100.0)),
-    ParamSpec("fov_margin", 60.0, "field-of-view region: this far inside the image border, px", range=(0.0, 200.0)),
-    ParamSpec("fov_band", 60.0, "field-of-view influence distance d (eq. 10), px", range=(1.0, 300.0)),
-    ParamSpec("joint_band", _P.joint_band, "joint-limit influence distance θ (eq. 12), rad", range=(0.01, 1.0)),
-    ParamSpec("step_max", _P.step_max, "longest planned step ε_max (eq. 15), m", range=(0.001, 0.1)),
-    ParamSpec("spray_duration", _T.spray_duration, "nozzle open time per crop, s", range=(0.05, 5.0)),
-    ParamSpec("target_timeout", _T.target_timeout, "time allowed to converge, s", range=(0.1, 30.0)),
-    ParamSpec("lost_timeout", _T.lost_timeout, "time without valid features before the target is lost, s",
-              range=(0.0, 5.0)),
-    ParamSpec("converge_px", _T.converge_px, "centroid error to start spraying, px", range=(0.1, 100.0)),
-    ParamSpec("converge_size", _T.converge_size, "relative size error to start spraying", range=(0.001, 0.5)),
-    ParamSpec("min_window_time", _T.min_window_time, "a crop must stay reachable this long to be started, s",
-              range=(0.0, 10.0)),
-    ParamSpec("acquire_deadline", _T.acquire_deadline,
-              "a crop not in view with less than this left in the reachable window is skipped, s (0: off)",
-              range=(0.0, 10.0)),
-    ParamSpec("adapt_gain", _T.adapt_gain, "adaptation gain of the crop velocity estimate, 1/s² (0: off)",
-              range=(0.0, 500.0)),
-    ParamSpec("speed_filter", _T.speed_filter,
-              "time constant of the hand camera's crop speed estimate, s (0: the scene camera's speed)",
-              range=(0.0, 10.0)),
-    ParamSpec("converge_px_hurried", _T.converge_px_hurried,
-              "centroid error to start spraying once the crop has less than hurry_time + the spray left, px "
-              "(0: converge_px always)", range=(0.0, 100.0)),
-    ParamSpec("hurry_time", _T.hurry_time, "see converge_px_hurried, s", range=(0.0, 10.0)),
-    ParamSpec("converge_frames", _T.converge_frames, "consecutive frames within the tolerances to spray",
-              range=(1, 30)),
-    ParamSpec("converge_rate_px", _T.converge_rate_px,
-              "... with the centroid moving less than this per frame, px (0: not checked)", range=(0.0, 100.0)),
-    ParamSpec("rendezvous", _T.rendezvous,
-              "pre-position by a time-optimal rendezvous with the crop (false: park and wait for it)"),
-    ParamSpec("rendezvous_accel", _T.rendezvous_accel, "braking of the rendezvous, m/s²", range=(0.1, 10.0)),
-    ParamSpec("rendezvous_gain", _T.rendezvous_gain, "linear zone of the rendezvous near its aim, 1/s",
-              range=(0.1, 50.0)),
-    ParamSpec("latency", _T.latency,
-              "s from a frame to its command taking effect; the rendezvous predicts the nozzle that far (0: off)",
-              range=(0.0, 1.0)),
-    ParamSpec("joint_margin", _T.joint_margin, "reachable window: joints this far inside their range, rad",
-              range=(0.0, 0.5)),
-    ParamSpec("preposition_gain", _T.preposition_gain, "pre-positioning P gain, 1/s", range=(0.1, 50.0)),
-    ParamSpec("preposition_speed", _T.preposition_speed, "pre-positioning speed bound, m/s", range=(0.01, 2.0)),
-    ParamSpec("hand_diameter_weight", _T.hand_diameter_weight,
-              "weight of the eye-in-hand camera's leaf diameter against the scene camera's in s* (0: scene only)",
-              range=(0.0, 1.0)),
-    ParamSpec("default_diameter", _T.default_diameter, "leaf diameter when the scene camera gives none, m",
-              range=(0.005, 0.5)),
-    ParamSpec("plan_preview_steps", 15,
-              "steps of each new plan published on the plan topics (computed after the twist is sent; the servo "
-              "itself computes a plan only as far as it reads it)", range=(1, 200)),
-    ParamSpec("features_timeout", 2.0 / 30.0, "no valid features for this long closes the nozzle, s",
-              range=(0.01, 5.0)),
-    ParamSpec("max_features_age", 2.0 / 30.0, "features answering an older frame are not planned on, s",
-              range=(0.001, 10.0)),
-    ParamSpec("future_stamp_tolerance", 0.05,
-              "s a stamp may lie ahead of the node clock before the message is rejected", range=(0.0, 10.0)),
-    ParamSpec("measure_latency", _T.measure_latency,
-              "use the measured frame -> effect latency (this node's frame -> twist time plus the driver's measured "
-              "command -> effect delay, from /arm/driver_status) for the rendezvous' prediction; `latency` until then"),
-    ParamSpec("robot_geometry", "", "robot.yaml to use (empty: spray_core's)"),
-]
-
 
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.diag = DiagnosticsReporter(self, "planner")
-        self.p = declare_parameters(self, PARAMS)
+        self.config = declare_config(self, PlannerConfig)
+        self.p = Params(to_values(self.config))  # the same values by parameter name
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         p = self.p
         self.geometry = RobotGeometry.load(p.robot_geometry or None)
         self.robot_arm = ArmOnRobot(ArmModel(), self.geometry.base_from_arm)
-        self.task_config = TaskConfig(
-            method=p.method, servo_gain=p.servo_gain, spray_duration=p.spray_duration,
-            target_timeout=p.target_timeout, lost_timeout=p.lost_timeout, converge_px=p.converge_px,
-            converge_size=p.converge_size, min_window_time=p.min_window_time, joint_margin=p.joint_margin,
-            preposition_gain=p.preposition_gain, preposition_speed=p.preposition_speed,
-            default_diameter=p.default_diameter, acquire_deadline=p.acquire_deadline, adapt_gain=p.adapt_gain,
-            speed_filter=p.speed_filter, converge_px_hurried=p.converge_px_hurried, hurry_time=p.hurry_time,
-            converge_frames=p.converge_frames, converge_rate_px=p.converge_rate_px, rendezvous=p.rendezvous,
-            rendezvous_accel=p.rendezvous_accel, rendezvous_gain=p.rendezvous_gain, latency=p.latency,
-            hand_diameter_weight=p.hand_diameter_weight, measure_latency=p.measure_latency)
+        self.task_config = self.config.task
         self.task: SprayTask | None = None  # made when the hand camera's intrinsics and the joints are known
         self.camera = None
         self.q = None
@@ -244,12 +166,7 @@ class PlannerNode(Node):
             return True
         if self.camera is None or self.q is None:
             return False
-        pf = PotentialFieldParams(
-            period=self.p.visual_period, alpha1=self.p.alpha1, alpha2=self.p.alpha2, beta=self.p.beta,
-            gamma=self.p.gamma, joint_band=self.p.joint_band, step_max=self.p.step_max, dof=3,
-            fov_band=self.p.fov_band,
-            fov_region=(self.p.fov_margin, self.camera.width - 1 - self.p.fov_margin,
-                        self.p.fov_margin, self.camera.height - 1 - self.p.fov_margin))
+        pf = self.config.field_params(self.camera)
         self.task = SprayTask(self.task_config, self.robot_arm, self.camera, pf,
                               tool_yaw=self.robot_arm.tool_yaw_in_arm(self.q))
         pending = getattr(self, "_pending_crops", None)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spray_core.camera import PinholeCamera
+from spray_core.config import setting
 from spray_core.errors import InvalidInputError, require_finite
 from spray_core.interaction import parallel_target_interaction
 
@@ -141,19 +142,23 @@ def feature_error(s: np.ndarray, s_ref: np.ndarray) -> np.ndarray:
 
 @dataclass
 class PotentialFieldParams:
-    """Gains and constraints. Distances in metres, pixels, radians; a step is one visual cycle of `period` s."""
+    """Gains and constraints. Distances in metres, pixels, radians; a step is one visual cycle of `visual_period` s.
+    The settings are the planner's parameters (defaults: the paper's); the rest is finer tuning."""
 
-    period: float = 1.0 / 30.0
-    alpha1: float = 0.35  # position attraction: fraction of the (linearized) displacement to the goal per step
-    alpha2: float = 0.01  # velocity attraction, s: converts the relative velocity error into a displacement
-    beta: float = 1.0  # field-of-view repulsion scale (eq. 14)
-    gamma: float = 1.0  # joint-limit repulsion scale (eq. 14)
+    visual_period: float = setting(1.0 / 30.0, "eye-in-hand frame period", unit="s", range=(0.005, 0.2))
+    # fraction of the (linearized) displacement to the goal per step
+    alpha1: float = setting(0.35, "position attraction α1 (eq. 7), fraction per step", range=(0.01, 1.0))
+    # converts the relative velocity error into a displacement
+    alpha2: float = setting(0.01, "velocity attraction α2 (eq. 8)", unit="s", range=(0.0, 1.0))
+    beta: float = setting(1.0, "field-of-view repulsion scale β (eq. 14)", range=(0.0, 100.0))
+    gamma: float = setting(1.0, "joint-limit repulsion scale γ (eq. 14)", range=(0.0, 100.0))
     fov_region: tuple = (200.0, 800.0, 200.0, 800.0)  # u_min, u_max, v_min, v_max of the centroid, px
-    fov_band: float = 100.0  # influence distance d of the field-of-view border, px
+    fov_band: float = setting(100.0, "field-of-view influence distance d (eq. 10)", unit="px", range=(1.0, 300.0))
     fov_gain: float = 0.1  # the barrier force (px·log units) -> a step of the centroid, px
-    joint_band: float = 0.3  # influence distance θ of the joint limits, rad
+    joint_band: float = setting(0.3, "joint-limit influence distance θ (eq. 12)", unit="rad", range=(0.01, 1.0))
     joint_gain: float = 0.1  # the barrier force (rad·log units) -> a joint step, rad (larger gains chatter at the band)
-    step_max: float = 0.02  # ε_max: the longest planned step, m (0.6 m/s at 30 Hz)
+    # 0.6 m/s at 30 Hz
+    step_max: float = setting(0.02, "longest planned step ε_max (eq. 15)", unit="m", range=(0.001, 0.1))
     step_max_fraction: float = 0.06  # ... and at most this fraction of the depth (the same image speed near or far)
     rotation_scale: float = 0.1  # m per rad, to compare yaw with translation in |F|
     dof: int = 3  # servoed DOF: 3 = (vx, vy, vz) with the heading held, 4 = with ωz (the paper's 4-DOF arm)
@@ -164,10 +169,10 @@ class PotentialFieldParams:
     use_joint_limits: bool = True
 
     def __post_init__(self):
-        require_finite("potential field parameters", [self.period, self.alpha1, self.alpha2, self.beta,
+        require_finite("potential field parameters", [self.visual_period, self.alpha1, self.alpha2, self.beta,
                                                       self.gamma, self.fov_band, self.joint_band, self.step_max])
-        if self.period <= 0 or self.step_max <= 0 or not (0 < self.alpha1 <= 1):
-            raise InvalidInputError("period and step_max must be positive and alpha1 in (0, 1]")
+        if self.visual_period <= 0 or self.step_max <= 0 or not (0 < self.alpha1 <= 1):
+            raise InvalidInputError("visual_period and step_max must be positive and alpha1 in (0, 1]")
 
 
 def attraction_position(L: np.ndarray, s: np.ndarray, s_star: np.ndarray, alpha1: float) -> np.ndarray:
@@ -300,7 +305,7 @@ class Plan:
         magnitude = _norm(F, params.rotation_scale)
         at_goal = np.max(np.abs(feature_error(s_pred, self._s_star))) < params.goal_tolerance
         self._k += 1
-        if at_goal and _norm(self._v_rel, 1.0) * params.period < 1e-4:
+        if at_goal and _norm(self._v_rel, 1.0) * params.visual_period < 1e-4:
             self.converged = self.done = True
             return
         if magnitude < 1e-12:
@@ -309,7 +314,7 @@ class Plan:
         eps_max = min(params.step_max, params.step_max_fraction * depth_pred)
         step = min(eps_max, magnitude) * F / magnitude
         self._P = P + step
-        self._v_rel = step / params.period
+        self._v_rel = step / params.visual_period
         self._disps.append(self._P.copy())
         self._wps.append(predict_features(self._camera, self._s0, self._depth0, self._P))
 

@@ -65,7 +65,7 @@ class VisualServo:
         self._last_t = None
 
     def _step_index(self, t: float) -> int:
-        return int(round((t - self.plan_time) / self.params.period))
+        return int(round((t - self.plan_time) / self.params.visual_period))
 
     def command(self, t: float, s: np.ndarray, s_star: np.ndarray, depth: float, v_target: np.ndarray,
                 v_camera: np.ndarray, arm: ArmInterface | None = None) -> ServoOutput:
@@ -94,7 +94,7 @@ class VisualServo:
         wp = self.plan.waypoint(k)
         near = np.max(np.abs(feature_error(s, s_star)[:2])) < self.adapt_max_px
         if self.adapt_gain > 0 and self._last_t is not None and not replanned and near:
-            dt = min(max(t - self._last_t, 0.0), 2 * self.params.period)
+            dt = min(max(t - self._last_t, 0.0), 2 * self.params.visual_period)
             L_pinv = np.linalg.pinv(reduced_interaction(self.camera, s, depth, dof))
             self.velocity_correction -= self.adapt_gain * dt * (L_pinv @ feature_error(s, wp))
             bound = self.adapt_limit * float(np.linalg.norm(np.asarray(v_target, dtype=float)[:dof]))
@@ -105,5 +105,5 @@ class VisualServo:
         v_t = np.zeros(dof)
         v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
         twist = ibvs_velocity(self.camera, s, wp, depth, self.gain, v_t + self.velocity_correction,
-                              self.plan.waypoint_rate(k, self.params.period), dof=dof)
+                              self.plan.waypoint_rate(k, self.params.visual_period), dof=dof)
         return ServoOutput(twist, wp, replanned, self.plan)

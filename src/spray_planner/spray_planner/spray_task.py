@@ -24,11 +24,12 @@ import numpy as np
 
 from spray_core.arm_model import NOZZLE_IN_CAMERA
 from spray_core.camera import PinholeCamera
+from spray_core.config import setting
 from spray_core.errors import InvalidInputError
 
 from .arm_bridge import ArmOnRobot
 from .potential_field import PotentialFieldParams, feature_error, reduced_interaction
-from .servo import VisualServo
+from .servo import METHODS, VisualServo
 
 IDLE, PREPOSITION, TARGET, SPRAY, RELEASE, ABORT = "IDLE", "PREPOSITION", "TARGET", "SPRAY", "RELEASE", "ABORT"
 STATUS_OK, STATUS_NO_TARGET, STATUS_TOUCHES_BORDER = 0, 1, 2  # as in spray_interfaces/MomentFeatures
@@ -39,58 +40,86 @@ HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
 
 @dataclass
 class TaskConfig:
-    method: str = "potential_field"
-    servo_gain: float = 8.0  # λ, 1/s (12 converged in time a little more often at 0.275 m/s, but sprayed 10 % fewer
-    # leaves effectively at 0.125 m/s: 24 vs 27 of 30 over seeds 11-13; 16 oscillates)
-    adapt_gain: float = 0.0  # 1/s², adaptation of the crop velocity estimate (improved method only; 0: off). Off
-    # since the ground odometry's speed (within 0.6 %) and the driver's Jacobian lookahead: it wound up in the
-    # approach (seeds 1-12 x 6 leaves at 0.275 m/s: 59 of 72 at 25, 62 at 15, 65 at 5, 67 off; PLANNER_DECISIONS §8)
-    speed_filter: float = 0.0  # s: the crop's speed along the row measured by the hand camera while tracking
-    # (v_camera − L̂⁺ṡ, low-passed with this time constant) replaces the scene camera's in the feed-forward
-    # (improved method only; 0: the scene camera's speed)
+    """The spray task's settings (the planner's parameters) and its finer tuning (plain fields, not parameters)."""
+
+    method: str = setting("potential_field", "potential_field (the paper's method) or baseline (ref. [6])",
+                          choices=METHODS)
+    # 12 converged in time a little more often at 0.275 m/s, but sprayed 10 % fewer leaves effectively at
+    # 0.125 m/s: 24 vs 27 of 30 over seeds 11-13; 16 oscillates
+    servo_gain: float = setting(8.0, "IBVS gain λ", unit="1/s", range=(0.1, 30.0))
+    # Improved method only. Off since the ground odometry's speed (within 0.6 %) and the driver's Jacobian
+    # lookahead: it wound up in the approach (seeds 1-12 x 6 leaves at 0.275 m/s: 59 of 72 at 25, 62 at 15, 65 at
+    # 5, 67 off; PLANNER_DECISIONS §8)
+    adapt_gain: float = setting(0.0, "adaptation gain of the crop velocity estimate (0: off)", unit="1/s²",
+                                range=(0.0, 500.0))
+    # The crop's speed along the row measured by the hand camera while tracking (v_camera − L̂⁺ṡ, low-passed with
+    # this time constant) replaces the scene camera's in the feed-forward (improved method only)
+    speed_filter: float = setting(0.0, "time constant of the hand camera's crop speed estimate (0: the scene "
+                                  "camera's speed)", unit="s", range=(0.0, 10.0))
     adapt_max_px: float = np.inf  # px: adapt only while the centroid is this close to s* (anti-windup)
     adapt_limit: float = np.inf  # the correction is kept within this fraction of the crop's speed
-    spray_duration: float = 0.5  # s
-    target_timeout: float = 2.5  # s from entering TARGET to converging
-    lost_timeout: float = 0.25  # s without valid features before the target counts as lost
+    spray_duration: float = setting(0.5, "nozzle open time per crop", unit="s", range=(0.05, 5.0))
+    target_timeout: float = setting(2.5, "time allowed to converge, from entering TARGET", unit="s",
+                                    range=(0.1, 30.0))
+    lost_timeout: float = setting(0.25, "time without valid features before the target is lost", unit="s",
+                                  range=(0.0, 5.0))
     feature_max_age: float = 0.1  # s: older features never keep the nozzle open
-    converge_px: float = 12.0  # centroid error to start spraying, px (≈ 0.06 d at the spray height: 0.1 d = 20 px)
-    converge_px_hurried: float = 16.0  # px: the looser centroid tolerance once the crop has less than
-    # `hurry_time` + the spray left in the window (0: converge_px always)
-    hurry_time: float = 0.5  # s
-    converge_size: float = 0.025  # relative size error to start spraying (half the 5 % height tolerance)
-    converge_frames: int = 1  # consecutive frames within tolerance (the rate test below needs two frames anyway)
-    converge_rate_px: float = 4.0  # px per frame: ... with the centroid moving slower than this in the image (an
-    # error swinging through zero is no convergence; 0: not checked)
+    # ≈ 0.06 d at the spray height: 0.1 d = 20 px
+    converge_px: float = setting(12.0, "centroid error to start spraying", unit="px", range=(0.1, 100.0))
+    converge_px_hurried: float = setting(16.0, "centroid error to start spraying once the crop has less than "
+                                         "hurry_time + the spray left in its window (0: converge_px always)",
+                                         unit="px", range=(0.0, 100.0))
+    hurry_time: float = setting(0.5, "see converge_px_hurried", unit="s", range=(0.0, 10.0))
+    # half the 5 % height tolerance
+    converge_size: float = setting(0.025, "relative size error to start spraying", range=(0.001, 0.5))
+    # the rate test below needs two frames anyway
+    converge_frames: int = setting(1, "consecutive frames within the tolerances to spray", range=(1, 30))
+    # an error swinging through zero is no convergence
+    converge_rate_px: float = setting(4.0, "... with the centroid moving less than this per frame (0: not "
+                                      "checked)", unit="px", range=(0.0, 100.0))
     shape_frames: int = 8  # valid frames averaged for the leaf's shape ratio s3/d_px (then s* is held)
-    hand_diameter_weight: float = 0.7  # weight of the eye-in-hand diameter d_px·(z_camera − z_leaf)/fx, averaged
-    # over the same frames, against the scene camera's in the d that sets s* (0: the scene camera's alone)
+    # The eye-in-hand diameter is d_px·(z_camera − z_leaf)/fx, averaged over the same frames
+    hand_diameter_weight: float = setting(0.7, "weight of the eye-in-hand camera's leaf diameter against the scene "
+                                          "camera's in the d that sets s* (0: the scene camera's alone)",
+                                          range=(0.0, 1.0))
     settle_frames: int = 8  # ... or spray once the error has stopped changing for this many frames
     settle_rate_px: float = 1.0  # px per frame: "stopped changing"
     settle_max_px: float = 0.0  # but never with the centroid further than this from s*, px (0: the spray
     # tolerance itself, 0.1 d at the spray height, fx·0.1/2.8 px), nor the size further than the height tolerance:
     # no rule opens the nozzle where the spray could not be effective
-    min_window_time: float = 1.2  # s a crop must stay reachable to be worth starting (reach + converge + spray)
-    acquire_deadline: float = 1.0  # s: a crop not yet in view with less than this left in the window is skipped
-    # (marked "skipped: cannot be finished in the window"), so the arm goes for the next one in time (0: off)
-    joint_margin: float = 0.05  # rad: the reachable window keeps every joint this far inside its range
-    preposition_gain: float = 4.0  # 1/s, Cartesian P gain of the pre-positioning move
+    # reach + converge + spray
+    min_window_time: float = setting(1.2, "a crop must stay reachable this long to be started", unit="s",
+                                     range=(0.0, 10.0))
+    # marked "skipped: cannot be finished in the window", so the arm goes for the next one in time
+    acquire_deadline: float = setting(1.0, "a crop not yet in view with less than this left in its reachable "
+                                      "window is skipped (0: off)", unit="s", range=(0.0, 10.0))
+    joint_margin: float = setting(0.05, "reachable window: every joint this far inside its range", unit="rad",
+                                  range=(0.0, 0.5))
+    preposition_gain: float = setting(4.0, "Cartesian P gain of the pre-positioning move", unit="1/s",
+                                      range=(0.1, 50.0))
     preposition_lead: float = 0.35  # s: the camera waits where the crop will be this much later
     approach_distance: float = 0.10  # m: when the crop is predicted this close, the camera starts moving with it...
     approach_closing_speed: float = 0.15  # ... this much slower than it (m/s), so the leaf drifts into view
-    preposition_speed: float = 0.6  # m/s, its speed bound
-    latency: float = 0.075  # s from a frame's exposure to its command taking effect (lockstep: the frame period +
-    # 10 ms, plus the motor lag): the rendezvous acts on the nozzle position predicted that far ahead from the
-    # twists already sent (a Smith predictor), so it brakes in time; 0: off
-    rendezvous: bool = True  # pre-position by a time-optimal rendezvous with the crop (else: park and wait)
-    rendezvous_accel: float = 1.2  # m/s², the rendezvous' braking (below the arm's ~1.8 m/s² along the row)
-    rendezvous_gain: float = 6.0  # 1/s, its linear zone near the aim
-    measure_latency: bool = True  # use the measured latency (`measured_latency`, set by the shell: the frame ->
-    # command time plus the driver's measured command -> effect delay) once there is one; `latency` until then
+    preposition_speed: float = setting(0.6, "pre-positioning speed bound", unit="m/s", range=(0.01, 2.0))
+    # Lockstep: the frame period + 10 ms, plus the motor lag. The rendezvous acts on the nozzle position predicted
+    # that far ahead from the twists already sent (a Smith predictor), so it brakes in time
+    latency: float = setting(0.075, "from a frame's exposure to its command taking effect; the rendezvous "
+                             "predicts the nozzle that far ahead (0: off)", unit="s", range=(0.0, 1.0))
+    rendezvous: bool = setting(True, "pre-position by a time-optimal rendezvous with the crop (false: park and "
+                               "wait for it)")
+    # below the arm's ~1.8 m/s² along the row
+    rendezvous_accel: float = setting(1.2, "braking of the rendezvous", unit="m/s²", range=(0.1, 10.0))
+    rendezvous_gain: float = setting(6.0, "linear zone of the rendezvous near its aim", unit="1/s",
+                                     range=(0.1, 50.0))
+    # the measured latency (`measured_latency`, set by the shell: the frame -> command time plus the driver's
+    # measured command -> effect delay) once there is one; `latency` until then
+    measure_latency: bool = setting(True, "use the measured frame -> effect latency for the rendezvous' prediction "
+                                    "(`latency` until there is one)")
     plan_alpha1: float = 0.0  # α1 of the plans this task makes (0: the PotentialFieldParams' own)
     plan_step_max: float = 0.0  # ε_max of the plans, m (0: the PotentialFieldParams' own)
     acquire_gate: float = 0.45  # image fraction: a blob further than this from the crop's predicted pixel is not it
-    default_diameter: float = 0.045  # m, when the scene camera gave none
+    default_diameter: float = setting(0.045, "leaf diameter when the scene camera gives none", unit="m",
+                                      range=(0.005, 0.5))
     forget_after: float = 10.0  # s without a sighting before a crop is dropped from memory
 
 
@@ -535,7 +564,7 @@ class SprayTask:
         R_cam = self.robot_arm.camera_in_base(q)[:3, :3]
         v_c = np.zeros(3) if v_camera is None else np.asarray(v_camera, dtype=float)[:3]
         v_t = R_cam.T @ -self._crop_velocity(t, features.s, depth, v_c, R_cam, v_platform, valid)
-        arm_iface = self.robot_arm.joint_interface(q, -v_platform, self.pf_params.period, self.pf_params.dof)
+        arm_iface = self.robot_arm.joint_interface(q, -v_platform, self.pf_params.visual_period, self.pf_params.dof)
         out = self.servo.command(t, features.s, s_star, depth, v_t, v_c, arm_iface)
         err = feature_error(features.s, s_star)
         tol_px = self.cfg.converge_px

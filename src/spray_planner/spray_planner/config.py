@@ -1,0 +1,43 @@
+"""The planner node's configuration (no rclpy): the spray task's settings (`TaskConfig`) and the potential field's
+(`PotentialFieldParams`), both flattened (the parameters keep their flat names), and the node's own (the
+field-of-view margin, the plan preview, the nozzle watchdog, the robot geometry). The node declares its ROS
+parameters from it (`spray_core.ros.params.declare_config`); the closed loop builds it from the shipped graph and
+makes its field with the same `field_params`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from spray_core.camera import PinholeCamera
+from spray_core.config import group, setting
+
+from .potential_field import PotentialFieldParams
+from .spray_task import TaskConfig
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    task: TaskConfig = group(TaskConfig, prefix="")
+    # dof 3: (vx, vy, vz) with the heading held (the arm keeps its tool level); a 60 px band (the paper's 100 px is
+    # for a 1000 px image)
+    potential_field: PotentialFieldParams = group(PotentialFieldParams, prefix="", defaults={"fov_band": 60.0,
+                                                                                             "dof": 3})
+    fov_margin: float = setting(60.0, "field-of-view region: this far inside the image border", unit="px",
+                                range=(0.0, 200.0))
+    # computed after the twist is sent; the servo itself computes a plan only as far as it reads it
+    plan_preview_steps: int = setting(15, "steps of each new plan published on /planner/path and "
+                                      "/planner/image_waypoints", range=(1, 200))
+    # the evaluator allows the nozzle open only with features at most 0.1 s old; the watchdog runs every 0.02 s
+    features_timeout: float = setting(2.0 / 30.0, "no valid features for this long closes the nozzle", unit="s",
+                                      range=(0.01, 5.0))
+    # a frame the arm has left (a stall, a queue)
+    max_features_age: float = setting(2.0 / 30.0, "features answering an older frame are not planned on", unit="s",
+                                      range=(0.001, 10.0))
+    future_stamp_tolerance: float = setting(0.05, "how far a stamp may lie ahead of the node clock before the "
+                                            "message is rejected", unit="s", range=(0.0, 10.0))
+    robot_geometry: str = setting("", "robot.yaml to use ('': spray_core's)")
+
+    def field_params(self, camera: PinholeCamera) -> PotentialFieldParams:
+        """The potential field for the hand camera: its field-of-view region is the image less `fov_margin`."""
+        m = self.fov_margin
+        return replace(self.potential_field, fov_region=(m, camera.width - 1 - m, m, camera.height - 1 - m))
