@@ -29,7 +29,7 @@ from spray_core.moments import features_from_moments
 from spray_core.scene import Leaf, leaf_outline, projected_moments
 from spray_perception import synthetic as syn
 from spray_perception.blob_tracking import STATUS_OK, TargetTracker
-from spray_perception.crop_localization import CropLocalizer, CropTrackerConfig
+from spray_perception.crop_localization import CropLocalizer, CropTrackerConfig, VelocityFitConfig
 from spray_perception.segmentation import SegmentationConfig, segment
 
 
@@ -182,7 +182,8 @@ def bench_scene(n: int) -> None:
     )
     results = {}
     for name, seg, refine, ground in variants:
-        loc = CropLocalizer(cam, T, h, seg, CropTrackerConfig(ground_odometry=ground), refine_full_resolution=refine)
+        loc = CropLocalizer(cam, T, h, seg, CropTrackerConfig(velocity=VelocityFitConfig(from_ground=ground)),
+                            refine_full_resolution=refine)
         times, errs, derrs = [], [], []
         for img, stamp, truth, diameters in frames:
             t0 = time.perf_counter()

@@ -15,6 +15,7 @@ from spray_perception.crop_localization import (
     CropLocalizer,
     CropTrack,
     CropTrackerConfig,
+    VelocityFitConfig,
     detect_crops,
     fit_platform_velocity,
     intersect_plane,
@@ -28,7 +29,7 @@ SEG = SegmentationConfig(scale=2, min_area=80.0)
 # The synthetic renderer's soil is painted in image space (it does not move with the platform), so these tests use
 # the crop tracks' velocity fit; the ground odometry and the parallax heights are tested on the simulator's
 # frames (test_perception_sim_renderer.py).
-TRACKS_ONLY = CropTrackerConfig(ground_odometry=False)
+TRACKS_ONLY = CropTrackerConfig(velocity=VelocityFitConfig(from_ground=False))
 
 
 def _row(rng, xs, diam=(0.03, 0.06)):

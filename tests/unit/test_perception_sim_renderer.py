@@ -152,7 +152,7 @@ def test_crop_heights_from_parallax_against_truth():
     15 mm in z, on average within 5 mm, a fifth of the plane's error at most. Both estimates come from the same
     frames (two localizers). Seen: means 1.9 / 1.7 mm against 52 / 35 mm; the worst, 37 mm, is a track whose
     last detection was cut short (not asserted)."""
-    from spray_perception.crop_localization import CropTrackerConfig
+    from spray_perception.crop_localization import CropTrackerConfig, VelocityFitConfig
 
     sc, sim = _sim({"row": {"num_leaves": 8, "first_leaf_x": 0.9},
                     "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, 0.275]]}}},
@@ -160,7 +160,7 @@ def test_crop_heights_from_parallax_against_truth():
     seg = SegmentationConfig(scale=2, min_area=80)
     parallax = CropLocalizer(sc.scene.camera, sc.scene.base_from_camera, 0.125, seg)
     plane = CropLocalizer(sc.scene.camera, sc.scene.base_from_camera, 0.125, seg,
-                          CropTrackerConfig(ground_odometry=False))
+                          CropTrackerConfig(velocity=VelocityFitConfig(from_ground=False)))
     err_parallax, err_plane = [], []
     while sim.t < 6.0:
         _, events = sim.advance()

@@ -19,6 +19,7 @@ from math import comb
 
 import numpy as np
 
+from spray_core.config import setting
 from spray_core.moments import (
     SIZE_GAIN_K,
     ImageMoments,
@@ -37,10 +38,18 @@ STATUS_TOUCHES_BORDER = 2
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    gate_px: float = 80.0  # max distance of a blob's centroid from the predicted target centroid
-    max_area_ratio: float = 2.0  # max area change factor between consecutive frames for the same blob
-    max_missed: int = 3  # frames without a matching blob before the target is given up
-    roi_margin_px: float = 60.0  # ROI mode: margin around the last target's bbox (0 disables the ROI)
+    """The target tracker's settings (the moment extractor's `tracking.*` parameters)."""
+
+    # from the predicted target centroid (jolts included)
+    gate_px: float = setting(80.0, "max centroid jump of the tracked blob between frames", unit="px",
+                             range=(1.0, 2000.0))
+    max_area_ratio: float = setting(2.0, "max area change factor of the same blob between frames",
+                                    range=(1.01, 100.0))
+    max_missed: int = setting(3, "frames without a matching blob before the target is re-acquired", range=(0, 1000))
+    use_roi: bool = setting(False, "segment only around the last target (the full frame when it is lost)")
+    # 0 disables the ROI
+    roi_margin_px: float = setting(60.0, "ROI margin around the last target's bounding box", unit="px",
+                                   range=(1.0, 2000.0))
     k: float = SIZE_GAIN_K
 
 
@@ -105,9 +114,13 @@ class TargetTracker:
 
     seg_config: SegmentationConfig = field(default_factory=SegmentationConfig)
     config: TrackerConfig = field(default_factory=TrackerConfig)
-    use_roi: bool = False
+    use_roi: bool | None = None  # None: config.use_roi
     _state: _TrackState | None = None
     _next_id: int = 1
+
+    def __post_init__(self):
+        if self.use_roi is None:
+            self.use_roi = self.config.use_roi
 
     def reset(self) -> None:
         self._state = None

@@ -10,7 +10,7 @@ No rclpy.
    diameter (the paper's enclosing circle around the centroid).
 3. Track the crops with stable ids: predict every track with the estimated platform velocity (crops are fixed
    on the ground, so in base_link they move at −v), greedy nearest-neighbour assignment inside a gate, new
-   tracks for unassigned detections, tracks dropped after coasting for `coast_time`.
+   tracks for unassigned detections, tracks dropped after coasting for `tracking.coast_time`.
 4. Platform velocity and travel from the soil (ground_flow.GroundOdometry: the ground's image motion, metric
    because its height is known). Without ground texture it falls back to windowed least squares over the
    recent observations of all tracks: p_ik = a_i − v·t_ik with one intercept a_i per track and a common v, one
@@ -18,7 +18,7 @@ No rclpy.
 5. Each crop's height from motion parallax: a leaf at height h, projected onto the canopy plane z0, appears to
    move k = (H − z0)/(H − h) times as far as the ground does (H: the camera's height). Regressing a track's
    projected positions against the platform's travel gives k, hence h = H − (H − z0)/k and the true position
-   C + (p̂ − C)/k and diameter d̂/k (C: the camera centre). Until the track has seen `min_parallax_travel` of
+   C + (p̂ − C)/k and diameter d̂/k (C: the camera centre). Until the track has seen `parallax.min_travel` of
    travel it stays on the canopy plane (k = 1). The plane alone puts a leaf 7 cm above it ~3 cm too far along
    the row and 7 cm too low; with the parallax both are within a few millimetres.
 """
@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from spray_core.camera import PinholeCamera
+from spray_core.config import group, setting
 from spray_core.errors import InvalidInputError, NoTargetError
 from spray_core.moments import polygon_moments
 
@@ -132,20 +133,47 @@ def detect_crops(
 
 
 @dataclass(frozen=True)
-class CropTrackerConfig:
-    gate_m: float = 0.08  # max distance between a track's prediction and a detection
-    coast_time: float = 1.0  # s a track survives (predicted) without detections
-    confirm_observations: int = 2  # observations before a track is published
-    position_gain: float = 1.0  # weight of a new detection against the prediction (1: raw detections)
-    velocity_window: float = 0.5  # s of observations in the velocity fit
-    min_velocity_span: float = 0.1  # s: the fit needs observations spread over at least this time
-    outlier_floor_m: float = 0.002  # residual floor for the outlier rejection, m
+class CropTrackingConfig:
+    """Tracking of the crops across frames (the scene localizer's `tracking.*` parameters)."""
+
+    gate_m: float = setting(0.08, "max distance of a detection from a track's prediction", unit="m",
+                            range=(0.001, 1.0))
+    coast_time: float = setting(1.0, "time a track is kept (predicted) without detections", unit="s",
+                                range=(0.0, 30.0))
+    confirm_observations: int = setting(2, "observations before a track is published", range=(1, 100))
+    # 1: raw detections (the prediction lags after a speed step)
+    position_gain: float = setting(1.0, "weight of a detection against the prediction", range=(0.01, 1.0))
     history: int = 64  # observations kept per track
     diameter_median_of: int = 15
-    ground_odometry: bool = True  # platform velocity and travel from the soil (else from the crop tracks alone)
-    min_parallax_travel: float = 0.06  # m of platform travel over a track before its height is estimated
-    parallax_travel: float = 0.4  # m: the height fit uses the observations of the last this much travel
+
+
+@dataclass(frozen=True)
+class VelocityFitConfig:
+    """The platform's velocity (the scene localizer's `velocity.*` parameters)."""
+
+    window: float = setting(0.5, "time of track observations in the velocity fit", unit="s", range=(0.05, 10.0))
+    min_span: float = setting(0.1, "time the fit's observations must span", unit="s", range=(0.0, 10.0))
+    outlier_floor: float = setting(0.002, "residual floor of the outlier rejection", unit="m", range=(0.0, 1.0))
+    # else from the crop tracks alone
+    from_ground: bool = setting(True, "platform velocity and travel from the soil's image motion (false: from "
+                                "the crop tracks)")
+
+
+@dataclass(frozen=True)
+class ParallaxConfig:
+    """The crops' heights from motion parallax (the scene localizer's `parallax.*` parameters)."""
+
+    min_travel: float = setting(0.06, "platform travel over a track before its height is estimated from "
+                                "parallax", unit="m", range=(0.001, 10.0))
+    travel: float = 0.4  # m: the height fit uses the observations of the last this much travel
     height_range: tuple = (-0.02, 0.45)  # m: parallax heights are clipped to this (a mismatch is no leaf height)
+
+
+@dataclass(frozen=True)
+class CropTrackerConfig:
+    tracking: CropTrackingConfig = group(CropTrackingConfig)
+    velocity: VelocityFitConfig = group(VelocityFitConfig)
+    parallax: ParallaxConfig = group(ParallaxConfig)
 
 
 @dataclass
@@ -182,7 +210,7 @@ def fit_platform_velocity(
     unobservable."""
     ts, xs, ys, groups = [], [], [], []
     for gi, tr in enumerate(tracks):
-        h = [o for o in tr.history if o[0] >= t_now - cfg.velocity_window - 1e-9]
+        h = [o for o in tr.history if o[0] >= t_now - cfg.velocity.window - 1e-9]
         if len(h) < 2:
             continue
         arr = np.asarray(h)
@@ -203,7 +231,7 @@ def fit_platform_velocity(
         slope, resid, dt_c, sxx = res
         r = np.linalg.norm(resid, axis=1)
         sigma = 1.4826 * np.median(r[keep]) if keep.sum() > 2 else 0.0
-        new_keep = keep & (r <= max(3.0 * sigma, cfg.outlier_floor_m))
+        new_keep = keep & (r <= max(3.0 * sigma, cfg.velocity.outlier_floor))
         if new_keep.sum() == keep.sum():
             break
         keep = new_keep
@@ -211,7 +239,7 @@ def fit_platform_velocity(
     if res is None:
         return None
     slope, resid, dt_c, sxx = res
-    if np.ptp(t[keep]) < cfg.min_velocity_span:
+    if np.ptp(t[keep]) < cfg.velocity.min_span:
         return None
     dof = max(1, int(keep.sum()) - len(np.unique(g[keep])) - 1)
     var = float((resid[keep] ** 2).sum(axis=0).mean() / dof)
@@ -283,9 +311,9 @@ class CropLocalizer:
         self._next_id = 1
         self._last_stamp: float | None = None
         self.velocity = VelocityEstimate(np.zeros(2), np.eye(2) * 1.0, False, 0)
-        self.odometry = (GroundOdometry(camera, T, flow_config) if self.config.ground_odometry else None)
+        self.odometry = (GroundOdometry(camera, T, flow_config) if self.config.velocity.from_ground else None)
         H, z0 = T[2, 3], self.canopy_height
-        lo, hi = self.config.height_range
+        lo, hi = self.config.parallax.height_range
         if not H > max(hi, z0):
             raise InvalidInputError(f"the scene camera ({H:.3f} m) must be above the canopy plane and heights")
         self._scale_range = ((H - z0) / (H - lo), (H - z0) / (H - hi))
@@ -305,17 +333,17 @@ class CropLocalizer:
     def _fit_scale(self, tr: CropTrack) -> float:
         """k of the track: the Theil-Sen slope (median of the pairwise slopes, robust to a jolt or a partly hidden
         leaf at the far edge of the view) of its projected x against the platform's travel x (x̂ = a − k·G), over
-        the observations of the last `parallax_travel` m, pairs at least a tenth of that apart."""
+        the observations of the last `parallax.travel` m, pairs at least a tenth of that apart."""
         cfg = self.config
         h = np.asarray(tr.history)
         if len(h) < 5 or h.shape[1] < 5:
             return tr.scale
-        h = h[h[:, 3] >= h[-1, 3] - cfg.parallax_travel]
-        if len(h) < 5 or np.ptp(h[:, 3]) < cfg.min_parallax_travel:
+        h = h[h[:, 3] >= h[-1, 3] - cfg.parallax.travel]
+        if len(h) < 5 or np.ptp(h[:, 3]) < cfg.parallax.min_travel:
             return tr.scale
         i, j = np.triu_indices(len(h), 1)
         dg, dx = h[j, 3] - h[i, 3], h[j, 1] - h[i, 1]
-        pairs = np.abs(dg) >= 0.1 * cfg.parallax_travel
+        pairs = np.abs(dg) >= 0.1 * cfg.parallax.travel
         if pairs.sum() < 3:
             return tr.scale
         return float(np.clip(-np.median(dx[pairs] / dg[pairs]), *self._scale_range))
@@ -364,7 +392,7 @@ class CropLocalizer:
         for ti, tr in enumerate(self.tracks):
             for di, det in enumerate(detections):
                 d = float(np.linalg.norm(tr.position[:2] - det.position[:2]))
-                if d <= cfg.gate_m:
+                if d <= cfg.tracking.gate_m:
                     pairs.append((d, ti, di))
         pairs.sort()
         used_t, used_d = set(), set()
@@ -374,7 +402,7 @@ class CropLocalizer:
             used_t.add(ti)
             used_d.add(di)
             tr, det = self.tracks[ti], detections[di]
-            k = cfg.position_gain
+            k = cfg.tracking.position_gain
             tr.position = (1.0 - k) * tr.position + k * det.position
             tr.last_seen = stamp
             tr.observations += 1
@@ -394,8 +422,8 @@ class CropLocalizer:
                 1,
                 sd,
                 sd,
-                deque([det.diameter], maxlen=cfg.diameter_median_of),
-                deque([(stamp, det.position[0], det.position[1], travel[0], travel[1])], maxlen=cfg.history),
+                deque([det.diameter], maxlen=cfg.tracking.diameter_median_of),
+                deque([(stamp, det.position[0], det.position[1], travel[0], travel[1])], maxlen=cfg.tracking.history),
             )
             self._next_id += 1
             self.tracks.append(tr)
@@ -403,7 +431,7 @@ class CropLocalizer:
         sigma_v = float(np.sqrt(max(np.trace(self.velocity.covariance) / 2.0, 0.0)))
         for tr in self.tracks:
             tr.position_stddev = float(np.hypot(tr.measurement_stddev, sigma_v * (stamp - tr.last_seen)))
-        self.tracks = [tr for tr in self.tracks if stamp - tr.last_seen <= cfg.coast_time]
+        self.tracks = [tr for tr in self.tracks if stamp - tr.last_seen <= cfg.tracking.coast_time]
         ground_v = None if self.odometry is None else self.odometry.velocity
         if ground_v is not None:
             spread = np.asarray(self.odometry.velocities)
@@ -419,5 +447,5 @@ class CropLocalizer:
                 self.velocity.velocity, self.velocity.covariance + np.eye(2) * 1e-4, False, 0
             )
         self._last_stamp = stamp
-        confirmed = [self.localized(tr) for tr in self.tracks if tr.observations >= cfg.confirm_observations]
+        confirmed = [self.localized(tr) for tr in self.tracks if tr.observations >= cfg.tracking.confirm_observations]
         return LocalizationResult(confirmed, detections, self.velocity, len(seg.blobs))

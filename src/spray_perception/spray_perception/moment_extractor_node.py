@@ -12,72 +12,28 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from spray_core.config import to_values
 from spray_core.ros import qos, topics
 from spray_core.ros.node import spin_node
-from spray_core.ros.params import check_unknown_parameters, declare_parameters
+from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import MomentFeatures as MomentFeaturesMsg
 
-from .blob_tracking import STATUS_NO_TARGET, TargetResult, TargetTracker, TrackerConfig
-from .node_common import (
-    CameraIntake,
-    DiagnosticsReporter,
-    segmentation_config,
-    segmentation_param_specs,
-)
-from .segmentation import SegmentationConfig
+from .blob_tracking import STATUS_NO_TARGET, TargetResult
+from .config import MomentExtractorConfig
+from .node_common import CameraIntake, DiagnosticsReporter
 
 NODE_NAME = "moment_extractor"
-
-
-def param_specs() -> list:
-    t = TrackerConfig()
-    return segmentation_param_specs(SegmentationConfig()) + [
-        (
-            "tracking.gate_px",
-            float(t.gate_px),
-            "max centroid jump of the tracked blob between frames, px",
-            (1.0, 2000.0),
-        ),
-        (
-            "tracking.max_area_ratio",
-            float(t.max_area_ratio),
-            "max area change factor between frames",
-            (1.01, 100.0),
-        ),
-        (
-            "tracking.max_missed",
-            int(t.max_missed),
-            "frames without the target before re-acquisition",
-            (0, 1000),
-        ),
-        ("tracking.use_roi", True, "segment only around the last target (full frame when it is lost)"),
-        (
-            "tracking.roi_margin_px",
-            float(t.roi_margin_px),
-            "ROI margin around the last target's bbox, px",
-            (1.0, 2000.0),
-        ),
-    ]
 
 
 class MomentExtractorNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.p = declare_parameters(self, param_specs())
+        self.config = declare_config(self, MomentExtractorConfig)
+        self.p = Params(to_values(self.config))  # the same values by parameter name
         self.intake = CameraIntake(self, "hand camera", topics.HAND_IMAGE, topics.HAND_INFO)
         self.diag = DiagnosticsReporter(self, "features", publisher=self.intake.publisher)
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
-        p = self.p
-        self.tracker = TargetTracker(
-            segmentation_config(p),
-            TrackerConfig(
-                gate_px=p["tracking.gate_px"],
-                max_area_ratio=p["tracking.max_area_ratio"],
-                max_missed=p["tracking.max_missed"],
-                roi_margin_px=p["tracking.roi_margin_px"],
-            ),
-            use_roi=p["tracking.use_roi"],
-        )
+        self.tracker = self.config.tracker()
         self.pub = self.create_publisher(MomentFeaturesMsg, topics.FEATURES, qos.COMMAND_QOS)
         self.create_subscription(CameraInfo, topics.HAND_INFO, self.intake.on_info, qos.SENSOR_QOS)
         self.create_subscription(Image, topics.HAND_IMAGE, self.on_image, qos.LATEST_QOS)

@@ -1,5 +1,5 @@
-"""What both perception nodes share: the segmentation parameters, the image / camera_info intake with its
-diagnostics, and the spin loop. Imports rclpy (nodes only)."""
+"""What both perception nodes share: the image / camera_info intake with its diagnostics. Imports rclpy (nodes
+only); their parameters are declared from `config.py`."""
 
 from __future__ import annotations
 
@@ -9,59 +9,6 @@ from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
 from spray_core.ros.conversions import ImageFormatError, camera_info_to_camera, image_to_array
 from spray_core.ros.diagnostics import DiagnosticsReporter
-
-from .segmentation import SegmentationConfig
-
-
-def segmentation_param_specs(defaults: SegmentationConfig) -> list:
-    d = defaults
-    return [
-        (
-            "segmentation.min_threshold",
-            float(d.min_threshold),
-            "absolute floor of the ExG/2 threshold (0..255): soil never reaches it, leaves do",
-            (0.0, 255.0),
-        ),
-        (
-            "segmentation.min_contrast",
-            float(d.min_contrast),
-            "min ExG/2 difference of the two Otsu classes for the image to hold any leaf",
-            (0.0, 255.0),
-        ),
-        ("segmentation.open_kernel", int(d.open_kernel), "opening kernel, px (0/1: off)", (0, 31)),
-        ("segmentation.close_kernel", int(d.close_kernel), "closing kernel, px (0/1: off)", (0, 31)),
-        ("segmentation.fill_holes", bool(d.fill_holes), "fill holes inside blobs"),
-        ("segmentation.refine", bool(d.refine), "second threshold pass at the leaf/soil midpoint"),
-        ("segmentation.min_area", float(d.min_area), "smallest blob kept, px (full resolution)", (0.0, 1e7)),
-        (
-            "segmentation.max_area_fraction",
-            float(d.max_area_fraction),
-            "largest blob kept, fraction of the image",
-            (0.001, 1.0),
-        ),
-        ("segmentation.scale", int(d.scale), "segment at 1/scale resolution", (1, 8)),
-        (
-            "segmentation.border_margin",
-            int(d.border_margin),
-            "a blob within this many px of the image edge touches the border",
-            (0, 100),
-        ),
-    ]
-
-
-def segmentation_config(p) -> SegmentationConfig:
-    return SegmentationConfig(
-        min_threshold=p["segmentation.min_threshold"],
-        min_contrast=p["segmentation.min_contrast"],
-        open_kernel=p["segmentation.open_kernel"],
-        close_kernel=p["segmentation.close_kernel"],
-        fill_holes=p["segmentation.fill_holes"],
-        refine=p["segmentation.refine"],
-        min_area=p["segmentation.min_area"],
-        max_area_fraction=p["segmentation.max_area_fraction"],
-        scale=p["segmentation.scale"],
-        border_margin=p["segmentation.border_margin"],
-    )
 
 
 class CameraIntake:

@@ -17,98 +17,31 @@ from geometry_msgs.msg import TwistWithCovarianceStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from spray_core.robot import RobotGeometry
+from spray_core.config import to_values
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import stamp_to_sec
 from spray_core.ros.node import spin_node
-from spray_core.ros.params import check_unknown_parameters, declare_parameters
+from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import Crop, CropArray
 
-from .crop_localization import CropLocalizer, CropTrackerConfig
-from .node_common import (
-    CameraIntake,
-    DiagnosticsReporter,
-    segmentation_config,
-    segmentation_param_specs,
-)
-from .segmentation import SegmentationConfig
+from .config import SceneLocalizerConfig
+from .node_common import CameraIntake, DiagnosticsReporter
 
 NODE_NAME = "scene_localizer"
-SCENE_SEGMENTATION_DEFAULTS = SegmentationConfig(scale=2, min_area=80.0)
 UNOBSERVED_VARIANCE = 1e6  # covariance of the twist components the scene camera does not observe
-
-
-def param_specs() -> list:
-    t = CropTrackerConfig()
-    return segmentation_param_specs(SCENE_SEGMENTATION_DEFAULTS) + [
-        ("canopy_height", 0.125, "height of the canopy plane above the ground (base_link z), m", (-1.0, 3.0)),
-        ("robot_geometry", "", "robot.yaml with the scene camera's mounting (empty: spray_core's)"),
-        (
-            "tracking.gate_m",
-            float(t.gate_m),
-            "max distance of a detection from a track's prediction, m",
-            (0.001, 1.0),
-        ),
-        (
-            "tracking.coast_time",
-            float(t.coast_time),
-            "s a track is kept (predicted) without detections",
-            (0.0, 30.0),
-        ),
-        (
-            "tracking.confirm_observations",
-            int(t.confirm_observations),
-            "observations before publishing",
-            (1, 100),
-        ),
-        (
-            "tracking.position_gain",
-            float(t.position_gain),
-            "weight of a detection against the prediction",
-            (0.01, 1.0),
-        ),
-        (
-            "velocity.window",
-            float(t.velocity_window),
-            "s of track observations in the velocity fit",
-            (0.05, 10.0),
-        ),
-        ("velocity.min_span", float(t.min_velocity_span), "s the fit's observations must span", (0.0, 10.0)),
-        (
-            "velocity.outlier_floor",
-            float(t.outlier_floor_m),
-            "residual floor of the outlier rejection, m",
-            (0.0, 1.0),
-        ),
-        ("velocity.from_ground", bool(t.ground_odometry),
-         "platform velocity and travel from the soil's image motion (false: from the crop tracks)"),
-        ("parallax.min_travel", float(t.min_parallax_travel),
-         "m of platform travel over a track before its height is estimated from parallax", (0.001, 10.0)),
-    ]
 
 
 class SceneLocalizerNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.p = p = declare_parameters(self, param_specs())
+        self.config = declare_config(self, SceneLocalizerConfig)
+        self.p = p = Params(to_values(self.config))  # the same values by parameter name
         self.intake = CameraIntake(self, "scene camera", topics.SCENE_IMAGE, topics.SCENE_INFO)
         self.diag = DiagnosticsReporter(self, "localization", publisher=self.intake.publisher)
         check_unknown_parameters(self, p.names(), diagnostics=self.diag)
         # The camera's mounting comes from the robot's one geometry file, shared with the simulator and planner.
-        self.base_from_camera = RobotGeometry.load(p["robot_geometry"] or None).base_from_scene_camera
-        self.seg_config = segmentation_config(p)
-        self.track_config = CropTrackerConfig(
-            gate_m=p["tracking.gate_m"],
-            coast_time=p["tracking.coast_time"],
-            confirm_observations=p["tracking.confirm_observations"],
-            position_gain=p["tracking.position_gain"],
-            velocity_window=p["velocity.window"],
-            min_velocity_span=p["velocity.min_span"],
-            outlier_floor_m=p["velocity.outlier_floor"],
-            ground_odometry=p["velocity.from_ground"],
-            min_parallax_travel=p["parallax.min_travel"],
-        )
-        self.localizer: CropLocalizer | None = None
+        self.base_from_camera = self.config.base_from_camera()
+        self.localizer = None  # made with the first camera_info
         self.pub_crops = self.create_publisher(CropArray, topics.CROPS, qos.COMMAND_QOS)
         self.pub_vel = self.create_publisher(
             TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, qos.COMMAND_QOS
@@ -134,9 +67,7 @@ class SceneLocalizerNode(Node):
         if not self.intake.check_size(image):
             return
         if self.localizer is None:
-            self.localizer = CropLocalizer(
-                cam, self.base_from_camera, self.p["canopy_height"], self.seg_config, self.track_config
-            )
+            self.localizer = self.config.localizer(cam)
         elif self.localizer.camera != cam:
             self.localizer.set_camera(cam)
         stamp = stamp_to_sec(msg.header.stamp)

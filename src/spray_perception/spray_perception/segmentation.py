@@ -18,27 +18,34 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from spray_core.config import setting
 from spray_core.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
 class SegmentationConfig:
-    min_threshold: float = 30.0  # absolute ExG/2 floor (0..255): soil noise stays below, leaves are far above
-    min_contrast: float = 25.0  # min difference of class means (ExG/2) for the image to hold any leaf
-    open_kernel: int = 3  # px, 0 or 1 disables: removes speckle
-    close_kernel: int = 3  # px, 0 or 1 disables: closes texture gaps along the edge
-    fill_holes: bool = True  # fill holes inside blobs (veins, specular spots)
-    refine: bool = (
-        True  # second threshold pass at the midpoint of the leaf and soil levels (needs open_kernel)
-    )
-    min_area: float = 30.0  # px (at full resolution): smaller blobs are noise
-    max_area_fraction: float = 1.0  # blobs bigger than this fraction of the image are rejected
-    scale: int = (
-        1  # segment at 1/scale resolution (1: full); coordinates are always reported at full resolution
-    )
-    border_margin: int = (
-        0  # a blob whose pixels come within this many px of the image edge touches the border
-    )
+    """The segmentation's settings (the perception nodes' `segmentation.*` parameters)."""
+
+    # soil noise stays below, leaves are far above
+    min_threshold: float = setting(30.0, "absolute floor of the ExG/2 threshold (0..255): soil never reaches it, "
+                                   "leaves do", range=(0.0, 255.0))
+    min_contrast: float = setting(25.0, "min ExG/2 difference of the two Otsu classes for the image to hold any "
+                                  "leaf", range=(0.0, 255.0))
+    # removes speckle
+    open_kernel: int = setting(3, "opening kernel (0/1: off)", unit="px", range=(0, 31))
+    # closes texture gaps along the edge
+    close_kernel: int = setting(3, "closing kernel (0/1: off)", unit="px", range=(0, 31))
+    # veins, specular spots
+    fill_holes: bool = setting(True, "fill holes inside blobs")
+    # needs open_kernel
+    refine: bool = setting(True, "second threshold pass at the midpoint of the leaf and soil levels")
+    # smaller blobs are noise
+    min_area: float = setting(30.0, "smallest blob kept (at full resolution)", unit="px²", range=(0.0, 1e7))
+    max_area_fraction: float = setting(1.0, "largest blob kept, fraction of the image", range=(0.001, 1.0))
+    # coordinates are always reported at full resolution
+    scale: int = setting(1, "segment at 1/scale resolution (1: full)", range=(1, 8))
+    border_margin: int = setting(0, "a blob whose pixels come within this many px of the image edge touches the "
+                                 "border", unit="px", range=(0, 100))
 
     def __post_init__(self):
         if self.scale < 1 or int(self.scale) != self.scale:
