@@ -16,7 +16,7 @@ timed). Scene-camera updates (`update_crops`) are timed too.
     scripts/run.sh python scripts/bench_planner.py --compare methods
 
 `--compare methods` times the code as it is for the two methods instead: the improved potential field and the
-image-moment baseline (`LoopConfig(method=...)`), each in its own closed loops (the arm then moves differently,
+image-moment baseline (the graph's `method` setting), each in its own closed loops (the arm then moves differently,
 so their sprays differ): the planner's compute per frame, the part of the paper's "sampling period" that the
 method changes, free of the scheduling noise of the ROS graph (scripts/measure_latency.py).
 """
@@ -29,10 +29,9 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from spray_eval import closed_loop
+from spray_eval import closed_loop, configuration
 from spray_planner import arm_bridge, servo, spray_task
 from spray_planner.potential_field import plan_trajectory
-from spray_planner.spray_task import TaskConfig
 
 
 def _scalar_window(self, y_mm, z_mm, yaw_mrad, margin_mrad):
@@ -86,12 +85,13 @@ def run_variant(name: str, args) -> dict:
     # a variant is a version of the code ("now", "before") or a method (with the code as it is)
     method = name if name in ("potential_field", "baseline") else "potential_field"
     code = name if name in ("now", "before") else "now"
+    configs = configuration.resolve([f"method={method}"])  # the shipped graph's values
     with variant(code), timed_steps(samples, crop_samples):
         for seed in range(args.seed, args.seed + args.seeds):
-            cfg = closed_loop.LoopConfig(seed=seed, method=method, overrides={
+            cfg = closed_loop.LoopConfig(seed=seed, overrides={
                 "row": {"num_leaves": args.leaves},
                 "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, args.speed]]}}})
-            res = closed_loop.run(cfg, TaskConfig())  # the loop sets the task's method from cfg
+            res = closed_loop.run(cfg, configs)
             results.append([(lf["leaf_id"], not lf["reason"], round(lf["max_horizontal"], 6)) for lf in res.leaves])
     return {"samples": samples, "crops": crop_samples, "results": results}
 

@@ -22,6 +22,7 @@ from spray_launch.graph import (
     group_processes,
     load_graph_file,
     merged_env,
+    node_parameter_values,
     params_document,
     parse_override,
     resolve_params_file,
@@ -129,10 +130,20 @@ def test_overrides_of_settings_node_fields_and_parameters():
     assert g.node("planner").parameters == {"gain": 0.5}
 
 
+def test_a_key_after_the_node_that_is_no_node_field_is_a_parameter():
+    raw = graph([mod("sim", parameters={"seed": 0}), mod("planner")])
+    g = build_graph(raw, overrides=["planner.servo_gain=12", "sim.seed=3", "sim.segmentation.scale=2",
+                                    "sim.required=false", "sim.parameters.num_leaves=4"])
+    assert g.node("planner").parameters == {"servo_gain": 12}
+    assert g.node("sim").parameters == {"seed": 3, "segmentation": {"scale": 2}, "num_leaves": 4}
+    assert g.node("sim").required is False  # a node field stays a node field
+
+
 @pytest.mark.parametrize("override, message", [
     ("methd=baseline", "'methd' is neither a setting"),
-    ("sim.paramters.seed=1", "'paramters' is not a node field"),
+    ("sim.args.x=1", "node field 'args' has no sub-keys"),
     ("sim.name=x", "'name' is not a node field"),
+    ("sim=x", "'' is not a node field"),
     ("sim.required.x=1", "node field 'required' has no sub-keys"),
     ("mode.x=1", "setting 'mode' has no sub-keys"),
     ("mode=fast", "settings.mode must be one of"),
@@ -269,6 +280,28 @@ def test_params_file_references(tmp_path):
         resolve_params_file("pkg://spray_sim", settings, tmp_path, "")
     with pytest.raises(LaunchError, match="not found"):
         resolve_params_file("rel.yaml", settings, tmp_path, "")
+
+
+def test_node_parameter_values_merge_files_inline_parameters_and_ros_args_as_rcl_does(tmp_path):
+    fake_install(tmp_path, "pkg", share=[
+        ("config/a.yaml", "/**:\n  ros__parameters: {shared: 1, rate: 5.0}\n"
+                          "planner:\n  ros__parameters: {rate: 10.0, gains: {kp: 1.0, ki: 0.1}, use_sim_time: false}\n"
+                          "other:\n  ros__parameters: {rate: 99.0}\n"),
+        ("config/b.yaml", "planner:\n  ros__parameters: {gains: {kp: 2.0}}\n"),
+        ("config/c.yaml", "nobody:\n  ros__parameters: {rate: 1.0}\n")])  # no entry for the planner: ignored
+    late = tmp_path / "late.yaml"
+    late.write_text("planner:\n  ros__parameters: {late: true}\n")
+    raw = graph([mod("planner", params_files=["pkg://pkg/config/a.yaml", "pkg://pkg/config/b.yaml",
+                                              "pkg://pkg/config/c.yaml"],
+                     parameters={"method": "${method}", "gains": {"ki": 0.2}},
+                     ros_args=["-p", "rate:=20.0", "--params-file", str(late), "-p", "other:rate:=7.0"])],
+                install_dir=str(tmp_path / "install"))
+    g = build_graph(raw, overrides=["planner.gains.kd=0.5", "method=baseline"])
+    values = node_parameter_values(g, "planner", ament_prefix_path="")
+    assert values == {"shared": 1, "rate": 20.0, "gains.kp": 2.0, "gains.ki": 0.2, "gains.kd": 0.5,
+                      "method": "baseline", "use_sim_time": True, "late": True}
+    with pytest.raises(LaunchError, match="no \\(enabled\\) node 'driver'"):
+        node_parameter_values(g, "driver")
 
 
 # ----------------------------------------------------------------------------------- shipped graph

@@ -223,8 +223,8 @@ def from_values(cls: type, values: Mapping, where: str = "", ignore: Iterable[st
         for k in unknown:
             close = difflib.get_close_matches(str(k), list(settings), n=1)
             hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-        raise ConfigError(f"{label}: unknown setting{'s' if len(unknown) > 1 else ''} {', '.join(hints)}; "
-                          f"{cls.__name__} has {len(settings)}: {', '.join(settings)}")
+        listing = "" if all("did you mean" in h for h in hints) else f"; {cls.__name__} has: {', '.join(settings)}"
+        raise ConfigError(f"{label}: unknown setting{'s' if len(unknown) > 1 else ''} {', '.join(hints)}{listing}")
     checked = {k: settings[k].check(v, label) for k, v in values.items() if k in settings}
     return _build(cls, "", checked, {}, label)
 

@@ -16,6 +16,11 @@ the default scenario (obstacles jolting the platform, noise, latency), at the pa
   whole 0.5 s spray); a leaf never sprayed counts as ineffective. Time to converge per leaf: from the task's
   last TARGET entry to its SPRAY entry (the servo's convergence, as `TaskConfig.target_timeout` counts it).
 
+- Configuration: every value but the scenario's is the shipped graph's (`configuration.resolve`, the one the
+  nodes get), with the launcher's `--set` overrides (`--set planner.servo_gain=12`); the method of a run is the
+  graph's `method` setting. The graph is resolved once per method in the main process and the resolved
+  configurations are handed to the workers; a bad override fails before any run starts.
+
 Output (`--out`, default out/bench): `table.md` (Table 1 beside the paper's figures, the errors, the time to
 converge and the reasons of the ineffective sprays), `leaves.csv` (one row per leaf per method and run),
 `summary.json`, and the plots of `bench_plots.py` (effective rate against speed; the nozzle's and the spot's paths
@@ -34,7 +39,7 @@ import os
 import re
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -183,17 +188,21 @@ def _tracing(trace: list):
         closed_loop.Simulation = base
 
 
-def execute(spec: RunSpec) -> dict:
-    """One run: its per-leaf rows, converge times, times, and (if asked) the trace."""
-    from spray_planner.spray_task import TaskConfig
-
+def execute(spec: RunSpec, configs=None) -> dict:
+    """One run: its per-leaf rows, converge times, times, and (if asked) the trace. `configs`: the resolved
+    configuration of its method (default: the shipped graph's with `method` = the spec's)."""
+    from . import configuration
     from .closed_loop import LoopConfig, run
 
-    cfg = LoopConfig(method=spec.method, seed=spec.seed, scenario=spec.scenario, overrides=spec.overrides())
+    if configs is None:
+        configs = configuration.resolve([f"method={spec.method}"])
+    if configs.planner.task.method != spec.method:
+        raise ValueError(f"run of {spec.method} given the configuration of {configs.planner.task.method}")
+    cfg = LoopConfig(seed=spec.seed, scenario=spec.scenario, overrides=spec.overrides())
     trace: list = []
     t0, c0 = time.perf_counter(), time.process_time()
     with _tracing(trace) if spec.trace else contextlib.nullcontext():
-        res = run(cfg, TaskConfig())
+        res = run(cfg, configs)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     conv = converge_times(res.events)
     rows = []
@@ -215,16 +224,25 @@ def execute(spec: RunSpec) -> dict:
     if spec.trace:
         out["trace"] = trace
         out["image_path"] = res.image_path
-        out["leaf_geometry"] = _leaf_geometry(spec)
+        out["leaf_geometry"] = _leaf_geometry(spec, configs)
     return out
 
 
-def _leaf_geometry(spec: RunSpec) -> list:
-    """(leaf id, x, y, z, d) of the run's leaves in odom, from the same scenario + seed."""
-    from spray_sim.scenario import load_scenario
-    from spray_sim.simulation import SimConfig, Simulation
+def _execute(job) -> dict:
+    return execute(*job)
 
-    sim = Simulation(load_scenario(spec.scenario or None, spec.seed, spec.overrides()), SimConfig())
+
+def _leaf_geometry(spec: RunSpec, configs=None) -> list:
+    """(leaf id, x, y, z, d) of the run's leaves in odom, from the same scenario + seed as its run."""
+    from spray_sim.simulation import Simulation
+
+    from . import configuration
+    from .closed_loop import LoopConfig, loop_scenario
+
+    configs = configs or configuration.resolve()
+    simulator, scenario = loop_scenario(LoopConfig(seed=spec.seed, scenario=spec.scenario,
+                                                   overrides=spec.overrides()), configs.simulator)
+    sim = Simulation(scenario, replace(simulator.sim, render_hand=False, publish_scene_camera=False))
     return [(lf.leaf_id, *map(float, lf.leaf.position[:3]), float(lf.diameter)) for lf in sim.leaves]
 
 
@@ -311,7 +329,9 @@ def markdown(cells, meta: dict) -> str:
              f"{meta['runs']} runs × {meta['leaves']} leaves per cell, base seed {meta['seed']}, scenario "
              f"`{meta['scenario'] or 'default'}`, speed uniform in the band (constant after a {START_RAMP:.0f} s start "
              f"ramp). {meta['total_runs']} runs in {meta['wall_time']:.0f} s wall with {meta['jobs']} jobs "
-             f"({meta['sim_time']:.0f} s of sim time, {meta['cpu_time']:.0f} s of CPU in the runs).", "",
+             f"({meta['sim_time']:.0f} s of sim time, {meta['cpu_time']:.0f} s of CPU in the runs). Configuration: "
+             f"the shipped graph's{' with --set ' + ' '.join(meta['overrides']) if meta.get('overrides') else ''}.",
+             "",
              "## Effective spray rate (paper's Table 1 form)", "",
              "| Speed (mm/s) | Method | Effective | Effective rate | Ineffective rate | Paper effective | "
              "Paper ineffective |",
@@ -372,11 +392,21 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/bench", help="output folder (default out/bench)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override the graph as the launcher does, e.g. planner.servo_gain=12 (the method comes "
+                         "from --methods); repeatable")
+    ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")
     a = ap.parse_args(argv)
     if a.runs < 1 or a.leaves < 1 or a.jobs < 1:
         ap.error("--runs, --leaves and --jobs must be >= 1")
     if a.scenario and not Path(a.scenario).is_file():
         ap.error(f"--scenario {a.scenario}: no such file")
+    from . import configuration
+
+    try:  # once, here: the workers get the resolved configurations (and a bad override fails before any run)
+        configs = {m: configuration.resolve([*a.overrides, f"method={m}"], a.graph or None) for m in a.methods}
+    except ValueError as exc:  # LaunchError, ConfigError
+        ap.error(f"invalid configuration: {exc}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -416,14 +446,15 @@ def main(argv=None) -> int:
               f"{elapsed:.0f} s elapsed, "
               f"~{eta:.0f} s left", flush=True)
 
+    jobs = [(s, configs[s.method]) for s in order]
     if a.jobs == 1:
         _worker_init()
-        for s in order:
-            on_result(execute(s))
+        for job in jobs:
+            on_result(_execute(job))
     else:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(min(a.jobs, total), initializer=_worker_init) as pool:
-            for r in pool.imap_unordered(execute, order):
+            for r in pool.imap_unordered(_execute, jobs):
                 on_result(r)
     wall = time.perf_counter() - t0
 
@@ -433,7 +464,8 @@ def main(argv=None) -> int:
             "total_runs": total, "wall_time": wall, "sim_time": done_sim,
             "worker_wall_time": sum(r["wall_time"] for r in results),
             "cpu_time": sum(r["cpu_time"] for r in results),
-            "command": "python -m spray_eval.benchmark " + " ".join(sys.argv[1:] if argv is None else argv)}
+            "command": "python -m spray_eval.benchmark " + " ".join(sys.argv[1:] if argv is None else argv),
+            "overrides": list(a.overrides), "settings": {m: c.values() for m, c in configs.items()}}
     md = markdown(cells, meta)
     (out / "table.md").write_text(md)
     write_csv(rows, out / "leaves.csv")

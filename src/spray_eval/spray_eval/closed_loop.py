@@ -6,6 +6,15 @@ simulator, with the latency model of the lockstep mode (a command takes effect o
 exposure of the frame it answers). What the ROS graph adds on top (transport, processes) is exercised by the
 node-level tests and the main job; this loop is for fast, deterministic studies of the algorithms and their
 tuning (`python -m spray_eval.closed_loop --help`).
+
+Its values are the graph's: every core is built from the typed configuration of the node it stands in for, as
+`configuration.resolve` builds it from the shipped graph file with the launcher's `--set` overrides (the nodes
+declare their parameters from the same classes; tests/integration/test_configuration.py compares them). Its own
+input is only the scenario of the run (`LoopConfig`: seed, scenario file, nested scenario overrides such as the
+row's number of leaves and the speed profile), which spray_run gives the graph's simulator the same way (its seed
+and num_leaves parameters, a scenario file).
+
+    scripts/run.sh python -m spray_eval.closed_loop --seed 1 --leaves 6 --speed 0.275 --set planner.servo_gain=12
 """
 
 from __future__ import annotations
@@ -14,36 +23,40 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from spray_arm_driver.velocity_filter import DriverConfig, VelocityDriver
+from spray_arm_driver.velocity_filter import VelocityDriver
 from spray_core.arm_model import ArmModel
-from spray_perception.blob_tracking import TargetTracker
-from spray_perception.crop_localization import CropLocalizer
+from spray_core.robot import RobotGeometry
 from spray_planner.arm_bridge import ArmOnRobot
-from spray_planner.potential_field import PotentialFieldParams
-from spray_planner.spray_task import FeatureObservation, SprayTask, TaskConfig
+from spray_planner.spray_task import FeatureObservation, SprayTask
+from spray_sim.config import SimulatorConfig
 from spray_sim.nozzle import NozzleValve
-from spray_sim.scenario import load_scenario
-from spray_sim.simulation import SimConfig, Simulation
+from spray_sim.scenario import Scenario
+from spray_sim.simulation import Simulation
 
+from . import configuration
+from .configuration import NodeConfigs
 from .metrics import SprayEvaluator, summarize
 
 
 @dataclass
 class LoopConfig:
-    method: str = "potential_field"
-    seed: int = 0
-    scenario: str = ""  # YAML path, "" = the simulator's default
-    overrides: dict = field(default_factory=dict)  # nested scenario overrides
-    canopy_height: float = 0.125  # m, the scene localizer's canopy plane
-    fov_margin: float = 60.0  # px
-    fov_band: float = 60.0  # px
-    joint_band: float = 0.1  # rad: the arm's shell is thin, the paper's 0.3 rad band would cover most of it
-    truth_rate: float = 100.0  # Hz, evaluation samples
-    max_sim_time: float = 0.0
+    """The scenario of one run; every other value comes from the graph (`configuration.resolve`)."""
+
+    seed: int | None = None  # None: the simulator's `seed` parameter
+    scenario: str = ""  # scenario YAML, "": the simulator's `scenario_file` parameter
+    overrides: dict = field(default_factory=dict)  # nested scenario overrides, merged last (row.num_leaves, ...)
+
+
+def loop_scenario(cfg: LoopConfig, simulator: SimulatorConfig) -> tuple[SimulatorConfig, Scenario]:
+    """The simulator configuration of the run (its seed and scenario file replaced by the LoopConfig's, when
+    given) and the scenario it runs, as the simulator node would load it."""
+    changes = {k: v for k, v in (("seed", cfg.seed), ("scenario_file", cfg.scenario or None)) if v is not None}
+    simulator = replace(simulator, **changes) if changes else simulator
+    return simulator, simulator.scenario(cfg.overrides)
 
 
 @dataclass
@@ -56,29 +69,32 @@ class LoopResult:
     frames: int
     # per hand frame while a crop is targeted or sprayed: (t, state, leaf id, xg, yg, xg*, yg*) (image space, px)
     image_path: list = field(default_factory=list)
+    settings: dict = field(default_factory=dict)  # node -> {parameter: value} it ran with, and the overrides
 
 
-def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -> LoopResult:
-    scenario = load_scenario(cfg.scenario or None, cfg.seed, cfg.overrides)
-    sim = Simulation(scenario, SimConfig(truth_rate=cfg.truth_rate, max_sim_time=cfg.max_sim_time))
+def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progress=None) -> LoopResult:
+    """One closed-loop run of `cfg`'s scenario with the nodes' configurations (default: the shipped graph's)."""
+    cfg = cfg or LoopConfig()
+    configs = configs or configuration.resolve()
+    simulator, scenario = loop_scenario(cfg, configs.simulator)
+    sim = Simulation(scenario, simulator.sim)
     hand_cam = scenario.hand.camera
-    period = 1.0 / scenario.hand.rate
-    robot_arm = ArmOnRobot(ArmModel(), scenario.base_from_arm)
-    pf = PotentialFieldParams(visual_period=period, dof=3, fov_band=cfg.fov_band, joint_band=cfg.joint_band,
-                              fov_region=(cfg.fov_margin, hand_cam.width - 1 - cfg.fov_margin,
-                                          cfg.fov_margin, hand_cam.height - 1 - cfg.fov_margin))
-    tcfg = task_config or TaskConfig()
-    tcfg.method = cfg.method
+    planner = configs.planner
+    # the planner's own geometry file (as the node), not the scenario's mount: they agree unless one is edited
+    robot_arm = ArmOnRobot(ArmModel(), RobotGeometry.load(planner.robot_geometry or None).base_from_arm)
+    pf = planner.field_params(hand_cam)
+    tcfg = planner.task
     q0 = scenario.initial_q
     task = SprayTask(tcfg, robot_arm, hand_cam, pf, tool_yaw=robot_arm.tool_yaw_in_arm(q0))
-    tracker = TargetTracker(use_roi=True)
-    localizer = CropLocalizer(scenario.scene.camera, scenario.scene.base_from_camera, cfg.canopy_height)
+    tracker = configs.moment_extractor.tracker()
+    localizer = configs.scene_localizer.localizer(scenario.scene.camera)
+    spray_duration = configs.evaluator.spray_duration
     evaluator = SprayEvaluator([(lf.leaf_id, lf.diameter, lf.desired_nozzle_height) for lf in sim.leaves],
-                               tcfg.spray_duration)
-    driver = VelocityDriver(DriverConfig(command_timeout=2.5 * period), robot_arm.arm)
+                               spray_duration)
+    driver = VelocityDriver(configs.velocity_driver.driver, robot_arm.arm)
     v_platform = np.zeros(3)
     image_path: list = []
-    valve = NozzleValve()  # the simulator node's default nozzle_timeout
+    valve = NozzleValve(simulator.nozzle_timeout)
     events, crop_to_leaf = [], {}
     frames, t_wall = 0, time.perf_counter()
     while sim.finished() is None:
@@ -88,7 +104,7 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
         if "joint_state" in due:
             _, q_js, qd_js = sim.joint_state()
             driver.set_joint_state(t, q_js, stamp=t, qd=qd_js)  # as the driver node takes /joint_states
-        if "scene" in due:
+        if "scene" in due and simulator.sim.publish_scene_camera:
             res = localizer.process(sim.render("scene"), t)
             task.update_crops([(c.track_id, c.position, c.diameter) for c in res.crops], t)
             if res.velocity.valid:
@@ -132,41 +148,55 @@ def run(cfg: LoopConfig, task_config: TaskConfig | None = None, progress=None) -
             reasons[leaf] = outcome
     results = evaluator.results(reasons)
     image_path = [(t, state, crop_to_leaf.get(c, -1), *rest) for t, state, c, *rest in image_path]
-    return LoopResult(summarize(results, tcfg.spray_duration), [asdict(r) for r in results], events, sim.t,
-                      time.perf_counter() - t_wall, frames, image_path)
+    return LoopResult(summarize(results, spray_duration), [asdict(r) for r in results], events, sim.t,
+                      time.perf_counter() - t_wall, frames, image_path,
+                      {**replace(configs, simulator=simulator).values(), "overrides": list(configs.overrides)})
+
+
+def scenario_overrides(leaves: int = 0, speed: float = 0.0, no_jolts: bool = False) -> dict:
+    """Nested scenario overrides of the command line: the row's number of leaves, a constant speed, no jolts."""
+    over: dict = {}
+    if leaves:
+        over.setdefault("row", {})["num_leaves"] = leaves
+    if speed:
+        over.setdefault("platform", {})["speed_profile"] = {"type": "constant", "speed": speed}
+    if no_jolts:
+        over.setdefault("platform", {}).setdefault("jolts", {})["enabled"] = False
+    return over
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--method", default="potential_field", choices=("potential_field", "baseline"))
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scenario", default="")
+    ap.add_argument("--method", choices=("potential_field", "baseline"), help="the same as --set method=...")
+    ap.add_argument("--seed", type=int, default=None, help="scenario seed (default: the simulator's parameter)")
+    ap.add_argument("--scenario", default="", help="scenario YAML (default: the simulator's scenario_file)")
     ap.add_argument("--leaves", type=int, default=0, help="override the row's number of leaves")
     ap.add_argument("--speed", type=float, default=0.0, help="constant platform speed, m/s (0: the scenario's)")
     ap.add_argument("--no-jolts", action="store_true")
-    ap.add_argument("--gain", type=float, default=0.0, help="servo gain λ, 1/s (0: the task's default)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override the graph as the launcher does: a setting (method=baseline), a node parameter "
+                         "(planner.servo_gain=12, scene_localizer.segmentation.scale=1); repeatable")
+    ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")
     ap.add_argument("--json", default="")
     ap.add_argument("-v", "--verbose", action="store_true")
     a = ap.parse_args(argv)
-    over: dict = {}
-    if a.leaves:
-        over.setdefault("row", {})["num_leaves"] = a.leaves
-    if a.speed:
-        over.setdefault("platform", {})["speed_profile"] = {"type": "constant", "speed": a.speed}
-    if a.no_jolts:
-        over.setdefault("platform", {}).setdefault("jolts", {})["enabled"] = False
-    task = TaskConfig()
-    if a.gain:
-        task.servo_gain = a.gain
-    res = run(LoopConfig(method=a.method, seed=a.seed, scenario=a.scenario, overrides=over), task,
-              progress=print if a.verbose else None)
+    overrides = ([f"method={a.method}"] if a.method else []) + list(a.overrides)
+    try:
+        configs = configuration.resolve(overrides, a.graph or None)
+    except ValueError as exc:  # LaunchError, ConfigError: a bad override, file or value; nothing ran
+        print(f"closed_loop: invalid configuration: {exc}", file=sys.stderr)
+        return 2
+    loop = LoopConfig(seed=a.seed, scenario=a.scenario, overrides=scenario_overrides(a.leaves, a.speed, a.no_jolts))
+    res = run(loop, configs, progress=print if a.verbose else None)
     for leaf in res.leaves:
         ok = leaf["samples"] > 0 and not leaf["reason"]
         print(f"leaf {leaf['leaf_id']:>2}: {'effective  ' if ok else 'INEFFECTIVE'} sprayed {leaf['spray_time']:.2f} s,"
               f" horizontal {leaf['max_horizontal']:.3f} d, height {leaf['max_height']:.3%} h  {leaf['reason']}")
     s = res.summary
-    print(f"{a.method}: {s['effective']}/{s['leaves']} effective ({s['effective_rate']:.0%}); sim {res.sim_time:.1f} s"
-          f" in {res.wall_time:.1f} s wall ({res.sim_time / res.wall_time:.1f}x), {res.frames} frames")
+    method = configs.planner.task.method
+    print(f"{method}: {s['effective']}/{s['leaves']} effective ({s['effective_rate']:.0%}); sim {res.sim_time:.1f} s"
+          f" in {res.wall_time:.1f} s wall ({res.sim_time / res.wall_time:.1f}x), {res.frames} frames"
+          + (f"; --set {' '.join(configs.overrides)}" if configs.overrides else ""))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(asdict(res), f, indent=1, default=float)

@@ -24,41 +24,22 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from visualization_msgs.msg import MarkerArray
 
+from spray_core.config import to_values
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import stamp_to_sec
 from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.node import spin_node
-from spray_core.ros.params import ParamSpec, check_unknown_parameters, declare_parameters
+from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import CropArray, MomentFeatures, SprayTaskState
 
-from .run_evaluation import (
-    FEATURES_MAX_AGE,
-    NOZZLE_LATENCY,
-    NOZZLE_REACTION,
-    LeafInfo,
-    RunEvaluation,
-    parse_leaf_text,
-    quaternion_matrix,
-)
+from .config import EvaluatorConfig
+from .run_evaluation import LeafInfo, parse_leaf_text, quaternion_matrix
 
 NODE_NAME = "evaluator"
 # The evaluator is no lockstep ack: on a busy machine it may fall behind for a moment and must not lose a sample.
 AUDIT_QOS = qos.AUDIT_QOS
 RESULTS_FILE = "results.json"
 SIMULATOR_STATUS = "simulator: simulator"  # the DiagnosticStatus name of the simulator's main status
-
-PARAMS = [
-    ParamSpec("output_dir", ".", "directory of results.json (created if missing)"),
-    ParamSpec("spray_duration", 0.5, "nozzle open time per leaf the planner uses, s", range=(0.05, 5.0)),
-    ParamSpec("features_max_age", FEATURES_MAX_AGE, "the nozzle may be open only with features this fresh, s",
-              range=(0.0, 5.0)),
-    ParamSpec("nozzle_reaction", NOZZLE_REACTION,
-              "time the planner may take to close the nozzle after the features went bad, s", range=(0.0, 5.0)),
-    ParamSpec("nozzle_latency", NOZZLE_LATENCY,
-              "a nozzle command answering the frame stamped t acts at t + this (the stack's latency model), s",
-              range=(0.0, 1.0)),
-]
-
 
 def write_json_atomic(path: Path, data: dict) -> None:
     tmp = path.with_name(path.name + ".tmp")
@@ -70,12 +51,12 @@ class EvaluatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.diag = DiagnosticsReporter(self, "evaluator")
-        self.p = declare_parameters(self, PARAMS)
+        self.config = declare_config(self, EvaluatorConfig)
+        self.p = Params(to_values(self.config))  # the same values by parameter name
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         self.out_dir = Path(self.p.output_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.ev = RunEvaluation(self.p.spray_duration, self.p.features_max_age, self.p.nozzle_reaction,
-                                self.p.nozzle_latency)
+        self.ev = self.config.evaluation()
         T = topics.truth_topic
         sub = self.create_subscription
         sub(MarkerArray, T("leaves"), self.on_leaves, qos.LATCHED_QOS)
