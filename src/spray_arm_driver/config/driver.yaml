@@ -1,4 +1,5 @@
-# Parameters of the arm velocity driver (spray_arm_driver/driver_node.py declares each one with a descriptor).
+# Every parameter of the velocity driver, the one place of their values (declared with unit, range and description
+# from spray_arm_driver/config.py: DriverNodeConfig; tests/unit/test_config_files.py checks this file against it).
 # Run: velocity_driver --ros-args --params-file config/driver.yaml
 velocity_driver:
   ros__parameters:

@@ -1,4 +1,5 @@
-# Parameters of the evaluator node (spray_eval/evaluator_node.py; each is declared with a descriptor there).
+# Every parameter of the evaluator node, the one place of their values (declared with unit, range and description
+# from spray_eval/config.py: EvaluatorConfig; tests/unit/test_config_files.py checks this file against it).
 # Run: ros2_ws/install/spray_eval/lib/spray_eval/spray_evaluator --ros-args --params-file config/evaluator.yaml
 # The graph file (spray_launch/config/spray_run.yaml) sets output_dir to the run directory.
 evaluator:

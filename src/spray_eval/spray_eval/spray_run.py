@@ -138,7 +138,7 @@ def main(argv=None) -> int:
     ap.add_argument("--graph", default=DEFAULT_GRAPH, help="graph file (default spray_launch's %(default)s)")
     ap.add_argument("--out", default="out/runs", help="where run directories are made (default %(default)s)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="launcher override (planner.parameters.servo_gain=6, ...); repeatable")
+                    help="launcher override (planner.servo_gain=6, method=baseline, ...); repeatable")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("-v", "--verbose", action="store_true", help="show the launcher's and the nodes' output")
     args = ap.parse_args(argv)

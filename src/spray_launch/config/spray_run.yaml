@@ -2,6 +2,7 @@
 #   scripts/run.sh python scripts/launch.py                        # this file
 #   scripts/run.sh python scripts/launch.py --set method=baseline --set mode=realtime --set record=false
 #   scripts/run.sh python scripts/launch.py --set simulator.parameters.seed=3 --set simulator.parameters.num_leaves=4
+#   scripts/run.sh python scripts/launch.py --set planner.servo_gain=12  # <node>.<parameter>: short for .parameters.
 # Keys and substitutions: spray_launch/graph.py. use_sim_time is true in lockstep for every node that does not
 # set it (the simulator keeps its wall clock: it is the one publishing /clock).
 settings:

@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML file (default: %(default)s)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a setting (method=baseline), a node field (planner.required=false) or a "
-                         "parameter (simulator.parameters.seed=3); repeatable")
+                         "parameter (simulator.seed=3, the short form of simulator.parameters.seed=3); repeatable")
     ap.add_argument("--quiet", action="store_true", help="no console copy of the nodes' output")
     ap.add_argument("--check", action="store_true", help="validate and print the command lines, start nothing")
     args = ap.parse_args(argv)

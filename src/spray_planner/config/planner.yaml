@@ -1,4 +1,5 @@
-# Parameters of the planner node (spray_planner/planner_node.py declares them, with ranges).
+# Every parameter of the planner node, the one place of their values (declared with unit, range and description
+# from spray_planner/config.py: PlannerConfig; tests/unit/test_config_files.py checks this file against it).
 planner:
   ros__parameters:
     method: "potential_field"  # potential_field (the paper's method) or baseline (ref. [6])

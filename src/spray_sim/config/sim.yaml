@@ -1,10 +1,11 @@
-# Parameters of the simulator node (spray_sim/sim_node.py; every one is declared with a descriptor there).
+# Every parameter of the simulator node, the one place of their values (declared with unit, range and description
+# from spray_sim/config.py: SimulatorConfig; tests/unit/test_config_files.py checks this file against it).
 # Run: ros2 run spray_sim simulator --ros-args --params-file config/sim.yaml
 simulator:
   ros__parameters:
     mode: lockstep                 # lockstep (publishes /clock, waits for the acks) | realtime (wall clock)
     scenario_file: ""              # "" = config/default_scenario.yaml of this package
-    seed: 0
+    seed: 0                        # of the scenario, jolts and noise
     num_leaves: 0                  # 0 = the scenario's row.num_leaves
     max_sim_time: 0.0              # s, 0 = until the platform passed the last leaf
     end_margin: 0.3                # m past the last leaf
@@ -12,7 +13,7 @@ simulator:
     lockstep_scene_ack_topics: [""]   # e.g. ["/perception/crops"]: wait for the scene localizer's answer too
     lockstep_timeout: 1.0          # wall s per frame
     startup_wait_for_recorder: false   # the launcher sets it when it records: the bag then holds the first frame
-    recorder_node: "spray_bag_recorder"
+    recorder_node: "spray_bag_recorder"   # the node startup_wait_for_recorder waits for
     startup_wait_for_topics: [""]      # lockstep: topics to see with a publisher and a subscriber before the first frame
     startup_wait_for_nodes: [""]       # lockstep: nodes to see subscribed before the first frame (the launcher: the evaluator)
     startup_timeout: 10.0          # wall s to wait for ack publishers / image subscribers
@@ -27,9 +28,9 @@ simulator:
     stall_threshold: 0.0333333     # realtime: s behind the wall clock that count as a stall of the simulator
     motor_time_constant: 0.03      # s
     encoder_noise: 0.0005          # rad
-    pixel_noise: true
-    motion_blur: true
-    publish_scene_camera: true
+    pixel_noise: true              # Gaussian, sigma from the scenario
+    motion_blur: true              # along the camera motion during the exposure
+    publish_scene_camera: true     # false: the scene camera is not even rendered
     opencv_threads: 2              # cv2 threads for rendering (2 measured faster than 1 in lockstep)
     publish_thread: false          # true: publish from a second thread (no measurable gain: rclpy holds the GIL)
     status_period: 1.0             # wall s
