@@ -442,18 +442,26 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
         h.node.create_subscription(MarkerArray, topics.truth_topic("leaves"), leaves.append, qos.LATCHED_QOS)
         truth_subs = [s for s in h.node.subscriptions if topics.TRUTH_PREFIX in s.topic_name]
         # The simulator runs faster than real time and does not wait for truth subscribers: this test is a
-        # second lockstep ack topic that acknowledges every frame (a stamp far in the future) once all its
-        # truth subscriptions are matched, so the first frames' truth is not lost to discovery.
+        # second lockstep ack topic that acknowledges each frame (the newest /clock: the simulator refuses an ack
+        # stamped after its newest published frame) once all its truth subscriptions are matched, so the first
+        # frames' truth is not lost to discovery.
         from geometry_msgs.msg import PointStamped
+        from rosgraph_msgs.msg import Clock
 
         ack_pub = h.node.create_publisher(PointStamped, test_ack, qos.COMMAND_QOS)
-        ack = PointStamped()
-        ack.header.stamp.sec = 2**31 - 1
+        newest = {}
 
         def ack_when_ready():
-            if all(s.get_publisher_count() > 0 for s in truth_subs):
+            if "clock" in newest and all(s.get_publisher_count() > 0 for s in truth_subs):
+                ack = PointStamped()
+                ack.header.stamp = newest["clock"]
                 ack_pub.publish(ack)
 
+        def on_clock(msg):
+            newest["clock"] = msg.clock
+            ack_when_ready()
+
+        h.node.create_subscription(Clock, topics.CLOCK, on_clock, qos.CLOCK_QOS)
         h.node.create_timer(0.05, ack_when_ready)
 
         for script in ("moment_extractor", "scene_localizer"):
