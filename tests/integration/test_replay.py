@@ -64,6 +64,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Bool
 
@@ -73,7 +74,7 @@ from spray_bag.writer import BagWriter
 from spray_core.ros import topics
 from spray_core.ros.conversions import stamp_to_ns, twist_stamped_to_array
 from spray_core.ros.process import child_env, stop_process
-from spray_core.ros.qos import AUDIT_QOS, COMMAND_QOS
+from spray_core.ros.qos import AUDIT_QOS, CLOCK_QOS, COMMAND_QOS
 from spray_interfaces.msg import CropArray, MomentFeatures, SprayTaskState
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -110,8 +111,9 @@ def record_live_run(tmp: Path) -> Path:
     The simulator starts publishing once its ack topics have publishers and the hand image a subscriber (the
     moment extractor); the recorder subscribes to a topic only after it discovered a publisher, so it can miss
     the first seconds (seen: 1-2 s in 3 runs of 3). Here the simulator gets one more ack topic, GATE, whose
-    publisher (this test) appears only once the recorder subscribes to every simulator topic; its one message,
-    stamped at the end of time, acknowledges every frame, so the lockstep is otherwise unchanged.
+    publisher (this test) appears only once the recorder subscribes to every simulator topic; from then on it
+    acknowledges each frame with the newest /clock (the simulator refuses an ack stamped after its newest
+    published frame), so the lockstep is otherwise unchanged.
     """
     scenario = tmp / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"row": {"first_leaf_x": 0.5}}))
@@ -136,14 +138,30 @@ def record_live_run(tmp: Path) -> Path:
     context = Context()
     rclpy.init(context=context, domain_id=LIVE_DOMAIN)
     node = Node("replay_test_gate", context=context)
+    gate_box: dict = {}  # "pub": the GATE publisher once the recorder is ready; "clock": the newest /clock
+
+    def acknowledge():
+        pub, clock = gate_box.get("pub"), gate_box.get("clock")
+        if pub is not None and clock is not None:
+            ack = PointStamped()
+            ack.header.stamp = clock
+            pub.publish(ack)
+
+    def on_clock(msg):  # acknowledge the newest frame at once (the simulator waits for it)
+        gate_box["clock"] = msg.clock
+        acknowledge()
+
+    node.create_subscription(Clock, topics.CLOCK, on_clock, CLOCK_QOS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     proc = subprocess.Popen(argv, env=child_env(LIVE_DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)
     out_lines: list[str] = []
     reader = threading.Thread(target=lambda: out_lines.extend(proc.stdout), daemon=True)
     reader.start()
     gate, ready_since = None, None
-    end_of_time = PointStamped()
-    end_of_time.header.stamp.sec = 2**31 - 1
     try:
         deadline = time.monotonic() + 90.0
         sim_done, last_size, stable_since = None, -1, None
@@ -157,8 +175,8 @@ def record_live_run(tmp: Path) -> Path:
                     ready_since = time.monotonic()
                 if ready_since is not None and time.monotonic() - ready_since > 0.5:  # let the matching finish
                     gate = node.create_publisher(PointStamped, GATE, COMMAND_QOS)
-            if gate is not None:
-                gate.publish(end_of_time)
+                    gate_box["pub"] = gate
+            acknowledge()  # again: the first acks may come before the simulator's subscription matched
             if sim_done is None and any("node simulator" in ln and "exit code 0" in ln for ln in out_lines):
                 sim_done = time.monotonic()
             if sim_done is not None:
@@ -181,6 +199,8 @@ def record_live_run(tmp: Path) -> Path:
             reader.join(timeout=2.0)
             pytest.fail("the live run did not end within 90 s:\n" + "".join(out_lines))
     finally:
+        executor.shutdown()
+        spinner.join(timeout=5.0)
         node.destroy_node()
         rclpy.shutdown(context=context)
     reader.join(timeout=5.0)
