@@ -38,4 +38,7 @@ planner:
     plan_preview_steps: 15  # steps of each new plan published on /planner/path and /planner/image_waypoints
     features_timeout: 0.08  # no features for this long closes the nozzle, s (the evaluator allows the nozzle open
     # only with features at most 0.1 s old; the watchdog runs every 0.02 s)
+    max_features_age: 0.0666667  # features answering a frame older than this are not planned on, s (two frames)
+    future_stamp_tolerance: 0.05  # a stamp may lie this far ahead of the node clock before the message is rejected, s
+    measure_latency: true  # the rendezvous predicts with the measured frame -> effect latency (`latency` until then)
     robot_geometry: ""  # robot.yaml to use (empty: spray_core's)
