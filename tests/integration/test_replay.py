@@ -100,6 +100,7 @@ FEATURE_FIELDS = ("status", "image_width", "image_height", "blob_id", "xg", "yg"
 
 
 # ----------------------------------------------------------------------------------------------- the live run
+DRAINED_BYTES = 64_000  # bag growth over 2 s below which the recorder has written every frame (an image: 0.9 MB)
 GATE = "/replay_test/start_gate"  # an extra lockstep ack topic: holds the simulator until the recorder is ready
 SIM_TOPICS = (topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.SCENE_IMAGE, topics.SCENE_INFO,
               topics.JOINT_STATES)
@@ -176,13 +177,15 @@ def record_live_run(tmp: Path) -> Path:
                 if ready_since is not None and time.monotonic() - ready_since > 0.5:  # let the matching finish
                     gate = node.create_publisher(PointStamped, GATE, COMMAND_QOS)
                     gate_box["pub"] = gate
-            acknowledge()  # again: the first acks may come before the simulator's subscription matched
+            if sim_done is None:
+                acknowledge()  # again: the first acks may come before the simulator's subscription matched
             if sim_done is None and any("node simulator" in ln and "exit code 0" in ln for ln in out_lines):
                 sim_done = time.monotonic()
             if sim_done is not None:
-                # the recorder takes what is still queued for it: wait until the bag stops growing
+                # the recorder takes what is still queued for it: wait until the bag stops growing by frames (it
+                # flushes its chunk every 0.5 s, and the nodes still running publish status: less than an image)
                 size = sum(f.stat().st_size for f in log_dir.glob("*/bag/*.mcap"))
-                if size != last_size:
+                if size - last_size > DRAINED_BYTES:
                     last_size, stable_since = size, time.monotonic()
                 elif time.monotonic() - stable_since > 2.0:
                     os.killpg(proc.pid, signal.SIGINT)  # the launcher stops every node and closes the bag
