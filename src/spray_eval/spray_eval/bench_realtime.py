@@ -140,7 +140,8 @@ def realtime_run(run: RtRun, domain: int, out: Path, overrides: list[str], timeo
                sprayed=int(s.get("sprayed", 0)), hits=_num(st.get("joint_limit_hits")),
                stale=_num(st.get("stale_commands")), hand_frames=_num(st.get("hand_frames")),
                dropped=_num(st.get("hand_frames_dropped")), sim_stalls=_num(st.get("stalls")),
-               longest_stall_ms=_num(st.get("longest_stall_ms")), latency_median_ms=_num(st.get("command_age_ms_median")),
+               longest_stall_ms=_num(st.get("longest_stall_ms")),
+               latency_median_ms=_num(st.get("command_age_ms_median")),
                latency_p99_ms=_num(st.get("command_age_ms_p99")), rtf=_num(st.get("real_time_factor")),
                nozzle_without_target=int(res.get("nozzle_open_without_target", 0)))
     return row
@@ -153,29 +154,18 @@ def _num(v) -> float:
         return float("nan")
 
 
-def lockstep_reference(run: RtRun, overrides: list[str]) -> dict:
-    """The in-process lockstep closed loop on the same row and speed (the same shipped configuration)."""
+def lockstep_reference(run: RtRun, configs) -> dict:
+    """The in-process lockstep closed loop on the same row and speed, with `configs`: the configuration the graph's
+    nodes get (`configuration.resolve` with this benchmark's --set overrides and the run's method)."""
     from . import closed_loop
 
-    res = closed_loop.run(closed_loop.LoopConfig(method=run.method, seed=run.seed, overrides=run.scenario()),
-                          **closed_loop_kwargs(overrides))
+    res = closed_loop.run(closed_loop.LoopConfig(seed=run.seed, overrides=run.scenario()), configs)
     return {"effective": int(res.summary["effective"]), "leaves": int(res.summary["leaves"])}
 
 
-def closed_loop_kwargs(overrides: list[str]) -> dict:
-    """The keyword arguments that pass the launcher's --set overrides to closed_loop.run (none without)."""
-    if not overrides:
-        return {}
-    from . import closed_loop
-
-    if "overrides" not in closed_loop.run.__code__.co_varnames and not hasattr(closed_loop, "configured"):
-        raise SystemExit("this closed loop takes no --set overrides")
-    return {"graph_overrides": list(overrides)}
-
-
 def _lockstep_worker(args) -> dict:
-    run, overrides = args
-    return lockstep_reference(run, overrides)
+    run, configs = args
+    return lockstep_reference(run, configs)
 
 
 # ------------------------------------------------------------------------------------------------ the table
@@ -218,7 +208,8 @@ def markdown(rows: list[dict], refs: dict, meta: dict) -> str:
                     f"| {method} | {speed:.3f} | {cond} | {_pct(k, n)} | {_pct(rk, rn)} | {diff:+.0f} | "
                     f"{sum(r['hits'] for r in sel):.0f} | {sum(r['stale'] for r in sel):.0f} | "
                     f"{dropped:.0f} of {frames:.0f} ({100.0 * dropped / max(frames, 1):.1f} %) | "
-                    f"{sum(r['sim_stalls'] for r in sel):.0f} (longest {np.nanmax([r['longest_stall_ms'] for r in sel]):.0f} ms) | "
+                    f"{sum(r['sim_stalls'] for r in sel):.0f} "
+                    f"(longest {np.nanmax([r['longest_stall_ms'] for r in sel]):.0f} ms) | "
                     f"{med:.1f} / {p99:.1f} | {np.nanmin([r['rtf'] for r in sel]):.3f} |")
     failed = [r for r in rows if not r.get("ok")]
     if failed:
@@ -263,10 +254,16 @@ def main(argv=None) -> int:
           "first", flush=True)
     import multiprocessing
 
+    from . import configuration
+
+    try:  # resolved once here, handed to the workers; a bad override fails before any run
+        configs = {m: configuration.resolve([*args.set, f"method={m}"]) for m in methods}
+    except ValueError as exc:  # LaunchError, ConfigError
+        ap.error(f"invalid configuration: {exc}")
     keys = sorted({(r.method, r.speed, r.seed) for r in runs})
     ref_runs = [RtRun(m, v, "lockstep", s, args.leaves) for m, v, s in keys]
     with multiprocessing.get_context("spawn").Pool(2) as pool:
-        refs = dict(zip(keys, pool.map(_lockstep_worker, [(r, args.set) for r in ref_runs]), strict=True))
+        refs = dict(zip(keys, pool.map(_lockstep_worker, [(r, configs[r.method]) for r in ref_runs]), strict=True))
     print(f"  lockstep references done in {time.monotonic() - t0:.0f} s", flush=True)
     rows = []
     for i, run in enumerate(runs, 1):
