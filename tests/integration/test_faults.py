@@ -9,7 +9,6 @@ The table of docs/RESULTS.md §5: scripts/run.sh python -m spray_eval.faults
 """
 
 import pytest
-
 from spray_eval.faults import FAULTS, format_table, run_fault
 
 
