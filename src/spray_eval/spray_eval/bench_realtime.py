@@ -154,29 +154,18 @@ def _num(v) -> float:
         return float("nan")
 
 
-def lockstep_reference(run: RtRun, overrides: list[str]) -> dict:
-    """The in-process lockstep closed loop on the same row and speed (the same shipped configuration)."""
+def lockstep_reference(run: RtRun, configs) -> dict:
+    """The in-process lockstep closed loop on the same row and speed, with `configs`: the configuration the graph's
+    nodes get (`configuration.resolve` with this benchmark's --set overrides and the run's method)."""
     from . import closed_loop
 
-    res = closed_loop.run(closed_loop.LoopConfig(method=run.method, seed=run.seed, overrides=run.scenario()),
-                          **closed_loop_kwargs(overrides))
+    res = closed_loop.run(closed_loop.LoopConfig(seed=run.seed, overrides=run.scenario()), configs)
     return {"effective": int(res.summary["effective"]), "leaves": int(res.summary["leaves"])}
 
 
-def closed_loop_kwargs(overrides: list[str]) -> dict:
-    """The keyword arguments that pass the launcher's --set overrides to closed_loop.run (none without)."""
-    if not overrides:
-        return {}
-    from . import closed_loop
-
-    if "overrides" not in closed_loop.run.__code__.co_varnames and not hasattr(closed_loop, "configured"):
-        raise SystemExit("this closed loop takes no --set overrides")
-    return {"graph_overrides": list(overrides)}
-
-
 def _lockstep_worker(args) -> dict:
-    run, overrides = args
-    return lockstep_reference(run, overrides)
+    run, configs = args
+    return lockstep_reference(run, configs)
 
 
 # ------------------------------------------------------------------------------------------------ the table
@@ -265,10 +254,16 @@ def main(argv=None) -> int:
           "first", flush=True)
     import multiprocessing
 
+    from . import configuration
+
+    try:  # resolved once here, handed to the workers; a bad override fails before any run
+        configs = {m: configuration.resolve([*args.set, f"method={m}"]) for m in methods}
+    except ValueError as exc:  # LaunchError, ConfigError
+        ap.error(f"invalid configuration: {exc}")
     keys = sorted({(r.method, r.speed, r.seed) for r in runs})
     ref_runs = [RtRun(m, v, "lockstep", s, args.leaves) for m, v, s in keys]
     with multiprocessing.get_context("spawn").Pool(2) as pool:
-        refs = dict(zip(keys, pool.map(_lockstep_worker, [(r, args.set) for r in ref_runs]), strict=True))
+        refs = dict(zip(keys, pool.map(_lockstep_worker, [(r, configs[r.method]) for r in ref_runs]), strict=True))
     print(f"  lockstep references done in {time.monotonic() - t0:.0f} s", flush=True)
     rows = []
     for i, run in enumerate(runs, 1):
