@@ -1,25 +1,27 @@
 #!/usr/bin/env python3
 """The control chain's own latency, with no simulator competing: the chain (moment extractor, planner, driver, as
-the shipped graph composes them) fed by the bag player from a recorded run; publication of each hand image ->
-arrival of the first joint command answering it.
+the shipped graph composes them) fed by a player from a recorded run; publication of each hand image -> arrival of
+the first joint command answering it.
 
     scripts/run.sh python scripts/measure_chain_latency.py [--bag out/runs/<run>/bag] [--seconds 20]
         [--rounds 2] [--set planner.servo_gain=12 ...] [--domain 94]
 
-Without --bag a short lockstep spray run is recorded first (3 leaves, the hand camera, its camera_info, the joint
+Without --bag a short lockstep spray run is recorded first (3 leaves; the hand camera, its camera_info, the joint
 states, the crops and the platform velocity are what the chain reads). The chain runs under the shipped launcher
-(`scripts/launch.py`: every node but the control chain disabled) on sim time, the player publishing /clock from
-the bag (the simulator's, recorded), so the chain's stamp checks see the frames as fresh as on the robot. The player and
-the probe are this process: the player notes the wall time at which it published each hand image (keyed by its
-header stamp), the probe subscribes to the joint commands only (small messages, their DDS reception time).
-Rounds alternate a fresh chain (each its own launcher); the figures pool the rounds. The player is this
-script's own loop over `--window` s of the bag held in memory (decompressing the bag's chunks, camera frames of both
-cameras, while playing held the replay to 6 frames a second), looped with every stamp (the headers' and /clock's)
-shifted by the window's length each time, so time only goes forward. The bag's joint states do not
-answer this chain's commands (open loop), but the chain does what it does on the robot: segment, plan, map.
+(`scripts/launch.py`, realtime mode, every node but the control chain disabled), as in the realtime graph. The
+player is this script: `--window` s of the bag held in memory (decompressing the bag's chunks, camera frames of
+both cameras, while playing held the replay to 6 frames a second), paced by the messages' own stamps (sim time;
+the recorder's log time runs at the recording's real-time factor) and published with every stamp moved to the wall
+clock (the window looped, shifted by its length each time, so time only goes forward), as the realtime simulator
+stamps them. The player notes the wall time at which it published each hand image (keyed by its stamp); a probe
+in this process subscribes to the small messages only: the features, the twists, the joint commands (their DDS
+reception times). Rounds run a fresh chain each (its own launcher); the figures pool the rounds. The bag's joint
+states do not answer this chain's commands (open loop), but the chain does what it does on the robot: segment,
+plan, map.
 
-Printed: median, p99 and max of publication -> command, the frames without an answer, the CPU of the chain's
-process, and the load average (2 shared cores: compare figures of one run only).
+Printed: median, p99 and max of publication -> command, per stage (publication -> features -> twist -> command),
+the frames without an answer, the CPU of the chain's process, and the load average (2 shared cores: compare the
+figures of one run only).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from geometry_msgs.msg import TwistStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -48,12 +51,11 @@ from spray_bag.player import BagPlayer, PlayOptions
 from spray_bag.reader import Bag
 from spray_core.ros import topics
 from spray_core.ros.process import child_env, stop_process
+from spray_interfaces.msg import MomentFeatures
 from spray_sim.sim_node import cdr_header_stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
-# the recorded /clock too: the bag's timeline is the recorder's (wall) log time, the chain's the frames' stamps
-CHAIN_INPUTS = [topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES, topics.CROPS,
-                topics.PLATFORM_VELOCITY]
+CHAIN_INPUTS = [topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES, topics.CROPS, topics.PLATFORM_VELOCITY]
 OTHERS_OFF = ["simulator", "scene_localizer", "evaluator", "arm_guard"]
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 TARGETS = {"median_ms": 3.0, "p99_ms": 10.0}
@@ -71,16 +73,24 @@ def record_bag(out: Path, domain: int) -> Path:
 
 
 class Probe(Node):
+    """The joint commands (and, small as they are, the features and twists between: the stages) by image stamp."""
+
     def __init__(self, context):
         super().__init__("chain_latency_probe", context=context)
         self.lock = threading.Lock()
-        self.commands: dict[int, int] = {}  # image stamp -> first reception (ns, wall)
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_command, PROBE_QOS, raw=True)
+        self.stages: dict[str, dict[int, int]] = {"features": {}, "twist": {}, "command": {}}
+        self.commands = self.stages["command"]  # image stamp -> first reception (ns, wall)
+        for stage, (topic, cls) in {"features": (topics.FEATURES, MomentFeatures),
+                                    "twist": (topics.TWIST_CMD, TwistStamped),
+                                    "command": (topics.JOINT_VELOCITY_CMD, JointState)}.items():
+            self.create_subscription(cls, topic, self._sink(stage), PROBE_QOS, raw=True)
 
-    def _on_command(self, data, info) -> None:
-        stamp = cdr_header_stamp_ns(bytes(data))
-        with self.lock:
-            self.commands.setdefault(stamp, info.get("received_timestamp") or time.time_ns())
+    def _sink(self, stage: str):
+        def on_message(data, info) -> None:
+            stamp = cdr_header_stamp_ns(bytes(data))
+            with self.lock:
+                self.stages[stage].setdefault(stamp, info.get("received_timestamp") or time.time_ns())
+        return on_message
 
 
 def chain_process_pid(lines: list[str]) -> int | None:
@@ -99,7 +109,7 @@ def load_window(bag_path: Path, seconds: float) -> list[tuple[int, str, bytes]]:
     bag = Bag(bag_path)
     try:
         out, first = [], None
-        for m in bag.messages(CHAIN_INPUTS):
+        for m in bag.messages([t for t in CHAIN_INPUTS if t != topics.CLOCK]):
             stamp = cdr_header_stamp_ns(bytes(m.data))
             if first is None:
                 if m.topic != topics.HAND_IMAGE:
@@ -109,7 +119,7 @@ def load_window(bag_path: Path, seconds: float) -> list[tuple[int, str, bytes]]:
                 continue
             if stamp - first > seconds * 1e9:
                 break
-            out.append((stamp - first, m.topic, bytes(m.data)))
+            out.append((stamp - first, m.topic, restamped(bytes(m.data), -first)))  # stamps from 0
     finally:
         bag.close()
     if not out:
@@ -137,14 +147,14 @@ class Replay(threading.Thread):
         self.done = threading.Event()
 
     def run(self) -> None:
-        t0, loop = time.monotonic_ns(), 0
+        t0, wall0, loop = time.monotonic_ns(), time.time_ns(), 0
         while not self.done.is_set():
             shift = loop * self.span
             for offset, topic, data in self.window:
                 wait = (t0 + shift + offset - time.monotonic_ns()) * 1e-9
                 if wait > 0 and self.done.wait(wait):
                     return
-                msg = restamped(data, shift) if shift else data
+                msg = restamped(data, wall0 + shift)  # wall-clock stamps: the chain runs as in the realtime graph
                 self.publishers[topic].publish(msg)
                 if topic == topics.HAND_IMAGE:
                     self.published[cdr_header_stamp_ns(msg)] = time.time_ns()
@@ -152,7 +162,7 @@ class Replay(threading.Thread):
 
 
 def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Path, overrides: list[str]) -> dict:
-    argv = [sys.executable, str(ROOT / "scripts" / "launch.py"), "--set", "mode=lockstep", "--set", "record=false",
+    argv = [sys.executable, str(ROOT / "scripts" / "launch.py"), "--set", "mode=realtime", "--set", "record=false",
             "--set", f"domain_id={domain}", "--set", f"log_dir={log_dir}"]
     for name in OTHERS_OFF:
         argv += ["--set", f"{name}.enabled=false"]
@@ -173,7 +183,7 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
     try:
         player = BagPlayer(node, bag, PlayOptions(topics=CHAIN_INPUTS))  # its publishers: the recorded QoS
         end = time.monotonic() + 60.0
-        while time.monotonic() < end and not (player.wait_for_subscribers(0.1, [topics.HAND_IMAGE, topics.CLOCK])
+        while time.monotonic() < end and not (player.wait_for_subscribers(0.1, [topics.HAND_IMAGE])
                                               and node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0):
             ex.spin_once(timeout_sec=0.05)
         time.sleep(1.0)  # let every link match
@@ -182,7 +192,8 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
         time.sleep(2.0)  # warm up: the first frames pay the imports and the allocations
         published.clear()
         with node.lock:
-            node.commands.clear()
+            for stage in node.stages.values():
+                stage.clear()
         pid = chain_process_pid(lines)
         cpu0, t0 = (cpu_seconds(pid) if pid else None), time.monotonic()
         spin_end = time.monotonic() + seconds
@@ -208,9 +219,15 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
         node.destroy_node()
         rclpy.shutdown(context=context)
     with node.lock:
-        commands = dict(node.commands)
+        stages = {k: dict(v) for k, v in node.stages.items()}
+    commands = stages["command"]
     lat = [(commands[s] - p) * 1e-6 for s, p in measured.items() if s in commands]
-    return {"latency_ms": lat, "images": len(measured), "unanswered": len(measured) - len(lat), "cpu": cpu}
+    chain = [("published", measured), ("features", stages["features"]), ("twist", stages["twist"]),
+             ("command", commands)]
+    parts = {f"{a}->{b}": [(db[s] - da[s]) * 1e-6 for s in da if s in db and s in commands]
+             for (a, da), (b, db) in zip(chain, chain[1:], strict=False)}
+    return {"latency_ms": lat, "images": len(measured), "unanswered": len(measured) - len(lat), "cpu": cpu,
+            "stages": parts}
 
 
 def main(argv=None) -> int:
@@ -236,9 +253,11 @@ def main(argv=None) -> int:
         cpus.append(res["cpu"])
         loads.append(os.getloadavg()[0])
         lat = np.array(res["latency_ms"])
+        stages = ", ".join(f"{k} {np.median(v):.2f}/{np.percentile(v, 99):.2f}" for k, v in res["stages"].items()
+                           if v)
         print(f"  round {r + 1}: {len(lat)} frames, median {np.median(lat):.2f} ms, p99 "
-              f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s",
-              flush=True)
+              f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s; "
+              f"stages (median/p99 ms): {stages}", flush=True)
     lat = np.array(pooled)
     med, p99 = float(np.median(lat)), float(np.percentile(lat, 99))
     print(f"chain alone (publication of the hand image -> joint command): median {med:.2f} ms, p99 {p99:.2f} ms, "

@@ -575,3 +575,43 @@ def test_child_env(tmp_path, monkeypatch):
     assert env["LD_LIBRARY_PATH"] == str(ws / "lib")
     assert (env["ROS_DOMAIN_ID"], env["ROS_AUTOMATIC_DISCOVERY_RANGE"]) == ("17", "LOCALHOST")
     assert env["EXTRA"] == "3"
+
+
+def test_joint_state_reader_takes_the_joints_in_any_order_and_checks_them():
+    from sensor_msgs.msg import JointState
+
+    from spray_core.errors import InvalidInputError
+    from spray_core.ros.conversions import JointStateReader
+
+    reader = JointStateReader(("a", "b"))
+    msg = JointState(name=["x", "b", "a"], position=[9.0, 2.0, 1.0], velocity=[0.0, 0.2, 0.1])
+    q, qd = reader.read(msg)
+    assert q.tolist() == [1.0, 2.0] and qd.tolist() == [0.1, 0.2]
+    q, qd = reader.read(JointState(name=["a", "b"], position=[3.0, 4.0]))  # new order, no velocities
+    assert q.tolist() == [3.0, 4.0] and qd is None
+    for bad in (JointState(name=["a"], position=[1.0]), JointState(name=["a", "b"], position=[1.0]),
+                JointState(name=["a", "b"], position=[1.0, float("nan")])):
+        with pytest.raises(InvalidInputError):
+            reader.read(bad)
+
+
+@pytest.mark.parametrize("encoding, shape, frame", [("rgb8", (480, 640, 3), "hand_camera_optical"),
+                                                     ("mono8", (5, 7), ""), ("bgr8", (3, 2, 3), "x")])
+def test_an_image_read_from_its_bytes_equals_the_deserialized_one(encoding, shape, frame):
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from spray_core.ros.conversions import parse_image_cdr
+
+    rng = np.random.default_rng(0)
+    msg = array_to_image(rng.integers(0, 255, shape, dtype=np.uint8), encoding, stamp=123_456_789_012,
+                         frame_id=frame)
+    data = serialize_message(msg)
+    raw = parse_image_cdr(data)
+    ref = deserialize_message(data, Image)
+    assert (raw.header.stamp.sec, raw.header.stamp.nanosec, raw.header.frame_id) == (
+        ref.header.stamp.sec, ref.header.stamp.nanosec, ref.header.frame_id)
+    assert (raw.height, raw.width, raw.encoding, raw.step) == (ref.height, ref.width, ref.encoding, ref.step)
+    np.testing.assert_array_equal(image_to_array(raw), image_to_array(ref))
+    for cut in (3, 10, 40, len(data) - 1):
+        with pytest.raises(ImageFormatError):
+            parse_image_cdr(data[:cut])

@@ -52,7 +52,7 @@ from spray_core.arm_model import ACTIVE_JOINTS
 from spray_core.config import to_values
 from spray_core.errors import InvalidInputError, StaleInputError
 from spray_core.ros import qos, topics
-from spray_core.ros.conversions import stamp_to_ns
+from spray_core.ros.conversions import JointStateReader, stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter, format_value
 from spray_core.ros.node import SPIN_TIMEOUT_S, StopFlag
 from spray_core.ros.params import ParameterError, Params, check_unknown_parameters, declare_config
@@ -72,6 +72,9 @@ LEVELS = {
     DriverStatus.LATE: DiagnosticStatus.WARN,
     DriverStatus.HALTED: DiagnosticStatus.ERROR,
 }
+
+URGENT = (DriverStatus.STALE, DriverStatus.LATE, DriverStatus.HALTED)  # the arm is being stopped: said at once
+
 
 def _percentile_ms(values, q) -> float:
     return float(np.percentile(values, q) * 1e3) if values else float("nan")
@@ -94,6 +97,7 @@ class VelocityDriverNode(Node):
         self.diag_js = DiagnosticsReporter(self, "joint state input", publisher=self.diag.publisher)
         check_unknown_parameters(self, p.names(), diagnostics=self.diag)
         self.core = VelocityDriver(self.config.driver)
+        self.joint_reader = JointStateReader(ACTIVE_JOINTS)
         self.backend = make_backend(p.backend, self)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.DRIVER_STATUS, qos.COMMAND_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos.SENSOR_QOS)
@@ -102,6 +106,7 @@ class VelocityDriverNode(Node):
         self._status_period = 1.0 / p.status_rate
         self._answer_only = bool(self.get_parameter("use_sim_time").value)
         self._last_status: DriverStatus | None = None
+        self._last_status_t = -float("inf")
         self._next_status_t = -float("inf")
         self.last_output: DriverOutput | None = None
         self.get_logger().info(
@@ -115,19 +120,13 @@ class VelocityDriverNode(Node):
 
     # ------------------------------------------------------------------------------------------- inputs
     def on_joint_state(self, msg: JointState) -> None:
-        names = list(msg.name)
-        missing = [j for j in ACTIVE_JOINTS if j not in names]
         try:
-            if missing:
+            try:
+                q, qd = self.joint_reader.read(msg)
+            except InvalidInputError:
                 self.core.rejected_joint_states += 1
-                raise InvalidInputError(f"joint state lacks {missing} (names {names})")
-            if len(msg.position) != len(names):
-                self.core.rejected_joint_states += 1
-                raise InvalidInputError(f"joint state has {len(names)} names but {len(msg.position)} positions")
-            index = [names.index(j) for j in ACTIVE_JOINTS]
-            qd = [msg.velocity[i] for i in index] if len(msg.velocity) == len(names) else None
-            self.core.set_joint_state(self._now(), [msg.position[i] for i in index],
-                                      stamp=stamp_to_ns(msg.header.stamp) * 1e-9, qd=qd)
+                raise
+            self.core.set_joint_state(self._now(), q, stamp=stamp_to_ns(msg.header.stamp) * 1e-9, qd=qd)
         except InvalidInputError as exc:  # counted by the core or above
             self.diag_js.error(f"joint state rejected: {exc}", topic=topics.JOINT_STATES,
                                rejected=self.core.rejected_joint_states)
@@ -162,9 +161,13 @@ class VelocityDriverNode(Node):
         self.last_output = out
         if out.stamp_ns is not None:
             self.backend.send(out.stamp_ns, ACTIVE_JOINTS, out.qd)
-        if out.status != self._last_status or now >= self._next_status_t or now < self._next_status_t - 1.0:
+        # the status: at status_rate, at once when the arm is being stopped (STALE, LATE, HALTED), and on any other
+        # change at most every 50 ms (OK and DECELERATING_LIMIT may alternate at the control rate near a limit)
+        changed = out.status != self._last_status
+        if ((changed and (out.status in URGENT or now >= self._last_status_t + 0.05))
+                or now >= self._next_status_t or now < self._next_status_t - 1.0):
             self._publish_status(out)
-            self._last_status = out.status
+            self._last_status, self._last_status_t = out.status, now
             self._next_status_t = now + self._status_period
 
     def _publish_status(self, out: DriverOutput) -> None:

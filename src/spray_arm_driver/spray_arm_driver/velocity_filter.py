@@ -397,10 +397,10 @@ class VelocityDriver:
         q = self._q + moving * max(js_age, 0.0)
         try:
             J = self.arm.reduced_camera_jacobian(q + self.qd * effect, reference="camera")
-            smin = float(np.linalg.svd(J, compute_uv=False).min())
             if reason:
                 target = np.zeros(4)
-            else:
+                smin = float(np.linalg.svd(J, compute_uv=False).min())
+            else:  # (its own SVD gives σ_min)
                 res = twist_to_joint_velocities(J, self._twist, cfg.qd_max, cfg.singular_threshold,
                                                 cfg.max_damping)
                 target, mu, smin = res.qd, res.damping, res.min_singular_value

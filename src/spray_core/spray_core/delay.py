@@ -58,6 +58,7 @@ class DelayEstimator:
         self._next_update = -np.inf
         self.fits = 0  # fits taken
         self.lag = float("nan")  # the lag tau of the last fit, s
+        self._value = self._upper = self.prior
         self.skipped = 0  # windows without enough information
 
     # ---------------------------------------------------------------------------------------------- input
@@ -135,19 +136,21 @@ class DelayEstimator:
         self._fits.append(d + lag)  # the model's mean delay
         self.lag = lag
         self.fits += 1
+        # value and upper are read at every control step: computed here, once a fit
+        fits = np.asarray(self._fits)
+        self._value = float(np.median(fits))
+        self._upper = float(max(np.percentile(fits, self.upper_quantile), self._value))
 
     # --------------------------------------------------------------------------------------------- output
     @property
     def value(self) -> float:
         """The delay, s: the median of the recent fits (the prior before any)."""
-        return float(np.median(self._fits)) if self._fits else self.prior
+        return self._value
 
     @property
     def upper(self) -> float:
         """A conservative delay, s: a high quantile of the recent fits, never below the median."""
-        if not self._fits:
-            return self.prior
-        return float(max(np.percentile(self._fits, self.upper_quantile), self.value))
+        return self._upper
 
     @property
     def measured(self) -> bool:

@@ -28,6 +28,7 @@ nodes:
     package: spray_arm_driver
     executable: arm_guard
     required: false             # losing it is reported (a death could then not stop the arm), the run goes on
+    priority: {nice: -10}       # the stop must not wait for a busy machine
     args: ["--duration", "${stop_arm_duration}"]
 
   # Early, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
@@ -60,9 +61,13 @@ nodes:
       output_dir: ${run_dir}
     outputs: {results: "${run_dir}/results.json"}
 
+  # Priorities (where permitted; else the node runs at the normal one and the launcher says so): the world and the
+  # control chain before anything else on the machine (the realtime benchmark: docs/RESULTS.md §5), the scene
+  # localizer after them, the evaluator and the recorder at the normal priority.
   - name: simulator
     package: spray_sim
     executable: simulator
+    priority: {nice: -10}
     params_files: [pkg://spray_sim/config/sim.yaml]
     parameters:
       mode: ${mode}
@@ -87,6 +92,7 @@ nodes:
   - name: velocity_driver
     package: spray_arm_driver
     executable: velocity_driver
+    priority: {nice: -10}       # the container takes its members' highest
     component: spray_arm_driver.driver_node:VelocityDriverNode
     container: control
     params_files: [pkg://spray_arm_driver/config/driver.yaml]   # its use_sim_time is replaced by the mode's
@@ -110,4 +116,5 @@ nodes:
   - name: scene_localizer
     package: spray_perception
     executable: scene_localizer
+    priority: {nice: -5}
     params_files: [pkg://spray_perception/config/perception.yaml]

@@ -10,10 +10,11 @@ from __future__ import annotations
 import time
 
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo
 
 from spray_core.config import to_values
 from spray_core.ros import qos, topics
+from spray_core.ros.conversions import RawImage
 from spray_core.ros.node import spin_node
 from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import MomentFeatures as MomentFeaturesMsg
@@ -36,12 +37,12 @@ class MomentExtractorNode(Node):
         self.tracker = self.config.tracker()
         self.pub = self.create_publisher(MomentFeaturesMsg, topics.FEATURES, qos.COMMAND_QOS)
         self.create_subscription(CameraInfo, topics.HAND_INFO, self.intake.on_info, qos.SENSOR_QOS)
-        self.create_subscription(Image, topics.HAND_IMAGE, self.on_image, qos.LATEST_QOS)
+        self.intake.subscribe_images(self.on_image, qos.LATEST_QOS)
         self.frames = 0
         self._warned_no_info = False
         self.get_logger().info(f"moment extractor: {topics.HAND_IMAGE} -> {topics.FEATURES}")
 
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()
         image = self.intake.read_image(msg)
         if image is None or not self.intake.check_size(image):
@@ -67,7 +68,7 @@ class MomentExtractorNode(Node):
             processing_ms=dt * 1e3,
         )
 
-    def _publish(self, src: Image, result: TargetResult, width: int, height: int, t0: float) -> float:
+    def _publish(self, src: RawImage, result: TargetResult, width: int, height: int, t0: float) -> float:
         out = MomentFeaturesMsg()
         out.header = src.header
         out.status = int(result.status)

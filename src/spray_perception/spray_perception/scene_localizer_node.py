@@ -15,11 +15,11 @@ import time
 import numpy as np
 from geometry_msgs.msg import TwistWithCovarianceStamped
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo
 
 from spray_core.config import to_values
 from spray_core.ros import qos, topics
-from spray_core.ros.conversions import stamp_to_sec
+from spray_core.ros.conversions import RawImage, stamp_to_sec
 from spray_core.ros.node import spin_node
 from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import Crop, CropArray
@@ -47,13 +47,13 @@ class SceneLocalizerNode(Node):
             TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, qos.COMMAND_QOS
         )
         self.create_subscription(CameraInfo, topics.SCENE_INFO, self.intake.on_info, qos.SENSOR_QOS)
-        self.create_subscription(Image, topics.SCENE_IMAGE, self.on_image, qos.SENSOR_QOS)
+        self.intake.subscribe_images(self.on_image, qos.SENSOR_QOS)
         self.frames = 0
         self.get_logger().info(
             f"scene localizer: {topics.SCENE_IMAGE} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}"
         )
 
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()
         image = self.intake.read_image(msg)
         if image is None:

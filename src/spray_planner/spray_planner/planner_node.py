@@ -32,7 +32,12 @@ from spray_core.config import to_values
 from spray_core.errors import InvalidInputError
 from spray_core.robot import RobotGeometry
 from spray_core.ros import qos, topics
-from spray_core.ros.conversions import array_to_twist_stamped, camera_info_to_camera, stamp_to_sec
+from spray_core.ros.conversions import (
+    JointStateReader,
+    array_to_twist_stamped,
+    camera_info_to_camera,
+    stamp_to_sec,
+)
 from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.node import spin_node
 from spray_core.ros.params import Params, check_unknown_parameters, declare_config
@@ -70,6 +75,7 @@ class PlannerNode(Node):
         self._to_twist: deque = deque(maxlen=60)  # s from each frame to its twist leaving this node
         self._effect_delay: float | None = None  # s, the driver's measured command -> effect delay
 
+        self.joint_reader = JointStateReader(ACTIVE_JOINTS)
         self.pub_twist = self.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         self.pub_nozzle = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
         self.pub_state = self.create_publisher(SprayTaskState, topics.TASK_STATE, qos.STATE_QOS)
@@ -111,16 +117,11 @@ class PlannerNode(Node):
 
     def on_joints(self, msg: JointState) -> None:
         try:
-            idx = [list(msg.name).index(n) for n in ACTIVE_JOINTS]
-            q = np.array([msg.position[i] for i in idx], dtype=float)
-            qd = np.array([msg.velocity[i] for i in idx], dtype=float) if len(msg.velocity) == len(msg.name) \
-                else np.zeros(4)
-        except (ValueError, IndexError):
-            self.diag.error("joint_states without the arm's joints", names=list(msg.name))
+            q, qd = self.joint_reader.read(msg)
+        except InvalidInputError as exc:
+            self.diag.error(f"joint state ignored: {exc}")
             return
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            self.diag.error("non-finite joint state ignored")
-            return
+        qd = np.zeros(4) if qd is None else qd
         stamp = stamp_to_sec(msg.header.stamp)
         if self._future("joint state", stamp):
             return
