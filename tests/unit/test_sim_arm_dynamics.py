@@ -156,3 +156,15 @@ def test_braking_time_is_the_time_to_rest_under_a_zero_command():
     while abs(arm.qd[0]) >= 0.01:
         arm.step(MS)
     assert (arm.t_ns - t0) * 1e-9 == pytest.approx(arm.braking_time(qd0), abs=0.002)
+
+
+def test_the_predicted_state_is_the_one_the_arm_then_reaches_and_leaves_it_untouched():
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0))
+    arm.push_command(5 * MS, [0.5, -0.3, 0.2, 1.0])
+    arm.push_command(12 * MS, [0.1, 0.0, -0.2, 0.0])
+    run(arm, 3 * MS)
+    q_then, qd_then = arm.predicted(20 * MS)
+    assert arm.t_ns == 3 * MS and len(arm.queue) == 2  # untouched
+    run(arm, 20 * MS)
+    np.testing.assert_allclose(arm.q, q_then, atol=1e-12)
+    np.testing.assert_allclose(arm.qd, qd_then, atol=1e-12)

@@ -189,6 +189,17 @@ class ArmDynamics:
                 step = due - self.t_ns
             self.step(step)
 
+    def predicted(self, t_ns: int, max_step_ns: int = 1_000_000) -> tuple[np.ndarray, np.ndarray]:
+        """(q, qd) the arm will have at t_ns with the commands queued now: integrated on a copy (this arm, its
+        queue, counters and encoder noise untouched)."""
+        twin = ArmDynamics.__new__(ArmDynamics)
+        twin.__dict__.update(self.__dict__)
+        twin.queue = CommandQueue()
+        twin.queue._heap, twin.queue._seq = list(self.queue._heap), self.queue._seq
+        twin.events = []
+        twin.advance_to(int(t_ns), max_step_ns)
+        return twin.q.copy(), twin.qd.copy()
+
     def braking_time(self, qd=None, max_s: float = 5.0) -> float:
         """Seconds this arm needs from velocity `qd` (default: its own) to rest (every joint below REST_SPEED)
         when commanded zero: its deceleration limit and motor lag, integrated on a copy (1 ms steps)."""

@@ -42,6 +42,7 @@ import struct
 import sys
 import threading
 import time
+from collections import deque
 
 import cv2
 import numpy as np
@@ -51,6 +52,7 @@ from geometry_msgs.msg import Point, PointStamped, PoseStamped, TwistStamped, Ve
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -147,6 +149,8 @@ class SimulatorNode(Node):
         self.valve = NozzleValve(p.nozzle_timeout)  # the nozzle, with its own deadman
         self._awaiting_stamp = None  # stamp of the hand frame the graph is answering (lockstep)
         self.stop_flag = None  # main's StopFlag: the loops end when it is set, and the final status still goes out
+        self._ahead = None  # realtime: (t_ns, messages) of the next hand frame, rendered just before its instant
+        self._ahead_ms: deque = deque(maxlen=60)  # how long the last of those renders took, ms
         self._published_ns = -1  # sim time of the newest event published: no valid stamp lies beyond it
         self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
         self.pacing_diag = DiagnosticsReporter(self, "realtime", publisher=self.diag.publisher)
@@ -392,12 +396,29 @@ class SimulatorNode(Node):
         msg.velocity = [float(v) for v in qd]
         self._emit(self.pub_joints, msg)
 
-    def _publish_camera(self, which: str, stamp) -> None:
-        img = self.sim.render(which)
+    def _camera_messages(self, which: str, img, stamp, serialized: bool = False):
+        """(camera_info, image) messages of a frame; `serialized`: as CDR bytes (what publish sends anyway)."""
         frame = topics.HAND_CAMERA_OPTICAL if which == "hand" else topics.SCENE_CAMERA_OPTICAL
         msg = array_to_image(img, "rgb8", stamp=stamp, frame_id=frame)
         cam = self.sim.scenario.hand.camera if which == "hand" else self.sim.scenario.scene.camera
         info = camera_to_camera_info(cam, stamp=stamp, frame_id=frame)
+        return (serialize_message(info), serialize_message(msg)) if serialized else (info, msg)
+
+    def _render_hand_ahead(self, t_ns: int) -> None:
+        """The next hand frame, rendered and serialized just before its instant (realtime): at its instant only
+        the sending is left (the render and the message's conversion were the largest part of its age)."""
+        t0 = time.perf_counter()
+        with self._cond:  # the commands queued so far are in the image
+            img = self.sim.render_hand_ahead(t_ns)
+        self._ahead = (t_ns, self._camera_messages("hand", img, ns_to_stamp(self.stamp_ns(t_ns)), serialized=True))
+        self._ahead_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _publish_camera(self, which: str, stamp) -> None:
+        ahead, self._ahead = self._ahead, None
+        if which == "hand" and ahead is not None and ahead[0] == self.sim.t_ns:
+            info, msg = ahead[1]
+        else:
+            info, msg = self._camera_messages(which, self.sim.render(which), stamp)
         # camera_info first: a node that needs the intrinsics to use an image then has them when it arrives.
         if which == "hand":
             self._emit(self.pub_hand_info, info)
@@ -763,9 +784,22 @@ class SimulatorNode(Node):
             reason = sim.finished()
             if reason:
                 break
-            wait_ns = sim.next_event_ns() - self._now_sim_ns()
-            if wait_ns > 0:
-                time.sleep(min(wait_ns * 1e-9, 0.05))
+            now_ns = self._now_sim_ns()
+            wait_ns = sim.next_event_ns() - now_ns
+            hand_ns = sim.next_times()["hand"]
+            # The next hand frame is rendered just before its instant (as long before it as 9 in 10 of the recent
+            # renders took, and 1 ms), so that it leaves at its stamp: the render and the message's conversion were
+            # the largest part of the image's age.
+            recent = list(self._ahead_ms)
+            lead_ms = np.percentile(recent, 90) + 1.0 if len(recent) >= 5 else 8.0
+            lead_ns = int(min(15.0, max(2.0, lead_ms)) * 1e6)
+            ahead_due = self._ahead is None and sim.config.render_hand
+            if ahead_due and 0 < hand_ns - now_ns <= lead_ns:
+                self._render_hand_ahead(hand_ns)
+                continue
+            if wait_ns > 0:  # asleep until the next event, or until the next hand frame is to be rendered
+                until = min(wait_ns, hand_ns - now_ns - lead_ns) if ahead_due else wait_ns
+                time.sleep(min(max(until, 0) * 1e-9, 0.05))
                 continue
             t0 = time.monotonic()
             with self._cond:

@@ -181,22 +181,24 @@ class Simulation:
         q, qd = self.arm.measured()
         return ACTIVE_JOINTS, q, qd
 
-    def _camera_poses(self, which: str, t: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    def _camera_poses(self, which: str, t: float | None = None, arm=None) -> tuple[np.ndarray, np.ndarray | None]:
         cfg = self.scenario.hand if which == "hand" else self.scenario.scene
         t_end = (self.t if t is None else t) - cfg.exposure_delay
-        q_end = self.arm.q - self.arm.qd * cfg.exposure_delay
+        q, qd = (self.arm.q, self.arm.qd) if arm is None else arm
+        q_end = q - qd * cfg.exposure_delay
         pose = self.hand_camera_pose if which == "hand" else (lambda t, q=None: self.scene_camera_pose(t))
         end = pose(t_end, q_end) if which == "hand" else pose(t_end)
         start = None
         if self.config.motion_blur and cfg.exposure > 0:
             t0 = t_end - cfg.exposure
-            start = pose(t0, q_end - self.arm.qd * cfg.exposure) if which == "hand" else pose(t0)
+            start = pose(t0, q_end - qd * cfg.exposure) if which == "hand" else pose(t0)
         return end, start
 
     def render(self, which: str, t: float | None = None) -> np.ndarray:
         """The current image of camera `which` ("hand" or "scene"), RGB uint8. The scene camera sees no arm, only
         the platform's motion, which is a function of time: `t` (s) renders its image of that instant later (the
-        realtime simulator renders it beside its loop); the hand camera's is always the current one."""
+        realtime simulator renders it beside its loop); the hand camera's is the current one (see
+        `render_hand_ahead` for the one to come)."""
         t0 = time.perf_counter()
         renderer = self.hand_renderer if which == "hand" else self.scene_renderer
         if renderer is None:
@@ -204,7 +206,23 @@ class Simulation:
             raise InvalidInputError(f"the {which} camera is disabled (SimConfig.{flag})")
         if t is not None and which != "scene":
             raise InvalidInputError("only the scene camera's image can be rendered for another instant")
-        end, start = self._camera_poses(which, t)
+        return self._render(which, renderer, *self._camera_poses(which, t), t0)
+
+    def render_hand_ahead(self, t_ns: int) -> np.ndarray:
+        """The hand camera's image at the coming instant t_ns (>= now), rendered now: the arm integrated to t_ns on a
+        copy, with the commands queued so far. A command arriving in the few ms until t_ns is not in the image:
+        its effect on the pose by then (through the motor's 30 ms lag) is far under a pixel, as a real exposure
+        integrates the last few ms too. The realtime simulator renders a frame this way just before it is due,
+        so it leaves at its stamp instead of a render later."""
+        t0 = time.perf_counter()
+        if self.hand_renderer is None:
+            raise InvalidInputError("the hand camera is disabled (SimConfig.render_hand)")
+        if t_ns < self.t_ns:
+            raise InvalidInputError(f"render_hand_ahead: {t_ns} ns lies in the past (now {self.t_ns} ns)")
+        arm = self.arm.predicted(int(t_ns), int(round(self.config.physics_dt * 1e9)))
+        return self._render("hand", self.hand_renderer, *self._camera_poses("hand", t_ns * 1e-9, arm), t0)
+
+    def _render(self, which: str, renderer, end, start, t0: float) -> np.ndarray:
         img = renderer.render(end, start, noise=self.config.pixel_noise)
         ms = self.render_ms[which]
         ms.append((time.perf_counter() - t0) * 1e3)
