@@ -151,6 +151,7 @@ class SimulatorNode(Node):
         self.stop_flag = None  # main's StopFlag: the loops end when it is set, and the final status still goes out
         self._ahead = None  # realtime: (t_ns, messages) of the next hand frame, rendered just before its instant
         self._ahead_ms: deque = deque(maxlen=60)  # how long the last of those renders took, ms
+        self._ahead_lead_ns = 8_000_000  # how long before its instant the next one is rendered
         self._published_ns = -1  # sim time of the newest event published: no valid stamp lies beyond it
         self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
         self.pacing_diag = DiagnosticsReporter(self, "realtime", publisher=self.diag.publisher)
@@ -412,6 +413,11 @@ class SimulatorNode(Node):
             img = self.sim.render_hand_ahead(t_ns)
         self._ahead = (t_ns, self._camera_messages("hand", img, ns_to_stamp(self.stamp_ns(t_ns)), serialized=True))
         self._ahead_ms.append((time.perf_counter() - t0) * 1e3)
+        # The next hand frame is rendered as long before its instant as 9 in 10 of the recent renders took, and
+        # 1 ms, so that it leaves at its stamp: the render and the message's conversion were most of its age.
+        if len(self._ahead_ms) >= 5:
+            lead_ms = float(np.percentile(self._ahead_ms, 90)) + 1.0
+            self._ahead_lead_ns = int(min(15.0, max(2.0, lead_ms)) * 1e6)
 
     def _publish_camera(self, which: str, stamp) -> None:
         ahead, self._ahead = self._ahead, None
@@ -779,20 +785,12 @@ class SimulatorNode(Node):
         sim = self.sim
         self._next_status = wall0 + self.p.status_period
         self._status_seen = {"stalls": 0, "dropped": 0}
-        reason = None
-        while self.running():
-            reason = sim.finished()
-            if reason:
-                break
+        reason = sim.finished()
+        while self.running() and not reason:
             now_ns = self._now_sim_ns()
             wait_ns = sim.next_event_ns() - now_ns
-            hand_ns = sim.next_times()["hand"]
-            # The next hand frame is rendered just before its instant (as long before it as 9 in 10 of the recent
-            # renders took, and 1 ms), so that it leaves at its stamp: the render and the message's conversion were
-            # the largest part of the image's age.
-            recent = list(self._ahead_ms)
-            lead_ms = np.percentile(recent, 90) + 1.0 if len(recent) >= 5 else 8.0
-            lead_ns = int(min(15.0, max(2.0, lead_ms)) * 1e6)
+            hand_ns = sim.next_time("hand")
+            lead_ns = self._ahead_lead_ns
             ahead_due = self._ahead is None and sim.config.render_hand
             if ahead_due and 0 < hand_ns - now_ns <= lead_ns:
                 self._render_hand_ahead(hand_ns)
@@ -804,6 +802,8 @@ class SimulatorNode(Node):
             t0 = time.monotonic()
             with self._cond:
                 t_ns, events = sim.advance()  # the commands that arrived meanwhile act at their arrival times
+            reason = sim.finished()
+            with self._cond:
                 closures = self.valve.deadman_closures
                 sim.nozzle_open = self.valve.update(t_ns)
             kept, dropped = self.pacer.select(t_ns, events, self._now_sim_ns(), sim.next_times())

@@ -144,6 +144,10 @@ class Simulation:
     def next_event_ns(self) -> int:
         return min(self._next.values())
 
+    def next_time(self, stream: str) -> int:
+        """The next time (ns) of one event stream ("hand", "scene", "joint_state", "truth")."""
+        return self._next[stream]
+
     def next_times(self) -> dict[str, int]:
         """The next time (ns) of each event stream."""
         return dict(self._next)
