@@ -27,7 +27,9 @@ figures of one run only).
 from __future__ import annotations
 
 import argparse
+import collections
 import os
+import re
 import signal
 import struct
 import subprocess
@@ -39,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -84,6 +87,12 @@ class Probe(Node):
                                     "twist": (topics.TWIST_CMD, TwistStamped),
                                     "command": (topics.JOINT_VELOCITY_CMD, JointState)}.items():
             self.create_subscription(cls, topic, self._sink(stage), PROBE_QOS, raw=True)
+        self.statuses: collections.Counter = collections.Counter()  # the driver's status and reason, in short
+        self.create_subscription(DiagnosticStatus, topics.DRIVER_STATUS, self._on_status, PROBE_QOS)
+
+    def _on_status(self, msg) -> None:
+        reason = next((kv.value for kv in msg.values if kv.key == "reason"), "")
+        self.statuses[(msg.message, re.sub(r"[0-9.]+", "N", reason)[:60])] += 1
 
     def _sink(self, stage: str):
         def on_message(data, info) -> None:
@@ -227,7 +236,7 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
     parts = {f"{a}->{b}": [(db[s] - da[s]) * 1e-6 for s in da if s in db and s in commands]
              for (a, da), (b, db) in zip(chain, chain[1:], strict=False)}
     return {"latency_ms": lat, "images": len(measured), "unanswered": len(measured) - len(lat), "cpu": cpu,
-            "stages": parts}
+            "stages": parts, "statuses": dict(node.statuses)}
 
 
 def main(argv=None) -> int:
@@ -258,6 +267,8 @@ def main(argv=None) -> int:
         print(f"  round {r + 1}: {len(lat)} frames, median {np.median(lat):.2f} ms, p99 "
               f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s; "
               f"stages (median/p99 ms): {stages}", flush=True)
+        print("    driver statuses: " + "; ".join(f"{n} x {s} {r}" for (s, r), n in
+                                                 sorted(res["statuses"].items(), key=lambda kv: -kv[1])), flush=True)
     lat = np.array(pooled)
     med, p99 = float(np.median(lat)), float(np.percentile(lat, 99))
     print(f"chain alone (publication of the hand image -> joint command): median {med:.2f} ms, p99 {p99:.2f} ms, "

@@ -474,7 +474,8 @@ def check_twists(live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_ma
 
 def match_nozzle(stream, per_frame) -> int:
     """Check the nozzle commands against the frames' task states: `stream` must be `per_frame` (then anything,
-    the frames after the compared ones) with watchdog closures (False while open) inserted; returns how many.
+    the frames after the compared ones) with watchdog closures (False while open) and refreshes (True while open)
+    inserted; returns how many closures.
 
     A closure just before a frame whose answer is False is indistinguishable from that answer, so the check
     follows every reading at once: the set of (frames matched, nozzle open) -> fewest closures so far. (A greedy
@@ -492,6 +493,8 @@ def match_nozzle(stream, per_frame) -> int:
                 candidates.append(((j + 1, x), extra))
             if x is False and is_open:
                 candidates.append(((j, False), extra + 1))
+            if x is True and is_open:
+                candidates.append(((j, True), extra))  # the planner's refresh of an open nozzle (every 10 ms)
         if not candidates:
             raise AssertionError(f"nozzle command #{i} of {len(stream)}: {x} fits no reading; frames matched "
                                  f"{sorted(j for j, _ in readings)}, which say "
@@ -511,7 +514,9 @@ def test_match_nozzle_reads_closures_wherever_they_fall():
     assert match_nozzle([F, F, T, T, F, F, F, T, F], per_frame) == 0
     assert match_nozzle([F, F, T, T, F, F, F, F, T, F], per_frame) == 1  # at a spray's end (the CI failure)
     assert match_nozzle([F, F, T, F, T, F, F, F, T, F, T, T], per_frame) == 1  # mid-spray; then anything
-    for wrong in ([F, F, F, T, T, F, F, F, T, F], [F, F, T, T, F, F, F, F, F], [T, F, T, T, F, F, F, T, F]):
+    assert match_nozzle([F, F, T, T, T, T, F, F, F, T, T, F], per_frame) == 0  # refreshes while open
+    for wrong in ([F, F, F, T, T, F, F, F, T, F], [F, F, T, T, F, F, F, F, F], [T, F, T, T, F, F, F, T, F],
+                  [F, F, T, T, F, T, F, F, T, F]):  # ... a True while closed is no refresh
         with pytest.raises(AssertionError):
             match_nozzle(wrong, per_frame)
 
@@ -613,8 +618,8 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
         if st == "SPRAY":
             assert tl[i + 1][0] - tl[i][0] == tr[i + 1][0] - tr[i][0], "the spray lasted differently"
     # the nozzle (std_msgs/Bool, no stamp): one command per answered frame, as the task state of that frame says,
-    # plus the planner's wall-clock watchdog closures (features late by > features_timeout wall s: a loaded
-    # machine), which are no answer to a frame and are counted apart
+    # plus the planner's refreshes of an open nozzle and its wall-clock watchdog closures (features late by >
+    # features_timeout wall s: a loaded machine), which are no answer to a frame and are counted apart
     n_live = match_nozzle([m.data for _, m in rec[topics.NOZZLE]], [live_s[s].nozzle_open for s in window])
     n_rep = match_nozzle([m.data for m in got[topics.NOZZLE]], [rep_s[s].nozzle_open for s in window])
     print(f"nozzle: watchdog closures live {n_live}, replay {n_rep}")

@@ -14,6 +14,7 @@ from spray_arm_driver.velocity_filter import (
     DriverStatus,
     VelocityDriver,
     joint_limit_caps,
+    no_faster,
     rate_limit,
 )
 from spray_core.arm_model import CAMERA_FRAME, Q_MAX, Q_MIN, QD_MAX, QDD_MAX, ArmModel
@@ -433,6 +434,33 @@ def test_a_late_twist_is_not_executed_and_late_is_told_from_lost():
         driver.set_joint_state(t + k * 0.01, Q_MID)
         o = driver.step(t + k * 0.01)
     assert o.status == DriverStatus.STALE and "none for" in o.reason
+
+
+def test_near_the_age_bound_a_held_twist_only_brakes():
+    """A twist whose frame is within a control period and the transport allowance of max_twist_age gives a
+    command that may reach the arm after the bound: no joint faster than in the last output, none reversed."""
+    driver, out, t = _moving_driver(twist4=(0.05, -0.04, 0.02, 0.2))
+    cfg = driver.config
+    assert cfg.transport_allowance == 0.010
+    t += H
+    age = cfg.max_twist_age - cfg.control_period - cfg.transport_allowance + 0.002  # just inside the zone
+    driver.set_joint_state(t, Q_MID)
+    driver.set_twist(t, six([0.4, 0.3, -0.2, -1.5]), stamp_ns=int((t - age) * 1e9))  # faster, other way
+    o = driver.step(t)
+    assert o.status == DriverStatus.OK and driver.braking_holds == 1
+    assert np.all(np.abs(o.qd) <= np.abs(out.qd) + 1e-12) and np.all(o.qd * out.qd >= 0.0), (o.qd, out.qd)
+    # the same twist a little fresher (outside the zone) is followed
+    driver, out, t = _moving_driver(twist4=(0.05, -0.04, 0.02, 0.2))
+    t += H
+    driver.set_joint_state(t, Q_MID)
+    driver.set_twist(t, six([0.4, 0.3, -0.2, -1.5]), stamp_ns=int((t - age + 0.004) * 1e9))
+    o = driver.step(t)
+    assert driver.braking_holds == 0 and np.any(np.abs(o.qd) > np.abs(out.qd) + 1e-6)
+
+
+def test_no_faster_keeps_direction_and_caps_speed():
+    np.testing.assert_allclose(no_faster(np.array([0.5, -0.2, 0.3, -0.1]), np.array([0.3, -0.4, -0.1, 0.0])),
+                               [0.3, -0.2, 0.0, 0.0])
 
 
 def test_joint_states_are_dated_by_their_stamp():

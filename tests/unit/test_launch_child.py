@@ -69,8 +69,19 @@ def test_a_refused_priority_is_reported_and_the_program_runs_anyway(monkeypatch,
 
 def test_a_granted_priority_is_applied(monkeypatch):
     calls = []
-    ok, report = child.apply_priority({"nice": 5}, setpriority=lambda *a: calls.append(a))
-    assert ok and report == "running at nice 5" and calls == [(os.PRIO_PROCESS, 0, 5)]
+    ok, report = child.apply_priority({"nice": 5}, setpriority=lambda *a: calls.append(a),
+                                      autogroup_nice=lambda n: calls.append(("autogroup", n)) or True)
+    assert ok and report == "running at nice 5 (its autogroup's too)"
+    assert calls == [(os.PRIO_PROCESS, 0, 5), ("autogroup", 5)]
+    ok, report = child.apply_priority({"nice": 5}, setpriority=lambda *a: None, autogroup_nice=lambda n: False)
+    assert ok and report == "running at nice 5"  # no autogroups, or not its own group
+
+    def refuse(_):
+        raise PermissionError(errno.EACCES, "Permission denied")
+
+    ok, report = child.apply_priority({"nice": -10}, setpriority=lambda *a: None, autogroup_nice=refuse)
+    assert ok and report == ("running at nice -10 (its autogroup's nice not set: Permission denied; it counts "
+                             "against its own session's processes only)")
     ok, report = child.apply_priority({"policy": "rr", "priority": 3},
                                       sched_setscheduler=lambda pid, pol, param: calls.append((pid, pol,
                                                                                                param.sched_priority)))

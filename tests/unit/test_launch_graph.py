@@ -316,7 +316,10 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
     assert {k: (v.package, v.executable) for k, v in by_name.items()} == expected
     assert g.settings["arm_guard"] == "arm_guard" and not by_name["arm_guard"].required
     assert by_name["arm_guard"].args == ["--duration", "1.0"]  # ${stop_arm_duration}
-    assert all(n.priority is None for n in g.nodes)  # no priorities shipped yet (the realtime benchmark decides)
+    # the world, the control chain and the arm stop first; the scene localizer after them; the rest normal
+    assert {n.name: n.priority for n in g.nodes if n.priority} == {
+        "arm_guard": {"nice": -10}, "simulator": {"nice": -10}, "velocity_driver": {"nice": -10},
+        "scene_localizer": {"nice": -5}}
     assert g.settings["record"] is True and g.settings["mode"] == "lockstep"
     assert by_name["simulator"].exit_ends_run and by_name["simulator"].parameters["mode"] == "lockstep"
     assert by_name["planner"].parameters["method"] == "potential_field"

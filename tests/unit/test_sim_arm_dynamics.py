@@ -66,8 +66,8 @@ def test_queue_applies_commands_at_their_effective_time_in_order():
     q.push(50, [3, 0, 0, 0])
     assert q.pop_due(9) == []
     due = q.pop_due(50)
-    assert [t for t, _, _ in due] == [10, 50, 50]
-    assert [v[0] for _, v, _ in due] == [1, 2, 3]  # ties keep arrival order
+    assert [t for t, _, _, _ in due] == [10, 50, 50]
+    assert [v[0] for _, v, _, _ in due] == [1, 2, 3]  # ties keep arrival order
     with pytest.raises(InvalidInputError):
         q.push(0, [np.nan, 0, 0, 0])
     with pytest.raises(InvalidInputError):
@@ -141,6 +141,40 @@ def test_commands_acting_on_stale_frames_are_counted_unless_they_brake():
     arm.push_command(400 * MS, [-0.2, 0.0, 0.0, 0.0], stamp_ns=None)  # answers no frame
     run(arm, 500 * MS)
     assert arm.stale_commands == 2
+
+
+def test_a_command_below_the_coasting_speed_after_a_watchdog_stop_brakes():
+    """After the watchdog zeroed the command, the joint still coasts: an old-stamped command slower than that
+    motion (and than the last command received) slows it down (braking), one faster than both speeds it up
+    again (stale)."""
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=0.05))
+    arm.stale_after_ns = 67 * MS
+    for t in range(0, 320, 20):  # fresh commands every 20 ms: at 0.8 rad/s by 300 ms
+        arm.push_command(t * MS, [0.8, 0.0, 0.0, 0.0], stamp_ns=max(t - 20, 0) * MS)
+    run(arm, 360 * MS)  # the watchdog stopped the command at 350 ms; the joint coasts down
+    assert arm.timeouts == 1 and not np.any(arm.command) and 0.3 < arm.qd[0] < 0.8
+    coasting = float(arm.qd[0])
+    arm.push_command(arm.t_ns, [0.5 * coasting, 0.0, 0.0, 0.0], stamp_ns=280 * MS)  # 80 ms old, slower
+    run(arm, 362 * MS)
+    assert arm.stale_commands == 0
+    arm.push_command(arm.t_ns, [0.9, 0.0, 0.0, 0.0], stamp_ns=280 * MS)  # faster than both: stale
+    run(arm, 364 * MS)
+    assert arm.stale_commands == 1
+
+
+def test_a_realtime_command_is_judged_by_when_it_was_sent():
+    """Sent 50 ms after its frame, it reached the arm 30 ms later (the receiver's delay): not stale, but it acts
+    when it arrives; sent 70 ms after its frame it is stale however fast it arrives."""
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0))
+    arm.stale_after_ns = 67 * MS
+    arm.push_command(80 * MS, [0.5, 0.0, 0.0, 0.0], stamp_ns=0, sent_ns=50 * MS)
+    run(arm, 79 * MS)
+    assert not np.any(arm.command)  # not before its arrival
+    run(arm, 100 * MS)
+    assert arm.command[0] == 0.5 and arm.stale_commands == 0
+    arm.push_command(101 * MS, [0.8, 0.0, 0.0, 0.0], stamp_ns=30 * MS, sent_ns=100 * MS)
+    run(arm, 110 * MS)
+    assert arm.stale_commands == 1 and abs(arm.stale_ages[0] - 0.070) < 1e-9
 
 
 def test_braking_time_is_the_time_to_rest_under_a_zero_command():

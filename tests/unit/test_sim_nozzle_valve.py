@@ -64,7 +64,8 @@ def test_the_default_deadman_is_50_ms_and_its_closure_is_logged_at_the_deadline(
     valve.command(True, effective_ns=10 * MS)
     for t in range(0, 100, 8):  # the simulator's updates come at its events (joint states every 8 ms)
         valve.update(t * MS)
-    assert valve.changes == [(10 * MS, True, "command"), (60 * MS, False, "deadman")]
+    # each change says when the last command before it took effect: the deadman 50 ms after the opening
+    assert valve.changes == [(10 * MS, True, "command", None), (60 * MS, False, "deadman", 10 * MS)]
 
 
 def test_close_now_closes_and_drops_queued_opens():
@@ -74,4 +75,4 @@ def test_close_now_closes_and_drops_queued_opens():
     valve.command(True, effective_ns=20 * MS)
     valve.close_now(6 * MS)
     assert not valve.update(30 * MS)
-    assert valve.changes[-1] == (6 * MS, False, "halt")
+    assert valve.changes[-1] == (6 * MS, False, "halt", 0)

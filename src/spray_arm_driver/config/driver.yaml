@@ -16,6 +16,7 @@ velocity_driver:
     max_damping: 0.05              # damping at sigma_min = 0
     status_rate: 10.0              # Hz of /arm/driver_status (and at once on every status change)
     max_twist_age: 0.0666667       # s: a twist answering a frame older than two frame periods is not executed (LATE)
+    transport_allowance: 0.010     # s a command may take to leave the driver and reach the arm: that close to max_twist_age (+ a period) a held twist only brakes
     future_stamp_tolerance: 0.05   # s a stamp may lie ahead of the node clock (lockstep: /clock may lag a frame)
     max_linear_speed: 2.0          # m/s: faster twists are rejected as implausible (the tool reaches about 1 m/s)
     max_angular_speed: 6.0         # rad/s: plausibility bound of wz

@@ -33,6 +33,10 @@ Pipeline of `VelocityDriver.step(t)` (t = the caller's clock in seconds: the nod
 5. The caps of step 3 are applied once more to the output (a safety clamp that overrides step 4). With the
    braking rule it does not bind in the discrete model (a cap at distance d - v h is >= v - a_b h, see
    `joint_limit_caps`); it can after a jump of the measured position, and is counted in `limit_overrides`.
+6. Near the age bound the held twist only brakes: once its frame is older than `max_twist_age` minus a control
+   period and `transport_allowance`, the command it gives may reach the arm after the bound, so no joint may go
+   faster than in the last output or reverse (`no_faster`; counted in `braking_holds`). The arm never acts on a
+   frame older than the bound except to slow down (what the simulator counts as a stale command).
 
 Guarantee (unit-tested): integrating the outputs over the control period never takes a joint past
 `limit - joint_limit_margin`, and consecutive outputs never differ by more than QDD_MAX * h, except through the
@@ -108,6 +112,11 @@ class DriverConfig:
     # s: by its stamp; two frame periods
     max_twist_age: float = setting(2.0 / 30.0, "a twist answering an older frame is not executed (LATE)", unit="s",
                                    range=(0.001, 10.0))
+    # the bound holds where the command acts: a command sent this close to it may arrive after it, so it may only
+    # brake (no joint faster than the last output, none reversed)
+    transport_allowance: float = setting(0.010, "time a command may take to reach the arm; within it of "
+                                         "max_twist_age (plus a control period) the held twist only brakes", unit="s",
+                                         range=(0.0, 1.0))
     # lockstep: /clock may lag a frame
     future_stamp_tolerance: float = setting(0.05, "how far a stamp may lie ahead of the node clock before the "
                                             "message is rejected", unit="s", range=(0.0, 10.0))
@@ -138,7 +147,7 @@ class DriverConfig:
             if not (math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and > 0, got {value}")
         for name in ("joint_limit_margin", "actuation_delay", "jacobian_lookahead", "future_stamp_tolerance",
-                     "backend_watchdog"):
+                     "backend_watchdog", "transport_allowance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and >= 0, got {value}")
@@ -203,6 +212,13 @@ def apply_caps(qd: np.ndarray, cap_up: np.ndarray, cap_down: np.ndarray) -> np.n
     return np.minimum(np.maximum(qd, -cap_down), cap_up)
 
 
+def no_faster(qd: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """qd with every joint at most as fast as in `reference` and in its direction (0 where it would reverse):
+    a command that can only brake the motion `reference` describes."""
+    qd, reference = np.asarray(qd, dtype=float), np.asarray(reference, dtype=float)
+    return np.where(qd * reference > 0.0, np.sign(reference) * np.minimum(np.abs(qd), np.abs(reference)), 0.0)
+
+
 def rate_limit(qd_prev: np.ndarray, target: np.ndarray, qdd_max: np.ndarray, h: float) -> np.ndarray:
     """Move from qd_prev towards target by at most qdd_max*h per joint, scaling the change as a whole."""
     delta = np.asarray(target, dtype=float) - qd_prev
@@ -237,6 +253,7 @@ class VelocityDriver:
         self.late_twists = 0  # well-formed twists not executed: they answered a frame older than max_twist_age
         self.rejected_joint_states = 0
         self.limit_overrides = 0
+        self.braking_holds = 0  # outputs of a held twist near the age bound, restricted to braking
         self.non_finite_outputs = 0  # outputs the kinematics made non-finite (replaced by a deceleration)
         self.lost = 0  # times the twists stopped coming (the watchdog tripped)
         self._was_fresh = False
@@ -426,6 +443,13 @@ class VelocityDriver:
         if np.any(np.abs(clamped - out) > _ZERO_TOL):
             self.limit_overrides += 1
         out = clamped
+        # A held twist whose frame nears the bound (it may reach the arm after it): it only brakes, so a command
+        # acting on information older than the bound never speeds a joint up (the simulator's stale check).
+        if not reason and (t - self._twist_stamp) + period > cfg.max_twist_age - cfg.transport_allowance:
+            braked = no_faster(out, self.qd)
+            if np.any(np.abs(braked - out) > _ZERO_TOL):
+                self.braking_holds += 1
+            out = braked
 
         if reason:
             status = DriverStatus.LATE if reason.startswith("twist late") else DriverStatus.STALE

@@ -18,7 +18,11 @@ The figures (sim time):
   first zero command of the arm guard or the driver taking effect): the target is at most 50 ms;
 - at rest after: from that stop to the arm at rest (every joint below 0.01 rad/s), beside the arm's braking time
   from its velocity then (`ArmDynamics.braking_time`, the arm model's own): the target is braking time + 50 ms;
-- nozzle closed after: from the last valid command to the valve closing (if it was open): the target is 50 ms.
+- nozzle closed after: from the last valid command to the valve closing (if it was open): the target is 50 ms. The
+  last valid command is then the later of the last joint command's and the last nozzle command's effect (the
+  simulator's closing event says when that took effect), up to a frame after the joint command's: the planner
+  refreshes the nozzle between frames, and in lockstep a refresh sent after the last frame's answer acts with the
+  next frame.
 A hung process that comes back (SIGCONT) before the arm was at rest ends the braking early: the figure is then the
 time to its first command acting ("resumed"), within the same bound.
 A fault after which the arm need not stop (an input rejected, the run going on) reports whether it went on and
@@ -97,6 +101,7 @@ class FaultResult:
     resumed: float | None = None  # sim s: a hung chain came back (its next moving command acted) before the rest
     braking_time: float | None = None
     nozzle_closed: float | None = None
+    nozzle_last_command: float | None = None  # sim s: the last nozzle command before the closing took effect
     went_on: bool | None = None  # faults that need no stop: the arm kept being commanded
     rejected: bool | None = None  # ... the driver counted the bad input (rejected or late)
     moved_by_bad_input: bool | None = None  # ... a command carried the bad input's stamp and moved the arm
@@ -116,7 +121,12 @@ class FaultResult:
 
     @property
     def nozzle_after(self) -> float | None:
-        return None if None in (self.nozzle_closed, self.last_valid) else self.nozzle_closed - self.last_valid
+        if None in (self.nozzle_closed, self.last_valid):
+            return None
+        # a nozzle refresh counts up to one frame after the last joint command (it answers no later frame): a
+        # planner spraying on without frames is not excused
+        last_nozzle = min(self.nozzle_last_command or self.last_valid, self.last_valid + FRAME)
+        return self.nozzle_closed - max(self.last_valid, last_nozzle)
 
     def problems(self) -> list[str]:
         """What breaks the targets ([] when the fault was handled as required)."""
@@ -145,6 +155,7 @@ class Monitor(Node):
         super().__init__("fault_monitor", context=context)
         self.lock = threading.Lock()
         self.events: list[tuple[str, float]] = []  # (kind, sim s)
+        self.nozzle_last_command: dict[float, float] = {}  # a closing's sim s -> its last open command's effect
         self.joints: list[tuple[float, np.ndarray]] = []  # (stamp s, velocities)
         # (wall receipt, stamp s, velocities, sim clock at receipt)
         self.commands: list[tuple[float, float, np.ndarray, float]] = []
@@ -160,7 +171,11 @@ class Monitor(Node):
 
     def _on_event(self, msg: DiagnosticArray) -> None:
         with self.lock:
-            self.events.append((msg.header.frame_id, stamp_to_ns(msg.header.stamp) * 1e-9))
+            t = stamp_to_ns(msg.header.stamp) * 1e-9
+            self.events.append((msg.header.frame_id, t))
+            values = {kv.key: kv.value for status in msg.status for kv in status.values}
+            if msg.header.frame_id == "nozzle_closed" and values.get("last_command_s"):
+                self.nozzle_last_command[t] = float(values["last_command_s"])
 
     def _on_joints(self, msg: JointState) -> None:
         with self.lock:
@@ -360,11 +375,13 @@ def _measure(result: FaultResult, mon: Monitor, injected_wall: float) -> None:
         result.braking_time = ArmDynamics(np.zeros(4)).braking_time(qd)
     closes = [t for k, t in events if k == "nozzle_closed" and t >= t0 - LATENCY]
     result.nozzle_closed = min(closes) if closes else None
+    if closes:
+        result.nozzle_last_command = mon.nozzle_last_command.get(result.nozzle_closed)
 
 
 def format_table(results: list[FaultResult]) -> str:
     def ms(v):
-        return "–" if v is None else f"{v * 1e3:.0f} ms"
+        return "–" if v is None else f"{v * 1e3:.0f} ms".replace("-0 ms", "0 ms")
 
     rows = ["| fault | decelerating after | at rest after (braking time) | nozzle closed after | launcher | verdict |",
             "|---|---|---|---|---|---|"]

@@ -15,10 +15,11 @@
    SIGINT and SIGQUIT back to their defaults: a launcher started as a background job of a script inherits them
    ignored, exec keeps ignored signals ignored, and Python then installs no handler: the node would not hear
    the stop's SIGINT.
-4. The scheduling priority of the graph file's `priority` key (graph.py): `nice` (setpriority) or a real-time
-   `policy` (sched_setscheduler, SCHED_FIFO / SCHED_RR), before exec so every thread the node creates inherits
-   it. A request the system refuses (EPERM) is reported on stdout (the node's log, which the launcher repeats
-   on its console) and the node runs at normal priority.
+4. The scheduling priority of the graph file's `priority` key (graph.py): `nice` (setpriority, and the nice of
+   the child's own autogroup where the kernel has autogroups: `set_own_autogroup_nice`) or a real-time `policy`
+   (sched_setscheduler, SCHED_FIFO / SCHED_RR), before exec so every thread the node creates inherits it. A
+   request the system refuses (EPERM) is reported on stdout (the node's log, which the launcher repeats on its
+   console) and the node runs at normal priority.
 5. `os.execvp(argv[0], argv)`: same pid, so the launcher supervises the program itself.
 
 Standard library only (it runs with -I -S: no site, no ROS bootstrap, about 20 ms).
@@ -37,6 +38,7 @@ REPORT_PREFIX = "spray_launch.child: "  # lines the supervisor repeats on its co
 EXIT_PARENT_GONE = 3
 EXIT_USAGE = 2
 POLICIES = {"fifo": "SCHED_FIFO", "rr": "SCHED_RR"}
+AUTOGROUP = "/proc/self/autogroup"
 
 
 def set_death_signal(sig: int) -> None:
@@ -56,18 +58,42 @@ def describe_priority(priority: dict | None) -> str:
     return f"{POLICIES[priority['policy']]} priority {priority['priority']}"
 
 
-def apply_priority(priority: dict | None, setpriority=None, sched_setscheduler=None) -> tuple[bool, str]:
-    """Apply `{"nice": n}` or `{"policy": "fifo"|"rr", "priority": p}` to this process. Returns (applied, report);
-    never raises for a refused request (PermissionError, or another OSError such as EINVAL): the process then
-    keeps its normal priority and the report says why. The two system calls can be injected (tests)."""
+def set_own_autogroup_nice(nice: int) -> bool:
+    """The nice value of this process's autogroup (Linux, CONFIG_SCHED_AUTOGROUP), if this process leads its own
+    session (the supervisor starts every child with start_new_session: one autogroup each). With autogroups on,
+    the CPU is shared fairly between the groups first, and a process's own nice counts only inside its group:
+    a node at nice -10 alone in its group got no more than a busy process of another session (measured: one
+    busy process took 60 % of a core from the realtime graph). False when not applicable (no autogroups, or a
+    group shared with other processes, which it must not change); OSError when refused."""
+    if os.getsid(0) != os.getpid() or not os.path.exists(AUTOGROUP):
+        return False
+    with open(AUTOGROUP, "w") as f:
+        f.write(str(int(nice)))
+    return True
+
+
+def apply_priority(priority: dict | None, setpriority=None, sched_setscheduler=None,
+                   autogroup_nice=None) -> tuple[bool, str]:
+    """Apply `{"nice": n}` or `{"policy": "fifo"|"rr", "priority": p}` to this process (a nice to its own
+    autogroup too: `set_own_autogroup_nice`). Returns (applied, report); never raises for a refused request
+    (PermissionError, or another OSError such as EINVAL): the process then keeps its normal priority and the
+    report says why. The system calls can be injected (tests)."""
     if not priority:
         return True, "normal priority"
     setpriority = setpriority or os.setpriority
     sched_setscheduler = sched_setscheduler or os.sched_setscheduler
+    autogroup_nice = autogroup_nice or set_own_autogroup_nice
     what = describe_priority(priority)
+    note = ""
     try:
         if "nice" in priority:
             setpriority(os.PRIO_PROCESS, 0, int(priority["nice"]))
+            try:
+                if autogroup_nice(int(priority["nice"])):
+                    note = " (its autogroup's too)"
+            except OSError as exc:
+                note = (f" (its autogroup's nice not set: {exc.strerror or exc}; it counts against its own "
+                        "session's processes only)")
         else:
             policy = getattr(os, POLICIES[priority["policy"]])
             sched_setscheduler(0, policy, os.sched_param(int(priority["priority"])))
@@ -75,7 +101,7 @@ def apply_priority(priority: dict | None, setpriority=None, sched_setscheduler=N
         code = errno.errorcode.get(exc.errno, "") if exc.errno else ""
         why = code or type(exc).__name__
         return False, (f"{what} not permitted ({why}: {exc.strerror or exc}): running at normal priority")
-    return True, f"running at {what}"
+    return True, f"running at {what}{note}"
 
 
 def _signal_number(name: str) -> int:

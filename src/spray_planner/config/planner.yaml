@@ -36,6 +36,7 @@ planner:
     hand_diameter_weight: 0.7  # eye-in-hand leaf diameter's weight against the scene camera's in s* (0: scene only)
     default_diameter: 0.045  # leaf diameter when the scene camera gives none, m
     plan_preview_steps: 15  # steps of each new plan published on /planner/path and /planner/image_waypoints
+    plan_preview_period: 0.2  # s: a new plan published at most this often, and only with a subscriber
     features_timeout: 0.08  # no features for this long closes the nozzle, s (the evaluator allows the nozzle open
     # only with features at most 0.1 s old; the watchdog runs every 0.02 s)
     max_features_age: 0.0666667  # features answering a frame older than this are not planned on, s (two frames)

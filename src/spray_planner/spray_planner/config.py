@@ -27,6 +27,11 @@ class PlannerConfig:
     # computed after the twist is sent; the servo itself computes a plan only as far as it reads it
     plan_preview_steps: int = setting(15, "steps of each new plan published on /planner/path and "
                                       "/planner/image_waypoints", range=(1, 200))
+    # a preview step costs about 1 ms (the joint-limit field needs the arm's IK): at a replan every frame (realtime)
+    # the 15-step preview held the control chain's executor up for 13-46 ms per frame
+    plan_preview_period: float = setting(0.2, "a new plan is published at most this often, and only while "
+                                         "/planner/path or /planner/image_waypoints has a subscriber", unit="s",
+                                         range=(0.0, 10.0))
     # the evaluator allows the nozzle open only with features at most 0.1 s old; the watchdog runs every 0.02 s
     features_timeout: float = setting(2.0 / 30.0, "no valid features for this long closes the nozzle", unit="s",
                                       range=(0.01, 5.0))

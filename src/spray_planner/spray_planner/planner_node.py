@@ -81,6 +81,7 @@ class PlannerNode(Node):
         self.pub_state = self.create_publisher(SprayTaskState, topics.TASK_STATE, qos.STATE_QOS)
         self.pub_path = self.create_publisher(Path, topics.PATH, qos.PATH_QOS)
         self.pub_waypoints = self.create_publisher(PolygonStamped, IMAGE_WAYPOINTS, qos.PATH_QOS)
+        self._next_plan_preview = -float("inf")
         self.create_subscription(MomentFeatures, topics.FEATURES, self.on_features, qos.LATEST_QOS)
         self.create_subscription(CropArray, topics.CROPS, self.on_crops, qos.COMMAND_QOS)
         self.create_subscription(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, self.on_velocity,
@@ -214,7 +215,7 @@ class PlannerNode(Node):
         for state, reason, crop_id in d.events:
             self.get_logger().info(f"[{state}] crop {crop_id}: {reason}")
         self._publish_state(stamp, d)
-        if d.replanned and d.plan is not None:
+        if d.replanned and d.plan is not None and self._wants_plan(t):
             self._publish_plan(stamp, d.plan)
         self.diag.ok("planning", state=d.state, crop=d.crop_id, ms=(time.perf_counter() - t0) * 1e3,
                      latency_ms=self.task.latency * 1e3, late_features=self.late_features)
@@ -233,6 +234,17 @@ class PlannerNode(Node):
         msg.header.stamp = stamp
         msg.header.frame_id = topics.BASE_LINK
         self.pub_state.publish(msg)
+
+    def _wants_plan(self, t: float) -> bool:
+        """Whether a new plan (frame time t) is published: someone listens, and the last one is at least
+        plan_preview_period old (the preview costs ~1 ms a step, on the control chain's thread)."""
+        if self.pub_path.get_subscription_count() + self.pub_waypoints.get_subscription_count() == 0:
+            return False
+        period = self.p.plan_preview_period
+        if self._next_plan_preview - 2 * period < t < self._next_plan_preview:  # (earlier: the clock went back)
+            return False
+        self._next_plan_preview = t + self.p.plan_preview_period
+        return True
 
     def _publish_plan(self, stamp, plan) -> None:
         """The planned camera path in base_link (relative plan + the crop's predicted motion) and s_k*: the first

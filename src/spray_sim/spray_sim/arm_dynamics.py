@@ -9,9 +9,13 @@ published positions carry Gaussian encoder noise. Time is integer nanoseconds. N
 
 What the arm saw is kept for the audit (tests, the benchmark): each watchdog stop and each return to rest as
 (kind, time) in `events`, and the commands that acted on stale information: a command stamped with the frame it
-answers that takes effect more than `stale_after` after that stamp and does not merely brake (some joint speeds
-up or reverses against the command in effect) is counted in `stale_commands`. Braking commands (a driver's
-deceleration to zero after its inputs stopped) carry an old stamp by nature and are no stale control.
+answers that was sent (realtime: its DDS source timestamp; else: takes effect) more than `stale_after` after that
+stamp and does not merely brake (some joint speeds up or reverses against both the last command received and its
+own motion) is counted in `stale_commands`. Braking commands (a driver's deceleration to zero after its inputs
+stopped) carry an old stamp by nature and are no stale control. A realtime command is judged by when it was sent:
+the time it then takes to reach the physics is the simulator's own (its process starved on a loaded machine, which
+a real arm's controller is not: measured apart, the simulator's command_receive_delay figures); it still acts
+when it arrives.
 """
 
 from __future__ import annotations
@@ -60,19 +64,19 @@ class CommandQueue:
         self._heap: list = []
         self._seq = 0
 
-    def push(self, t_effective_ns: int, velocity, stamp_ns: int | None = None) -> None:
+    def push(self, t_effective_ns: int, velocity, stamp_ns: int | None = None, sent_ns: int | None = None) -> None:
         v = np.asarray(velocity, float)
         if v.shape != (4,) or not np.all(np.isfinite(v)):
             raise InvalidInputError(f"joint velocity command must be 4 finite values, got {velocity!r}")
-        heapq.heappush(self._heap, (int(t_effective_ns), self._seq, v.copy(), stamp_ns))
+        heapq.heappush(self._heap, (int(t_effective_ns), self._seq, v.copy(), stamp_ns, sent_ns))
         self._seq += 1
 
-    def pop_due(self, t_ns: int) -> list[tuple[int, np.ndarray, int | None]]:
-        """All commands with effective time <= t_ns, in time order: (effective time, velocity, stamp)."""
+    def pop_due(self, t_ns: int) -> list[tuple[int, np.ndarray, int | None, int | None]]:
+        """All commands with effective time <= t_ns, in time order: (effective time, velocity, stamp, sent)."""
         out = []
         while self._heap and self._heap[0][0] <= t_ns:
-            t, _, v, stamp = heapq.heappop(self._heap)
-            out.append((t, v, stamp))
+            t, _, v, stamp, sent = heapq.heappop(self._heap)
+            out.append((t, v, stamp, sent))
         return out
 
     def clear(self) -> None:
@@ -100,6 +104,7 @@ class ArmDynamics:
         self.q = np.clip(q0, self.q_min, self.q_max)
         self.qd = np.zeros(4)
         self.command = np.zeros(4)  # the command in effect (before clipping)
+        self.last_received = np.zeros(4)  # the last command that took effect (the watchdog's zero is none)
         self.t_ns = 0
         self.last_command_ns: int | None = None  # effective time of the command in effect
         self.queue = CommandQueue()
@@ -114,8 +119,11 @@ class ArmDynamics:
         self._timed_out = True
         self._moving = False
 
-    def push_command(self, t_effective_ns: int, velocity, stamp_ns: int | None = None) -> None:
-        self.queue.push(t_effective_ns, velocity, stamp_ns)
+    def push_command(self, t_effective_ns: int, velocity, stamp_ns: int | None = None,
+                     sent_ns: int | None = None) -> None:
+        """Queue a command acting at t_effective_ns, answering the frame stamped stamp_ns, sent by the controller
+        at sent_ns (None: judged at its effect; see the module docstring)."""
+        self.queue.push(t_effective_ns, velocity, stamp_ns, sent_ns)
 
     def halt(self, t_ns: int) -> None:
         """Stop now: drop every queued command, command zero from t_ns (the controller is gone)."""
@@ -130,18 +138,22 @@ class ArmDynamics:
             del self.events[:5000]
 
     def _is_braking(self, v: np.ndarray) -> bool:
-        """Every joint keeps its direction and slows down (or holds) against the command in effect."""
-        c = self.command
-        return bool(np.all((np.abs(v) <= np.abs(c) + 1e-9) & (v * c >= 0.0)))
+        """Every joint keeps its direction and slows down (or holds) against the last command received (after a
+        watchdog stop: the one before it, which a decelerating controller goes on from) or against its own motion
+        (a command below the speed the joint still coasts at slows it down too)."""
+        def slower(ref):
+            return (np.abs(v) <= np.abs(ref) + 1e-9) & (v * ref >= 0.0)
+        return bool(np.all(slower(self.last_received) | slower(self.qd)))
 
     def _update_command(self) -> None:
-        for t, v, stamp in self.queue.pop_due(self.t_ns):
-            if (self.stale_after_ns is not None and stamp is not None and t - stamp > self.stale_after_ns
+        for t, v, stamp, sent in self.queue.pop_due(self.t_ns):
+            judged = t if sent is None else sent
+            if (self.stale_after_ns is not None and stamp is not None and judged - stamp > self.stale_after_ns
                     and not self._is_braking(v)):
                 self.stale_commands += 1
                 if len(self.stale_ages) < 100:
-                    self.stale_ages.append((t - stamp) * 1e-9)
-            self.command = v
+                    self.stale_ages.append((judged - stamp) * 1e-9)
+            self.command = self.last_received = v
             self.last_command_ns = t
             self._timed_out = False
         timeout_ns = self.config.command_timeout * 1e9

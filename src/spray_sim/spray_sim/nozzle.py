@@ -5,7 +5,9 @@ with no effective time (realtime) acts on the next update. The valve closes by i
 effect for `timeout` (sim time) while it is open: a stalled or dead planner must not leave the nozzle spraying,
 whatever the planner's own watchdog does. Time is integer nanoseconds.
 
-Every change of the valve is kept as (time, open, why) in `changes` ("command", "deadman", "halt"), for the audit.
+Every change of the valve is kept as (time, open, why, last command) in `changes` (why: "command", "deadman",
+"halt"; last command: when the last command before the change took effect, or None), for the audit: a closing
+measured from the last command that kept the valve open.
 """
 
 from spray_core.errors import InvalidInputError
@@ -22,7 +24,7 @@ class NozzleValve:
         self._queue: list[tuple[int, bool]] = []  # (effective ns, or -1 for "on the next update"; open)
         self._last_ns: int | None = None  # when the command in effect took effect
         self.deadman_closures = 0  # times the valve closed itself
-        self.changes: list[tuple[int, bool, str]] = []  # (t_ns, open, why), bounded
+        self.changes: list[tuple[int, bool, str, int | None]] = []  # (t_ns, open, why, last command ns), bounded
 
     def command(self, open_: bool, effective_ns: int = -1) -> None:
         self._queue.append((int(effective_ns), bool(open_)))
@@ -35,7 +37,7 @@ class NozzleValve:
             self._change(t_ns, "halt")
 
     def _change(self, t_ns: int, why: str) -> None:
-        self.changes.append((int(t_ns), self.is_open, why))
+        self.changes.append((int(t_ns), self.is_open, why, self._last_ns))
         if len(self.changes) > 10000:
             del self.changes[:5000]
 

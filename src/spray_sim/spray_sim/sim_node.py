@@ -157,6 +157,7 @@ class SimulatorNode(Node):
         self.pacing_diag = DiagnosticsReporter(self, "realtime", publisher=self.diag.publisher)
         # realtime: s from each frame's stamp (exposure) to the arrival of the first command answering it
         self._command_ages: list[float] = []
+        self._receive_delays: list[float] = []  # s from a command's DDS source timestamp to its reception
         self._newest_answered = -1
         self._events_sent = {"arm": 0, "valve": 0}
         self.stats = {"frames": 0, "scene_frames": 0, "lockstep_timeouts": 0, "lockstep_halts": 0, "commands": 0,
@@ -186,8 +187,13 @@ class SimulatorNode(Node):
         # The nozzle first: when a frame's nozzle command and joint command are both waiting, the executor takes
         # them in this order, so the nozzle command is timed by its own frame before the joint command opens the
         # gate to the next one (a 50 ms deadman does not forgive a frame's shift).
-        self.create_subscription(Bool, topics.NOZZLE, self._on_nozzle, qos.COMMAND_QOS)
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_command, qos.COMMAND_QOS)
+        # Realtime: the simulation loop takes the commands itself, right before it integrates (CommandReader),
+        # so each acts at its DDS arrival time even when the loop was away; taken by the executor thread they
+        # came after the physics had passed their arrival whenever the loop ran late (17 % of them, acting late).
+        self._command_reader = None if self.lockstep else CommandReader(self)
+        owner = self if self.lockstep else self._command_reader.node
+        owner.create_subscription(Bool, topics.NOZZLE, self._on_nozzle, qos.COMMAND_QOS)
+        owner.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_command, qos.COMMAND_QOS)
         if any(t != topics.JOINT_VELOCITY_CMD for t in self.ack_topics + self.scene_ack_topics):
             self._resolve_ack_topics()
             self.create_timer(0.2, self._resolve_ack_topics)
@@ -229,8 +235,9 @@ class SimulatorNode(Node):
     def _on_command(self, msg: JointState, info) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
         received = info.get("received_timestamp") if isinstance(info, dict) else None
+        sent = info.get("source_timestamp") if isinstance(info, dict) else None
         # the ack only for an accepted command, and only after it is queued: the gate must not open before
-        if self._apply_command(msg, stamp, received or time.time_ns()):
+        if self._apply_command(msg, stamp, received or time.time_ns(), sent):
             self._ack(topics.JOINT_VELOCITY_CMD, stamp)
 
     def _stamp_bound_ns(self) -> int:
@@ -240,7 +247,8 @@ class SimulatorNode(Node):
             return self._published_ns
         return self._now_sim_ns() + int(round(self.p.future_stamp_tolerance * 1e9))
 
-    def _apply_command(self, msg: JointState, stamp: int, received_wall_ns: int) -> bool:
+    def _apply_command(self, msg: JointState, stamp: int, received_wall_ns: int,
+                       sent_wall_ns: int | None = None) -> bool:
         """Check and queue a joint velocity command; False (counted, on /diagnostics) when rejected."""
         names, vel = list(msg.name), list(msg.velocity)
         if len(vel) != len(ACTIVE_JOINTS) or len(names) != len(ACTIVE_JOINTS):
@@ -269,7 +277,14 @@ class SimulatorNode(Node):
                 arrival = self._sim_ns_of_stamp(received_wall_ns)
                 if arrival < self.sim.t_ns:  # the physics already passed its arrival: it acts now, late
                     self.stats["late_commands"] += 1
-                self.sim.push_command(stamp_sim, v, effective_ns=max(arrival, self.sim.t_ns))
+                # judged by when it was sent, acting when it arrives (ArmDynamics); how long the simulator took to
+                # receive it is its own delay, kept apart
+                sent_sim = None if not sent_wall_ns else self._sim_ns_of_stamp(min(sent_wall_ns, received_wall_ns))
+                if sent_sim is not None:
+                    self._receive_delays.append((received_wall_ns - sent_wall_ns) * 1e-9)
+                    if len(self._receive_delays) > 20000:
+                        del self._receive_delays[:10000]
+                self.sim.push_command(stamp_sim, v, effective_ns=max(arrival, self.sim.t_ns), sent_ns=sent_sim)
                 if stamp > self._newest_answered:  # the first command answering a frame: the end-to-end latency
                     self._newest_answered = stamp
                     self._command_ages.append((received_wall_ns - stamp) * 1e-9)
@@ -501,9 +516,11 @@ class SimulatorNode(Node):
         names = {"watchdog": "arm stopped by its watchdog (no command for command_timeout)",
                  "halt": "arm halted by the simulator (lockstep timeout)", "rest": "arm at rest"}
         items = [(t, f"arm_{kind}", names[kind], {}) for kind, t in arm_events]
+        # a closing says when the last command that kept the valve open took effect (the fault figures' start)
         items += [(t, "nozzle_open" if is_open else "nozzle_closed",
-                   f"nozzle {'opened' if is_open else 'closed'} ({why})", {"cause": why})
-                  for t, is_open, why in valve_changes]
+                   f"nozzle {'opened' if is_open else 'closed'} ({why})",
+                   {"cause": why, "last_command_s": "" if last is None else f"{last * 1e-9:.6f}"})
+                  for t, is_open, why, last in valve_changes]
         for t, kind, text, values in sorted(items, key=lambda item: item[0]):
             self._emit(self.pub_truth["events"], self._event_message(t, kind, text, values))
 
@@ -541,10 +558,11 @@ class SimulatorNode(Node):
             arr.markers.append(o)
         self.pub_truth["leaves"].publish(arr)
 
-    def _command_age_ms(self, percentile: float) -> float:
-        """Realtime: the stamp -> arrival age of the recent commands (image exposure -> joint command), ms."""
+    def _command_age_ms(self, percentile: float, ages: list | None = None) -> float:
+        """Realtime: the stamp -> arrival age of the recent commands (image exposure -> joint command), ms; or the
+        percentile of another such list (s)."""
         with self._cond:
-            ages = list(self._command_ages)
+            ages = list(self._command_ages if ages is None else ages)
         return float(np.percentile(ages, percentile) * 1e3) if ages else float("nan")
 
     def _status(self, level: str, message: str, wall_elapsed: float) -> None:
@@ -568,6 +586,9 @@ class SimulatorNode(Node):
             longest_stall_ms=self.pacer.stats.longest_stall_ns * 1e-6,
             max_behind_ms=self.pacer.stats.max_behind_ns * 1e-6,
             command_age_ms_median=self._command_age_ms(50), command_age_ms_p99=self._command_age_ms(99),
+            # sent -> received by this process (its own scheduling delay; no part of the control stack's latency)
+            command_receive_delay_ms_p99=self._command_age_ms(99, self._receive_delays),
+            command_receive_delay_ms_max=self._command_age_ms(100, self._receive_delays),
             ack_wait_fraction=self.stats["ack_wait_s"] / max(wall_elapsed, 1e-9),
             compute_fraction=self.stats["compute_s"] / max(wall_elapsed, 1e-9),
             publish_fraction=self.stats["publish_s"] / max(wall_elapsed, 1e-9),
@@ -787,6 +808,7 @@ class SimulatorNode(Node):
         self._status_seen = {"stalls": 0, "dropped": 0}
         reason = sim.finished()
         while self.running() and not reason:
+            self._command_reader.take_all()  # first: what arrived acts at its arrival time, the hand frame sees it
             now_ns = self._now_sim_ns()
             wait_ns = sim.next_event_ns() - now_ns
             hand_ns = sim.next_time("hand")
@@ -876,6 +898,36 @@ class SceneWorker:
                 self._busy.clear()
 
 
+class CommandReader:
+    """The arm's and the nozzle's command subscriptions of the realtime simulator, on a node of their own that no
+    executor spins: the simulation loop takes what arrived (`take_all`) right before each integration step, so
+    no command reaches the physics after its arrival time has been integrated past. The node is
+    `<simulator>_commands`, in the simulator's namespace; it takes no remappings of the command line (the
+    simulator node's own name remapping would clash)."""
+
+    def __init__(self, sim_node: Node):
+        ns = sim_node.get_namespace()
+        self.node = rclpy.create_node(f"{sim_node.get_name()}_commands", namespace=ns if ns != "/" else None,
+                                      context=sim_node.context, use_global_arguments=False,
+                                      start_parameter_services=False)
+
+    def take_all(self) -> int:
+        """Hand every message waiting on the subscriptions to its callback (msg, info); returns how many."""
+        n = 0
+        for sub in self.node.subscriptions:
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is None:
+                    break
+                sub.callback(*got)
+                n += 1
+        return n
+
+    def destroy(self) -> None:
+        self.node.destroy_node()
+
+
 def main(args=None) -> int:
     # SIGINT/SIGTERM only set a flag (no KeyboardInterrupt raised wherever the signal lands, e.g. inside a
     # take_message, issue 14.10); the run loop watches it, ends, and publishes the final status (what the run
@@ -908,6 +960,8 @@ def main(args=None) -> int:
         if spinner is not None:
             spinner.join(timeout=2.0)
         if node is not None:
+            if node._command_reader is not None:
+                node._command_reader.destroy()
             node.destroy_node()
     return code
 

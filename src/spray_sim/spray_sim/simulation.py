@@ -163,12 +163,14 @@ class Simulation:
             self._next[e] = int(round(self._count[e] * 1e9 / self._rates[e]))
         return t_next, due
 
-    def push_command(self, stamp_ns: int, velocity, effective_ns: int | None = None) -> int:
+    def push_command(self, stamp_ns: int, velocity, effective_ns: int | None = None,
+                     sent_ns: int | None = None) -> int:
         """Queue a joint velocity command (4 values, ACTIVE_JOINTS order) answering the frame stamped stamp_ns;
-        returns its effective time (ns): the lockstep latency model's, or `effective_ns` (realtime: arrival)."""
+        returns its effective time (ns): the lockstep latency model's, or `effective_ns` (realtime: arrival).
+        `sent_ns`: when the controller sent it (realtime), by which its age is judged (ArmDynamics)."""
         if effective_ns is None:
             effective_ns = int(stamp_ns) + self.hand_period_ns + int(round(self.config.command_latency * 1e9))
-        self.arm.push_command(effective_ns, velocity, int(stamp_ns))
+        self.arm.push_command(effective_ns, velocity, int(stamp_ns), sent_ns)
         return effective_ns
 
     def finished(self) -> str | None:

@@ -94,15 +94,18 @@ def _wait_for_acks(nodes, timeout_s: float) -> None:
                 pass
 
 
-def spin_node(node_factory, args=None) -> None:
+def spin_node(node_factory, args=None, executor_kind: str = "events") -> None:
     """Create the node, spin it until Ctrl-C / SIGTERM, then call its `on_shutdown()` (if it has one) while the
     context still works: the place to close the nozzle or zero a command before the node goes.
 
     rclpy's own signal handlers shut the context down first, after which nothing can be published, so they are
     off here; both signals set a StopFlag instead (no KeyboardInterrupt), which the spin loop checks at least
     every SPIN_TIMEOUT_S, so the signal is seen even when no message arrives.
+
+    By the EventsExecutor: rebuilding the wait set for every callback made the SingleThreadedExecutor itself most
+    of a busy node's CPU (the evaluator: 0.24 cores in a realtime run, 70 % of it in the executor).
     """
-    spin_nodes([node_factory], args)
+    spin_nodes([node_factory], args, executor_kind)
 
 
 EXECUTORS = ("single_threaded", "events")
@@ -125,7 +128,7 @@ def make_executor(kind: str = "single_threaded"):
     raise ValueError(f"unknown executor {kind!r}: one of {', '.join(EXECUTORS)}")
 
 
-def spin_nodes(node_factories, args=None, executor_kind: str = "single_threaded") -> None:
+def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> None:
     """`spin_node` for several nodes in one process and one executor (a container): created in order, their
     `on_shutdown()` called in the same order at the end (each even when an earlier one failed), then destroyed.
     A factory that raises stops the process; the nodes already created still get their last word."""
