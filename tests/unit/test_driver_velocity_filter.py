@@ -427,8 +427,8 @@ def test_a_late_twist_is_not_executed_and_late_is_told_from_lost():
     # an accepted twist that ages past the bound before the next one comes is not executed any more either
     driver.set_twist(t, six([0.25, -0.2, 0.1, 1.0]), stamp_ns=int((t - 0.05) * 1e9))
     assert driver.step(t).status in (DriverStatus.OK, DriverStatus.DECELERATING_LIMIT)
-    driver.set_joint_state(t + 0.01, Q_MID)
-    assert driver.step(t + 0.01).status == DriverStatus.LATE
+    driver.set_joint_state(t + 0.02, Q_MID)  # 70 ms: past the bound
+    assert driver.step(t + 0.02).status == DriverStatus.LATE
     # then nothing at all comes: lost, not late
     for k in range(2, 10):
         driver.set_joint_state(t + k * 0.01, Q_MID)
@@ -437,13 +437,13 @@ def test_a_late_twist_is_not_executed_and_late_is_told_from_lost():
 
 
 def test_near_the_age_bound_a_held_twist_only_brakes():
-    """A twist whose frame is within a control period and the transport allowance of max_twist_age gives a
-    command that may reach the arm after the bound: no joint faster than in the last output, none reversed."""
+    """A twist whose frame is within the transport allowance of max_twist_age gives a command that may leave
+    after the bound: no joint faster than in the last output, none reversed."""
     driver, out, t = _moving_driver(twist4=(0.05, -0.04, 0.02, 0.2))
     cfg = driver.config
     assert cfg.transport_allowance == 0.010
     t += H
-    age = cfg.max_twist_age - cfg.control_period - cfg.transport_allowance + 0.002  # just inside the zone
+    age = cfg.max_twist_age - cfg.transport_allowance + 0.002  # just inside the zone
     driver.set_joint_state(t, Q_MID)
     driver.set_twist(t, six([0.4, 0.3, -0.2, -1.5]), stamp_ns=int((t - age) * 1e9))  # faster, other way
     o = driver.step(t)
@@ -456,6 +456,23 @@ def test_near_the_age_bound_a_held_twist_only_brakes():
     driver.set_twist(t, six([0.4, 0.3, -0.2, -1.5]), stamp_ns=int((t - age + 0.004) * 1e9))
     o = driver.step(t)
     assert driver.braking_holds == 0 and np.any(np.abs(o.qd) > np.abs(out.qd) + 1e-6)
+
+
+def test_an_output_whose_send_was_held_up_past_the_zone_only_brakes():
+    """The step ran with a fresh frame; the send comes 20 ms later, within the allowance of the bound: the output
+    sent may not be faster than the one before it (at_sending), and an on-time send is untouched."""
+    driver, out, t = _moving_driver(twist4=(0.05, -0.04, 0.02, 0.2))
+    cfg = driver.config
+    t += H
+    driver.set_joint_state(t, Q_MID)
+    driver.set_twist(t, six([0.4, 0.3, -0.2, -1.5]), stamp_ns=int((t - 0.030) * 1e9))  # fresh: followed
+    o = driver.step(t)
+    assert np.any(np.abs(o.qd) > np.abs(out.qd) + 1e-6)
+    np.testing.assert_allclose(driver.at_sending(t + 0.001), o.qd)  # sent at once: as computed
+    late = t + cfg.max_twist_age - 0.030 - cfg.transport_allowance + 0.002  # held up 20+ ms
+    sent = driver.at_sending(late)
+    assert np.all(np.abs(sent) <= np.abs(out.qd) + 1e-12) and np.all(sent * out.qd >= 0.0), (sent, out.qd)
+    np.testing.assert_allclose(driver.qd, sent)  # what was sent is the output the next step goes on from
 
 
 def test_no_faster_keeps_direction_and_caps_speed():

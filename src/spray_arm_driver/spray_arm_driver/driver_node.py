@@ -159,8 +159,8 @@ class VelocityDriverNode(Node):
         now = self._now()
         out = self.core.step(now)
         self.last_output = out
-        if out.stamp_ns is not None:
-            self.backend.send(out.stamp_ns, ACTIVE_JOINTS, out.qd)
+        if out.stamp_ns is not None:  # re-checked at the send: the step may have been held up
+            self.backend.send(out.stamp_ns, ACTIVE_JOINTS, self.core.at_sending(self._now()))
         # the status: at status_rate, at once when the arm is being stopped (STALE, LATE, HALTED), and on any other
         # change at most every 50 ms (OK and DECELERATING_LIMIT may alternate at the control rate near a limit)
         changed = out.status != self._last_status

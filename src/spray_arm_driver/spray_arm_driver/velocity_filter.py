@@ -33,10 +33,12 @@ Pipeline of `VelocityDriver.step(t)` (t = the caller's clock in seconds: the nod
 5. The caps of step 3 are applied once more to the output (a safety clamp that overrides step 4). With the
    braking rule it does not bind in the discrete model (a cap at distance d - v h is >= v - a_b h, see
    `joint_limit_caps`); it can after a jump of the measured position, and is counted in `limit_overrides`.
-6. Near the age bound the held twist only brakes: once its frame is older than `max_twist_age` minus a control
-   period and `transport_allowance`, the command it gives may reach the arm after the bound, so no joint may go
-   faster than in the last output or reverse (`no_faster`; counted in `braking_holds`). The arm never acts on a
-   frame older than the bound except to slow down (what the simulator counts as a stale command).
+6. Near the age bound the held twist only brakes: once its frame is older than `max_twist_age` minus
+   `transport_allowance`, the command it gives may leave after the bound (the step may be held up before the
+   publish: `at_sending` checks again), so no joint may go faster than in the last output or reverse
+   (`no_faster`; counted in `braking_holds`). No command sent on a frame older than the bound does more than
+   slow the arm down (what the simulator counts as a stale command). (The bound applied at the step plus a
+   control period, as before, braked the arm between most frames at a realtime latency above ~25 ms.)
 
 Guarantee (unit-tested): integrating the outputs over the control period never takes a joint past
 `limit - joint_limit_margin`, and consecutive outputs never differ by more than QDD_MAX * h, except through the
@@ -114,8 +116,8 @@ class DriverConfig:
                                    range=(0.001, 10.0))
     # the bound holds where the command acts: a command sent this close to it may arrive after it, so it may only
     # brake (no joint faster than the last output, none reversed)
-    transport_allowance: float = setting(0.010, "time a command may take to reach the arm; within it of "
-                                         "max_twist_age (plus a control period) the held twist only brakes", unit="s",
+    transport_allowance: float = setting(0.010, "time a command may take to leave the driver; within it of "
+                                         "max_twist_age the held twist only brakes", unit="s",
                                          range=(0.0, 1.0))
     # lockstep: /clock may lag a frame
     future_stamp_tolerance: float = setting(0.05, "how far a stamp may lie ahead of the node clock before the "
@@ -236,6 +238,7 @@ class VelocityDriver:
         cfg = self.config
         self.arm = arm or ArmModel()
         self.qd = np.zeros(4)  # last output
+        self._qd_before = np.zeros(4)  # the output before it
         self._t_out: float | None = None
         self._q: np.ndarray | None = None
         self._qd_measured: np.ndarray | None = None  # the joint velocities of the last joint state, if it had any
@@ -314,11 +317,11 @@ class VelocityDriver:
             self._reject(exc)
             raise
         age = t - stamp
-        if age + cfg.control_period > cfg.max_twist_age:  # as in stale_reason: room for the command to travel
+        if age > cfg.max_twist_age:  # as in stale_reason
             self.late_twists += 1
             self.last_error = (f"twist late: it answers a frame {age * 1e3:.0f} ms old "
                                f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed")
-            if self._twist is None or t - self._twist_stamp + cfg.control_period > cfg.max_twist_age:
+            if self._twist is None or t - self._twist_stamp > cfg.max_twist_age:
                 self._twist, self._late = None, True
                 self._no_twist_reason = self.last_error
             raise StaleInputError(self.last_error)
@@ -381,9 +384,10 @@ class VelocityDriver:
         twist_age = t - self._t_twist
         if twist_age > cfg.command_timeout:
             return f"twist stale: none for {twist_age:.3f} s > {cfg.command_timeout:.3f} s"
-        # a control period of room: the command must reach the arm before its frame is older than the bound
+        # the bound holds when a command is sent (the simulator judges it so); within transport_allowance of it
+        # the held twist only brakes (step 6)
         frame_age = t - self._twist_stamp
-        if frame_age + cfg.control_period > cfg.max_twist_age:
+        if frame_age > cfg.max_twist_age:
             return (f"twist late: its frame is {frame_age * 1e3:.0f} ms old "
                     f"(bound {cfg.max_twist_age * 1e3:.0f} ms)")
         return ""
@@ -445,7 +449,7 @@ class VelocityDriver:
         out = clamped
         # A held twist whose frame nears the bound (it may reach the arm after it): it only brakes, so a command
         # acting on information older than the bound never speeds a joint up (the simulator's stale check).
-        if not reason and (t - self._twist_stamp) + period > cfg.max_twist_age - cfg.transport_allowance:
+        if not reason and (t - self._twist_stamp) + cfg.transport_allowance > cfg.max_twist_age:
             braked = no_faster(out, self.qd)
             if np.any(np.abs(braked - out) > _ZERO_TOL):
                 self.braking_holds += 1
@@ -466,7 +470,20 @@ class VelocityDriver:
             status = DriverStatus.OK
         return self._emit(t, out, status, reason, smin, mu, limit_scale, twist_age, js_age, effect)
 
+    def at_sending(self, t: float) -> np.ndarray:
+        """The last output as it may be sent at time t (the caller's clock, just before the publish): when its
+        twist's frame has meanwhile come within `transport_allowance` of the bound (the step itself was held up,
+        e.g. the process preempted), it may only brake against the output before it (step 6 again)."""
+        cfg = self.config
+        if (t - self._twist_stamp) + cfg.transport_allowance > cfg.max_twist_age:
+            braked = no_faster(self.qd, self._qd_before)
+            if np.any(np.abs(braked - self.qd) > _ZERO_TOL):
+                self.braking_holds += 1
+                self.qd = braked
+        return self.qd.copy()
+
     def _emit(self, t, qd, status, reason, smin, mu, limit_scale, twist_age, js_age, effect) -> DriverOutput:
+        self._qd_before = self.qd
         self.qd = np.asarray(qd, dtype=float)
         self._t_out = t
         if self.delay is not None:
