@@ -176,8 +176,10 @@ class StopListener(Node):
         super().__init__("launch_test_listener", context=context)
         self.velocity: list[JointState] = []
         self.nozzle: list[Bool] = []
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self.velocity.append, qos.COMMAND_QOS)
-        self.create_subscription(Bool, nozzle_topic, self.nozzle.append, qos.COMMAND_QOS)
+        # deep: a test that spins slowly (a loaded machine) must not lose commands to a 100 Hz flood (seen: the
+        # guard's stop pushed out of a depth-10 history by the commander's last 1.96 rad/s commands)
+        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self.velocity.append, qos.AUDIT_QOS)
+        self.create_subscription(Bool, nozzle_topic, self.nozzle.append, qos.AUDIT_QOS)
 
 
 def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_domain):
@@ -351,9 +353,9 @@ class TimedListener(StopListener):
         self.velocity_t: list[float] = []
         self.nozzle_t: list[float] = []
         self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD,
-                                 lambda m: self.velocity_t.append(time.monotonic()), qos.COMMAND_QOS)
+                                 lambda m: self.velocity_t.append(time.monotonic()), qos.AUDIT_QOS)
         self.create_subscription(Bool, topics.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()),
-                                 qos.COMMAND_QOS)
+                                 qos.AUDIT_QOS)
 
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
