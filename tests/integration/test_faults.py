@@ -5,7 +5,7 @@ simulator's own events): decelerating within 50 ms of the last valid command, at
 driver must reject is rejected, never moves the arm, and the run goes on. A safety property: never skipped.
 
 Run: scripts/run.sh python -m pytest tests/integration/test_faults.py -q   (~20 s per fault)
-The table of docs/RESULTS.md §5: scripts/run.sh python -m spray_eval.faults
+The table of docs/RESULTS.md §6: scripts/run.sh python -m spray_eval.faults
 """
 
 import pytest

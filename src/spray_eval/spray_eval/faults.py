@@ -1,6 +1,6 @@
 """Fault injection on the running graph, and what the arm did: the stop-time figures of issue 14.
 
-    python -m spray_eval.faults [--faults NAME ...] [--domain 91]      # the table of docs/RESULTS.md §5
+    python -m spray_eval.faults [--faults NAME ...] [--domain 91]      # the table of docs/RESULTS.md §6
 
 Two launchers share one ROS domain, as a robot and its control computer do: the *robot* runs the simulator alone
 (the arm, its cameras and their watchdogs), the *control computer* the rest of the shipped graph (the arm guard,

@@ -62,8 +62,8 @@ def set_own_autogroup_nice(nice: int) -> bool:
     """The nice value of this process's autogroup (Linux, CONFIG_SCHED_AUTOGROUP), if this process leads its own
     session (the supervisor starts every child with start_new_session: one autogroup each). With autogroups on,
     the CPU is shared fairly between the groups first, and a process's own nice counts only inside its group:
-    a node at nice -10 alone in its group got no more than a busy process of another session (measured: one
-    busy process took 60 % of a core from the realtime graph). False when not applicable (no autogroups, or a
+    a node at nice -10 alone in its group weighed no more than a busy process of another session (busy realtime
+    runs: 1 of 9 leaves effective without this, 6 of 9 with it). False when not applicable (no autogroups, or a
     group shared with other processes, which it must not change); OSError when refused."""
     if os.getsid(0) != os.getpid() or not os.path.exists(AUTOGROUP):
         return False
