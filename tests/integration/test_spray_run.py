@@ -12,9 +12,9 @@ driver, evaluator) through the launcher's supervisor and reads the evaluator's r
 
 Safety, asserted in every mode and never excused: no joint on its hard stop (the simulator's own count of
 hard-stop hits is 0 and no true joint sample reaches the end of its range: the simulator clamps the joints, so
-"past the range" alone could not fail), no stale command executed (the simulator's count: a command acting more
-than two frame periods after its frame, other than a braking one), the nozzle never open without a tracked
-target.
+"past the range" alone could not fail), no stale command executed (the simulator's count: a command sent (realtime;
+acting, lockstep) more than two frame periods after its frame, other than a braking one), the nozzle never open
+without a tracked target.
 
 First, the evaluator node alone on synthetic messages: results.json at the simulator's `finished` status and
 again on SIGTERM (on_shutdown), the spray attributed to the leaf, a nozzle left open without features counted.

@@ -12,7 +12,7 @@ Each run is `spray_run --mode realtime` (the shipped graph and configuration, wi
 through, no recording), judged by its evaluator from the simulator's truth. Reported per cell, beside the
 in-process lockstep closed loop on the same seeds, speed and leaves (`closed_loop.run`, the same configuration):
 the effective rate; the joints' hard-stop hits and the stale commands executed (both the simulator's own counts: a
-stale command acts more than two frame periods after its frame without merely braking); the hand frames dropped
+stale command is sent more than two frame periods after its frame and does more than brake); the hand frames dropped
 (the simulator could not produce them in time) and its stalls; the end-to-end latency, the image's exposure stamp
 to the arrival of the first joint command answering it at the arm (median of the runs' medians and the largest
 p99); the simulator's real-time factor (sim time over wall time: 1.0 when it keeps the wall clock).

@@ -48,8 +48,9 @@ class SimConfig:
                                 range=(0.0, 100.0))
     max_sim_time: float = setting(0.0, "sim time at which the run ends (0: no limit)", unit="s", range=(0.0, 1e6))
     # ArmDynamics.stale_commands; two hand frame periods
-    stale_command_age: float = setting(2.0 / 30.0, "a command acting later than this after the frame it answers is "
-                                       "counted as stale (unless it only brakes)", unit="s", range=(0.001, 10.0))
+    stale_command_age: float = setting(2.0 / 30.0, "a command sent (realtime; acting, lockstep) later than this "
+                                       "after the frame it answers is counted as stale (unless it only brakes)",
+                                       unit="s", range=(0.001, 10.0))
     render_hand: bool = True  # build the hand camera renderer (render("hand") raises without it)
     # off: the scene camera's renderer is not even set up
     publish_scene_camera: bool = setting(True, "render (and publish) the scene camera")
