@@ -268,6 +268,20 @@ def flatten_parameters(params: Mapping, prefix: str = "") -> dict:
     return out
 
 
+def load_yaml_file(path, what: str, error: type[Exception] = ConfigError):
+    """The YAML document in `path`, or `error` with a clear message (`what` names the file's kind) for a missing or
+    malformed file."""
+    import yaml
+
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{what} not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{what} {path} is not valid YAML: {exc}") from exc
+
+
 def params_file_values(path, node_name: str, required: bool = True) -> dict:
     """The `ros__parameters` of `node_name` in a ROS 2 params YAML file, flattened to dotted names.
 
@@ -275,15 +289,8 @@ def params_file_values(path, node_name: str, required: bool = True) -> dict:
     leading slash or namespace (`/ns/node_name`). ConfigError for a missing file, a malformed layout, or (when
     `required`) a file with neither an entry for the node nor `/**`; rcl itself ignores such a file.
     """
-    import yaml
-
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"parameter file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"parameter file {path} is not valid YAML: {exc}") from exc
+    data = load_yaml_file(path, "parameter file", ConfigError)
     if data is None:
         return {}
     if not isinstance(data, dict):

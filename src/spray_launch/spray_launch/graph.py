@@ -81,7 +81,7 @@ from pathlib import Path
 
 import yaml
 
-from spray_core.config import ConfigError, flatten_parameters, params_file_values
+from spray_core.config import ConfigError, flatten_parameters, load_yaml_file, params_file_values
 
 
 class LaunchError(ValueError):
@@ -171,12 +171,7 @@ class Graph:
 def load_graph_file(path) -> dict:
     """The raw mapping of a graph file (YAML), with a clear error for a missing or malformed file."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise LaunchError(f"graph file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise LaunchError(f"graph file {path} is not valid YAML: {exc}") from exc
+    data = load_yaml_file(path, "graph file", LaunchError)
     if not isinstance(data, dict):
         raise LaunchError(f"graph file {path}: the top level must be a mapping with 'settings' and 'nodes'")
     return data
