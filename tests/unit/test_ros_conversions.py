@@ -615,3 +615,14 @@ def test_an_image_read_from_its_bytes_equals_the_deserialized_one(encoding, shap
     for cut in (3, 10, 40, len(data) - 1):
         with pytest.raises(ImageFormatError):
             parse_image_cdr(data[:cut])
+
+
+def test_feature_status_codes_equal_the_message_constants():
+    from spray_core.features import FeatureStatus
+    from spray_interfaces.msg import MomentFeatures
+
+    assert [(s.name, int(s)) for s in FeatureStatus] == [
+        ("OK", MomentFeatures.STATUS_OK),
+        ("NO_TARGET", MomentFeatures.STATUS_NO_TARGET),
+        ("TOUCHES_BORDER", MomentFeatures.STATUS_TOUCHES_BORDER),
+    ]
