@@ -14,7 +14,7 @@ demo: setup spray-run
 
 # The offline reproduction of the paper's simulation (Fig 7-10).
 paper-sim: setup
-	$(RUN) python -m spray_planner.paper_simulation --out $(OUT)/paper_sim
+	$(RUN) python -m spray_eval.paper_simulation --out $(OUT)/paper_sim
 
 # One spray run of the whole ROS graph judged against the simulator's truth (options: SPRAY_RUN_ARGS="--leaves 5").
 spray-run: setup

@@ -23,5 +23,6 @@ setup(
         'spray_evaluator = spray_eval.evaluator_node:main',
         'spray_run = spray_eval.spray_run:main',
         'spray_benchmark = spray_eval.benchmark:main',
+        'paper_simulation = spray_eval.paper_simulation:main',
     ]},
 )

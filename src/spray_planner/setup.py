@@ -23,7 +23,6 @@ setup(
     ),
     license='Apache-2.0',
     entry_points={'console_scripts': [
-        'paper_simulation = spray_planner.paper_simulation:main',
         'planner = spray_planner.planner_node:main',
     ]},
 )

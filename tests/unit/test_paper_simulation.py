@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from spray_planner import paper_simulation as ps
+from spray_eval import paper_simulation as ps
 
 
 @pytest.fixture(scope="module")

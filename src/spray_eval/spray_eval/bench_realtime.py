@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from spray_core.methods import METHODS
 from spray_core.ros.process import child_env, stop_process
 
-METHODS = ("potential_field", "baseline")
 # m: the scenario's default. At 0.7 m the first leaf was a race the realtime graph lost to its own start (the first
 # frames and plans of fresh processes are slow; lockstep waits for them): "never localized" in most runs
 FIRST_LEAF_X = 1.2

@@ -44,8 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("baseline", "potential_field")
-METHOD_NAMES = {"baseline": "image moments [6]", "potential_field": "improved potential field"}
+from spray_core.methods import BASELINE, METHOD_LABELS, POTENTIAL_FIELD
+
+METHODS = (BASELINE, POTENTIAL_FIELD)  # the tables' order
 DEFAULT_BANDS = ((0.10, 0.15), (0.25, 0.30), (0.40, 0.50), (0.70, 0.80))
 # Table 1 of the paper: effective / ineffective rate (%) per method and speed band (m/s).
 PAPER = {
@@ -339,7 +340,7 @@ def markdown(cells, meta: dict) -> str:
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
         p = c["paper"]
-        lines.append(f"| {band_mm(band)} | {METHOD_NAMES[c['method']]} | {c['effective']}/{c['leaves']} | "
+        lines.append(f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['effective']}/{c['leaves']} | "
                      f"{_f(c['effective_rate'], '.1f', ' %')} | {_f(c['ineffective_rate'], '.1f', ' %')} | "
                      f"{f'{p[0]:.1f} %' if p else '–'} | {f'{p[1]:.1f} %' if p else '–'} |")
     lines += ["", "## Errors and time to converge", "",
@@ -350,7 +351,7 @@ def markdown(cells, meta: dict) -> str:
               "|---|---|---|---|---|---|---|---|---|"]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
-        lines.append(f"| {band_mm(band)} | {METHOD_NAMES[c['method']]} | {c['sprayed']}/{c['leaves']} | "
+        lines.append(f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['sprayed']}/{c['leaves']} | "
                      f"{_f(c['mean_horizontal'], '.3f')} | {_f(c['worst_horizontal'], '.3f')} | "
                      f"{_f(100 * c['mean_height'], '.2f', ' %')} | {_f(100 * c['worst_height'], '.2f', ' %')} | "
                      f"{_f(c['mean_converge'], '.2f')} | {_f(c['worst_converge'], '.2f')} |")
@@ -359,7 +360,7 @@ def markdown(cells, meta: dict) -> str:
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
         why = ", ".join(f"{k}: {v}" for k, v in c["reasons"].items()) or "–"
-        lines.append(f"| {band_mm(band)} | {METHOD_NAMES[c['method']]} | {c['ineffective']} | {why} |")
+        lines.append(f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['ineffective']} | {why} |")
     return "\n".join(lines) + "\n"
 
 

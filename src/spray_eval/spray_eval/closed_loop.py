@@ -29,6 +29,7 @@ import numpy as np
 
 from spray_arm_driver.velocity_filter import VelocityDriver
 from spray_core.arm_model import ArmModel
+from spray_core.methods import METHODS
 from spray_core.robot import RobotGeometry
 from spray_planner.arm_bridge import ArmOnRobot
 from spray_planner.spray_task import FeatureObservation, SprayTask
@@ -167,7 +168,7 @@ def scenario_overrides(leaves: int = 0, speed: float = 0.0, no_jolts: bool = Fal
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--method", choices=("potential_field", "baseline"), help="the same as --set method=...")
+    ap.add_argument("--method", choices=METHODS, help="the same as --set method=...")
     ap.add_argument("--seed", type=int, default=None, help="scenario seed (default: the simulator's parameter)")
     ap.add_argument("--scenario", default="", help="scenario YAML (default: the simulator's scenario_file)")
     ap.add_argument("--leaves", type=int, default=0, help="override the row's number of leaves")

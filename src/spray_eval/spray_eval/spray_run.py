@@ -27,6 +27,7 @@ from pathlib import Path
 
 import yaml
 
+from spray_core.methods import METHODS, POTENTIAL_FIELD
 from spray_launch.cli import DEFAULT_GRAPH, find_graph
 from spray_launch.graph import LaunchError, build_graph, load_graph_file, parse_override, resolve_programs
 from spray_launch.supervisor import Supervisor, make_run_dir
@@ -126,7 +127,7 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     ap.add_argument("--leaves", type=int, default=DEFAULT_LEAVES, help="leaves in the row (default %(default)s)")
-    ap.add_argument("--method", default="potential_field", choices=("potential_field", "baseline"))
+    ap.add_argument("--method", default=POTENTIAL_FIELD, choices=METHODS)
     ap.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     ap.add_argument("--seed", type=int, default=0, help="scenario seed (default %(default)s)")
     ap.add_argument("--speed", type=float, default=None, help="constant platform speed, m/s (default: the "

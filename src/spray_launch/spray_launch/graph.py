@@ -82,6 +82,7 @@ from pathlib import Path
 import yaml
 
 from spray_core.config import ConfigError, flatten_parameters, load_yaml_file, params_file_values
+from spray_core.methods import METHODS
 
 
 class LaunchError(ValueError):
@@ -89,7 +90,6 @@ class LaunchError(ValueError):
 
 
 MODES = ("lockstep", "realtime")
-METHODS = ("potential_field", "baseline")
 STOP_ARM_POLICIES = ("on_failure", "always", "never")
 CONTAINER_EXECUTORS = ("single_threaded", "events")  # spray_core.ros.node.EXECUTORS (no rclpy import here)
 

@@ -10,7 +10,7 @@ at the visual rate. As in the paper, the robot stands still and the crop moves t
 
 Four scenarios, each run with the improved potential field and the baseline of the paper's reference [6]:
 attraction only (Fig 7), field-of-view constraint (Fig 8), joint-limit constraint (Fig 9), everything (Fig 10).
-Run: `python -m spray_planner.paper_simulation --out out/paper_sim` (the README's `make demo`).
+Run: `python -m spray_eval.paper_simulation --out out/paper_sim` (`make paper-sim`).
 """
 
 import argparse
@@ -28,11 +28,10 @@ from spray_core.camera import PinholeCamera
 from spray_core.errors import NoTargetError
 from spray_core.moments import features_from_mask, features_from_moments
 from spray_core.scene import Leaf, leaf_outline, projected_moments, render_mask
-
-from .arm_bridge import ArmOnRobot
-from .ibvs import depth_from_size
-from .potential_field import PotentialFieldParams
-from .servo import VisualServo
+from spray_planner.arm_bridge import ArmOnRobot
+from spray_planner.ibvs import depth_from_size
+from spray_planner.potential_field import PotentialFieldParams
+from spray_planner.servo import VisualServo
 
 CAMERA = PinholeCamera.from_focal_length(1000, 1000, focal_length_m=0.010, pixel_pitch_m=10e-6)
 S_STAR = np.array([493.0, 582.0, 262.0])
