@@ -47,7 +47,7 @@ class Acknowledger(Node):
         self.pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
         self.create_subscription(Image, topics.HAND_IMAGE, self._on_hand, qos.SENSOR_QOS)
         self.create_subscription(Image, topics.SCENE_IMAGE, self._on_scene, qos.SENSOR_QOS)
-        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.DIAGNOSTICS_QOS)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos.EVENT_QOS)
 
     def _on_hand(self, msg: Image) -> None:
         self.counts["hand"] += 1

@@ -418,7 +418,7 @@ def test_a_crash_loses_at_most_about_a_second(ros_domain, tmp_path):
     pub_i = node.create_publisher(Image, "/hand_camera/image_raw", qos.SENSOR_QOS)
     diag = []
     node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: diag.extend(s for s in m.status if "recorder" in s.name), qos.DIAGNOSTICS_QOS)
+                             lambda m: diag.extend(s for s in m.status if "recorder" in s.name), qos.EVENT_QOS)
     proc, out = start_recorder(tmp_path, ros_domain, ["/joint_states", "/hand_camera/image_raw", "/diagnostics"],
                                "--chunk-size", str(64 * 1024 * 1024))
     sent_j, sent_i = [], []  # (index, wall time published)

@@ -89,7 +89,7 @@ class Streamer:
             "hand": n.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS),
             "joints": n.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS),
             "truth_joints": n.create_publisher(JointState, topics.truth_topic("joint_states"), 10),
-            "diag": n.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS),
+            "diag": n.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
         }
         rng = np.random.default_rng(1)
         self.scene = Image(height=240, width=320, encoding="rgb8", step=960,

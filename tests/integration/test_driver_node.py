@@ -66,7 +66,7 @@ class Harness:
         n.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_cmd, qos.COMMAND_QOS)
         n.create_subscription(DiagnosticStatus, DRIVER_STATUS, self.statuses.append, qos.COMMAND_QOS)
         n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, lambda m: self.diagnostics.extend(m.status),
-                              qos.DIAGNOSTICS_QOS)
+                              qos.EVENT_QOS)
         self.pub_js = n.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
         self.pub_twist = n.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         if joint_states:

@@ -84,7 +84,7 @@ class Harness:
             DiagnosticArray,
             topics.DIAGNOSTICS,
             lambda m: self.diagnostics.extend(m.status),
-            qos.DIAGNOSTICS_QOS,
+            qos.EVENT_QOS,
         )
 
     def spin_until(self, cond, timeout: float) -> bool:

@@ -71,7 +71,7 @@ class Recorder(Node):
                 (CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS),
                 # deep: the rate is checked on what arrives, and this test's process is slow on a busy machine
                 (JointState, topics.JOINT_STATES, qos.AUDIT_QOS), (Clock, topics.CLOCK, qos.CLOCK_QOS),
-                (DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS),
+                (DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
                 (DiagnosticArray, topics.truth_topic("events"), qos.AUDIT_QOS)]
         subs += [(t, topics.truth_topic(n), qos.LATCHED_QOS if n == "leaves" else qos.TRUTH_QOS)
                  for n, t in TRUTH.items()]

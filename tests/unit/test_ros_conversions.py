@@ -282,7 +282,7 @@ def test_qos_profiles():
     assert (s.history, s.depth) == (qos_profile_sensor_data.history, qos_profile_sensor_data.depth)
     assert qos.COMMAND_QOS.reliability == ReliabilityPolicy.RELIABLE and qos.COMMAND_QOS.depth == 10
     assert qos.COMMAND_QOS.history == HistoryPolicy.KEEP_LAST
-    assert qos.STATE_QOS.depth == 50 and qos.DIAGNOSTICS_QOS.depth == 50
+    assert qos.EVENT_QOS.depth == 50 and qos.EVENT_QOS.reliability == ReliabilityPolicy.RELIABLE
     assert qos.LATCHED_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL and qos.LATCHED_QOS.depth == 1
 
 
@@ -395,7 +395,7 @@ def test_unknown_parameters_from_file_and_command_line_are_reported(make_node):
         extra_args=["-p", "bogus:=3"],
     )
     got = []
-    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, got.append, qos.DIAGNOSTICS_QOS)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, got.append, qos.EVENT_QOS)
     diag = DiagnosticsReporter(node, "parameters")
     p = declare_parameters(node, SPECS)
     assert p.rate == 20.0

@@ -78,7 +78,7 @@ class PlannerNode(Node):
         self.joint_reader = JointStateReader(ACTIVE_JOINTS)
         self.pub_twist = self.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         self.pub_nozzle = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
-        self.pub_state = self.create_publisher(SprayTaskState, topics.TASK_STATE, qos.STATE_QOS)
+        self.pub_state = self.create_publisher(SprayTaskState, topics.TASK_STATE, qos.EVENT_QOS)
         self.pub_path = self.create_publisher(Path, topics.PATH, qos.PATH_QOS)
         self.pub_waypoints = self.create_publisher(PolygonStamped, IMAGE_WAYPOINTS, qos.PATH_QOS)
         self._next_plan_preview = -float("inf")

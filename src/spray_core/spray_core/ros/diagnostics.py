@@ -71,7 +71,7 @@ class DiagnosticsReporter:
         self.min_interval = float(min_interval)
         self._clock = clock
         self._publisher = publisher or node.create_publisher(
-            DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS_QOS
+            DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS
         )
         self.forget_after = float(forget_after)
         self.max_keys = max(1, int(max_keys))

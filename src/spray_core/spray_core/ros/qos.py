@@ -41,16 +41,8 @@ LATEST_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
-# The task-state audit trail: every transition must arrive, bursts included.
-STATE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=50,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-# /diagnostics.
-DIAGNOSTICS_QOS = QoSProfile(
+# Event streams where every message must arrive, bursts included: /diagnostics and the task-state audit trail.
+EVENT_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=50,
     reliability=ReliabilityPolicy.RELIABLE,
