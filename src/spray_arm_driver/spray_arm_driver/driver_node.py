@@ -39,13 +39,10 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from spray_core.arm_model import ACTIVE_JOINTS
@@ -54,7 +51,7 @@ from spray_core.errors import InvalidInputError, StaleInputError
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import JointStateReader, stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter, format_value
-from spray_core.ros.node import SPIN_TIMEOUT_S, StopFlag
+from spray_core.ros.node import spin_node
 from spray_core.ros.params import ParameterError, Params, check_unknown_parameters, declare_config
 
 from .config import DriverNodeConfig
@@ -217,32 +214,8 @@ class VelocityDriverNode(Node):
 
 
 def main(args=None) -> int:
-    # A flag, never an exception, on SIGINT/SIGTERM (spray_core.ros.node.StopFlag); rclpy's own handlers would
-    # shut the context down before the zero command could be published.
-    stop = StopFlag().install()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        node = VelocityDriverNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-        if rclpy.ok():
-            node.get_logger().info(f"signal {stop.signum}")
-            node.on_shutdown()
-    except ExternalShutdownException:
-        pass
-    except (ParameterError, InvalidInputError) as exc:
-        print(f"{NODE_NAME}: invalid configuration: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    # The SingleThreadedExecutor when run alone (as before; in the shipped graph the control container's executor).
+    return spin_node(VelocityDriverNode, args, executor_kind="single_threaded")
 
 
 if __name__ == "__main__":

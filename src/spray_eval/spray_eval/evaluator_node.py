@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -163,9 +164,9 @@ class EvaluatorNode(Node):
         self.write("shutdown")
 
 
-def main(args=None) -> None:
-    spin_node(EvaluatorNode, args)
+def main(args=None) -> int:
+    return spin_node(EvaluatorNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         profiler.enable()
     try:
         # no global ROS arguments: each node has its own
-        spin_nodes(factories, args=[sys.argv[0]], executor_kind=spec["executor"])
+        code = spin_nodes(factories, args=[sys.argv[0]], executor_kind=spec["executor"])
     except Exception as exc:  # noqa: BLE001 - a node that cannot be built: say which, exit 2
         print(f"container {spec['container']}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
         if profiler is not None:
             profiler.disable()
             profiler.dump_stats(profile)
-    return 0
+    return code
 
 
 if __name__ == "__main__":

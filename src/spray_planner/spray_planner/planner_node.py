@@ -16,6 +16,7 @@ feature field finite and possible for the camera (`FeatureObservation.check`). A
 
 from __future__ import annotations
 
+import sys
 import time
 from collections import deque
 
@@ -287,9 +288,9 @@ class PlannerNode(Node):
                                                       topics.HAND_CAMERA_OPTICAL))
 
 
-def main(args=None) -> None:
-    spin_node(PlannerNode, args)
+def main(args=None) -> int:
+    return spin_node(PlannerNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -9,7 +9,9 @@ the context still works; the process exits 0.
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 import time
 
@@ -17,6 +19,9 @@ import rclpy
 import rclpy.logging
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+
+from spray_core.config import ConfigError
+from spray_core.errors import InvalidInputError
 
 SPIN_TIMEOUT_S = 0.05  # how often the spin loop looks at the stop flag (the latency of a stop)
 LAST_WORD_TIMEOUT_S = 1.0  # at most this long for the subscribers to acknowledge what on_shutdown published
@@ -94,9 +99,11 @@ def _wait_for_acks(nodes, timeout_s: float) -> None:
                 pass
 
 
-def spin_node(node_factory, args=None, executor_kind: str = "events") -> None:
-    """Create the node, spin it until Ctrl-C / SIGTERM, then call its `on_shutdown()` (if it has one) while the
-    context still works: the place to close the nozzle or zero a command before the node goes.
+def spin_node(node_factory, args=None, executor_kind: str = "events") -> int:
+    """Every node's entry (`def main(args=None) -> int: return spin_node(MyNode, args)`): create the node, spin it
+    until Ctrl-C / SIGTERM, then call its `on_shutdown()` (if it has one) while the context still works: the
+    place to close the nozzle or zero a command before the node goes. Returns the exit code: 0, or 2 for a node
+    that refused its configuration (a bad parameter, said in one line on stderr instead of a traceback).
 
     rclpy's own signal handlers shut the context down first, after which nothing can be published, so they are
     off here; both signals set a StopFlag instead (no KeyboardInterrupt), which the spin loop checks at least
@@ -105,7 +112,7 @@ def spin_node(node_factory, args=None, executor_kind: str = "events") -> None:
     By the EventsExecutor: rebuilding the wait set for every callback made the SingleThreadedExecutor itself most
     of a busy node's CPU (the evaluator: 0.24 cores in a realtime run, 70 % of it in the executor).
     """
-    spin_nodes([node_factory], args, executor_kind)
+    return spin_nodes([node_factory], args, executor_kind)
 
 
 EXECUTORS = ("single_threaded", "events")
@@ -128,15 +135,17 @@ def make_executor(kind: str = "single_threaded"):
     raise ValueError(f"unknown executor {kind!r}: one of {', '.join(EXECUTORS)}")
 
 
-def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> None:
+def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> int:
     """`spin_node` for several nodes in one process and one executor (a container): created in order, their
     `on_shutdown()` called in the same order at the end (each even when an earlier one failed), then destroyed.
-    A factory that raises stops the process; the nodes already created still get their last word."""
+    A factory that raises stops the process (a configuration error: exit code 2; anything else propagates); the
+    nodes already created still get their last word."""
     if executor_kind not in EXECUTORS:  # before init: nothing to clean up
         raise ValueError(f"unknown executor {executor_kind!r}: one of {', '.join(EXECUTORS)}")
     stop = StopFlag().install()  # before init: a signal during startup is not lost either
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
+    code = 0
     executor = make_executor(executor_kind)
     try:
         for factory in node_factories:
@@ -149,6 +158,9 @@ def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> None
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except ExternalShutdownException:
         pass
+    except (ConfigError, InvalidInputError) as exc:  # a bad parameter: the node said why, no traceback
+        print(f"{os.path.basename(sys.argv[0])}: invalid configuration: {exc}", file=sys.stderr)
+        code = 2
     finally:
         # A second signal while we clean up only counts on the flag (the launcher's SIGKILL bounds the wait).
         for node in nodes:
@@ -165,3 +177,4 @@ def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> None
         executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()
+    return code
