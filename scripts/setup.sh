@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# One-command setup: a virtual environment with the exact versions of requirements.lock, then a colcon build of
-# every package under src/ into ros2_ws/install. Idempotent: it reinstalls only when the lock file changed and
-# rebuilds only when colcon finds something to do.
+# One-command setup: a virtual environment with the exact versions of requirements.lock (what the project runs and
+# builds with) and requirements-dev.lock (tests, lint; SPRAY_DEV=0 leaves them out, e.g. on a robot), then a colcon
+# build of every package under src/ into ros2_ws/install. Idempotent: it reinstalls only when a lock file changed
+# and rebuilds only when colcon finds something to do.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
-LOCK="$ROOT/requirements.lock"
+LOCKS=("$ROOT/requirements.lock")
+[ "${SPRAY_DEV:-1}" = 0 ] || LOCKS+=("$ROOT/requirements-dev.lock")
 STAMP="$VENV/.requirements.lock.sha256"
 
 pick_python() {
@@ -21,18 +23,18 @@ pick_python() {
   return 1
 }
 
-want="$(sha256sum "$LOCK" | cut -d' ' -f1)"
+want="$(cat "${LOCKS[@]}" | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$want" ]; then
   PY="$(pick_python)"
-  echo "setup: creating $VENV with $("$PY" --version) and the pinned packages of requirements.lock"
+  echo "setup: creating $VENV with $("$PY" --version) and the pinned packages of ${LOCKS[*]##*/}"
   rm -rf "$VENV"
   "$PY" -m venv "$VENV"
   # The bootstrapper re-executes Python with the ROS library path; a parent's leftovers would confuse it.
   env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH \
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$LOCK"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${LOCKS[@]/#/--requirement=}"
   echo "$want" > "$STAMP"
 else
-  echo "setup: $VENV is up to date with requirements.lock"
+  echo "setup: $VENV is up to date with ${LOCKS[*]##*/}"
 fi
 
 # The wheels' rosidl CMake exports hard-code their build machine's Python/numpy include folders; point them at this

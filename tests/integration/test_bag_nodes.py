@@ -31,9 +31,9 @@ from spray_bag.writer import BagWriter
 from spray_core.ros import qos
 from spray_core.ros.conversions import stamp_to_ns
 from spray_core.ros.process import child_env, stop_process
+from spray_interfaces.msg import MomentFeatures
 
 TS = get_typestore(Stores.ROS2_JAZZY)
-HAVE_SPRAY_MSGS = Path("/tmp/spray_interfaces_ready").exists()
 BAG_CLI = [sys.executable, "-m", "spray_bag.cli"]
 
 
@@ -86,7 +86,6 @@ def make_twist(i):
 
 
 def make_features(i):
-    from spray_interfaces.msg import MomentFeatures
     f = MomentFeatures(status=0, xg=320.0 + i, yg=240.0 - i, size=50.0, area=2000.0 + i, image_width=640,
                        image_height=480, blob_id=i)
     return stamp(f, 10**9 * 100 + i * 33_333_333)
@@ -107,9 +106,7 @@ def test_recorded_messages_equal_published(ros_domain, tmp_path):
     streams = {"/hand_camera/image_raw": (Image, qos.SENSOR_QOS, make_image, 15),
                "/joint_states": (JointState, qos.SENSOR_QOS, make_joints, 120),
                "/servo/twist_cmd": (TwistStamped, qos.COMMAND_QOS, make_twist, 15)}
-    if HAVE_SPRAY_MSGS:
-        from spray_interfaces.msg import MomentFeatures
-        streams["/perception/features"] = (MomentFeatures, qos.COMMAND_QOS, make_features, 15)
+    streams["/perception/features"] = (MomentFeatures, qos.COMMAND_QOS, make_features, 15)  # a type of ours
     pubs = {t: node.create_publisher(c, t, p) for t, (c, p, _, _) in streams.items()}
     proc, out = start_recorder(tmp_path, ros_domain, list(streams))
     sent = {t: [] for t in streams}
@@ -149,9 +146,8 @@ def test_recorded_messages_equal_published(ros_domain, tmp_path):
     for (_, a), b in zip(got["/hand_camera/image_raw"], sent["/hand_camera/image_raw"], strict=True):
         assert a.width == 640 and a.encoding == "rgb8" and a.data.tobytes() == bytes(b.data)
     assert got["/servo/twist_cmd"][7][1].twist.angular.z == pytest.approx(-0.14)
-    if HAVE_SPRAY_MSGS:
-        for (_, a), b in zip(got["/perception/features"], sent["/perception/features"], strict=True):
-            assert a.xg == b.xg and a.blob_id == b.blob_id and a.area == b.area
+    for (_, a), b in zip(got["/perception/features"], sent["/perception/features"], strict=True):
+        assert a.xg == b.xg and a.blob_id == b.blob_id and a.area == b.area
     # mcap-ros2-support: decode with the schema text in the file; log time = receive, publish = source time
     decoded = list(read_ros2_messages(str(out / "rec_0.mcap")))
     assert len(decoded) == sum(len(v) for v in sent.values())
