@@ -3,7 +3,7 @@ SHELL := /bin/bash
 RUN := scripts/run.sh
 OUT ?= out
 
-.PHONY: setup demo test lint paper-sim spray-run bench bench-realtime faults clean
+.PHONY: setup demo test test-fast lint format paper-sim spray-run bench bench-realtime faults clean
 
 setup:
 	@scripts/setup.sh
@@ -34,6 +34,16 @@ faults: setup
 
 lint: setup
 	$(RUN) ruff check src scripts tests
+	$(RUN) ruff format --check src scripts tests
+
+# Apply the formatter (the lint checks that it has nothing to change).
+format: setup
+	$(RUN) ruff format src scripts tests
+	$(RUN) ruff check --fix src scripts tests
+
+# The edit loop: the unit tests without the closed-loop runs (marked slow), under two minutes here.
+test-fast: setup
+	$(RUN) python -m pytest tests/unit -m "not slow" -q
 
 test: setup lint
 	$(RUN) python -m pytest tests

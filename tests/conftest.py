@@ -7,6 +7,10 @@ An id is held by an flock on `<tmp>/spray_ros_domains/<id>.lock` for the test's 
 runs (two checkouts, a CI job beside a developer's run) pick different ids; a crashed run's locks vanish with its
 process. Ids 1..101 (0 is what a user's own graph uses by default; the ROS 2 docs keep 0..101 safe on Linux).
 
+After every test, processes the test started and left running (its children and theirs, zombies aside) are
+stopped the way the nodes are (SIGTERM, SIGKILL after 5 s) and named in a warning: no test leaves a node running
+into the next one.
+
 At the session's start `fastdds shm clean` removes the Fast DDS shared-memory segments of dead processes (each
 SIGKILLed node of earlier runs left ~35 MB in /dev/shm); a live process's segment stays (its lock is held).
 """
@@ -15,7 +19,10 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import tempfile
+import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -77,3 +84,54 @@ def module_ros_domain():
     pool = DomainPool()
     yield pool.take()
     pool.release()
+
+
+def live_descendants(pid: int) -> dict[int, str]:
+    """{pid: command line} of the live (not zombie) processes below `pid`, read from /proc."""
+    parents, names = {}, {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, ...
+            if fields[0] == "Z":
+                continue
+            parents[int(entry.name)] = int(fields[1])
+            names[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except (OSError, ValueError, IndexError):  # gone meanwhile
+            continue
+    found, frontier = {}, [pid]
+    while frontier:
+        parent = frontier.pop()
+        for child, ppid in parents.items():
+            if ppid == parent and child not in found:
+                found[child] = names[child].strip()
+                frontier.append(child)
+    return found
+
+
+def stop_pids(pids, timeout_s: float = 5.0) -> None:
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in pids:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and live_descendants(os.getpid()).keys() & set(pids):
+            time.sleep(0.05)
+        if not live_descendants(os.getpid()).keys() & set(pids):
+            return
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_processes(request):
+    """After the test: its leftover processes stopped (SIGTERM, then SIGKILL) and named in a warning."""
+    before = set(live_descendants(os.getpid()))
+    yield
+    left = {pid: cmd for pid, cmd in live_descendants(os.getpid()).items() if pid not in before}
+    if left:
+        stop_pids(list(left))
+        warnings.warn(f"{request.node.nodeid} left {len(left)} process(es) running, stopped now: "
+                      + "; ".join(f"{pid} {cmd[:120]}" for pid, cmd in left.items()), stacklevel=1)

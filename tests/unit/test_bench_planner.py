@@ -4,9 +4,12 @@ as far as read, against the scalar sweep and complete plans) must make the same 
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench_planner.py"
 
 
+@pytest.mark.slow  # a closed-loop run
 def test_both_variants_spray_the_same(capsys):
     spec = importlib.util.spec_from_file_location("bench_planner", SCRIPT)
     bench = importlib.util.module_from_spec(spec)
@@ -22,6 +25,7 @@ def test_both_variants_spray_the_same(capsys):
     assert arm_bridge.ArmOnRobot._window_uncached is not bench._scalar_window
 
 
+@pytest.mark.slow  # a closed-loop run
 def test_methods_mode_times_both_methods(capsys):
     spec = importlib.util.spec_from_file_location("bench_planner_methods", SCRIPT)
     bench = importlib.util.module_from_spec(spec)

@@ -58,6 +58,7 @@ def _pct(text):
     return float(text.strip().rstrip("%").strip())
 
 
+@pytest.mark.slow  # a closed-loop run
 def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
     out = tmp_path / "bench"
     rc = benchmark.main(["--bands", "0.25-0.30", "--runs", "1", "--leaves", "3", "--out", str(out), "--jobs", "2",
@@ -105,6 +106,7 @@ def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
         assert (out / png).stat().st_size > 10_000
 
 
+@pytest.mark.slow  # a closed-loop run
 def test_the_traced_run_records_each_leaf_s_image_path():
     """The image-space path of a traced run: per frame the tracked leaf's centroid and s*, attributed to the
     leaves the run sprayed; the frame that starts a spray is one the task found converged (within the hurried

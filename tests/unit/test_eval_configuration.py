@@ -40,6 +40,7 @@ def test_the_shipped_graph_gives_the_closed_loop_the_shipped_values():
     assert pickle.loads(pickle.dumps(c)).values() == c.values()  # handed to the benchmark's workers
 
 
+@pytest.mark.slow  # a closed-loop run
 def test_set_planner_servo_gain_reaches_the_closed_loops_task(task_config):
     with pytest.raises(Stop):
         closed_loop.main(["--set", "planner.servo_gain=12", "--leaves", "1"])
@@ -83,6 +84,7 @@ def test_a_bad_override_fails_clearly_before_anything_runs(override, words, monk
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow  # a closed-loop run
 def test_the_loop_records_the_values_it_ran_with(monkeypatch):
     res = closed_loop.run(closed_loop.LoopConfig(seed=4, overrides={"row": {"num_leaves": 1}}),
                           configuration.resolve(["planner.servo_gain=12"]))
