@@ -26,7 +26,7 @@ GOOD = {"container": "control", "components": [
 
 
 @pytest.mark.parametrize("data, message", [
-    ("container: [\n", "cannot read the container spec"),
+    ("container: [\n", "is not valid YAML"),
     ({"components": GOOD["components"]}, "expected a mapping with 'container'"),
     ({"container": "c", "components": []}, "'components' must be a non-empty list"),
     ({"container": "c", "components": [{"name": "a", "component": "m:C"}]}, "components[0] needs 'name'"),
@@ -37,7 +37,7 @@ def test_bad_spec_files_are_rejected(tmp_path, data, message):
     with pytest.raises(ContainerError) as exc:
         load_spec(write(tmp_path, data))
     assert message in str(exc.value)
-    with pytest.raises(ContainerError, match="cannot read"):
+    with pytest.raises(ContainerError, match="the container spec not found"):
         load_spec(tmp_path / "missing.yaml")
 
 

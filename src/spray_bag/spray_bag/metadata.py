@@ -10,6 +10,7 @@ import yaml
 
 from spray_bag import qos_yaml
 from spray_bag.errors import BagError
+from spray_core.config import load_yaml_file
 
 METADATA_FILE = "metadata.yaml"
 VERSION = 9
@@ -123,10 +124,7 @@ def from_dict(info: dict) -> BagMetadata:
 
 def read(directory: Path) -> BagMetadata:
     path = Path(directory) / METADATA_FILE
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise BagError(f"{path}: not valid YAML: {exc}") from exc
+    doc = load_yaml_file(path, "bag metadata", BagError)
     if not isinstance(doc, dict) or "rosbag2_bagfile_information" not in doc:
         raise BagError(f"{path}: no 'rosbag2_bagfile_information' mapping")
     return from_dict(doc["rosbag2_bagfile_information"])

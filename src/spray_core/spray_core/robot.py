@@ -4,9 +4,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from . import transforms as tf
+from .config import load_yaml_file
 from .errors import InvalidInputError, require_finite
 
 ROBOT_YAML = Path(__file__).resolve().parent / "robot.yaml"
@@ -27,11 +27,11 @@ class RobotGeometry:
     @classmethod
     def load(cls, path: str | Path | None = None) -> "RobotGeometry":
         p = Path(path) if path else ROBOT_YAML
+        data = load_yaml_file(p, "robot geometry file", InvalidInputError)
         try:
-            data = yaml.safe_load(p.read_text())
             mount, cam = data["arm_mount"], data["scene_camera"]
             values = [*mount["xyz"], *mount["rpy"], *cam["xyz"], cam["pitch"], data["row_y"]]
-        except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        except (KeyError, TypeError) as exc:
             raise InvalidInputError(f"robot geometry file {p} is unreadable or incomplete: {exc}") from exc
         require_finite(f"robot geometry in {p}", values)
         return cls(

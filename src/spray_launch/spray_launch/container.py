@@ -30,8 +30,7 @@ import os
 import sys
 from pathlib import Path
 
-import yaml
-
+from spray_core.config import load_yaml_file
 from spray_core.ros.node import EXECUTORS, spin_nodes
 
 
@@ -42,10 +41,7 @@ class ContainerError(ValueError):
 def load_spec(path) -> dict:
     """The checked spec mapping: `container` (str) and `components` [{name, component, ros_args}]."""
     path = Path(path)
-    try:
-        spec = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ContainerError(f"cannot read the container spec {path}: {exc}") from exc
+    spec = load_yaml_file(path, "the container spec", ContainerError)
     if not isinstance(spec, dict) or not isinstance(spec.get("container"), str):
         raise ContainerError(f"{path}: expected a mapping with 'container' (a name) and 'components'")
     comps = spec.get("components")
