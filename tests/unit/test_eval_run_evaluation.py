@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from spray_eval.metrics import SprayEvaluator
 from spray_eval.run_evaluation import (
     CropLeafMap,
     JointRangeMonitor,
@@ -200,8 +201,8 @@ def test_nozzle_commands_act_one_frame_and_10_ms_after_the_frame_they_answer_wha
         spans.append((lf["samples"], lf["spray_time"]))
         assert lf["effective"] and lf["sprays"] == 1
         assert res["nozzle_latency"] == pytest.approx(DT + 0.010)
-    # open from 10 DT + latency to 25 DT + latency: the samples of frames 12..26 (15), 14 intervals
-    assert spans[0] == spans[1] == (15, pytest.approx(14 * DT))
+    # open from 10 DT + latency to 25 DT + latency: the samples of frames 12..26 (15), each held one period
+    assert spans[0] == spans[1] == (15, pytest.approx(15 * DT))
 
 
 def test_run_attributes_each_spray_to_the_leaf_the_spray_line_meets():
@@ -232,7 +233,7 @@ def test_run_attributes_each_spray_to_the_leaf_the_spray_line_meets():
     json.dumps(res, allow_nan=False)  # the document is strict JSON
     by_id = {lf["id"]: lf for lf in res["leaves"]}
     assert by_id[0]["effective"] and by_id[0]["sprays"] == 1
-    assert by_id[0]["spray_time"] == pytest.approx(14 * DT)
+    assert by_id[0]["spray_time"] == pytest.approx(15 * DT) == by_id[0]["longest_spray"]
     assert by_id[0]["max_horizontal"] == pytest.approx(0.05) and by_id[0]["max_height"] == pytest.approx(0.01)
     assert not by_id[1]["effective"] and by_id[1]["sprayed"]
     assert by_id[1]["max_horizontal"] == pytest.approx(0.3) and "spot off the centroid" in by_id[1]["reason"]
@@ -255,7 +256,9 @@ def test_a_spray_that_moves_to_another_leaf_counts_for_each_leaf_separately():
     assert by_id[0]["sprays"] == by_id[1]["sprays"] == 1
     assert not by_id[0]["effective"] and not by_id[1]["effective"]  # each 0.3 s: cut short
     assert "cut short" in by_id[0]["reason"]
-    assert by_id[0]["spray_time"] + by_id[1]["spray_time"] == pytest.approx(0.5, abs=1.5 * DT)
+    # 0.6 s open in all (to a sample period), split at the switch of leaves, each spray short of 0.5 s
+    assert by_id[0]["spray_time"] + by_id[1]["spray_time"] == pytest.approx(0.6, abs=1.5 * DT)
+    assert max(by_id[0]["longest_spray"], by_id[1]["longest_spray"]) < 0.5
 
 
 def test_run_reasons_for_leaves_not_sprayed_come_from_the_task_log():
@@ -327,9 +330,9 @@ def test_a_watchdog_close_without_a_decision_ends_the_spray_at_the_latest_truth(
     _frames_run(ev, t + 6 * DT, t + 0.5, LEAVES[0].position, 0.5, 0.0, None)
     lf = ev.results()["leaves"][0]
     # decided open at frame 6: open from the sample of frame 8 (6 DT + latency) up to the truth of the close
-    # (frame 17, closed): samples 8..16, 8 intervals, although the task decided only until frame 11
+    # (frame 17, closed): samples 8..16, each held one period, although the task decided only until frame 11
     assert lf["max_horizontal"] == pytest.approx(0.02) and lf["samples"] == 9
-    assert lf["spray_time"] == pytest.approx(8 * DT, abs=1e-6)
+    assert lf["spray_time"] == pytest.approx(9 * DT, abs=1e-6)
 
 
 def test_a_close_received_before_its_decision_acts_at_the_decision_even_with_the_truth_far_ahead():
@@ -344,3 +347,39 @@ def test_a_close_received_before_its_decision_acts_at_the_decision_even_with_the
         ev.task_state(k * DT, "SPRAY" if 10 <= k < 25 else "TARGET", "", -1, 10 <= k < 25)
     lf = ev.results()["leaves"][0]
     assert lf["effective"] and lf["samples"] == 15 and lf["max_horizontal"] == pytest.approx(0.02)
+
+
+# Effectiveness exactly as defined (spray_eval.metrics), on constructed truth traces at the simulator's 30 Hz ----
+
+
+def _trace(spans, spray_duration=0.5, rate=30.0, t_end=3.0):
+    """Judge a trace: spans = [(t_open, t_close, horizontal, height)] of leaf 0 (closed elsewhere)."""
+    ev = SprayEvaluator([(0, 0.04, 0.212)], spray_duration)
+    for k in range(int(t_end * rate)):
+        t = k / rate
+        span = next((sp for sp in spans if sp[0] <= t < sp[1]), None)
+        ev.sample(t, span is not None, 0, *(span[2:] if span else (0.0, 0.0)))
+    return ev.results()[0]
+
+
+@pytest.mark.parametrize("spans, effective, why", [
+    ([(1.0, 1.5, 0.05, 0.01)], True, ""),  # one continuous 0.5 s spray on target
+    ([(1.0, 1.55, 0.05, 0.01)], True, ""),
+    ([(1.0, 1.3, 0.05, 0.01), (1.6, 1.9, 0.05, 0.01)], False, "cut short"),  # 0.3 + 0.3 s: never added up
+    ([(1.0, 1.45, 0.05, 0.01)], False, "cut short"),  # 0.45 s (0.9 x 0.5 s passed before)
+    ([(1.0, 1.5, 0.12, 0.01)], False, "spot off the centroid (0.12 d)"),
+    ([(1.0, 1.5, 0.05, 0.06)], False, "nozzle height off"),
+    # a short spray off target, then a complete one on target: the leaf got its spray
+    ([(0.5, 0.7, 0.3, 0.01), (1.0, 1.5, 0.05, 0.01)], True, ""),
+])
+def test_an_effective_spray_is_one_continuous_spray_of_the_whole_duration_on_target(spans, effective, why):
+    leaf = _trace(spans)
+    assert leaf.effective(0.5) is effective
+    assert why in leaf.reason and (effective or leaf.reason)
+    assert leaf.sprays == len(spans)
+
+
+def test_the_spray_time_is_the_open_time_to_one_sample_period():
+    leaf = _trace([(1.0, 1.5, 0.05, 0.01), (2.0, 2.2, 0.05, 0.01)])
+    assert [round(sp.duration, 6) for sp in leaf.spray_log] == [0.5, 0.2]
+    assert leaf.longest_spray == pytest.approx(0.5) and leaf.spray_time == pytest.approx(0.7)

@@ -140,22 +140,52 @@ def test_plan_respects_the_joint_band_with_the_arm():
     def joints_at(d, k):
         try:
             return arm.inverse_kinematics(p0 + R0 @ d[:3], yaw=q0[0] + q0[3], frame=CAMERA_FRAME,
-                                          check_limits=False)[:3]
+                                          check_limits=False)
         except ValueError:
             return None
 
-    iface = ArmInterface(joints_at, lambda q3: arm.reduced_camera_jacobian(np.append(q3, 0.0))[:3, :3],
-                         Q_MIN[:3], Q_MAX[:3])
+    iface = ArmInterface(joints_at, lambda q: arm.reduced_camera_jacobian(q)[:3, :3], Q_MIN[:3], Q_MAX[:3])
     # A goal that asks for the elbow to fold past its limit: descend 0.3 m.
     s0 = np.array([500.0, 500.0, 200.0])
     s_star = np.array([500.0, 500.0, 200.0 * 0.5 / 0.2])
     plan = plan_trajectory(CAM, s0, 0.5, s_star, np.zeros(3), PotentialFieldParams(use_fov=False), iface)
-    qs = np.array([joints_at(d, 0) for d in plan.displacements])
+    qs = np.array([joints_at(d, 0)[:3] for d in plan.displacements])
     assert np.all(qs < Q_MAX[:3]) and np.all(qs > Q_MIN[:3])
     free = plan_trajectory(CAM, s0, 0.5, s_star, np.zeros(3),
                            PotentialFieldParams(use_fov=False, use_joint_limits=False))
     q_free = [joints_at(d, 0) for d in free.displacements]
-    assert any(q is None or np.any(q >= Q_MAX[:3]) or np.any(q <= Q_MIN[:3]) for q in q_free)
+    assert any(q is None or np.any(q[:3] >= Q_MAX[:3]) or np.any(q[:3] <= Q_MIN[:3]) for q in q_free)
+
+
+def camera_twist_by_finite_differences(arm: ArmModel, q, joint: int, h: float = 1e-6) -> np.ndarray:
+    """(vx, vy, vz, wz) of the camera in its own frame per unit velocity of `joint`, from two poses."""
+    R, p = arm.camera_pose(q)
+    dq = np.zeros(4)
+    dq[joint] = h
+    R1, p1 = arm.camera_pose(np.asarray(q, float) + dq)
+    turn = R.T @ R1
+    return np.append(R.T @ (p1 - p) / h, np.arctan2(turn[1, 0], turn[0, 0]) / h)
+
+
+@pytest.mark.parametrize("wrist_roll", [0.0, 0.3, 0.8, 1.4, -1.0])
+def test_joint_limit_map_of_eq13_at_the_real_wrist_roll(wrist_roll):
+    # The planner's joint interface at a pose of a spray run: its Jacobian of q1..q3, at the planned pose's own
+    # wrist roll, against finite differences of the forward kinematics.
+    from spray_core.robot import RobotGeometry
+    from spray_planner.arm_bridge import ArmOnRobot
+
+    arm = ArmModel()
+    robot_arm = ArmOnRobot(arm, RobotGeometry.load().base_from_arm)
+    q_now = np.array([-0.6, -1.0, 1.45, wrist_roll])
+    iface = robot_arm.joint_interface(q_now, np.zeros(3), 1 / 30, dof=4)
+    q = iface.joints_at(np.zeros(4), 0)
+    np.testing.assert_allclose(q, q_now, atol=1e-6)  # every active joint, the wrist roll included
+    J = iface.tool_jacobian(q)
+    fd = np.column_stack([camera_twist_by_finite_differences(arm, q, j) for j in range(3)])
+    np.testing.assert_allclose(J, fd, atol=2e-5)
+    if abs(wrist_roll) > 0.2:  # the map taken at wrist roll 0 (the defect) is off by much more than that
+        J_roll0 = arm.reduced_camera_jacobian(np.append(q[:3], 0.0))[:, :3]
+        assert np.max(np.abs(J_roll0 - fd)) > 0.02
 
 
 def test_bad_input_raises():

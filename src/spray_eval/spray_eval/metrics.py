@@ -1,9 +1,14 @@
 """Spray effectiveness from ground truth, as the paper judges it (Table 1; DESIGN.md "Prototype experiment").
 
-A spray is effective when, for the whole 0.5 s the nozzle is open over a leaf, the spot (where the spray line meets
-the leaf plane) stays within 0.1·d of the leaf's centroid and the nozzle height stays within 5 % of
-h = h1 + 2.8 d. A leaf that is never sprayed counts as ineffective. No ROS here: the in-process loop feeds it
-the simulator's truth directly, the ROS evaluator feeds it the /sim/truth topics.
+A leaf is sprayed effectively when it gets one continuous spray of the whole 0.5 s during which the spot (where the
+spray line meets the leaf plane) stays within 0.1·d of the leaf's centroid and the nozzle height within 5 % of
+h = h1 + 2.8 d. Sprays are not added up: two sprays of 0.3 s are two sprays cut short. A leaf that is never
+sprayed counts as ineffective. No ROS here: the in-process loop feeds it the simulator's truth directly, the ROS
+evaluator feeds it the /sim/truth topics.
+
+The truth is sampled (30 Hz): each sample's nozzle state and errors hold until the next sample, so a spray of n
+open samples lasts n sample periods, and a spray that really lasted 0.5 s covers at least 15 samples at 30 Hz; the
+judgement is exact to one sample period (a spray of 0.467-0.5 s may cover 15 samples too).
 """
 
 from dataclasses import dataclass, field
@@ -12,6 +17,22 @@ import numpy as np
 
 HORIZONTAL_TOLERANCE = 0.10  # of d
 HEIGHT_TOLERANCE = 0.05  # of h
+DURATION_EPS = 1e-6  # s: n sample periods summed in floating point may fall short of 0.5 s by rounding
+
+
+@dataclass
+class Spray:
+    """One continuous spray of a leaf: its duration and its worst errors."""
+
+    duration: float = 0.0
+    max_horizontal: float = 0.0  # |spot − centroid| / d
+    max_height: float = 0.0  # |height − h| / h
+
+    def complete(self, spray_duration: float) -> bool:
+        return self.duration >= spray_duration - DURATION_EPS
+
+    def on_target(self) -> bool:
+        return self.max_horizontal <= HORIZONTAL_TOLERANCE and self.max_height <= HEIGHT_TOLERANCE
 
 
 @dataclass
@@ -19,17 +40,21 @@ class LeafSpray:
     leaf_id: int
     diameter: float
     desired_height: float
-    spray_time: float = 0.0  # s the nozzle was open over this leaf (all sprays added up)
+    spray_time: float = 0.0  # s the nozzle was open over this leaf, all sprays together (reported, not judged)
     sprays: int = 0
-    max_horizontal: float = 0.0  # max |spot − centroid| / d while open
-    max_height: float = 0.0  # max |height − h| / h while open
+    max_horizontal: float = 0.0  # max |spot − centroid| / d while open, over all sprays (reported)
+    max_height: float = 0.0  # max |height − h| / h while open, over all sprays (reported)
     samples: int = 0
     reason: str = ""  # why it is not effective, when it is not (filled by `results`)
-    _open_since: float | None = field(default=None, repr=False)
+    spray_log: list[Spray] = field(default_factory=list, repr=False)  # each continuous spray, in order
+
+    @property
+    def longest_spray(self) -> float:
+        return max((sp.duration for sp in self.spray_log), default=0.0)
 
     def effective(self, spray_duration: float) -> bool:
-        return (self.samples > 0 and self.spray_time >= spray_duration * 0.9
-                and self.max_horizontal <= HORIZONTAL_TOLERANCE and self.max_height <= HEIGHT_TOLERANCE)
+        """One continuous spray of the whole duration, on target all through it."""
+        return any(sp.complete(spray_duration) and sp.on_target() for sp in self.spray_log)
 
 
 class SprayEvaluator:
@@ -44,22 +69,28 @@ class SprayEvaluator:
         self._open_leaf = None
 
     def sample(self, t: float, nozzle_open: bool, leaf_id: int, horizontal: float, height: float) -> None:
-        dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
+        if self._open_leaf is not None and self._last_t is not None:  # the previous sample held until now
+            dt = max(0.0, t - self._last_t)
+            leaf = self.leaves[self._open_leaf]
+            leaf.spray_log[-1].duration += dt
+            leaf.spray_time += dt
         self._last_t = t
-        if not nozzle_open:
+        leaf = self.leaves.get(int(leaf_id)) if nozzle_open else None
+        if leaf is None:  # closed, or the spray line meets no leaf: any spray ends here
             self._open_leaf = None
-            return
-        leaf = self.leaves.get(int(leaf_id))
-        if leaf is None:
             return
         if self._open_leaf != leaf.leaf_id:
             leaf.sprays += 1
+            leaf.spray_log.append(Spray())
             self._open_leaf = leaf.leaf_id
-        else:
-            leaf.spray_time += dt
+        horizontal = abs(horizontal) if np.isfinite(horizontal) else np.inf
+        height = abs(height) if np.isfinite(height) else np.inf
+        spray = leaf.spray_log[-1]
+        spray.max_horizontal = max(spray.max_horizontal, horizontal)
+        spray.max_height = max(spray.max_height, height)
         leaf.samples += 1
-        leaf.max_horizontal = max(leaf.max_horizontal, abs(horizontal) if np.isfinite(horizontal) else np.inf)
-        leaf.max_height = max(leaf.max_height, abs(height) if np.isfinite(height) else np.inf)
+        leaf.max_horizontal = max(leaf.max_horizontal, horizontal)
+        leaf.max_height = max(leaf.max_height, height)
 
     def results(self, task_reasons: dict | None = None) -> list[LeafSpray]:
         """Per leaf, with `reason` explaining each ineffective one (the task's own reason when it gave one)."""
@@ -70,12 +101,16 @@ class SprayEvaluator:
                 leaf.reason = ""
             elif leaf.samples == 0:
                 leaf.reason = task_reasons.get(leaf.leaf_id, "never sprayed")
-            elif leaf.spray_time < self.spray_duration * 0.9:
-                leaf.reason = task_reasons.get(leaf.leaf_id, "spray cut short")
-            elif leaf.max_horizontal > HORIZONTAL_TOLERANCE:
-                leaf.reason = f"spot off the centroid ({leaf.max_horizontal:.2f} d)"
-            else:
-                leaf.reason = f"nozzle height off ({leaf.max_height:.1%} of h)"
+            elif not any(sp.complete(self.spray_duration) for sp in leaf.spray_log):
+                leaf.reason = task_reasons.get(
+                    leaf.leaf_id, f"spray cut short (longest {leaf.longest_spray:.2f} s of {self.spray_duration:.2f})")
+            else:  # complete sprays, none on target: the best of them says why
+                best = min((sp for sp in leaf.spray_log if sp.complete(self.spray_duration)),
+                           key=lambda sp: (sp.max_horizontal / HORIZONTAL_TOLERANCE, sp.max_height))
+                if best.max_horizontal > HORIZONTAL_TOLERANCE:
+                    leaf.reason = f"spot off the centroid ({best.max_horizontal:.2f} d)"
+                else:
+                    leaf.reason = f"nozzle height off ({best.max_height:.1%} of h)"
             out.append(leaf)
         return out
 

@@ -87,11 +87,13 @@ class ArmOnRobot:
             # A turn dψ about the downward optical axis is a yaw of −dψ about the base's upward z.
             yaw = yaw0 - (displacement[3] if displacement.size > 3 else 0.0)
             try:
-                return self.ik(p, yaw, frame=CAMERA_FRAME, check_limits=False)[:3]
+                return self.ik(p, yaw, frame=CAMERA_FRAME, check_limits=False)
             except ValueError:
                 return None
 
-        def tool_jacobian(q3):
-            return self.arm.reduced_camera_jacobian(np.append(q3, 0.0), reference="camera")[:dof, :3]
+        def tool_jacobian(q):
+            # At the planned pose's own wrist roll: the camera frame turns with it (taken at roll 0, the columns
+            # were rotated by up to 79° along the lane at the rolls of a spray run).
+            return self.arm.reduced_camera_jacobian(q, reference="camera")[:dof, :3]
 
         return ArmInterface(joints_at, tool_jacobian, Q_MIN[:3], Q_MAX[:3])

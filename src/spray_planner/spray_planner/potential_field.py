@@ -212,11 +212,14 @@ def joint_repulsion(J_tool: np.ndarray, q: np.ndarray, q_min, q_max, params: Pot
 class ArmInterface:
     """What the planner needs of the arm, as callables (keeps this module free of Pinocchio)."""
 
-    # (P_k − P_0 in the plan's start camera frame, step k) -> q, or None when the pose is out of reach. The step
-    # matters because the plan is relative to the target, which moves on while the plan is executed.
+    # (P_k − P_0 in the plan's start camera frame, step k) -> every active joint q (the constrained ones first), or
+    # None when the pose is out of reach. The step matters because the plan is relative to the target, which moves
+    # on while the plan is executed.
     joints_at: Callable[[np.ndarray, int], np.ndarray | None]
-    tool_jacobian: Callable[[np.ndarray], np.ndarray]  # q -> (dof x n_constrained) Jacobian, camera frame
-    q_min: np.ndarray
+    # q (all active joints: the unconstrained ones, e.g. the wrist roll, turn the camera frame and so the columns)
+    # -> (dof x n_constrained) Jacobian of the constrained joints, camera frame
+    tool_jacobian: Callable[[np.ndarray], np.ndarray]
+    q_min: np.ndarray  # of the constrained joints
     q_max: np.ndarray
 
 
@@ -241,7 +244,7 @@ def resultant_force(
         f_attv = np.zeros(dof)
     f_repv = fov_repulsion(L, s_pred, params) if params.use_fov else np.zeros(dof)
     if params.use_joint_limits and arm is not None and q is not None:
-        f_repq = joint_repulsion(arm.tool_jacobian(q), q, arm.q_min, arm.q_max, params)
+        f_repq = joint_repulsion(arm.tool_jacobian(q), q[: len(arm.q_min)], arm.q_min, arm.q_max, params)
     else:
         f_repq = np.zeros(dof)
     total = f_atts + f_attv + params.beta * f_repv + params.gamma * f_repq
