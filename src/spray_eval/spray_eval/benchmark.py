@@ -163,7 +163,7 @@ def reason_category(reason: str) -> str:
         return "off centroid"
     if r.startswith("nozzle height off"):
         return "height"
-    if r == "spray cut short":
+    if r.startswith("spray cut short"):
         return "cut short"
     return re.sub(r"\s*\(.*\)$", "", r)
 
