@@ -25,11 +25,13 @@ import cv2
 import numpy as np
 
 from spray_core import transforms as tf
+from spray_core.features import STATUS_OK
 from spray_core.moments import features_from_moments
 from spray_core.scene import Leaf, leaf_outline, projected_moments
 from spray_perception import synthetic as syn
-from spray_perception.blob_tracking import STATUS_OK, TargetTracker
-from spray_perception.crop_localization import CropLocalizer, CropTrackerConfig, VelocityFitConfig
+from spray_perception.blob_tracking import TargetTracker
+from spray_perception.crop_localization import CropLocalizer, CropTrackerConfig
+from spray_perception.platform_velocity import VelocityFitConfig
 from spray_perception.segmentation import SegmentationConfig, segment
 
 

@@ -1,25 +1,16 @@
-"""Scene-camera crop localization and platform-speed estimation (spray_perception.crop_localization) on
-rendered scene images, against the leaves' true positions and the platform's true speed."""
-
-from collections import deque
+"""Scene-camera crop localization and platform-speed estimation (spray_perception.crop_localization: detection,
+tracking, platform velocity and parallax together) on rendered scene images, against the leaves' true positions
+and the platform's true speed. The detection alone: test_perception_crop_detection.py; the velocity fit alone:
+test_perception_platform_velocity.py."""
 
 import numpy as np
 import pytest
 
 from spray_core import transforms as tf
-from spray_core.camera import PinholeCamera
-from spray_core.errors import InvalidInputError
-from spray_core.scene import Leaf, leaf_outline
 from spray_perception import synthetic as syn
-from spray_perception.crop_localization import (
-    CropLocalizer,
-    CropTrack,
-    CropTrackerConfig,
-    VelocityFitConfig,
-    detect_crops,
-    fit_platform_velocity,
-    intersect_plane,
-)
+from spray_perception.crop_detection import detect_crops
+from spray_perception.crop_localization import CropLocalizer, CropTrackerConfig
+from spray_perception.platform_velocity import VelocityFitConfig
 from spray_perception.segmentation import SegmentationConfig
 
 CAM = syn.scene_camera()
@@ -32,57 +23,12 @@ SEG = SegmentationConfig(scale=2, min_area=80.0)
 TRACKS_ONLY = CropTrackerConfig(velocity=VelocityFitConfig(from_ground=False))
 
 
-def _row(rng, xs, diam=(0.03, 0.06)):
-    return [
-        Leaf(
-            leaf_outline(rng.uniform(*diam), rng),
-            np.array([x, rng.uniform(-0.04, 0.04), H]),
-            yaw=rng.uniform(0, 2 * np.pi),
-        )
-        for x in xs
-    ]
-
-
-def test_intersect_plane_analytic():
-    """Camera 1 m above the plane looking straight down: pixel (cx + fx*a, cy + fy*b) hits (a, -b) * 1 m."""
-    cam = PinholeCamera(640, 480, 500.0, 500.0, 320.0, 240.0)
-    down = tf.make_transform(np.diag([1.0, -1.0, -1.0]), (0.3, 0.2, 1.1))  # optical z = -z
-    px = np.array([[320.0, 240.0], [320.0 + 500 * 0.2, 240.0 + 500 * 0.1], [0.0, 0.0]])
-    pts = intersect_plane(cam, down, px, 0.1)
-    np.testing.assert_allclose(pts[0], [0.3, 0.2, 0.1], atol=1e-12)
-    np.testing.assert_allclose(pts[1], [0.5, 0.1, 0.1], atol=1e-12)
-    np.testing.assert_allclose(pts[2], [0.3 - 0.64, 0.2 + 0.48, 0.1], atol=1e-12)
-    # Forward camera at 45°: the optical axis meets the plane (h_cam - h) ahead; above the horizon: NaN.
-    p = intersect_plane(CAM, T_BC, np.array([[CAM.cx, CAM.cy], [CAM.cx, 0.0]]), H)
-    np.testing.assert_allclose(p[0], [0.05 + 0.6, 0.0, H], atol=1e-3)
-    # A plane above a downward camera is behind it: no intersection.
-    assert np.all(np.isnan(intersect_plane(cam, down, np.array([[320.0, 240.0]]), 2.0)))
-
-
-def test_detections_positions_and_diameters():
-    rng = np.random.default_rng(1)
-    leaves = _row(rng, [0.55, 0.95, 1.4])
-    img = syn.render_rgb(CAM, T_BC, leaves, rng, noise_sigma=4.0, blur_sigma=0.7)
-    for seg in (SegmentationConfig(min_area=80.0), SEG):
-        dets, _ = detect_crops(img, CAM, T_BC, H, seg)
-        assert len(dets) == 3
-        for det in dets:
-            leaf = min(leaves, key=lambda lf: np.linalg.norm(lf.position - det.position))
-            err = np.linalg.norm(det.position - leaf.position)
-            assert err < 0.003, err  # well inside the 10 mm requirement
-            # Diameter: enclosing circle of the back-projected outline; the sharp leaf tip is narrower than a
-            # pixel of the scene camera (footprint ~1.5 mm), hence a tolerance of a few footprints.
-            assert abs(det.diameter - leaf.diameter) < max(
-                0.05 * leaf.diameter, 3 * det.footprint * seg.scale
-            )
-
-
 def test_full_resolution_outline_refinement():
     """Half-resolution segmentation loses thin leaf tips; re-segmenting each blob's box at full resolution
     gives
     the full-resolution outline back, and CropLocalizer passes the choice on."""
     rng = np.random.default_rng(11)
-    leaves = _row(rng, [0.6, 1.0, 1.5], diam=(0.05, 0.06))
+    leaves = syn.leaf_row(rng, [0.6, 1.0, 1.5], H, diameter=(0.05, 0.06))
     img = syn.render_rgb(CAM, T_BC, leaves, rng, noise_sigma=3.0)
     full, _ = detect_crops(img, CAM, T_BC, H, SegmentationConfig(min_area=80.0))
     refined, _ = detect_crops(img, CAM, T_BC, H, SEG, refine_full_resolution=True)
@@ -97,12 +43,6 @@ def test_full_resolution_outline_refinement():
     for refine, expected in ((True, d_ref), (False, d_coarse)):
         res = CropLocalizer(CAM, T_BC, H, SEG, TRACKS_ONLY, refine_full_resolution=refine).process(img, 0.0)
         np.testing.assert_allclose(sorted(d.diameter for d in res.detections), np.sort(expected))
-
-
-def test_detection_rejects_mismatched_camera():
-    img = np.zeros((100, 100, 3), np.uint8)
-    with pytest.raises(InvalidInputError):
-        detect_crops(img, CAM, T_BC, H)
 
 
 def _drive(localizer, leaves, speeds, fps=10.0, noise=4.0, seed=0, t0=0.0):
@@ -125,7 +65,7 @@ def _drive(localizer, leaves, speeds, fps=10.0, noise=4.0, seed=0, t0=0.0):
 
 def test_tracking_ids_are_stable_and_positions_accurate():
     rng = np.random.default_rng(2)
-    leaves = _row(rng, [0.7, 1.2, 1.7])
+    leaves = syn.leaf_row(rng, [0.7, 1.2, 1.7], H)
     loc = CropLocalizer(CAM, T_BC, H, SEG, TRACKS_ONLY)
     first_ids = None
     for t, x, _, res in _drive(loc, leaves, lambda t: 0.2 if t < 1.5 else None):
@@ -150,7 +90,7 @@ def test_tracking_ids_are_stable_and_positions_accurate():
 
 def test_speed_constant_and_step_reconverge_within_1s():
     rng = np.random.default_rng(3)
-    leaves = _row(rng, np.arange(0.55, 3.2, 0.45))
+    leaves = syn.leaf_row(rng, np.arange(0.55, 3.2, 0.45), H)
     loc = CropLocalizer(CAM, T_BC, H, SEG, TRACKS_ONLY)
     t_step = 1.5
 
@@ -171,28 +111,9 @@ def test_speed_constant_and_step_reconverge_within_1s():
             assert abs(est[1]) < 0.003
 
 
-def test_velocity_fit_rejects_a_jolt_outlier():
-    cfg = CropTrackerConfig()
-    tracks = []
-    for i in range(3):
-        tr = CropTrack(i, np.zeros(3), 0.0, 0.0, 1, 0.001, 0.001)
-        tr.history = deque((t, 1.0 + 0.5 * i - 0.2 * t, 0.01 * i) for t in np.arange(0.0, 0.55, 0.1))
-        tracks.append(tr)
-    # A jolt displaces every crop by 3 cm in one frame.
-    t_j = 0.3
-    for tr in tracks:
-        tr.history = type(tr.history)(
-            (t, x + (0.03 if abs(t - t_j) < 1e-9 else 0.0), y) for t, x, y in tr.history
-        )
-    est = fit_platform_velocity(tracks, 0.5, cfg)
-    assert est is not None and est.valid
-    assert est.velocity[0] == pytest.approx(0.2, rel=1e-6)
-    assert abs(est.velocity[1]) < 1e-9
-
-
 def test_time_going_backwards_resets_and_no_crops_hold_the_estimate():
     rng = np.random.default_rng(5)
-    leaves = _row(rng, [0.7, 1.1])
+    leaves = syn.leaf_row(rng, [0.7, 1.1], H)
     loc = CropLocalizer(CAM, T_BC, H, SEG, TRACKS_ONLY)
     res = None
     for step in _drive(loc, leaves, lambda t: 0.15 if t < 0.75 else None):

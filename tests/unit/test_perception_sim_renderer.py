@@ -12,7 +12,8 @@ simulation = pytest.importorskip(
 )
 scenario = pytest.importorskip("spray_sim.scenario", reason="spray_sim's scenario loader is not available")
 
-from spray_perception.blob_tracking import STATUS_OK, TargetTracker  # noqa: E402
+from spray_core.features import STATUS_OK  # noqa: E402
+from spray_perception.blob_tracking import TargetTracker  # noqa: E402
 from spray_perception.crop_localization import CropLocalizer  # noqa: E402
 from spray_perception.segmentation import SegmentationConfig  # noqa: E402
 
@@ -152,7 +153,8 @@ def test_crop_heights_from_parallax_against_truth():
     15 mm in z, on average within 5 mm, a fifth of the plane's error at most. Both estimates come from the same
     frames (two localizers). Seen: means 1.9 / 1.7 mm against 52 / 35 mm; the worst, 37 mm, is a track whose
     last detection was cut short (not asserted)."""
-    from spray_perception.crop_localization import CropTrackerConfig, VelocityFitConfig
+    from spray_perception.crop_localization import CropTrackerConfig
+    from spray_perception.platform_velocity import VelocityFitConfig
 
     sc, sim = _sim({"row": {"num_leaves": 8, "first_leaf_x": 0.9},
                     "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, 0.275]]}}},

@@ -10,7 +10,7 @@ import numpy as np
 
 from spray_core import transforms as tf
 from spray_core.camera import PinholeCamera
-from spray_core.scene import Leaf, fill_polygons, project_polygon
+from spray_core.scene import Leaf, fill_polygons, leaf_outline, project_polygon
 
 SOIL_RGB = (112, 86, 62)
 LEAF_RGB = (46, 140, 42)
@@ -99,6 +99,19 @@ def render_rgb(
     if noise_sigma > 0:
         img = img + np.float32(noise_sigma) * rng.standard_normal(img.shape, dtype=np.float32)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def leaf_row(rng: np.random.Generator, xs, height: float, diameter=(0.03, 0.06)) -> list[Leaf]:
+    """Flat leaves at base_link x = xs and z = height along a row: random outline, diameter in `diameter`, y
+    within ±4 cm and yaw."""
+    return [
+        Leaf(
+            leaf_outline(rng.uniform(*diameter), rng),
+            np.array([x, rng.uniform(-0.04, 0.04), height]),
+            yaw=rng.uniform(0, 2 * np.pi),
+        )
+        for x in xs
+    ]
 
 
 def hand_camera() -> PinholeCamera:
