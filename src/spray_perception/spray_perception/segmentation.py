@@ -170,31 +170,43 @@ def segment(
     cfg = config or SegmentationConfig()
     validate_rgb(image)
     full_h, full_w = image.shape[:2]
-    ox, oy = 0, 0
-    if roi is not None:
-        x, y, w, h = (int(round(v)) for v in roi)
-        x0, y0 = max(0, x), max(0, y)
-        x1, y1 = min(full_w, x + w), min(full_h, y + h)
-        if x1 - x0 < 2 or y1 - y0 < 2:
-            raise InvalidInputError(f"ROI {roi} does not overlap the {full_w}x{full_h} image")
-        image = image[y0:y1, x0:x1]
-        ox, oy = x0, y0
-    # Sides of the segmented region that lie inside the image (an ROI): a blob touching them is cut.
-    cut_left, cut_top = ox > 0, oy > 0
-    cut_right, cut_bottom = ox + image.shape[1] < full_w, oy + image.shape[0] < full_h
+    image, (ox, oy) = _roi_region(image, roi)
     s = int(cfg.scale)
     if s > 1:
         small = cv2.resize(image, (image.shape[1] // s, image.shape[0] // s), interpolation=cv2.INTER_AREA)
     else:
         small = image
     exg = excess_green(small)
-    t = leaf_threshold(exg, cfg)
-    seg_h, seg_w = exg.shape
-    if not np.isfinite(t):
-        empty = np.zeros((seg_h, seg_w), np.uint8)
+    mask, t = _leaf_mask(exg, cfg)
+    if mask is None:
+        empty = np.zeros(exg.shape, np.uint8)
         return Segmentation(empty, empty.astype(np.int32), [], t, s, (ox, oy), (full_w, full_h))
+    # Sides of the segmented region that lie inside the image (an ROI): a blob touching them is cut.
+    cuts = (ox > 0, oy > 0, ox + image.shape[1] < full_w, oy + image.shape[0] < full_h)
+    mask, labels, blobs = _components(mask, cfg, s, (ox, oy), (full_w, full_h), cuts)
+    return Segmentation(mask, labels, blobs, t, s, (ox, oy), (full_w, full_h))
+
+
+def _roi_region(image: np.ndarray, roi: tuple[int, int, int, int] | None) -> tuple[np.ndarray, tuple[int, int]]:
+    """The part of the image inside roi = (x, y, w, h) (clipped to the image) and its origin (u, v)."""
+    if roi is None:
+        return image, (0, 0)
+    full_h, full_w = image.shape[:2]
+    x, y, w, h = (int(round(v)) for v in roi)
+    x0, y0 = max(0, x), max(0, y)
+    x1, y1 = min(full_w, x + w), min(full_h, y + h)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        raise InvalidInputError(f"ROI {roi} does not overlap the {full_w}x{full_h} image")
+    return image[y0:y1, x0:x1], (x0, y0)
+
+
+def _leaf_mask(exg: np.ndarray, cfg: SegmentationConfig) -> tuple[np.ndarray | None, float]:
+    """(uint8 0/255 leaf mask after the morphology, the threshold applied), or (None, inf): no leaf."""
+    t = leaf_threshold(exg, cfg)
+    if not np.isfinite(t):
+        return None, t
     _, mask = cv2.threshold(exg, t, 255, cv2.THRESH_BINARY)
-    k_open, k_close = _kernel(cfg.open_kernel), _kernel(cfg.close_kernel)
+    k_open = _kernel(cfg.open_kernel)
     if k_open is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k_open)
     if cfg.refine and k_open is not None:
@@ -206,19 +218,39 @@ def segment(
             leaf_level = cv2.mean(exg, mask)[0]
             soil_level = cv2.mean(exg, cv2.bitwise_not(mask))[0]
             if leaf_level - soil_level < cfg.min_contrast:
-                t = float("inf")
-                empty = np.zeros((seg_h, seg_w), np.uint8)
-                return Segmentation(empty, empty.astype(np.int32), [], t, s, (ox, oy), (full_w, full_h))
+                return None, float("inf")
             t_mid = max(float(cfg.min_threshold), 0.5 * (leaf_level + soil_level))
             if abs(t_mid - t) >= 0.5:
                 t = t_mid
                 _, mask = cv2.threshold(exg, t, 255, cv2.THRESH_BINARY)
                 mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k_open)
+    return _close_and_fill(mask, cfg), t
+
+
+def _close_and_fill(mask: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    k_close = _kernel(cfg.close_kernel)
     if k_close is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
     if cfg.fill_holes:
         mask = _fill_holes(mask)
+    return mask
+
+
+def _components(
+    mask: np.ndarray,
+    cfg: SegmentationConfig,
+    s: int,
+    offset: tuple[int, int],
+    image_size: tuple[int, int],
+    cuts: tuple[bool, bool, bool, bool],
+) -> tuple[np.ndarray, np.ndarray, list[Blob]]:
+    """(mask, labels, blobs) of the mask's connected components inside the area limits (mask and labels
+    without the others). The mask is the region at `offset` of the full image (`image_size`) at 1/s resolution;
+    `cuts`: which of its sides (left, top, right, bottom) lie inside the image."""
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
+    (ox, oy), (full_w, full_h) = offset, image_size
+    seg_h, seg_w = mask.shape
+    cut_left, cut_top, cut_right, cut_bottom = cuts
     area_scale = float(s * s)
     max_area = cfg.max_area_fraction * full_w * full_h
     blobs: list[Blob] = []
@@ -251,7 +283,7 @@ def segment(
         keep_lut = np.where(keep, np.arange(n), 0).astype(np.int32)
         labels = keep_lut[labels]
         mask = np.where(labels > 0, 255, 0).astype(np.uint8)
-    return Segmentation(mask, labels, blobs, t, s, (ox, oy), (full_w, full_h))
+    return mask, labels, blobs
 
 
 def refine_blob_mask(
@@ -276,13 +308,10 @@ def refine_blob_mask(
     y1 = min(fh, seg.offset[1] + (y + h) * s + m)
     exg = excess_green(np.ascontiguousarray(image[y0:y1, x0:x1]))
     _, mask = cv2.threshold(exg, seg.threshold, 255, cv2.THRESH_BINARY)
-    k_open, k_close = _kernel(cfg.open_kernel), _kernel(cfg.close_kernel)
+    k_open = _kernel(cfg.open_kernel)
     if k_open is not None:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k_open)
-    if k_close is not None:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
-    if cfg.fill_holes:
-        mask = _fill_holes(mask)
+    mask = _close_and_fill(mask, cfg)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
     if n <= 1:
         return None, x0, y0
