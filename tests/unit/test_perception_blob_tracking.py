@@ -4,17 +4,11 @@ moments (spray_core.scene.projected_moments), blob continuity, border flag, no-t
 import numpy as np
 import pytest
 
+from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORDER
 from spray_core.moments import features_from_moments, moments_from_mask, polygon_moments
 from spray_core.scene import Leaf, leaf_outline, projected_moments
 from spray_perception import synthetic as syn
-from spray_perception.blob_tracking import (
-    STATUS_NO_TARGET,
-    STATUS_OK,
-    STATUS_TOUCHES_BORDER,
-    TargetTracker,
-    blob_moments,
-    shift_moments,
-)
+from spray_perception.blob_tracking import TargetTracker, blob_moments, shift_moments
 from spray_perception.segmentation import SegmentationConfig, segment
 
 CAM = syn.hand_camera()

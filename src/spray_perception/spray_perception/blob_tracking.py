@@ -20,6 +20,7 @@ from math import comb
 import numpy as np
 
 from spray_core.config import setting
+from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORDER, FeatureStatus
 from spray_core.moments import (
     SIZE_GAIN_K,
     ImageMoments,
@@ -30,10 +31,6 @@ from spray_core.moments import (
 )
 
 from .segmentation import Blob, Segmentation, SegmentationConfig, segment
-
-STATUS_OK = 0
-STATUS_NO_TARGET = 1
-STATUS_TOUCHES_BORDER = 2
 
 
 @dataclass(frozen=True)
@@ -55,7 +52,7 @@ class TrackerConfig:
 
 @dataclass
 class TargetResult:
-    status: int
+    status: FeatureStatus
     blob_id: int  # 0 when there is no target
     features: MomentFeatures | None = None
     moments: ImageMoments | None = None  # about the full image's pixel origin

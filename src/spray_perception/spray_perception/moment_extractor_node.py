@@ -13,13 +13,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from spray_core.config import to_values
+from spray_core.features import STATUS_NO_TARGET
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import RawImage
 from spray_core.ros.node import spin_node
 from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import MomentFeatures as MomentFeaturesMsg
 
-from .blob_tracking import STATUS_NO_TARGET, TargetResult
+from .blob_tracking import TargetResult
 from .config import MomentExtractorConfig
 from .node_common import CameraIntake, DiagnosticsReporter
 
