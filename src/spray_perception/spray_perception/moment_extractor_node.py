@@ -7,6 +7,7 @@ topic is answered; /diagnostics says why) and STATUS_TOUCHES_BORDER. The logic i
 
 from __future__ import annotations
 
+import sys
 import time
 
 from rclpy.node import Node
@@ -88,9 +89,9 @@ class MomentExtractorNode(Node):
         return dt
 
 
-def main(args=None) -> None:
-    spin_node(MomentExtractorNode, args)
+def main(args=None) -> int:
+    return spin_node(MomentExtractorNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -10,6 +10,7 @@ simulator and the planner read the robot's mounting from too.
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -118,9 +119,9 @@ class SceneLocalizerNode(Node):
         )
 
 
-def main(args=None) -> None:
-    spin_node(SceneLocalizerNode, args)
+def main(args=None) -> int:
+    return spin_node(SceneLocalizerNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
