@@ -7,19 +7,21 @@ topic is answered; /diagnostics says why) and STATUS_TOUCHES_BORDER. The logic i
 
 from __future__ import annotations
 
+import sys
 import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from spray_core.config import to_values
+from spray_core.features import STATUS_NO_TARGET
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import RawImage
 from spray_core.ros.node import spin_node
 from spray_core.ros.params import Params, check_unknown_parameters, declare_config
 from spray_interfaces.msg import MomentFeatures as MomentFeaturesMsg
 
-from .blob_tracking import STATUS_NO_TARGET, TargetResult
+from .blob_tracking import TargetResult
 from .config import MomentExtractorConfig
 from .node_common import CameraIntake, DiagnosticsReporter
 
@@ -87,9 +89,9 @@ class MomentExtractorNode(Node):
         return dt
 
 
-def main(args=None) -> None:
-    spin_node(MomentExtractorNode, args)
+def main(args=None) -> int:
+    return spin_node(MomentExtractorNode, args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
