@@ -1,5 +1,7 @@
 """IBVS (eq. 16-17) with the feed-forward, and the baseline [6], on an exact linear model of the features."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -75,3 +77,17 @@ def test_bad_input_raises():
         depth_from_size(0.0, 262.0, 0.49)
     with pytest.raises(InvalidInputError):
         baseline_velocity(CAM, np.ones(4), np.ones(4), 0.5, 1.0, dof=3)
+
+
+def test_adaptive_gain_is_visps_law():
+    from spray_planner.ibvs import adaptive_gain
+
+    l0, linf, slope = 4.0, 0.4, 30.0
+    assert adaptive_gain(0.0, l0, linf, slope) == pytest.approx(l0)
+    assert adaptive_gain(1e3, l0, linf, slope) == pytest.approx(linf)
+    h = 1e-7  # the slope at zero is −λ'0 by construction
+    assert (adaptive_gain(h, l0, linf, slope) - l0) / h == pytest.approx(-slope, rel=1e-5)
+    x = 0.05
+    assert adaptive_gain(x, l0, linf, slope) == pytest.approx(3.6 * math.exp(-30 * 0.05 / 3.6) + 0.4)
+    with pytest.raises(InvalidInputError):
+        adaptive_gain(0.1, 0.4, 4.0, slope)

@@ -76,3 +76,16 @@ def depth_from_size(size: float, size_star: float, depth_star: float) -> float:
     if size <= 0 or size_star <= 0 or depth_star <= 0:
         raise InvalidInputError("sizes and the desired depth must be positive")
     return depth_star * size_star / size
+
+
+def adaptive_gain(error_norm: float, gain_zero: float, gain_infinity: float, slope_zero: float) -> float:
+    """ViSP's adaptive gain (vpAdaptiveGain): λ(x) = (λ0 − λ∞)·exp(−λ'0·x / (λ0 − λ∞)) + λ∞.
+
+    λ0 at zero error, λ∞ for large errors, λ'0 the slope at zero; x the error's infinity norm (as ViSP takes it).
+    High near the goal, where a fixed gain is too slow to hold a moving target, low far away, where it would ask
+    for speeds the arm does not have."""
+    if not (gain_zero > gain_infinity > 0 and slope_zero > 0):
+        raise InvalidInputError(f"adaptive gain needs λ0 > λ∞ > 0 and λ'0 > 0, got {gain_zero}, {gain_infinity}, "
+                                f"{slope_zero}")
+    a = gain_zero - gain_infinity
+    return a * float(np.exp(-slope_zero * error_norm / a)) + gain_infinity
