@@ -435,7 +435,8 @@ class RunEvaluation:
                     "position": list(info.position), "sprayed": r.samples > 0, "sprays": r.sprays,
                     "effective": r.effective(self.spray_duration),
                     "max_horizontal": _num(r.max_horizontal), "max_height": _num(r.max_height),
-                    "spray_time": r.spray_time, "longest_spray": r.longest_spray, "samples": r.samples, "reason": r.reason,
+                    "spray_time": r.spray_time, "longest_spray": r.longest_spray, "samples": r.samples,
+                    "reason": r.reason,
                     "crop_ids": crops_of.get(r.leaf_id, []),
                 })
         nm = self.nozzle_monitor
