@@ -90,6 +90,37 @@ def test_bad_scenarios_are_rejected():
         load_scenario(None, overrides={"row": {"lateral_mode": "zigzag"}})
     with pytest.raises(InvalidInputError):
         load_scenario("/nonexistent/scenario.yaml")
+    with pytest.raises(InvalidInputError, match="leaf_width_ratio"):
+        load_scenario(None, overrides={"row": {"leaf_width_ratio": [0.5, 1.5]}})
+
+
+@pytest.mark.parametrize("overrides, key", [
+    ({"row": {"num_leafs": 3}}, "'row.num_leafs'"),  # a typo fails, it is not ignored
+    ({"platfrom": {}}, "'platfrom'"),
+    ({"platform": {"jolts": {"max_pich": 0.1}}}, "'platform.jolts.max_pich'"),
+    ({"cameras": {"hand": {"fps": 60}}}, "'cameras.hand.fps'"),
+])
+def test_unknown_scenario_keys_are_rejected_with_the_known_ones(overrides, key):
+    with pytest.raises(InvalidInputError, match=f"unknown scenario key {key}") as exc:
+        load_scenario(None, overrides=overrides)
+    assert "known here:" in str(exc.value)
+
+
+def test_the_documented_optional_keys_are_accepted():
+    sc = load_scenario(None, overrides={"row": {"row_y": -0.30}, "arm": {"initial_q": [-0.5, -1.0, 1.4, 0.2]},
+                                        "platform": {"speed_profile": {"type": "constant", "speed": 0.2}}})
+    assert sc.row["row_y"] == -0.30 and np.allclose(sc.initial_q, [-0.5, -1.0, 1.4, 0.2])
+
+
+def test_the_leaf_width_ratio_sets_the_elongation():
+    def aspect(lf):  # length / width of the outline along its principal axes
+        pts = lf.leaf.outline - lf.leaf.outline.mean(axis=0)
+        ev = np.linalg.eigvalsh(np.cov(pts.T))
+        return float(np.sqrt(ev[1] / ev[0]))
+
+    round_row = make_row(load_scenario(None, seed=3, overrides={"row": {"leaf_width_ratio": [0.95, 1.0]}}))
+    long_row = make_row(load_scenario(None, seed=3, overrides={"row": {"leaf_width_ratio": [0.30, 0.35]}}))
+    assert max(aspect(lf) for lf in round_row) < 1.4 < 2.4 < min(aspect(lf) for lf in long_row)
 
 
 def test_spray_spot_on_a_tilted_leaf_analytic():

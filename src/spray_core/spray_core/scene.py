@@ -19,17 +19,19 @@ from .moments import ImageMoments, polygon_moments
 SUBPIXEL_BITS = 4  # cv2.fillPoly fixed-point precision: 1/16 px
 
 
-def leaf_outline(diameter: float, rng: np.random.Generator | None = None, n_vertices: int = 160) -> np.ndarray:
+def leaf_outline(diameter: float, rng: np.random.Generator | None = None, n_vertices: int = 160,
+                 width_ratio=(0.55, 0.75)) -> np.ndarray:
     """(N, 2) outline in metres, counter-clockwise, area centroid at the origin, enclosing diameter `diameter`.
 
-    Polar shape: an ovate body (cos θ term makes one end broad, the other pointed), a random low-order wobble,
-    and fine serration, so the silhouette is never a disc or an ellipse.
+    Polar shape: an ovate body (cos θ term makes one end broad, the other pointed; its width / length drawn
+    uniformly in `width_ratio`), a random low-order wobble, and fine serration, so the silhouette is never a disc
+    or an ellipse.
     """
     if not diameter > 0:
         raise InvalidInputError(f"leaf diameter must be positive, got {diameter}")
     rng = rng or np.random.default_rng(0)
     theta = np.linspace(0.0, 2.0 * np.pi, n_vertices, endpoint=False)
-    elong = rng.uniform(0.55, 0.75)  # width/length
+    elong = rng.uniform(*width_ratio)  # width/length
     wobble = sum(rng.uniform(-0.04, 0.04) * np.cos(k * theta + rng.uniform(0, 2 * np.pi)) for k in (2, 3, 4))
     serration = rng.uniform(0.01, 0.025) * np.abs(np.sin(rng.integers(9, 15) * theta))
     r = (1.0 + 0.22 * np.cos(theta)) * (1.0 + wobble) * (1.0 - serration)

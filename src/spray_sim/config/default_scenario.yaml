@@ -12,6 +12,7 @@ row:
   lateral_offset: [0.015, 0.025]  # m, |offset| of each leaf from the row line: neighbours 30-50 mm apart
   lateral_mode: alternating   # alternating (+, -, +, ...) or random signs
   diameter: [0.030, 0.060]    # m, enclosing-circle diameter d of each leaf (uniform)
+  leaf_width_ratio: [0.55, 0.75]  # width / length of each leaf's ovate body (uniform; 1: round, 0.3: elongated)
   canopy_height: [0.05, 0.20] # m, h1: height of the leaf centroid above the ground (uniform)
   max_tilt: 0.1745            # rad, |roll|, |pitch| of each leaf plane (uniform in +-10 deg)
   # Appearance: RGB base colour drawn per leaf around this, with veins and low-frequency mottling.

@@ -33,11 +33,25 @@ def _find_default() -> Path:
         raise InvalidInputError(f"default scenario not found at {DEFAULT_SCENARIO_PATH}") from exc
 
 
-def _merge(base: dict, override: dict) -> dict:
+# Keys a scenario may give that the default file leaves out (documented there in comments).
+OPTIONAL_KEYS = frozenset({"row.row_y", "arm.mount_xyz", "arm.mount_rpy", "arm.initial_q",
+                           "cameras.scene.mount_xyz", "cameras.scene.mount_pitch", "platform.speed_profile.speed"})
+
+
+def _merge(base: dict, override: dict, where: str = "", strict: bool = False) -> dict:
+    """`override` over `base`, recursively. `strict` (a scenario over the defaults): a key `base` does not have (and
+    not in OPTIONAL_KEYS) is an error, so a mistyped key fails instead of being ignored."""
     out = copy.deepcopy(base)
+    if strict and not isinstance(override or {}, dict):
+        raise InvalidInputError(f"scenario section {where.rstrip('.') or '(top)'} must be a mapping, got {override!r}")
     for key, value in (override or {}).items():
+        path = f"{where}{key}"
+        if strict and key not in out and path not in OPTIONAL_KEYS:
+            known = sorted([*out, *(k.removeprefix(where) for k in OPTIONAL_KEYS
+                                    if k.startswith(where) and "." not in k.removeprefix(where))])
+            raise InvalidInputError(f"unknown scenario key {path!r} (known here: {', '.join(known)})")
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+            out[key] = _merge(out[key], value, path + ".", strict)
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -147,10 +161,13 @@ def _initial_q(arm: dict, base_from_arm: np.ndarray, row_y: float) -> np.ndarray
 def scenario_from_dict(data: dict, seed: int = 0) -> Scenario:
     with open(_find_default()) as f:
         defaults = yaml.safe_load(f)
-    raw = _merge(defaults, data or {})
+    raw = _merge(defaults, data or {}, strict=True)
     row = raw["row"]
-    for key in ("spacing", "lateral_offset", "diameter", "canopy_height"):
+    for key in ("spacing", "lateral_offset", "diameter", "canopy_height", "leaf_width_ratio"):
         _range(row, key, 0.0)
+    ratio_lo, ratio_hi = _range(row, "leaf_width_ratio")
+    if not (ratio_lo > 0.0 and ratio_hi <= 1.0):
+        raise InvalidInputError(f"leaf_width_ratio must be within (0, 1], got {row['leaf_width_ratio']!r}")
     if _range(row, "diameter")[0] <= 0.0:
         raise InvalidInputError("leaf diameters must be positive")
     if int(row["num_leaves"]) < 1:

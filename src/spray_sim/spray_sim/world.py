@@ -62,7 +62,7 @@ def make_row(scenario: Scenario) -> list[CropLeaf]:
     jitter = float(cfg["leaf_color_jitter"])
     leaves = []
     for i in range(n):
-        outline = leaf_outline(float(diameters[i]), rng)
+        outline = leaf_outline(float(diameters[i]), rng, width_ratio=cfg["leaf_width_ratio"])
         color = tuple(int(c) for c in np.clip(base + rng.uniform(-jitter, jitter, 3), 0, 255))
         leaf = Leaf(
             outline=outline,
