@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spray_core.methods import METHODS
+from spray_core.methods import BASELINE, METHODS, POTENTIAL_FIELD
 from spray_core.ros.process import child_env, stop_process
 
 # m: the scenario's default. At 0.7 m the first leaf was a race the realtime graph lost to its own start (the first
@@ -225,7 +225,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bench_realtime", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--methods", default=",".join((POTENTIAL_FIELD, BASELINE)))
     ap.add_argument("--speeds", default="0.12,0.275", help="m/s, comma-separated")
     ap.add_argument("--conditions", default="quiet,busy:1,stall:control",
                     help="comma-separated: quiet, busy:N, stall:NODE")

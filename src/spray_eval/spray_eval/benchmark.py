@@ -44,9 +44,10 @@ from pathlib import Path
 
 import numpy as np
 
-from spray_core.methods import BASELINE, METHOD_LABELS, POTENTIAL_FIELD
+from spray_core.methods import METHOD_LABELS, PAPER_METHODS
+from spray_core.methods import METHODS as KNOWN_METHODS
 
-METHODS = (BASELINE, POTENTIAL_FIELD)  # the tables' order
+METHODS = PAPER_METHODS  # the default: the paper's two, in its order (--methods takes any of KNOWN_METHODS)
 DEFAULT_BANDS = ((0.10, 0.15), (0.25, 0.30), (0.40, 0.50), (0.70, 0.80))
 # Table 1 of the paper: effective / ineffective rate (%) per method and speed band (m/s).
 PAPER = {
@@ -88,9 +89,9 @@ def parse_bands(text: str) -> list[tuple[float, float]]:
 
 def parse_methods(text: str) -> list[str]:
     methods = [m.strip() for m in str(text).split(",") if m.strip()]
-    bad = [m for m in methods if m not in METHODS]
+    bad = [m for m in methods if m not in KNOWN_METHODS]
     if bad or not methods:
-        raise ValueError(f"methods must be a comma-separated subset of {', '.join(METHODS)}, got {text!r}")
+        raise ValueError(f"methods must be a comma-separated subset of {', '.join(KNOWN_METHODS)}, got {text!r}")
     return list(dict.fromkeys(methods))
 
 
@@ -382,7 +383,7 @@ def _sort_key(r):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="spray_benchmark", description=__doc__.split("\n")[0])
     ap.add_argument("--methods", type=_arg_type(parse_methods), default=list(METHODS),
-                    help="comma-separated: baseline,potential_field")
+                    help=f"comma-separated, of {','.join(KNOWN_METHODS)} (default: {','.join(METHODS)})")
     ap.add_argument("--bands", type=_arg_type(parse_bands), default=list(DEFAULT_BANDS),
                     help="speed bands in m/s, e.g. 0.10-0.15,0.25-0.30 (default: the paper's two + 0.40-0.50, "
                          "0.70-0.80)")

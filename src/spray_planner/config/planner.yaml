@@ -2,7 +2,7 @@
 # from spray_planner/config.py: PlannerConfig; tests/unit/test_config_files.py checks this file against it).
 planner:
   ros__parameters:
-    method: "potential_field"  # potential_field (the paper's method) or baseline (ref. [6])
+    method: "potential_field"  # the servo: potential_field (the paper's method), baseline (ref. [6]) or an ablation variant (spray_core.methods)
     servo_gain: 8.0  # IBVS gain λ, 1/s
     visual_period: 0.033333333  # eye-in-hand frame period, s
     alpha1: 0.35  # position attraction α1 (eq. 7), fraction per step

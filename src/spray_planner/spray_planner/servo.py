@@ -5,14 +5,23 @@ waypoints s_k*) and the time it was made, replans when the measured features lea
 camera twist of eq. (17) or of the baseline. Both the offline paper reproduction and the planner node use it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
+from spray_core.methods import (
+    ADAPTIVE_IBVS,
+    BASELINE,
+    BASELINE_FEEDFORWARD,
+    METHODS,
+    PF_ATTRACTION,
+    PF_FOV,
+    POTENTIAL_FIELD,
+)
 
-from .ibvs import baseline_velocity, ibvs_velocity
+from .ibvs import adaptive_gain, baseline_velocity, ibvs_velocity
 from .potential_field import (
     ArmInterface,
     Plan,
@@ -22,7 +31,13 @@ from .potential_field import (
     reduced_interaction,
 )
 
-METHODS = ("potential_field", "baseline")
+# The potential-field methods and the constraint terms each keeps: (field of view, joint limits). A term the caller's
+# parameters switch off stays off (the paper's scenarios switch them one by one).
+FIELD_TERMS = {POTENTIAL_FIELD: (True, True), PF_FOV: (True, False), PF_ATTRACTION: (False, False)}
+# The adaptive gain's shape: ViSP's example vpAdaptiveGain(4, 0.4, 30) (λ0, λ∞, λ'0 for errors in normalized image
+# units) scaled with λ0 = the servo gain, so one gain sweep covers it like the other methods.
+ADAPTIVE_INFINITY_RATIO = 0.1  # λ∞ / λ0
+ADAPTIVE_SLOPE_RATIO = 7.5  # λ'0 / λ0
 
 
 @dataclass
@@ -41,6 +56,10 @@ class VisualServo:
             raise InvalidInputError(f"method must be one of {METHODS}, got {method!r}")
         if gain <= 0 or not np.isfinite(gain):
             raise InvalidInputError(f"servo gain must be positive, got {gain}")
+        if method in FIELD_TERMS:
+            fov, joints = FIELD_TERMS[method]
+            params = replace(params, use_fov=params.use_fov and fov,
+                             use_joint_limits=params.use_joint_limits and joints)
         self.camera, self.method, self.gain, self.params = camera, method, gain, params
         self.replan_threshold_px = replan_threshold_px
         # Adaptation of the crop's velocity estimate (improved method only): the feed-forward v̂_t comes from the
@@ -75,9 +94,19 @@ class VisualServo:
         `v_camera`: the camera's current velocity, same frame (the plan's initial relative velocity).
         """
         dof = self.params.dof
-        if self.method == "baseline":
+        if self.method == BASELINE:
             return ServoOutput(baseline_velocity(self.camera, s, s_star, depth, self.gain, dof=dof), s_star,
                                False, None)
+        if self.method in (BASELINE_FEEDFORWARD, ADAPTIVE_IBVS):  # straight to s*, with the crop's velocity
+            gain = self.gain
+            if self.method == ADAPTIVE_IBVS:
+                error = np.max(np.abs(feature_error(s, s_star)[:3])) / self.camera.fx  # normalized image units
+                gain = adaptive_gain(error, self.gain, ADAPTIVE_INFINITY_RATIO * self.gain,
+                                     ADAPTIVE_SLOPE_RATIO * self.gain)
+            v_t = np.zeros(dof)
+            v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
+            return ServoOutput(ibvs_velocity(self.camera, s, s_star, depth, gain, v_t, dof=dof), s_star, False,
+                               None)
         replanned = False
         k = self._step_index(t) if self.plan is not None else 0
         goal_moved = self.plan is not None and np.max(np.abs(feature_error(self._plan_goal, s_star)[:3])) > 2.0

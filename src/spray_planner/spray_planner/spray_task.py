@@ -42,7 +42,8 @@ HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
 class TaskConfig:
     """The spray task's settings (the planner's parameters) and its finer tuning (plain fields, not parameters)."""
 
-    method: str = setting("potential_field", "potential_field (the paper's method) or baseline (ref. [6])",
+    method: str = setting("potential_field", "the servo: potential_field (the paper's method), baseline (ref. [6]) or "
+                          "an ablation variant (spray_core.methods)",
                           choices=METHODS)
     # 12 converged in time a little more often at 0.275 m/s, but sprayed 10 % fewer leaves effectively at
     # 0.125 m/s: 24 vs 27 of 30 over seeds 11-13; 16 oscillates
