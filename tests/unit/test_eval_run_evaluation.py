@@ -383,3 +383,20 @@ def test_the_spray_time_is_the_open_time_to_one_sample_period():
     leaf = _trace([(1.0, 1.5, 0.05, 0.01), (2.0, 2.2, 0.05, 0.01)])
     assert [round(sp.duration, 6) for sp in leaf.spray_log] == [0.5, 0.2]
     assert leaf.longest_spray == pytest.approx(0.5) and leaf.spray_time == pytest.approx(0.7)
+
+
+def test_constraint_watch_counts_entries_into_each_condition():
+    from spray_eval.metrics import ConstraintWatch
+
+    w = ConstraintWatch(joint_band=0.1)
+    frames = [  # (engaged, in view, margins)
+        (False, False, [0.5, 0.5, 0.5]),  # not targeting: a leaf out of view is no loss
+        (True, True, [0.5, 0.3, 0.5]),
+        (True, False, [0.5, 0.08, 0.5]),  # lost while targeted; the shoulder enters its band
+        (True, False, [0.5, 0.05, 0.5]),  # the same stretch: counted once
+        (True, True, [0.5, 0.2, 0.5]),
+        (True, False, [0.09, 0.2, 0.5]),  # a second loss, a second approach (another joint)
+    ]
+    for f in frames:
+        w.frame(*f)
+    assert (w.fov_losses, w.joint_approaches) == (2, 2) and w.min_joint_margin == pytest.approx(0.05)

@@ -221,7 +221,7 @@ def execute(spec: RunSpec, configs=None) -> dict:
             "category": reason_category(reason), "reason": reason,
         })
     out = {"spec": asdict(spec), "rows": rows, "sim_time": res.sim_time, "wall_time": wall, "cpu_time": cpu,
-           "frames": res.frames,
+           "frames": res.frames, "constraints": res.constraints,
            "events": res.events if spec.trace else None}
     if spec.trace:
         out["trace"] = trace

@@ -29,6 +29,7 @@ import numpy as np
 
 from spray_arm_driver.velocity_filter import VelocityDriver
 from spray_core.arm_model import ArmModel
+from spray_core.features import STATUS_OK
 from spray_core.methods import METHODS
 from spray_core.robot import RobotGeometry
 from spray_planner.arm_bridge import ArmOnRobot
@@ -40,7 +41,7 @@ from spray_sim.simulation import Simulation
 
 from . import configuration
 from .configuration import NodeConfigs
-from .metrics import SprayEvaluator, summarize
+from .metrics import ConstraintWatch, SprayEvaluator, summarize
 
 
 @dataclass
@@ -71,6 +72,7 @@ class LoopResult:
     # per hand frame while a crop is targeted or sprayed: (t, state, leaf id, xg, yg, xg*, yg*) (image space, px)
     image_path: list = field(default_factory=list)
     settings: dict = field(default_factory=dict)  # node -> {parameter: value} it ran with, and the overrides
+    constraints: dict = field(default_factory=dict)  # ConstraintWatch's counts, and the arm's hard-stop hits
 
 
 def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progress=None) -> LoopResult:
@@ -92,6 +94,7 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
     spray_duration = configs.evaluator.spray_duration
     evaluator = SprayEvaluator([(lf.leaf_id, lf.diameter, lf.desired_nozzle_height) for lf in sim.leaves],
                                spray_duration)
+    watch = ConstraintWatch(pf.joint_band)
     driver = VelocityDriver(configs.velocity_driver.driver, robot_arm.arm)
     v_platform = np.zeros(3)
     image_path: list = []
@@ -123,6 +126,8 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
             if driver.delay is not None and driver.delay.measured:  # as the planner node: the frame -> command
                 task.measured_latency = driver.effect_delay()[0]  # time (0 in lockstep) + the driver's delay
             d = task.step(t, obs, q, v_platform, (J @ qd)[:3])
+            watch.frame(d.state in ("TARGET", "SPRAY"), obs is not None and obs.status == STATUS_OK,
+                        robot_arm.arm.limit_margins(q)[:3])
             if d.s_star is not None and obs is not None and obs.enclosing_diameter > 0:
                 image_path.append((round(t, 4), d.state, d.crop_id, *map(float, obs.s[:2]), *map(float, d.s_star[:2])))
             for state, reason, crop_id in d.events:
@@ -151,7 +156,9 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
     image_path = [(t, state, crop_to_leaf.get(c, -1), *rest) for t, state, c, *rest in image_path]
     return LoopResult(summarize(results, spray_duration), [asdict(r) for r in results], events, sim.t,
                       time.perf_counter() - t_wall, frames, image_path,
-                      {**replace(configs, simulator=simulator).values(), "overrides": list(configs.overrides)})
+                      {**replace(configs, simulator=simulator).values(), "overrides": list(configs.overrides)},
+                      {"fov_losses": watch.fov_losses, "joint_approaches": watch.joint_approaches,
+                       "min_joint_margin": watch.min_joint_margin, "hard_stop_hits": sim.arm.limit_hits})
 
 
 def scenario_overrides(leaves: int = 0, speed: float = 0.0, no_jolts: bool = False) -> dict:
