@@ -24,5 +24,6 @@ setup(
         'spray_run = spray_eval.spray_run:main',
         'spray_benchmark = spray_eval.benchmark:main',
         'paper_simulation = spray_eval.paper_simulation:main',
+        'spray_ablation = spray_eval.ablation:main',
     ]},
 )

@@ -391,6 +391,7 @@ def test_constraint_watch_counts_entries_into_each_condition():
     w = ConstraintWatch(joint_band=0.1)
     frames = [  # (engaged, in view, margins)
         (False, False, [0.5, 0.5, 0.5]),  # not targeting: a leaf out of view is no loss
+        (True, False, [0.5, 0.5, 0.5]),  # targeted, entering at the border: not yet in view, no loss
         (True, True, [0.5, 0.3, 0.5]),
         (True, False, [0.5, 0.08, 0.5]),  # lost while targeted; the shoulder enters its band
         (True, False, [0.5, 0.05, 0.5]),  # the same stretch: counted once

@@ -256,6 +256,20 @@ def _worker_init() -> None:
         pass
 
 
+def run_all(jobs, n_jobs: int, on_result) -> None:
+    """Run each (RunSpec, configs) job, in `n_jobs` worker processes (spawned: no ROS state forked), calling
+    `on_result` with each result as it arrives."""
+    if n_jobs == 1:
+        _worker_init()
+        for job in jobs:
+            on_result(_execute(job))
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(min(n_jobs, len(jobs)), initializer=_worker_init) as pool:
+        for r in pool.imap_unordered(_execute, jobs):
+            on_result(r)
+
+
 def make_specs(methods, bands, runs, leaves, base_seed, scenario="", trace=True) -> list[RunSpec]:
     specs = []
     for band in bands:
@@ -365,14 +379,14 @@ def markdown(cells, meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_csv(rows, path: Path) -> None:
+def write_csv(rows, path: Path, fields=CSV_FIELDS) -> None:
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in rows:
             w.writerow({k: (f"{r[k]:.5f}" if isinstance(r[k], float) and k in ("horizontal", "height",
                                                                                  "converge_time") else r[k])
-                        for k in CSV_FIELDS})
+                        for k in fields})
 
 
 def _sort_key(r):
@@ -448,16 +462,7 @@ def main(argv=None) -> int:
               f"{elapsed:.0f} s elapsed, "
               f"~{eta:.0f} s left", flush=True)
 
-    jobs = [(s, configs[s.method]) for s in order]
-    if a.jobs == 1:
-        _worker_init()
-        for job in jobs:
-            on_result(_execute(job))
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(min(a.jobs, total), initializer=_worker_init) as pool:
-            for r in pool.imap_unordered(_execute, jobs):
-                on_result(r)
+    run_all([(s, configs[s.method]) for s in order], a.jobs, on_result)
     wall = time.perf_counter() - t0
 
     rows.sort(key=_sort_key)

@@ -117,23 +117,23 @@ class SprayEvaluator:
 
 @dataclass
 class ConstraintWatch:
-    """What the constraints are for, counted per hand frame: the tracked leaf lost or on the image border while it
-    is targeted or sprayed (field of view), and a constrained joint entering the band of width `joint_band` at
-    its limit (the potential field's eq. 12 band). Each counts entries (a stretch of frames counts once)."""
+    """What the constraints are for, counted per hand frame: the tracked leaf leaving the view (lost, or onto the
+    image border) while it is targeted or sprayed, after it was in view (a leaf that enters at the border is no
+    loss), and a constrained joint entering the band of width `joint_band` at its limit (the potential field's
+    eq. 12 band). Each counts entries (a stretch of frames counts once)."""
 
     joint_band: float
     fov_losses: int = 0
     joint_approaches: int = 0
     min_joint_margin: float = np.inf  # rad, the closest any constrained joint came to its limit
-    _out_of_view: bool = field(default=False, repr=False)
+    _was_in_view: bool = field(default=False, repr=False)  # the last frame: engaged and in view
     _near_limit: bool = field(default=False, repr=False)
 
     def frame(self, engaged: bool, in_view: bool, joint_margins) -> None:
         """engaged: a leaf targeted or sprayed; in_view: its features valid and off the border; joint_margins:
         each constrained joint's distance to its nearest limit (rad)."""
-        out = engaged and not in_view
-        self.fov_losses += out and not self._out_of_view
-        self._out_of_view = out
+        self.fov_losses += engaged and not in_view and self._was_in_view
+        self._was_in_view = engaged and in_view
         margin = float(np.min(joint_margins))
         self.min_joint_margin = min(self.min_joint_margin, margin)
         near = margin < self.joint_band

@@ -12,7 +12,7 @@ from spray_core.config import group, setting
 from spray_core.ros import topics  # names only, no rclpy
 
 from .nozzle import DEFAULT_TIMEOUT as NOZZLE_TIMEOUT
-from .scenario import Scenario, _merge, load_scenario
+from .scenario import Scenario, load_scenario, merge_scenario
 from .simulation import SimConfig
 
 MODES = ("lockstep", "realtime")
@@ -67,5 +67,5 @@ class SimulatorConfig:
         """The scenario this configuration runs: `scenario_file` with `seed`, `num_leaves` (> 0: the row's number
         of leaves), then the nested `overrides` (the closed loop's speed profile, ...) merged over it."""
         over = {"row": {"num_leaves": int(self.num_leaves)}} if self.num_leaves > 0 else {}
-        over = _merge(over, overrides or {})
+        over = merge_scenario(over, overrides or {})
         return load_scenario(self.scenario_file or None, int(self.seed), over or None)

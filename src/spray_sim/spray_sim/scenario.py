@@ -38,7 +38,7 @@ OPTIONAL_KEYS = frozenset({"row.row_y", "arm.mount_xyz", "arm.mount_rpy", "arm.i
                            "cameras.scene.mount_xyz", "cameras.scene.mount_pitch", "platform.speed_profile.speed"})
 
 
-def _merge(base: dict, override: dict, where: str = "", strict: bool = False) -> dict:
+def merge_scenario(base: dict, override: dict, where: str = "", strict: bool = False) -> dict:
     """`override` over `base`, recursively. `strict` (a scenario over the defaults): a key `base` does not have (and
     not in OPTIONAL_KEYS) is an error, so a mistyped key fails instead of being ignored."""
     out = copy.deepcopy(base)
@@ -51,7 +51,7 @@ def _merge(base: dict, override: dict, where: str = "", strict: bool = False) ->
                                     if k.startswith(where) and "." not in k.removeprefix(where))])
             raise InvalidInputError(f"unknown scenario key {path!r} (known here: {', '.join(known)})")
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value, path + ".", strict)
+            out[key] = merge_scenario(out[key], value, path + ".", strict)
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -161,7 +161,7 @@ def _initial_q(arm: dict, base_from_arm: np.ndarray, row_y: float) -> np.ndarray
 def scenario_from_dict(data: dict, seed: int = 0) -> Scenario:
     with open(_find_default()) as f:
         defaults = yaml.safe_load(f)
-    raw = _merge(defaults, data or {}, strict=True)
+    raw = merge_scenario(defaults, data or {}, strict=True)
     row = raw["row"]
     for key in ("spacing", "lateral_offset", "diameter", "canopy_height", "leaf_width_ratio"):
         _range(row, key, 0.0)
@@ -212,4 +212,4 @@ def load_scenario(path: str | Path | None = None, seed: int = 0, overrides: dict
             data = yaml.safe_load(f) or {}
         if not isinstance(data, dict):
             raise InvalidInputError(f"scenario file {p} must hold a mapping")
-    return scenario_from_dict(_merge(data, overrides or {}), seed)
+    return scenario_from_dict(merge_scenario(data, overrides or {}), seed)
