@@ -26,13 +26,13 @@ from spray_core.arm_model import NOZZLE_IN_CAMERA
 from spray_core.camera import PinholeCamera
 from spray_core.config import setting
 from spray_core.errors import InvalidInputError
+from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORDER
 
 from .arm_bridge import ArmOnRobot
 from .potential_field import PotentialFieldParams, feature_error, reduced_interaction
 from .servo import METHODS, VisualServo
 
 IDLE, PREPOSITION, TARGET, SPRAY, RELEASE, ABORT = "IDLE", "PREPOSITION", "TARGET", "SPRAY", "RELEASE", "ABORT"
-STATUS_OK, STATUS_NO_TARGET, STATUS_TOUCHES_BORDER = 0, 1, 2  # as in spray_interfaces/MomentFeatures
 HEIGHT_FACTOR = 2.8  # the paper's nozzle height above the leaf: h − h1 = 2.8 d
 SPRAY_TOLERANCE = 0.1  # the spot within 0.1 d of the centroid: an effective spray (DESIGN.md, Table 1)
 HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
