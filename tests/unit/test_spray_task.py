@@ -178,19 +178,6 @@ def test_crop_not_in_view_by_the_acquire_deadline_is_skipped_with_its_reason(rob
     assert not d.nozzle_open
 
 
-def test_park_point_is_inside_the_window(robot_arm):
-    task = make_task(robot_arm, rendezvous=False)
-    q = spray_pose_q(robot_arm, -0.2)
-    for speed in (0.0, 0.12, 0.3, 0.45):
-        v = np.array([speed, 0.0, 0.0])
-        for x in (1.2, 0.5, 0.1):
-            crop = task_crop(task, 1, x)
-            window = task._window(crop)
-            park = task._park_point(crop, 0.0, q, v)
-            assert window[0] - 1e-9 <= park[0] <= window[1] + 1e-9
-            assert park[2] == pytest.approx(LEAF_Z + HEIGHT_FACTOR * DIAMETER)
-
-
 def test_in_flight_is_the_measured_velocity_plus_the_changes_not_yet_acting(robot_arm):
     """Analytic: latency 0.1 s, commands v1 at t = 0 (acting from 0.1 s) and v2 at 0.05 s; at t = 0.1 s the
     camera goes on at its measured v0 and changes by v2 − v1 for the last 0.05 s of the coming 0.1 s."""

@@ -26,12 +26,10 @@ planner:
     hurry_time: 0.5  # s
     converge_frames: 1  # consecutive frames within the tolerances to spray
     converge_rate_px: 4.0  # ... with the centroid moving less than this per frame, px (0: not checked)
-    rendezvous: true  # pre-position by a time-optimal rendezvous with the crop (false: park and wait)
     rendezvous_accel: 1.2  # its braking, m/s² (the arm reaches ~1.8 m/s² along the row)
     rendezvous_gain: 6.0  # its linear zone near the aim, 1/s
     latency: 0.075  # frame to command effect, s: the rendezvous predicts the nozzle that far ahead (0: off)
     joint_margin: 0.05  # reachable window: joints this far inside their range, rad
-    preposition_gain: 4.0  # pre-positioning P gain, 1/s
     preposition_speed: 0.6  # pre-positioning speed bound, m/s
     hand_diameter_weight: 0.7  # eye-in-hand leaf diameter's weight against the scene camera's in s* (0: scene only)
     default_diameter: 0.045  # leaf diameter when the scene camera gives none, m

@@ -95,18 +95,11 @@ class TaskConfig:
                                       "window is skipped (0: off)", unit="s", range=(0.0, 10.0))
     joint_margin: float = setting(0.05, "reachable window: every joint this far inside its range", unit="rad",
                                   range=(0.0, 0.5))
-    preposition_gain: float = setting(4.0, "Cartesian P gain of the pre-positioning move", unit="1/s",
-                                      range=(0.1, 50.0))
-    preposition_lead: float = 0.35  # s: the camera waits where the crop will be this much later
-    approach_distance: float = 0.10  # m: when the crop is predicted this close, the camera starts moving with it...
-    approach_closing_speed: float = 0.15  # ... this much slower than it (m/s), so the leaf drifts into view
     preposition_speed: float = setting(0.6, "pre-positioning speed bound", unit="m/s", range=(0.01, 2.0))
     # Lockstep: the frame period + 10 ms, plus the motor lag. The rendezvous acts on the nozzle position predicted
     # that far ahead from the twists already sent (a Smith predictor), so it brakes in time
     latency: float = setting(0.075, "from a frame's exposure to its command taking effect; the rendezvous "
                              "predicts the nozzle that far ahead (0: off)", unit="s", range=(0.0, 1.0))
-    rendezvous: bool = setting(True, "pre-position by a time-optimal rendezvous with the crop (false: park and "
-                               "wait for it)")
     # below the arm's ~1.8 m/s² along the row
     rendezvous_accel: float = setting(1.2, "braking of the rendezvous", unit="m/s²", range=(0.1, 10.0))
     rendezvous_gain: float = setting(6.0, "linear zone of the rendezvous near its aim", unit="1/s",
@@ -214,9 +207,7 @@ class SprayTask:
         self._shape_ratio, self._ratio_frames, self._diameter, self._hand_diameter = None, 0, None, None
         self._errors: list = []
         self._spray_start = None
-        self._park = None  # park point of the current pre-positioning
         self._speed, self._prev = None, None  # the hand camera's crop speed estimate, the previous (t, s, Z, v_c)
-        self._park_time = 0.0
         self._sent: deque = deque(maxlen=32)  # (t, camera velocity in base_link) of the twists returned
         self._v_now = None  # the camera's measured velocity at this frame, base_link
         self.outcomes: list = []  # (crop_id, outcome, t)
@@ -299,8 +290,6 @@ class SprayTask:
     # ------------------------------------------------------------------------------------------------ steps
     def _enter(self, state: str, reason: str, t: float, events: list) -> None:
         self.state, self.reason, self._state_since = state, reason, t
-        if state == PREPOSITION:
-            self._park = None
         events.append((state, reason, self.crop_id))
 
     def _finish(self, outcome: str, t: float, events: list) -> None:
@@ -312,55 +301,6 @@ class SprayTask:
         self._shape_ratio, self._ratio_frames, self._diameter, self._hand_diameter = None, 0, None, None
         self._errors = []
         self._speed, self._prev = None, None
-
-    def _park_point(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
-        """Where the nozzle waits for the crop: its spray pose over the crop's predicted position at the time the
-        arm can be there (plus `preposition_lead`), clipped into the reachable window."""
-        lift = np.array([0.0, 0.0, HEIGHT_FACTOR * crop.diameter])
-        now = crop.predicted(t, v_platform) + lift
-        nozzle = self.robot_arm.nozzle_in_base(q)[:3, 3]
-        window = self._window(crop)
-        travel = np.linalg.norm(now - nozzle)
-        lead = travel / self.cfg.preposition_speed + self.cfg.preposition_lead
-        goal = crop.predicted(t + lead, v_platform) + lift
-        if window is not None:
-            goal[0] = float(np.clip(goal[0], window[0], window[1]))
-        return goal
-
-    def _preposition_twist(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
-        """Cartesian move of the nozzle to the park point chosen when pre-positioning began, there to wait, still,
-        for the crop to come into view.
-
-        Waiting still rather than following the predicted crop: the scene camera's position estimate is off along
-        the row by up to a few centimetres when a leaf is not at the assumed canopy height, and a camera that moved
-        with the prediction would fly alongside the leaf without ever seeing it; a still camera has the leaf sweep
-        through its view. Returned as a camera twist (the tool only translates)."""
-        if self.cfg.rendezvous:
-            return self._rendezvous_twist(crop, t, q, v_platform)
-        if self._park is None:
-            self._park = self._park_point(crop, t, q, v_platform)
-            self._park_time = t
-        v_crop = -np.asarray(v_platform, dtype=float)
-        # Approach: once the crop is predicted close, the park point moves with it, slower by a fixed closing speed,
-        # so the arm is already up to speed when the leaf comes into view and the leaf sweeps in at a pace the servo
-        # takes over from, whatever the platform's speed.
-        gap = crop.predicted(t, v_platform)[0] - self._park[0]
-        speed = np.linalg.norm(v_crop)
-        match = max(0.0, speed - self.cfg.approach_closing_speed) / speed if speed > 1e-6 else 0.0
-        v_park = match * v_crop if gap < self.cfg.approach_distance else np.zeros(3)
-        window = self._window(crop)
-        self._park = self._park + v_park * max(0.0, t - self._park_time)
-        self._park_time = t
-        if window is not None and not window[0] <= self._park[0] <= window[1]:
-            self._park[0], v_park = float(np.clip(self._park[0], window[0], window[1])), np.zeros(3)
-        T_noz = self.robot_arm.nozzle_in_base(q)
-        err = self._park - T_noz[:3, 3]
-        v = self.cfg.preposition_gain * err + v_park
-        speed = np.linalg.norm(v)
-        if speed > self.cfg.preposition_speed:
-            v *= self.cfg.preposition_speed / speed
-        R_cam = self.robot_arm.camera_in_base(q)[:3, :3]
-        return R_cam.T @ v
 
     def _rendezvous_twist(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
         """Meet the crop time-optimally: arrive over its predicted spray pose moving with it.
@@ -468,7 +408,7 @@ class SprayTask:
         fresh = features is not None and t - features.stamp <= self.cfg.feature_max_age
         valid = fresh and features.status == STATUS_OK and features.enclosing_diameter > 0
         # A blob cut by the image border has biased moments: good enough to acquire the leaf, never to spray on,
-        # to call converged or (with the rendezvous) to servo on, below.
+        # to call converged or to servo on, below.
         usable = valid or (fresh and features.status == STATUS_TOUCHES_BORDER and features.enclosing_diameter > 0)
         if usable:
             self._last_valid = t
@@ -514,7 +454,7 @@ class SprayTask:
                                 t, events)
             if self.state == PREPOSITION:
                 return Decision(PREPOSITION, self.reason, crop.crop_id, False,
-                                self._preposition_twist(crop, t, q, v_platform), events=events)
+                                self._rendezvous_twist(crop, t, q, v_platform), events=events)
 
         # TARGET or SPRAY: the visual servo.
         if self.state == SPRAY and not valid:
@@ -526,7 +466,7 @@ class SprayTask:
                 self.servo = None
                 self._enter(PREPOSITION, "target lost: re-acquiring", t, events)
                 return Decision(PREPOSITION, self.reason, crop.crop_id, False,
-                                self._preposition_twist(crop, t, q, v_platform), events=events)
+                                self._rendezvous_twist(crop, t, q, v_platform), events=events)
             # A short gap: keep moving with the crop, nozzle closed.
             R_cam = self.robot_arm.camera_in_base(q)[:3, :3]
             return Decision(self.state, self.reason, crop.crop_id, False, R_cam.T @ -v_platform, events=events)
@@ -535,7 +475,7 @@ class SprayTask:
         # fraction of its size, and a servo on them drove the camera at the leaf (closing at the platform's speed
         # plus its own) and past it. The rendezvous that brought the arm here goes on until the leaf is wholly in
         # view (PLANNER_DECISIONS.md §9).
-        if not valid and self.cfg.rendezvous:
+        if not valid:
             return Decision(self.state, self.reason, crop.crop_id, False,
                             self._rendezvous_twist(crop, t, q, v_platform), events=events)
 
