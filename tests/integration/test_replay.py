@@ -438,11 +438,11 @@ def check_twists(live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_ma
 
     the image-based part of the twist comes from identical features; what may differ is (1) the feed-forward
     R_cam^T (-v_platform), by the change of the platform velocity estimate between consecutive scene frames
-    (dv_max, norm preserved by the rotation), at most twice (one scene frame earlier or later in either run,
-    and through the servo's adaptation state), and (2) the depth Z = fx d / d_px of the interaction matrix, with
-    d the crop diameter of the latest crop list when the targeting began (held for the leaf): the translational
-    IBVS term scales with Z, so by the relative change of a diameter estimate between consecutive crop lists
-    (rel_d), again at most twice. Plus 1 mm/s for the rest (the planned path refreshed from these inputs).
+    (dv_max, norm preserved by the rotation), at most twice (one scene frame earlier or later in either run), and
+    (2) the depth Z = fx d / d_px of the interaction matrix, with d the crop diameter of the latest crop list when
+    the targeting began (held for the leaf): the translational IBVS term scales with Z, so by the relative change
+    of a diameter estimate between consecutive crop lists (rel_d), again at most twice. Plus 1 mm/s for the rest
+    (the planned path refreshed from these inputs).
     """
     servo_all = [s for s in stamps if live_s[s].state in ("TARGET", "SPRAY")
                  and (rep_s[s].state, rep_s[s].crop_id) == (live_s[s].state, live_s[s].crop_id)]

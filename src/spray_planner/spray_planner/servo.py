@@ -19,7 +19,6 @@ from .potential_field import (
     PotentialFieldParams,
     feature_error,
     plan_trajectory,
-    reduced_interaction,
 )
 
 METHODS = ("potential_field", "baseline")
@@ -35,24 +34,13 @@ class ServoOutput:
 
 class VisualServo:
     def __init__(self, camera: PinholeCamera, method: str, gain: float, params: PotentialFieldParams,
-                 replan_threshold_px: float = 25.0, adapt_gain: float = 0.0, adapt_max_px: float = np.inf,
-                 adapt_limit: float = np.inf):
+                 replan_threshold_px: float = 25.0):
         if method not in METHODS:
             raise InvalidInputError(f"method must be one of {METHODS}, got {method!r}")
         if gain <= 0 or not np.isfinite(gain):
             raise InvalidInputError(f"servo gain must be positive, got {gain}")
         self.camera, self.method, self.gain, self.params = camera, method, gain, params
         self.replan_threshold_px = replan_threshold_px
-        # Adaptation of the crop's velocity estimate (improved method only): the feed-forward v̂_t comes from the
-        # scene camera and is off by a few percent (a leaf off the assumed canopy plane looks faster or slower);
-        # a constant error leaves a lag of L·Δv/λ. Integrating −k L̂⁺ e into a correction of v̂_t removes it
-        # (integral action on the tracking error, seen as an estimate of the crop's true velocity).
-        self.adapt_gain = adapt_gain
-        # Anti-windup: adapt only while the centroid is within `adapt_max_px` of s* (the transient of the approach
-        # is not a velocity error), and keep the correction within `adapt_limit` of |v̂_t| (a fraction).
-        self.adapt_max_px, self.adapt_limit = adapt_max_px, adapt_limit
-        self.velocity_correction = np.zeros(params.dof)
-        self._last_t = None
         self.plan: Plan | None = None
         self._plan_goal = None
         self.plan_time = 0.0
@@ -61,8 +49,6 @@ class VisualServo:
     def reset(self) -> None:
         self.plan = None
         self.replans = 0
-        self.velocity_correction = np.zeros(self.params.dof)
-        self._last_t = None
 
     def _step_index(self, t: float) -> int:
         return int(round((t - self.plan_time) / self.params.visual_period))
@@ -92,18 +78,8 @@ class VisualServo:
             self.plan_time, k, replanned = t, 0, True
             self.replans += 1
         wp = self.plan.waypoint(k)
-        near = np.max(np.abs(feature_error(s, s_star)[:2])) < self.adapt_max_px
-        if self.adapt_gain > 0 and self._last_t is not None and not replanned and near:
-            dt = min(max(t - self._last_t, 0.0), 2 * self.params.visual_period)
-            L_pinv = np.linalg.pinv(reduced_interaction(self.camera, s, depth, dof))
-            self.velocity_correction -= self.adapt_gain * dt * (L_pinv @ feature_error(s, wp))
-            bound = self.adapt_limit * float(np.linalg.norm(np.asarray(v_target, dtype=float)[:dof]))
-            size = float(np.linalg.norm(self.velocity_correction))
-            if np.isfinite(bound) and size > bound:
-                self.velocity_correction *= bound / size
-        self._last_t = t
         v_t = np.zeros(dof)
         v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
-        twist = ibvs_velocity(self.camera, s, wp, depth, self.gain, v_t + self.velocity_correction,
+        twist = ibvs_velocity(self.camera, s, wp, depth, self.gain, v_t,
                               self.plan.waypoint_rate(k, self.params.visual_period), dof=dof)
         return ServoOutput(twist, wp, replanned, self.plan)

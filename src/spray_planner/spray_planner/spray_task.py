@@ -47,17 +47,10 @@ class TaskConfig:
     # 12 converged in time a little more often at 0.275 m/s, but sprayed 10 % fewer leaves effectively at
     # 0.125 m/s: 24 vs 27 of 30 over seeds 11-13; 16 oscillates
     servo_gain: float = setting(8.0, "IBVS gain λ", unit="1/s", range=(0.1, 30.0))
-    # Improved method only. Off since the ground odometry's speed (within 0.6 %) and the driver's Jacobian
-    # lookahead: it wound up in the approach (seeds 1-12 x 6 leaves at 0.275 m/s: 59 of 72 at 25, 62 at 15, 65 at
-    # 5, 67 off; PLANNER_DECISIONS §8)
-    adapt_gain: float = setting(0.0, "adaptation gain of the crop velocity estimate (0: off)", unit="1/s²",
-                                range=(0.0, 500.0))
     # The crop's speed along the row measured by the hand camera while tracking (v_camera − L̂⁺ṡ, low-passed with
     # this time constant) replaces the scene camera's in the feed-forward (improved method only)
     speed_filter: float = setting(0.0, "time constant of the hand camera's crop speed estimate (0: the scene "
                                   "camera's speed)", unit="s", range=(0.0, 10.0))
-    adapt_max_px: float = np.inf  # px: adapt only while the centroid is this close to s* (anti-windup)
-    adapt_limit: float = np.inf  # the correction is kept within this fraction of the crop's speed
     spray_duration: float = setting(0.5, "nozzle open time per crop", unit="s", range=(0.05, 5.0))
     target_timeout: float = setting(2.5, "time allowed to converge, from entering TARGET", unit="s",
                                     range=(0.1, 30.0))
@@ -446,9 +439,7 @@ class SprayTask:
                 pix = self._predicted_pixel(crop, t, q, v_platform)
                 gate = self.cfg.acquire_gate * max(self.camera.width, self.camera.height)
                 if pix is not None and np.linalg.norm(features.s[:2] - pix) < gate:
-                    self.servo = VisualServo(self.camera, self.cfg.method, self.cfg.servo_gain, self.pf_params,
-                                             adapt_gain=self.cfg.adapt_gain, adapt_max_px=self.cfg.adapt_max_px,
-                                             adapt_limit=self.cfg.adapt_limit)
+                    self.servo = VisualServo(self.camera, self.cfg.method, self.cfg.servo_gain, self.pf_params)
                     self._good_frames = 0
                     self._enter(TARGET, f"crop {crop.crop_id} in view at ({features.s[0]:.0f}, {features.s[1]:.0f})",
                                 t, events)
