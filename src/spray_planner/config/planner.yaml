@@ -20,7 +20,6 @@ planner:
     converge_size: 0.025  # relative size error to start spraying
     min_window_time: 1.2  # a crop must stay reachable this long to be started, s
     acquire_deadline: 1.0  # a crop not in view with less than this left in the window is skipped, s (0: off)
-    speed_filter: 0.0  # hand-camera crop speed estimate time constant, s (0: the scene camera's speed)
     converge_px_hurried: 16.0  # ... or this, once the crop has less than hurry_time + the spray left, px (0: off)
     hurry_time: 0.5  # s
     converge_frames: 1  # consecutive frames within the tolerances to spray

@@ -29,7 +29,7 @@ from spray_core.errors import InvalidInputError
 from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORDER
 
 from .arm_bridge import ArmOnRobot
-from .potential_field import PotentialFieldParams, feature_error, reduced_interaction
+from .potential_field import PotentialFieldParams, feature_error
 from .servo import METHODS, VisualServo
 
 IDLE, PREPOSITION, TARGET, SPRAY, RELEASE, ABORT = "IDLE", "PREPOSITION", "TARGET", "SPRAY", "RELEASE", "ABORT"
@@ -47,10 +47,6 @@ class TaskConfig:
     # 12 converged in time a little more often at 0.275 m/s, but sprayed 10 % fewer leaves effectively at
     # 0.125 m/s: 24 vs 27 of 30 over seeds 11-13; 16 oscillates
     servo_gain: float = setting(8.0, "IBVS gain λ", unit="1/s", range=(0.1, 30.0))
-    # The crop's speed along the row measured by the hand camera while tracking (v_camera − L̂⁺ṡ, low-passed with
-    # this time constant) replaces the scene camera's in the feed-forward (improved method only)
-    speed_filter: float = setting(0.0, "time constant of the hand camera's crop speed estimate (0: the scene "
-                                  "camera's speed)", unit="s", range=(0.0, 10.0))
     spray_duration: float = setting(0.5, "nozzle open time per crop", unit="s", range=(0.05, 5.0))
     target_timeout: float = setting(2.5, "time allowed to converge, from entering TARGET", unit="s",
                                     range=(0.1, 30.0))
@@ -200,7 +196,6 @@ class SprayTask:
         self._shape_ratio, self._ratio_frames, self._diameter, self._hand_diameter = None, 0, None, None
         self._errors: list = []
         self._spray_start = None
-        self._speed, self._prev = None, None  # the hand camera's crop speed estimate, the previous (t, s, Z, v_c)
         self._sent: deque = deque(maxlen=32)  # (t, camera velocity in base_link) of the twists returned
         self._v_now = None  # the camera's measured velocity at this frame, base_link
         self.outcomes: list = []  # (crop_id, outcome, t)
@@ -293,7 +288,6 @@ class SprayTask:
         self.servo, self._spray_start, self._good_frames = None, None, 0
         self._shape_ratio, self._ratio_frames, self._diameter, self._hand_diameter = None, 0, None, None
         self._errors = []
-        self._speed, self._prev = None, None
 
     def _rendezvous_twist(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
         """Meet the crop time-optimally: arrive over its predicted spray pose moving with it.
@@ -321,32 +315,6 @@ class SprayTask:
         if speed > cfg.preposition_speed:
             v *= cfg.preposition_speed / speed
         return self.robot_arm.camera_in_base(q)[:3, :3].T @ v
-
-    def _crop_velocity(self, t, s, depth, v_c, R_cam, v_platform, valid) -> np.ndarray:
-        """The platform's velocity for the feed-forward, base_link: the scene camera's, or (`speed_filter` > 0,
-        improved method) its direction with the speed the hand camera measures while tracking the leaf.
-
-        The features move as ṡ = L (v_c − v_t), so v_t = v_c − L̂⁺ṡ: with the camera's own velocity (from the
-        joints) and the features of two frames, the leaf's velocity relative to the arm, at the pixel's precision
-        (a px of noise per frame is a few mm/s), where the scene camera's is off by up to ~10 % for a leaf off the
-        assumed canopy height. Only the component along the platform's travel is taken (the crop does not move
-        across the row or up), low-passed against the jolts."""
-        v_platform = np.asarray(v_platform, dtype=float)
-        speed = float(np.linalg.norm(v_platform))
-        if self.cfg.speed_filter <= 0 or self.cfg.method != "potential_field" or speed < 1e-3:
-            return v_platform
-        direction = v_platform / speed
-        if self._speed is None:
-            self._speed = speed
-        prev, self._prev = self._prev, ((t, np.array(s, dtype=float), depth, np.array(v_c)) if valid else None)
-        if valid and prev is not None and 1e-3 < t - prev[0] <= 0.1:
-            dt = t - prev[0]
-            L = reduced_interaction(self.camera, 0.5 * (prev[1] + s), 0.5 * (prev[2] + depth), 3)
-            v_leaf_cam = 0.5 * (prev[3] + v_c) - np.linalg.pinv(L) @ ((np.asarray(s) - prev[1]) / dt)
-            measured = float(-(R_cam @ v_leaf_cam) @ direction)  # the platform's speed = −the leaf's
-            if 0.5 * speed < measured < 1.5 * speed:  # a jump of the features (jolt, re-detection) is no speed
-                self._speed += min(1.0, dt / self.cfg.speed_filter) * (measured - self._speed)
-        return self._speed * direction
 
     def _predicted_pixel(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray | None:
         T = self.robot_arm.camera_in_base(q)
@@ -494,7 +462,7 @@ class SprayTask:
         depth = self.camera.fx * self._diameter / features.enclosing_diameter
         R_cam = self.robot_arm.camera_in_base(q)[:3, :3]
         v_c = np.zeros(3) if v_camera is None else np.asarray(v_camera, dtype=float)[:3]
-        v_t = R_cam.T @ -self._crop_velocity(t, features.s, depth, v_c, R_cam, v_platform, valid)
+        v_t = R_cam.T @ -v_platform
         arm_iface = self.robot_arm.joint_interface(q, -v_platform, self.pf_params.visual_period, self.pf_params.dof)
         out = self.servo.command(t, features.s, s_star, depth, v_t, v_c, arm_iface)
         err = feature_error(features.s, s_star)
