@@ -14,7 +14,7 @@ from spray_core.arm_model import QD_MAX, QDD_MAX, ArmModel
 from spray_core.robot import RobotGeometry
 from spray_eval import configuration
 from spray_planner.arm_bridge import ArmOnRobot
-from spray_planner.spray_task import HEIGHT_FACTOR
+from spray_planner.targeting import HEIGHT_FACTOR
 
 
 def main() -> None:

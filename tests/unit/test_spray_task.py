@@ -6,23 +6,22 @@ import pytest
 
 from spray_core.arm_model import ArmModel
 from spray_core.camera import PinholeCamera
+from spray_core.features import STATUS_OK, STATUS_TOUCHES_BORDER
 from spray_core.robot import RobotGeometry
 from spray_planner.arm_bridge import ArmOnRobot
 from spray_planner.potential_field import PotentialFieldParams
 from spray_planner.spray_task import (
     ABORT,
-    HEIGHT_FACTOR,
     PREPOSITION,
     RELEASE,
     SPRAY,
-    STATUS_OK,
-    STATUS_TOUCHES_BORDER,
     TARGET,
     FeatureObservation,
     SprayTask,
     TaskConfig,
-    desired_features,
+    TaskState,
 )
+from spray_planner.targeting import HEIGHT_FACTOR, desired_features
 
 CAMERA = PinholeCamera(640, 480, 566.0, 566.0, 319.5, 239.5)
 TOOL_YAW = 0.97  # the tool's heading in the arm frame that has the image top looking forward (+x of base_link)
@@ -146,7 +145,7 @@ def test_reachable_window_matches_a_scalar_ik_sweep(robot_arm, y, z):
 def test_crop_without_enough_window_left_is_not_started(robot_arm):
     task = make_task(robot_arm, min_window_time=1.2)
     v = np.array([0.3, 0.0, 0.0])
-    window = task._window(task_crop(task, 1, 0.0))
+    window = task.memory.window(task_crop(task, 1, 0.0))
     # 0.9 s of window left at 0.3 m/s: not worth starting; a crop further up the row is.
     task.update_crops([(1, (window[0] + 0.27, ROW_Y, LEAF_Z), DIAMETER),
                        (2, (window[0] + 0.50, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
@@ -163,7 +162,7 @@ def task_crop(task, cid, x):
 def test_crop_not_in_view_by_the_acquire_deadline_is_skipped_with_its_reason(robot_arm):
     task = make_task(robot_arm, min_window_time=1.2, acquire_deadline=1.0)
     v = np.array([0.3, 0.0, 0.0])
-    window = task._window(task_crop(task, 1, 0.0))
+    window = task.memory.window(task_crop(task, 1, 0.0))
     task.update_crops([(1, (window[0] + 0.3 * 1.25, ROW_Y, LEAF_Z), DIAMETER),
                        (2, (window[0] + 0.3 * 2.5, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
     q = spray_pose_q(robot_arm, 0.0)
@@ -181,14 +180,14 @@ def test_crop_not_in_view_by_the_acquire_deadline_is_skipped_with_its_reason(rob
 def test_in_flight_is_the_measured_velocity_plus_the_changes_not_yet_acting(robot_arm):
     """Analytic: latency 0.1 s, commands v1 at t = 0 (acting from 0.1 s) and v2 at 0.05 s; at t = 0.1 s the
     camera goes on at its measured v0 and changes by v2 − v1 for the last 0.05 s of the coming 0.1 s."""
-    task = make_task(robot_arm, latency=0.1)
+    approach = make_task(robot_arm, latency=0.1).approach
     v0, v1, v2 = np.array([0.1, 0.0, 0.0]), np.array([0.2, 0.1, 0.0]), np.array([-0.3, 0.1, 0.05])
-    task._sent.extend([(0.0, v1), (0.05, v2)])
-    task._v_now = v0
-    np.testing.assert_allclose(task.in_flight(0.1), v0 * 0.1 + 0.05 * (v2 - v1), atol=1e-12)
-    task._v_now = None  # no joint velocity: the command acting now stands for it
-    np.testing.assert_allclose(task.in_flight(0.1), v1 * 0.1 + 0.05 * (v2 - v1), atol=1e-12)
-    assert not np.any(make_task(robot_arm, latency=0.0).in_flight(0.1))
+    approach.sent.extend([(0.0, v1), (0.05, v2)])
+    approach.v_now = v0
+    np.testing.assert_allclose(approach.in_flight(0.1), v0 * 0.1 + 0.05 * (v2 - v1), atol=1e-12)
+    approach.v_now = None  # no joint velocity: the command acting now stands for it
+    np.testing.assert_allclose(approach.in_flight(0.1), v1 * 0.1 + 0.05 * (v2 - v1), atol=1e-12)
+    assert not np.any(make_task(robot_arm, latency=0.0).approach.in_flight(0.1))
 
 
 def test_rendezvous_meets_the_crop_moving_with_it_through_a_delayed_arm(robot_arm):
@@ -383,3 +382,9 @@ def test_the_measured_latency_replaces_the_configured_one():
 
 def make_task_plain(**cfg):
     return make_task(ArmOnRobot(ArmModel(), RobotGeometry.load().base_from_arm), **cfg)
+
+
+def test_the_states_are_the_strings_of_the_task_state_message():
+    """SprayTaskState.state, the bags and the evaluator carry the states as these strings."""
+    assert [str(state) for state in TaskState] == ["IDLE", "PREPOSITION", "TARGET", "SPRAY", "RELEASE", "ABORT"]
+    assert TARGET == "TARGET" and f"{SPRAY:<6}|" == "SPRAY |" and {"ABORT": 1}[ABORT] == 1

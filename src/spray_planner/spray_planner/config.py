@@ -12,7 +12,7 @@ from spray_core.camera import PinholeCamera
 from spray_core.config import group, setting
 
 from .potential_field import PotentialFieldParams
-from .spray_task import TaskConfig
+from .task_config import TaskConfig
 
 
 @dataclass(frozen=True)

@@ -230,7 +230,7 @@ class PlannerNode(Node):
         self.nozzle_open = bool(nozzle_open)
 
     def _publish_state(self, stamp, d) -> None:
-        msg = SprayTaskState(state=d.state, reason=d.reason, crop_id=int(d.crop_id), nozzle_open=d.nozzle_open)
+        msg = SprayTaskState(state=str(d.state), reason=d.reason, crop_id=int(d.crop_id), nozzle_open=d.nozzle_open)
         msg.header.stamp = stamp
         msg.header.frame_id = topics.BASE_LINK
         self.pub_state.publish(msg)

@@ -1,0 +1,114 @@
+"""Getting the nozzle to a crop before the eye-in-hand camera has its leaf (no ROS): the rendezvous, its latency
+prediction, and the test that the leaf in view is the crop's.
+
+The rendezvous is a rest-to-rest move in the crop's frame to the crop's predicted spray pose, braking on the
+nozzle position predicted one command latency ahead (`in_flight`), capped at the front of the reachable window:
+the arm is over the leaf and up to its speed when the leaf comes into view (PLANNER_DECISIONS.md §9).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from spray_core.camera import PinholeCamera
+
+from .arm_bridge import ArmOnRobot
+from .crop_memory import CropMemory, Crops
+from .targeting import HEIGHT_FACTOR
+from .task_config import TaskConfig
+
+
+class Approach:
+    def __init__(self, cfg: TaskConfig, robot_arm: ArmOnRobot, camera: PinholeCamera, crops: Crops):
+        self.cfg, self.robot_arm, self.camera, self.crops = cfg, robot_arm, camera, crops
+        self.sent: deque = deque(maxlen=32)  # (t, camera velocity in base_link) of the twists returned
+        self.v_now = None  # the camera's measured velocity at this frame, base_link
+        # s, the frame -> effect latency as measured by the stack (None: not yet); see `latency`
+        self.measured_latency: float | None = None
+
+    @property
+    def latency(self) -> float:
+        """s from a frame to its command taking effect: as measured (`measured_latency`), else the configured.
+
+        The measurement is split where each part can be seen: the frame -> command time where the twist is sent,
+        and the command -> effect delay by the driver, which sees its own commands and the joints' response
+        (spray_core.delay). A fit of the twists against the camera's motion here would fold the driver's
+        acceleration limit into the delay (tried: 80-200 ms in lockstep instead of the 73 ms of a frame + 10 ms +
+        the motor lag, and 5 of 48 leaves fewer sprayed at 0.275 m/s)."""
+        if self.cfg.measure_latency and self.measured_latency is not None and self.cfg.latency > 0:
+            return float(self.measured_latency)
+        return self.cfg.latency
+
+    def observe(self, R_cam: np.ndarray, v_camera) -> None:
+        """The camera's measured velocity at this frame (its own frame; None: not known), for `in_flight`."""
+        self.v_now = None if v_camera is None else R_cam @ np.asarray(v_camera, dtype=float)[:3]
+
+    def record(self, t: float, v_base: np.ndarray) -> None:
+        """The camera velocity (base_link) commanded for the frame at time t."""
+        if self.sent and t < self.sent[-1][0]:
+            self.sent.clear()  # time went backwards (a replay restarted): the old commands are no history
+        self.sent.append((t, v_base))
+
+    def in_flight(self, t: float) -> np.ndarray:
+        """Camera displacement (base_link, m) over the next `latency` s, before this frame's command acts.
+
+        Each command acts `latency` s after its frame, so the camera goes on at its velocity measured with this
+        frame (from the joints; without one, the command acting now) plus the changes of the commands sent in the
+        last `latency` s (each held until the next one) against the one acting now. Only the changes: a command
+        the arm does not follow (a joint held at its limit) must not count as motion."""
+        tau = self.latency
+        if tau <= 0:
+            return np.zeros(3)
+        sent = list(self.sent)
+        acting = next((v for t_k, v in reversed(sent) if t_k <= t - tau), np.zeros(3))
+        disp = (acting if self.v_now is None else self.v_now) * tau
+        ends = [t_k for t_k, _ in sent[1:]] + [t] if sent else []
+        for (t_k, v_k), t_end in zip(sent, ends, strict=True):
+            overlap = min(t_end, t) - max(t_k, t - tau)
+            if overlap > 0:
+                disp += overlap * (v_k - acting)
+        return disp
+
+    def twist(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
+        """The rendezvous: meet the crop time-optimally, arriving over its predicted spray pose moving with it.
+
+        In the crop's frame a rest-to-rest move: the relative velocity min(V, sqrt(2 a e), k e) towards the aim
+        (e: the distance left from where the nozzle will be when this command acts), plus the crop's velocity. The
+        window's front edge caps the speed forward (braking to a stop there), so a crop still ahead of the window
+        is awaited at its front, and the sqrt law itself starts the arm backwards when the crop is v²/2a away:
+        it is up to the crop's speed as the crop reaches it. Returned as a camera twist (the tool only
+        translates)."""
+        cfg = self.cfg
+        v_crop = -np.asarray(v_platform, dtype=float)
+        lift = np.array([0.0, 0.0, HEIGHT_FACTOR * crop.diameter])
+        aim = crop.predicted(t + self.latency, v_platform) + lift
+        nozzle = self.robot_arm.nozzle_in_base(q)[:3, 3] + self.in_flight(t)
+        err = aim - nozzle
+        dist = float(np.linalg.norm(err))
+        rel = min(cfg.preposition_speed + float(np.linalg.norm(v_crop)), np.sqrt(2.0 * cfg.rendezvous_accel * dist),
+                  cfg.rendezvous_gain * dist)
+        v = v_crop + (rel * err / dist if dist > 1e-9 else 0.0)
+        window = self.crops.window(crop)
+        if window is not None:
+            room = window[1] - nozzle[0]
+            v[0] = min(v[0], np.sqrt(2.0 * cfg.rendezvous_accel * max(room, 0.0)), cfg.rendezvous_gain * max(room, 0.0))
+        speed = np.linalg.norm(v)
+        if speed > cfg.preposition_speed:
+            v *= cfg.preposition_speed / speed
+        return self.robot_arm.camera_in_base(q)[:3, :3].T @ v
+
+    def in_view(self, crop: CropMemory, s, t: float, q, v_platform) -> bool:
+        """Whether the blob with features `s` is the crop's leaf: within `acquire_gate` of the image size from
+        the pixel where the crop is predicted."""
+        pix = self._predicted_pixel(crop, t, q, v_platform)
+        gate = self.cfg.acquire_gate * max(self.camera.width, self.camera.height)
+        return pix is not None and bool(np.linalg.norm(s[:2] - pix) < gate)
+
+    def _predicted_pixel(self, crop: CropMemory, t: float, q, v_platform) -> np.ndarray | None:
+        T = self.robot_arm.camera_in_base(q)
+        p_cam = (np.linalg.inv(T) @ np.append(crop.predicted(t, v_platform), 1.0))[:3]
+        if p_cam[2] <= 1e-3:
+            return None
+        return self.camera.project(p_cam[None, :])[0]

@@ -1,0 +1,124 @@
+"""The targeting rules of one leaf (no ROS): its desired features s*, and when the servo is close enough to spray.
+
+s* puts the nozzle over the leaf's centroid at the paper's height h − h1 = 2.8 d (`desired_features`), with the
+leaf's shape ratio and diameter learnt over its first valid frames and then held (`Targeting.s_star`). The spray
+starts once the centroid is within `converge_px` of s* (`converge_px_hurried` late in the window), the size within
+`converge_size`, and the centroid no longer swinging through s* (`converge_rate_px`); or once the error has
+settled within the spray's own tolerances (`Targeting.ready`). PLANNER_DECISIONS.md §8-9 has the figures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from spray_core.arm_model import NOZZLE_IN_CAMERA
+from spray_core.camera import PinholeCamera
+from spray_core.errors import InvalidInputError
+
+from .potential_field import feature_error
+from .task_config import TaskConfig
+
+HEIGHT_FACTOR = 2.8  # the paper's nozzle height above the leaf: h − h1 = 2.8 d
+SPRAY_TOLERANCE = 0.1  # the spot within 0.1 d of the centroid: an effective spray (DESIGN.md, Table 1)
+HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
+
+
+def desired_features(camera: PinholeCamera, diameter: float, shape_ratio: float) -> np.ndarray:
+    """s* that puts the nozzle over the leaf's centroid at h − h1 = 2.8 d.
+
+    At that height the camera (level with the nozzle) sees the leaf at depth Z* = 2.8 d, and the spot under the
+    nozzle is imaged at (cx + fx·nx/Z*, cy + fy·ny/Z*), (nx, ny) the nozzle in the optical frame. For the size,
+    the leaf's enclosing diameter then images as fx·d/Z* = fx/2.8 px whatever the leaf's size, so with the
+    measured, scale-free ratio s3/d_px of this leaf, s3* = ratio·fx/2.8: the height follows the leaf's own
+    diameter, not an average shape (the paper's fixed s3* assumes every leaf has the same shape).
+    """
+    if not diameter > 0 or not shape_ratio > 0:
+        raise InvalidInputError(f"diameter and shape ratio must be positive ({diameter}, {shape_ratio})")
+    z = HEIGHT_FACTOR * diameter
+    return np.array([camera.cx + camera.fx * NOZZLE_IN_CAMERA[0] / z,
+                     camera.cy + camera.fy * NOZZLE_IN_CAMERA[1] / z,
+                     shape_ratio * camera.fx / HEIGHT_FACTOR])
+
+
+class Targeting:
+    """What the task learns of one leaf while it servoes on it, and the test that starts its spray.
+
+    One per crop (made anew when a crop is finished; a leaf lost and re-acquired keeps it). It is fed only whole
+    leaf blobs: a blob cut by the image border never reaches the servo."""
+
+    def __init__(self, cfg: TaskConfig, camera: PinholeCamera):
+        self.cfg, self.camera = cfg, camera
+        self.shape_ratio: float | None = None  # s3/d_px, averaged over the first `shape_frames` frames
+        self.frames = 0  # frames averaged so far
+        self.diameter: float | None = None  # the d that sets s*
+        self.hand_diameter: float | None = None  # the eye-in-hand camera's d, averaged
+        self.errors: list = []  # the centroid's error (px) of each servo frame in TARGET
+        self.good_frames = 0  # consecutive frames within the tolerances
+
+    def s_star(self, s, enclosing_diameter: float, crop_diameter: float, z_above: float) -> np.ndarray:
+        """s* for this leaf, from its features `s` and enclosing diameter (px), the scene camera's diameter (m) and
+        the camera's height above the leaf (m).
+
+        The shape ratio s3/d_px is averaged over the first valid frames, and the diameter d too: the scene camera's
+        (4 % RMS off) blended with the hand camera's d_px·(z_camera − z_leaf)/fx over the same frames (2.7 % RMS,
+        z_leaf from the parallax): d sets the spray depth 2.8 d, and the nozzle's image point moves by
+        fx·|n|/Z·Δd/d ≈ 4-8 px per 4 % of d. Then held, so the plan's goal does not wander."""
+        if self.diameter is None:
+            self.diameter = crop_diameter
+        if self.frames < self.cfg.shape_frames:
+            self._average(s[2] / enclosing_diameter, enclosing_diameter, crop_diameter, z_above)
+        if self.shape_ratio is None:
+            self.shape_ratio = s[2] / enclosing_diameter
+        return desired_features(self.camera, self.diameter, self.shape_ratio)
+
+    def _average(self, ratio: float, enclosing_diameter: float, crop_diameter: float, z_above: float) -> None:
+        n = self.frames
+        self.shape_ratio = ratio if n == 0 else (n * self.shape_ratio + ratio) / (n + 1)
+        w = self.cfg.hand_diameter_weight
+        if w > 0 and z_above > 0:
+            d_hand = enclosing_diameter * z_above / self.camera.fx
+            self.hand_diameter = d_hand if n == 0 or self.hand_diameter is None else \
+                (n * self.hand_diameter + d_hand) / (n + 1)
+            self.diameter = (1.0 - w) * crop_diameter + w * self.hand_diameter
+        self.frames += 1
+
+    def depth(self, enclosing_diameter: float) -> float:
+        """The leaf's depth (m) from its imaged diameter and the d of s*."""
+        return self.camera.fx * self.diameter / enclosing_diameter
+
+    def ready(self, s, s_star, time_left: float) -> str | None:
+        """Whether this TARGET frame starts the spray: its reason ("converged ..." or "settled ...", with the
+        error), or None. `time_left`: s until the crop leaves its reachable window (the hurried tolerance)."""
+        err = feature_error(s, s_star)
+        converged = self._converged(err, s_star, time_left)
+        self.good_frames = self.good_frames + 1 if converged else 0
+        self.errors.append(err[:2].copy())
+        why = "converged"
+        if self._settled(err, s_star) and not converged:
+            self.good_frames = self.cfg.converge_frames
+            why = "settled"
+        if self.good_frames < self.cfg.converge_frames:
+            return None
+        return f"{why} (error {err[0]:+.1f}, {err[1]:+.1f} px, size {err[2]:+.1f} px)"
+
+    def _converged(self, err, s_star, time_left: float) -> bool:
+        cfg = self.cfg
+        tol_px = cfg.converge_px
+        if cfg.converge_px_hurried > 0 and time_left < cfg.spray_duration + cfg.hurry_time:
+            tol_px = max(tol_px, cfg.converge_px_hurried)
+        converged = np.max(np.abs(err[:2])) < tol_px and abs(err[2]) < cfg.converge_size * s_star[2]
+        if converged and cfg.converge_rate_px > 0 and self.errors:  # an error swinging through zero is no convergence
+            converged = bool(np.max(np.abs(err[:2] - self.errors[-1])) < cfg.converge_rate_px)
+        return converged
+
+    def _settled(self, err, s_star) -> bool:
+        """The servo has done what it can (the baseline's steady lag, a leaf held off by a constraint): the error
+        has stopped changing, within the spray's tolerances (no rule opens the nozzle where the spray could not be
+        effective)."""
+        cfg = self.cfg
+        recent = self.errors[-cfg.settle_frames:]
+        settle_px = cfg.settle_max_px or SPRAY_TOLERANCE * self.camera.fx / HEIGHT_FACTOR
+        return bool(len(recent) == cfg.settle_frames and np.all(np.isfinite(recent))
+                    and np.max(np.abs(np.diff(recent, axis=0))) < cfg.settle_rate_px
+                    and np.max(np.abs(recent[-1])) < settle_px
+                    and abs(err[2]) < HEIGHT_TOLERANCE * s_star[2])
