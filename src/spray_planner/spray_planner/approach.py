@@ -3,7 +3,7 @@ prediction, and the test that the leaf in view is the crop's.
 
 The rendezvous is a rest-to-rest move in the crop's frame to the crop's predicted spray pose, braking on the
 nozzle position predicted one command latency ahead (`in_flight`), capped at the front of the reachable window:
-the arm is over the leaf and up to its speed when the leaf comes into view (PLANNER_DECISIONS.md §9).
+the arm is over the leaf and up to its speed when the leaf comes into view (PLANNER_DECISIONS.md §9.1-9.2).
 """
 
 from __future__ import annotations

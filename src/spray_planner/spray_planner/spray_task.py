@@ -300,7 +300,7 @@ class SprayTask:
             # The leaf is still sweeping into view: its blob, cut by the border, has the visible part's centroid and
             # a fraction of its size, and a servo on them drove the camera at the leaf (closing at the platform's
             # speed plus its own) and past it. The rendezvous that brought the arm here goes on until the leaf is
-            # wholly in view (PLANNER_DECISIONS.md §9).
+            # wholly in view (PLANNER_DECISIONS.md §9.7).
             return self._decide(f, crop.crop_id, self.approach.twist(crop, f.t, f.q, f.v_platform))
         servoing = self._servo(f, crop)
         time_left = self.memory.time_left(crop, f.t, f.v_platform, f.q)

@@ -4,7 +4,7 @@ s* puts the nozzle over the leaf's centroid at the paper's height h − h1 = 2.8
 leaf's shape ratio and diameter learnt over its first valid frames and then held (`Targeting.s_star`). The spray
 starts once the centroid is within `converge_px` of s* (`converge_px_hurried` late in the window), the size within
 `converge_size`, and the centroid no longer swinging through s* (`converge_rate_px`); or once the error has
-settled within the spray's own tolerances (`Targeting.ready`). PLANNER_DECISIONS.md §8-9 has the figures.
+settled within the spray's own tolerances (`Targeting.ready`). PLANNER_DECISIONS.md §8.1 and §9.4 have the figures.
 """
 
 from __future__ import annotations
