@@ -11,6 +11,7 @@ import numpy as np
 
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
+from spray_core.methods import METHODS
 
 from .ibvs import baseline_velocity, ibvs_velocity
 from .potential_field import (
@@ -20,8 +21,6 @@ from .potential_field import (
     feature_error,
     plan_trajectory,
 )
-
-METHODS = ("potential_field", "baseline")
 
 
 @dataclass

@@ -7,8 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from spray_core.config import setting
-
-from .servo import METHODS
+from spray_core.methods import METHODS
 
 
 @dataclass
