@@ -55,7 +55,7 @@ from spray_bag.reader import Bag
 from spray_core.ros import topics
 from spray_core.ros.process import child_env, stop_process
 from spray_interfaces.msg import MomentFeatures
-from spray_sim.sim_node import cdr_header_stamp_ns
+from spray_sim.lockstep import cdr_header_stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 CHAIN_INPUTS = [topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES, topics.CROPS, topics.PLATFORM_VELOCITY]

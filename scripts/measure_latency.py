@@ -60,7 +60,7 @@ from spray_eval.latency import (
 from spray_core.ros import topics
 from spray_core.ros.process import child_env
 from spray_interfaces.msg import MomentFeatures, SprayTaskState
-from spray_sim.sim_node import cdr_header_stamp_ns
+from spray_sim.lockstep import cdr_header_stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "scripts" / "launch.py"

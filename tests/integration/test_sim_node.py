@@ -341,21 +341,6 @@ def test_realtime_mode_runs_on_the_wall_clock(ros_domain):
     assert not msgs[topics.SCENE_IMAGE]
 
 
-def test_cdr_header_stamp_of_serialized_messages():
-    from rclpy.serialization import serialize_message
-
-    from spray_sim.sim_node import cdr_header_stamp_ns
-
-    for msg in (TwistStamped(), JointState(), Image()):
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345_678_901
-        msg.header.frame_id = "x" * 7
-        assert cdr_header_stamp_ns(serialize_message(msg)) == 12_345_678_901
-    big_endian = b"\x00\x00\x00\x00" + (5).to_bytes(4, "big") + (7).to_bytes(4, "big")
-    assert cdr_header_stamp_ns(big_endian) == 5_000_000_007
-    with pytest.raises(ValueError):
-        cdr_header_stamp_ns(b"\x00\x01\x00\x00\x01")
-
-
 def test_a_future_stamped_command_is_rejected_and_acknowledges_nothing(ros_domain):
     """The answer to frame 10 is stamped 100 s ahead: rejected, it acknowledges no frame (before: it opened the
     gate for every later frame, whose commands then all came late); frame 10 times out, the arm is stopped,

@@ -14,11 +14,18 @@ could not render fast enough); each is reported once it is over, with its length
     pacer = RealtimePacer(stall_threshold_ns=33_000_000)
     kept, dropped = pacer.select(t_event_ns, events, now_ns, next_times)
     for stall in pacer.pop_finished_stalls(): report(stall)
+
+The next hand frame is rendered (and serialized) just before its instant, `RenderLead.lead_ns` ahead, so that at
+its instant only the sending is left; `next_action` says what the loop does next: render that frame ahead, sleep,
+or advance the physics to the event that is due.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 # Streams whose stale samples are dropped (their successor due): the cameras and the joint encoders.
 DROPPABLE = ("hand", "scene", "joint_state")
@@ -85,3 +92,33 @@ class RealtimePacer:
     def pop_finished_stalls(self) -> list[Stall]:
         out, self._finished = self._finished, []
         return out
+
+
+class RenderLead:
+    """How long before its instant the next hand frame is rendered: as long as 9 in 10 of the recent renders
+    took, and 1 ms, within [2, 15] ms (8 ms until 5 renders are known), so that it leaves at its stamp (the render
+    and the message's conversion were most of its age)."""
+
+    def __init__(self):
+        self.lead_ns = 8_000_000
+        self.render_ms: deque = deque(maxlen=60)  # how long the last renders ahead took, ms
+
+    def record(self, render_ms: float) -> None:
+        self.render_ms.append(render_ms)
+        if len(self.render_ms) >= 5:
+            lead_ms = float(np.percentile(self.render_ms, 90)) + 1.0
+            self.lead_ns = int(min(15.0, max(2.0, lead_ms)) * 1e6)
+
+
+def next_action(now_ns: int, next_event_ns: int, hand_ns: int, lead_ns: int,
+                ahead_due: bool) -> tuple[str, float]:
+    """What the realtime loop does at sim time now_ns: ("ahead", 0) render the hand frame due at hand_ns now;
+    ("sleep", s) until the next event or until the hand frame is to be rendered (at most 50 ms, to see a stop);
+    ("advance", 0) to the event due. `ahead_due`: the next hand frame is rendered ahead and not yet."""
+    if ahead_due and 0 < hand_ns - now_ns <= lead_ns:
+        return "ahead", 0.0
+    wait_ns = next_event_ns - now_ns
+    if wait_ns > 0:
+        until = min(wait_ns, hand_ns - now_ns - lead_ns) if ahead_due else wait_ns
+        return "sleep", min(max(until, 0) * 1e-9, 0.05)
+    return "advance", 0.0

@@ -170,9 +170,14 @@ class Simulation:
         returns its effective time (ns): the lockstep latency model's, or `effective_ns` (realtime: arrival).
         `sent_ns`: when the controller sent it (realtime), by which its age is judged (ArmDynamics)."""
         if effective_ns is None:
-            effective_ns = int(stamp_ns) + self.hand_period_ns + int(round(self.config.command_latency * 1e9))
+            effective_ns = self.command_effective_ns(stamp_ns)
         self.arm.push_command(effective_ns, velocity, int(stamp_ns), sent_ns)
         return effective_ns
+
+    def command_effective_ns(self, stamp_ns: int) -> int:
+        """The latency model: when a command answering the frame stamped stamp_ns acts (lockstep; the nozzle's
+        commands too)."""
+        return int(stamp_ns) + self.hand_period_ns + int(round(self.config.command_latency * 1e9))
 
     def finished(self) -> str | None:
         """Why the run is over, or None."""

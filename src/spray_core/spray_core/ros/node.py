@@ -4,12 +4,14 @@ The stop signals only set a flag (`StopFlag`): no exception is raised from a sig
 raised wherever the signal happens to land (inside rclpy's `take_message`, which turns it into a RuntimeError,
 or inside a C++ executor's callback) made nodes exit 1 with a traceback on clean stops (issue 14.10). The spin
 loop returns to Python every `SPIN_TIMEOUT_S`, sees the flag and leaves; the nodes' `on_shutdown()` run while
-the context still works; the process exits 0.
+the context still works; the process exits 0. A node that runs its own loop in the main thread (the simulator)
+is run by `run_node` instead: the same flag, spun in a thread beside its loop.
 """
 
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 import time
 
@@ -18,8 +20,12 @@ import rclpy.logging
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from ..errors import InvalidInputError
+from .params import ParameterError
+
 SPIN_TIMEOUT_S = 0.05  # how often the spin loop looks at the stop flag (the latency of a stop)
 LAST_WORD_TIMEOUT_S = 1.0  # at most this long for the subscribers to acknowledge what on_shutdown published
+RUN_LAST_WORD_S = 0.2  # run_node: how long the final messages of a finished run get to leave
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -165,3 +171,53 @@ def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> None
         executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def run_node(node_factory, args=None, *, name: str, executor_kind: str = "single_threaded") -> int:
+    """For a node whose own loop runs in the main thread (the simulator): create it, spin it in a thread, call
+    `node.run(stop)` and return the process's exit code: 0, or 2 for an invalid configuration (said on stderr as
+    "<name>: invalid configuration: ...").
+
+    SIGINT/SIGTERM only set the StopFlag `stop` (no KeyboardInterrupt raised wherever the signal lands, e.g.
+    inside a take_message, issue 14.10); `run` watches it, ends, and publishes its last word (what the run did
+    until the stop) before the context goes. An error after a stop signal (a publish racing the shutdown) is not
+    one; then the context is shut down, which wakes the executor, and the node destroyed."""
+    stop = StopFlag().install()  # before init: a signal during startup is not lost either
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    executor = make_executor(executor_kind)
+    spinner = None
+    code = 0
+    try:
+        node = node_factory()
+        executor.add_node(node)
+        spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
+        spinner.start()
+        node.run(stop)
+        time.sleep(RUN_LAST_WORD_S)
+    except ExternalShutdownException:
+        pass
+    except (InvalidInputError, ParameterError) as exc:
+        print(f"{name}: invalid configuration: {exc}", file=sys.stderr)
+        code = 2
+    except Exception:
+        if rclpy.ok() and not stop:  # a real error
+            raise
+    finally:
+        rclpy.try_shutdown()  # wakes the executor (the stop thread may be shutting it down too)
+        executor.shutdown(timeout_sec=2.0)
+        if spinner is not None:
+            spinner.join(timeout=2.0)
+        if node is not None:
+            node.destroy_node()
+    return code
+
+
+def _spin(executor) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    except Exception:  # noqa: BLE001 - a callback racing the context shutdown after a stop signal
+        if rclpy.ok():
+            raise
