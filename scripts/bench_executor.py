@@ -76,11 +76,15 @@ def main(argv=None) -> int:
         for kind in KINDS:
             us, n = per_callback_us(kind, args.seconds, args.domain)
             results[kind].append(us)
-            print(f"round {r + 1}: {kind:16s} {us:7.0f} us CPU per callback ({n} callbacks in {args.seconds:g} s)",
-                  flush=True)
+            print(
+                f"round {r + 1}: {kind:16s} {us:7.0f} us CPU per callback ({n} callbacks in {args.seconds:g} s)",
+                flush=True,
+            )
     med = {k: statistics.median(v) for k, v in results.items()}
-    print(f"median: single_threaded {med['single_threaded']:.0f} us, events {med['events']:.0f} us per callback; "
-          f"ratio events / single_threaded {med['events'] / med['single_threaded']:.2f}")
+    print(
+        f"median: single_threaded {med['single_threaded']:.0f} us, events {med['events']:.0f} us per callback; "
+        f"ratio events / single_threaded {med['events'] / med['single_threaded']:.2f}"
+    )
     return 0
 
 

@@ -31,6 +31,7 @@ STREAMS = (("hand 640x480 rgb8 @30 Hz", 640, 480, 30.0), ("scene 1296x966 rgb8 @
 
 # Child processes ------------------------------------------------------------------------------------------
 
+
 def run_publisher(width: int, height: int, rate: float, count: int) -> None:
     import rclpy
     from sensor_msgs.msg import Image
@@ -100,11 +101,14 @@ def run_subscriber(width: int, height: int, count: int, timeout: float) -> None:
 
 # Parent ------------------------------------------------------------------------------------------------
 
+
 def bench_env(domain: int, profile: Path | None) -> dict:
     from spray_core.ros.process import child_env
 
-    profile_vars = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(profile) if profile else None,
-                    "FASTDDS_DEFAULT_PROFILES_FILE": None}
+    profile_vars = {
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile) if profile else None,
+        "FASTDDS_DEFAULT_PROFILES_FILE": None,
+    }
     return child_env(domain, **profile_vars)
 
 
@@ -115,15 +119,21 @@ def measure(width: int, height: int, rate: float, duration: float, domain: int, 
     env = bench_env(domain, profile)
     me = [sys.executable, str(Path(__file__).resolve())]
     geometry = ["--width", str(width), "--height", str(height), "--rate", str(rate), "--count", str(count)]
-    sub = subprocess.Popen(me + ["--role", "sub", *geometry, "--timeout", str(duration + 30)], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sub = subprocess.Popen(
+        me + ["--role", "sub", *geometry, "--timeout", str(duration + 30)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     pub = None
     try:
         line = sub.stdout.readline()
         if line.strip() != "READY":
             raise RuntimeError(f"subscriber did not start: {line!r} {sub.stderr.read()}")
-        pub = subprocess.Popen(me + ["--role", "pub", *geometry], env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+        pub = subprocess.Popen(
+            me + ["--role", "pub", *geometry], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         out, err = sub.communicate(timeout=duration + 40)
         pub_out, pub_err = pub.communicate(timeout=20)
     finally:
@@ -194,8 +204,10 @@ def main(argv=None) -> int:
         run_subscriber(args.width, args.height, args.count, args.timeout)
         return 0
 
-    print(f"image transport benchmark: {args.duration:g} s per stream, ROS_DOMAIN_ID={args.domain}, "
-          f"SENSOR_QOS (reliable, keep last 5), {os.cpu_count()} CPUs")
+    print(
+        f"image transport benchmark: {args.duration:g} s per stream, ROS_DOMAIN_ID={args.domain}, "
+        f"SENSOR_QOS (reliable, keep last 5), {os.cpu_count()} CPUs"
+    )
     configs = (("shipped profile", args.profile), ("Fast DDS defaults", None))
     results = {}
     for label, width, height, rate in STREAMS:
@@ -203,12 +215,16 @@ def main(argv=None) -> int:
             r = measure(width, height, rate, args.duration, args.domain, profile)
             results[(label, cfg_name)] = r
             warn = f"  XML errors: {r['xml_errors']}" if r["xml_errors"] else ""
-            print(f"  {label:28s} {cfg_name:18s} median {r['median_ms']:7.2f} ms  p99 {r['p99_ms']:7.2f} ms  "
-                  f"max {r['max_ms']:7.2f} ms  received {r['received']}/{r['sent']}  lost {r['lost']}"
-                  f"  bad {r['bad']}{warn}")
+            print(
+                f"  {label:28s} {cfg_name:18s} median {r['median_ms']:7.2f} ms  p99 {r['p99_ms']:7.2f} ms  "
+                f"max {r['max_ms']:7.2f} ms  received {r['received']}/{r['sent']}  lost {r['lost']}"
+                f"  bad {r['bad']}{warn}"
+            )
         a, b = results[(label, "shipped profile")], results[(label, "Fast DDS defaults")]
-        print(f"  {label:28s} ratio shipped/default: median {a['median_ms'] / b['median_ms']:.2f}, "
-              f"p99 {a['p99_ms'] / b['p99_ms']:.2f}")
+        print(
+            f"  {label:28s} ratio shipped/default: median {a['median_ms'] / b['median_ms']:.2f}, "
+            f"p99 {a['p99_ms'] / b['p99_ms']:.2f}"
+        )
     print("conversion cost per frame (median, this process):")
     for label, width, height, _ in STREAMS:
         costs = conversion_cost(width, height)

@@ -62,10 +62,7 @@ def hand_frames(n: int, seed: int = 0):
 
 def bench_hand(n: int) -> None:
     cam, leaves, frames = hand_frames(n)
-    print(
-        f"\n== moment extraction, {cam.width}x{cam.height}, {n} frames "
-        "(synthetic renderer, noise 4, blur 0.8 px)"
-    )
+    print(f"\n== moment extraction, {cam.width}x{cam.height}, {n} frames (synthetic renderer, noise 4, blur 0.8 px)")
     results = {}
     for name, use_roi in (("full frame", False), ("ROI around last target", True)):
         tracker = TargetTracker(use_roi=use_roi)
@@ -101,8 +98,10 @@ def bench_hand(n: int) -> None:
             segment(img, cfg)
             seg_times[scale].append(time.perf_counter() - t0)
     (full_med, _), (half_med, _) = stats_ms(seg_times[1]), stats_ms(seg_times[2])
-    print(f"  full-frame segmentation alone: median {full_med:.2f} ms at full resolution, {half_med:.2f} ms at half "
-          f"resolution (x{half_med / full_med:.2f})")
+    print(
+        f"  full-frame segmentation alone: median {full_med:.2f} ms at full resolution, {half_med:.2f} ms at half "
+        f"resolution (x{half_med / full_med:.2f})"
+    )
 
 
 def _in_view(cam, pose, leaf) -> bool:
@@ -140,9 +139,7 @@ def scene_frames(n: int):
             if "scene" in events and round(sim.t * 10) % 2 == 0:  # every other frame
                 base_from_world = tf.invert(sim.world_from_base())
                 truth = np.array([tf.apply(base_from_world, lf.leaf.position) for lf in sim.leaves])
-                frames.append(
-                    (sim.render("scene"), sim.t, truth, np.array([lf.diameter for lf in sim.leaves]))
-                )
+                frames.append((sim.render("scene"), sim.t, truth, np.array([lf.diameter for lf in sim.leaves])))
         return (
             sc.scene.camera,
             sc.scene.base_from_camera,
@@ -184,8 +181,14 @@ def bench_scene(n: int) -> None:
     )
     results = {}
     for name, seg, refine, ground in variants:
-        loc = CropLocalizer(cam, T, h, seg, CropTrackerConfig(velocity=VelocityFitConfig(from_ground=ground)),
-                            refine_full_resolution=refine)
+        loc = CropLocalizer(
+            cam,
+            T,
+            h,
+            seg,
+            CropTrackerConfig(velocity=VelocityFitConfig(from_ground=ground)),
+            refine_full_resolution=refine,
+        )
         times, errs, derrs = [], [], []
         for img, stamp, truth, diameters in frames:
             t0 = time.perf_counter()
@@ -206,10 +209,7 @@ def bench_scene(n: int) -> None:
         )
         print(f"  {name:<38} median {med:6.2f} ms   p99 {p99:6.2f} ms   ({err}; v = {v[0]:.4f} m/s)")
     ratio = results["full resolution"] / results["1/2 res + full-res outlines"]
-    print(
-        f"  speed-up 1/2 res + full-res outlines vs full resolution: x{ratio:.2f}"
-        "   (target <= 15 ms per frame)"
-    )
+    print(f"  speed-up 1/2 res + full-res outlines vs full resolution: x{ratio:.2f}   (target <= 15 ms per frame)")
     extra = results["1/2 res + full-res outlines"] / results["1/2 res + outlines, no ground odometry"]
     print(f"  cost of the ground odometry (parallax heights, metric speed): x{extra:.2f} of the frame time")
 

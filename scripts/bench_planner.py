@@ -88,9 +88,13 @@ def run_variant(name: str, args) -> dict:
     configs = configuration.resolve([f"method={method}"])  # the shipped graph's values
     with variant(code), timed_steps(samples, crop_samples):
         for seed in range(args.seed, args.seed + args.seeds):
-            cfg = closed_loop.LoopConfig(seed=seed, overrides={
-                "row": {"num_leaves": args.leaves},
-                "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, args.speed]]}}})
+            cfg = closed_loop.LoopConfig(
+                seed=seed,
+                overrides={
+                    "row": {"num_leaves": args.leaves},
+                    "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, args.speed]]}},
+                },
+            )
             res = closed_loop.run(cfg, configs)
             results.append([(lf["leaf_id"], not lf["reason"], round(lf["max_horizontal"], 6)) for lf in res.leaves])
     return {"samples": samples, "crops": crop_samples, "results": results}
@@ -107,8 +111,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1, help="first seed")
     ap.add_argument("--leaves", type=int, default=6)
     ap.add_argument("--speed", type=float, default=0.275, help="platform speed, m/s")
-    ap.add_argument("--compare", choices=("code", "methods"), default="code",
-                    help="code: now vs before (potential field); methods: potential field vs baseline (now)")
+    ap.add_argument(
+        "--compare",
+        choices=("code", "methods"),
+        default="code",
+        help="code: now vs before (potential field); methods: potential field vs baseline (now)",
+    )
     args = ap.parse_args(argv)
     names = ("potential_field", "baseline") if args.compare == "methods" else ("now", "before")
     out = {}
@@ -129,14 +137,19 @@ def main(argv=None) -> int:
         for label, keep in (("all states", lambda s: True), ("TARGET", lambda s: s == "TARGET")):
             pf, bl = ([dt for st, dt in out[k]["samples"] if keep(st)] for k in names)
             extra = np.median(pf) - np.median(bl)
-            print(f"{label:>10}: potential_field / baseline median {np.median(pf) * 1e3:.2f} / "
-                  f"{np.median(bl) * 1e3:.2f} ms ({np.median(pf) / np.median(bl):.2f}), p99 "
-                  f"{np.percentile(pf, 99) / np.percentile(bl, 99):.2f}; {extra * 1e3:+.2f} ms per frame = "
-                  f"{extra / period:+.1%} of the {period * 1e3:.1f} ms frame period")
+            print(
+                f"{label:>10}: potential_field / baseline median {np.median(pf) * 1e3:.2f} / "
+                f"{np.median(bl) * 1e3:.2f} ms ({np.median(pf) / np.median(bl):.2f}), p99 "
+                f"{np.percentile(pf, 99) / np.percentile(bl, 99):.2f}; {extra * 1e3:+.2f} ms per frame = "
+                f"{extra / period:+.1%} of the {period * 1e3:.1f} ms frame period"
+            )
         return 0
     now, before = ([dt for _, dt in out[k]["samples"]] for k in ("now", "before"))
-    ratios = (np.median(before) / np.median(now), np.percentile(before, 99) / np.percentile(now, 99),
-              max(before) / max(now))
+    ratios = (
+        np.median(before) / np.median(now),
+        np.percentile(before, 99) / np.percentile(now, 99),
+        max(before) / max(now),
+    )
     print(f"\nratio before / now: median {ratios[0]:.2f}, p99 {ratios[1]:.1f}, max {ratios[2]:.1f}")
     same = out["now"]["results"] == out["before"]["results"]
     print(f"same spray results for both variants: {same}")

@@ -62,8 +62,13 @@ def publisher(seconds: float) -> None:
         return [np.clip(base + rng.integers(-6, 7, base.shape), 0, 255).astype(np.uint8).tobytes() for _ in range(4)]
 
     hand, scene = frames(640, 480), frames(1296, 966)
-    kinds = {"hand": (Image, qos.SENSOR_QOS), "scene": (Image, qos.SENSOR_QOS), "joints": (JointState, qos.SENSOR_QOS),
-             "info": (CameraInfo, qos.SENSOR_QOS), "twist": (TwistStamped, qos.COMMAND_QOS)}
+    kinds = {
+        "hand": (Image, qos.SENSOR_QOS),
+        "scene": (Image, qos.SENSOR_QOS),
+        "joints": (JointState, qos.SENSOR_QOS),
+        "info": (CameraInfo, qos.SENSOR_QOS),
+        "twist": (TwistStamped, qos.COMMAND_QOS),
+    }
     pubs = {t: node.create_publisher(kinds[k][0], t, kinds[k][1]) for t, (k, _) in TOPICS.items()}
     deadline = time.monotonic() + 30
     while any(p.get_subscription_count() == 0 for p in pubs.values()) and time.monotonic() < deadline:
@@ -75,8 +80,7 @@ def publisher(seconds: float) -> None:
             m = Image(height=h, width=w, encoding="rgb8", step=3 * w)
             m.data = data[i % 4]
         elif kind == "joints":
-            m = JointState(name=["waist", "shoulder", "elbow", "wrist"], position=[0.001 * i] * 4,
-                           velocity=[0.1] * 4)
+            m = JointState(name=["waist", "shoulder", "elbow", "wrist"], position=[0.001 * i] * 4, velocity=[0.1] * 4)
         elif kind == "info":
             m = CameraInfo(width=640, height=480, distortion_model="plumb_bob", d=[0.0] * 5)
         else:
@@ -111,11 +115,27 @@ def run_once(compression: str, seconds: float, domain: int, workdir: Path, stop_
 
     out = workdir / f"bench_{compression}"
     env = child_env(domain)
-    rec = subprocess.Popen([sys.executable, "-m", "spray_bag.cli", "record", "-o", str(out), "--compression",
-                            compression, "--topics", *TOPICS], env=env, stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)
-    pub = subprocess.Popen([sys.executable, __file__, "--publisher", "--seconds", str(seconds)], env=env,
-                           stdout=subprocess.PIPE, text=True)
+    rec = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "spray_bag.cli",
+            "record",
+            "-o",
+            str(out),
+            "--compression",
+            compression,
+            "--topics",
+            *TOPICS,
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    pub = subprocess.Popen(
+        [sys.executable, __file__, "--publisher", "--seconds", str(seconds)], env=env, stdout=subprocess.PIPE, text=True
+    )
     try:
         line = pub.stdout.readline()
         if line.strip() != "START":
@@ -136,18 +156,24 @@ def run_once(compression: str, seconds: float, domain: int, workdir: Path, stop_
     written = stats["written"]
     published = result["counts"]
     from spray_bag.reader import Bag
+
     with Bag(out) as bag:
         in_file = {t: bag.topics[t].message_count if t in bag.topics else 0 for t in TOPICS}
         data_bytes = sum(len(m.data) for m in bag.messages())
     file_bytes = sum(p.stat().st_size for p in out.glob("*.mcap"))
     shutil.rmtree(out, ignore_errors=True)
     return {
-        "compression": compression, "seconds": result["elapsed"],
-        "published": sum(published.values()), "written": sum(written.values()),
+        "compression": compression,
+        "seconds": result["elapsed"],
+        "published": sum(published.values()),
+        "written": sum(written.values()),
         "in_file": sum(in_file.values()),
         "lost": {t: published[t] - in_file[t] for t in TOPICS if published[t] != in_file[t]},
-        "data_MBps": data_bytes / 1e6 / result["elapsed"], "file_MBps": file_bytes / 1e6 / result["elapsed"],
-        "ratio": file_bytes / max(1, data_bytes), "cpu_per_wall_s": (cpu1 - cpu0) / (w1 - w0), "rss_MB": rss,
+        "data_MBps": data_bytes / 1e6 / result["elapsed"],
+        "file_MBps": file_bytes / 1e6 / result["elapsed"],
+        "ratio": file_bytes / max(1, data_bytes),
+        "cpu_per_wall_s": (cpu1 - cpu0) / (w1 - w0),
+        "rss_MB": rss,
     }
 
 
@@ -166,17 +192,22 @@ def main() -> None:
     workdir = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     try:
         if not args.json:
-            print(f"{'compression':>11} {'s':>5} {'published':>9} {'in file':>8} {'lost':>5} {'data MB/s':>9} "
-                  f"{'file MB/s':>9} {'ratio':>5} {'CPU s/s':>7} {'RSS MB':>6}")
+            print(
+                f"{'compression':>11} {'s':>5} {'published':>9} {'in file':>8} {'lost':>5} {'data MB/s':>9} "
+                f"{'file MB/s':>9} {'ratio':>5} {'CPU s/s':>7} {'RSS MB':>6}"
+            )
         for comp in args.compressions:
             r = run_once(comp, args.seconds, args.domain, workdir, getattr(signal, "SIG" + args.stop_signal))
             if args.json:
                 print(json.dumps(r), flush=True)
                 continue
             lost = sum(r["lost"].values())
-            print(f"{comp:>11} {r['seconds']:5.1f} {r['published']:9d} {r['in_file']:8d} {lost:5d} "
-                  f"{r['data_MBps']:9.1f} {r['file_MBps']:9.1f} {r['ratio']:5.2f} {r['cpu_per_wall_s']:7.2f} "
-                  f"{r['rss_MB']:6.0f}", flush=True)
+            print(
+                f"{comp:>11} {r['seconds']:5.1f} {r['published']:9d} {r['in_file']:8d} {lost:5d} "
+                f"{r['data_MBps']:9.1f} {r['file_MBps']:9.1f} {r['ratio']:5.2f} {r['cpu_per_wall_s']:7.2f} "
+                f"{r['rss_MB']:6.0f}",
+                flush=True,
+            )
             if r["lost"]:
                 print(f"             lost per topic: {r['lost']}", flush=True)
     finally:

@@ -65,22 +65,39 @@ class Acknowledger(Node):
                 self.final = {kv.key: kv.value for kv in st.values}
 
 
-def run(domain: int, sim_time: float, lockstep_acks: bool, seed: int, threads: int,
-        extra: list[str]) -> tuple[dict, dict, float]:
+def run(
+    domain: int, sim_time: float, lockstep_acks: bool, seed: int, threads: int, extra: list[str]
+) -> tuple[dict, dict, float]:
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     node = Acknowledger(context, ack=lockstep_acks)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML),
-           "-p", "mode:=lockstep", "-p", f"max_sim_time:={sim_time}", "-p", f"seed:={seed}",
-           "-p", "num_leaves:=100", "-p", f"opencv_threads:={threads}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "spray_sim.sim_node",
+        "--ros-args",
+        "--params-file",
+        str(SIM_YAML),
+        "-p",
+        "mode:=lockstep",
+        "-p",
+        f"max_sim_time:={sim_time}",
+        "-p",
+        f"seed:={seed}",
+        "-p",
+        "num_leaves:=100",
+        "-p",
+        f"opencv_threads:={threads}",
+    ]
     for p in extra:
         cmd += ["-p", p]
     if not lockstep_acks:
         cmd += ["-p", 'lockstep_ack_topics:=[""]']
-    proc = subprocess.Popen(cmd, env=child_env(domain_id=domain), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd, env=child_env(domain_id=domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     t0 = time.monotonic()
     try:
         deadline = t0 + 60.0 + 5.0 * sim_time
@@ -125,8 +142,9 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=25, help="ROS_DOMAIN_ID (the sim team's range is 20-29)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--opencv-threads", type=int, default=2, help="the simulator's opencv_threads parameter")
-    ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
-                    help="extra simulator parameter (repeatable)")
+    ap.add_argument(
+        "--sim-param", action="append", default=[], metavar="NAME:=VALUE", help="extra simulator parameter (repeatable)"
+    )
     ap.add_argument("--lockstep-only", action="store_true", help="skip the free-running run")
     args = ap.parse_args()
 
@@ -136,17 +154,18 @@ def main() -> int:
     print(f"core render (no ROS, median): hand {core['hand']:.2f} ms, scene {core['scene']:.2f} ms")
     runs = [("lockstep, both cameras, acknowledged", True), ("free-running (no acks)", False)]
     for label, acks in runs[:1] if args.lockstep_only else runs:
-        final, counts, wall = run(args.domain, args.sim_time, acks, args.seed, args.opencv_threads,
-                                  args.sim_param)
-        print(f"{label}: RTF {float(final['real_time_factor']):.2f} "
-              f"(sim {float(final['sim_time']):.2f} s); "
-              f"render median hand {float(final['render_ms_hand']):.2f} ms, "
-              f"scene {float(final['render_ms_scene']):.2f} ms; frames sent hand {final['hand_frames']}, "
-              f"scene {final['scene_frames']}, received hand {counts['hand']}, scene {counts['scene']}; "
-              f"lockstep timeouts {final['lockstep_timeouts']}; wall time: computing "
-              f"{100 * float(final['compute_fraction']):.0f} %, "
-              f"publishing {100 * float(final['publish_fraction']):.0f} %, "
-              f"waiting for acks {100 * float(final['ack_wait_fraction']):.0f} %; process wall {wall:.1f} s")
+        final, counts, wall = run(args.domain, args.sim_time, acks, args.seed, args.opencv_threads, args.sim_param)
+        print(
+            f"{label}: RTF {float(final['real_time_factor']):.2f} "
+            f"(sim {float(final['sim_time']):.2f} s); "
+            f"render median hand {float(final['render_ms_hand']):.2f} ms, "
+            f"scene {float(final['render_ms_scene']):.2f} ms; frames sent hand {final['hand_frames']}, "
+            f"scene {final['scene_frames']}, received hand {counts['hand']}, scene {counts['scene']}; "
+            f"lockstep timeouts {final['lockstep_timeouts']}; wall time: computing "
+            f"{100 * float(final['compute_fraction']):.0f} %, "
+            f"publishing {100 * float(final['publish_fraction']):.0f} %, "
+            f"waiting for acks {100 * float(final['ack_wait_fraction']):.0f} %; process wall {wall:.1f} s"
+        )
     return 0
 
 

@@ -56,18 +56,19 @@ def export_files(prefix: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--prefix", type=Path, default=Path(sys.prefix),
-                        help="install prefix (default: sys.prefix)")
-    parser.add_argument("--check", action="store_true",
-                        help="only report files that need a rewrite (exit 1 if any)")
+    parser.add_argument("--prefix", type=Path, default=Path(sys.prefix), help="install prefix (default: sys.prefix)")
+    parser.add_argument("--check", action="store_true", help="only report files that need a rewrite (exit 1 if any)")
     parser.add_argument("-v", "--verbose", action="store_true")
     args = parser.parse_args(argv)
 
     python_include, numpy_include = wanted_paths()
     for folder, header in ((python_include, "Python.h"), (numpy_include, "numpy")):
         if not Path(folder, header).exists():
-            print(f"fix_rosidl_cmake_paths: warning: {folder} has no {header}; building interfaces will fail"
-                  " (install the Python development headers)", file=sys.stderr)
+            print(
+                f"fix_rosidl_cmake_paths: warning: {folder} has no {header}; building interfaces will fail"
+                " (install the Python development headers)",
+                file=sys.stderr,
+            )
     files = export_files(args.prefix)
     changed = []
     for path in files:
@@ -80,8 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.verbose:
             print(f"{'rewrote' if new != text else 'ok     '} {path}")
     verb = "need a rewrite" if args.check else "rewritten"
-    print(f"fix_rosidl_cmake_paths: {len(files)} rosidl export files under {args.prefix}/share,"
-          f" {len(changed)} {verb} (python include {python_include}, numpy include {numpy_include})")
+    print(
+        f"fix_rosidl_cmake_paths: {len(files)} rosidl export files under {args.prefix}/share,"
+        f" {len(changed)} {verb} (python include {python_include}, numpy include {numpy_include})"
+    )
     return 1 if (args.check and changed) else 0
 
 

@@ -29,8 +29,10 @@ def main() -> None:
     waist_to_row = abs(geometry.row_y - geometry.base_from_arm[1, 3])
     tool_yaw = robot_arm.tool_yaw_in_arm(configs.simulator.scenario().initial_q)  # the heading the task holds
     joint_margin = configs.planner.task.joint_margin
-    print(f"arm along the row: {QDD_MAX[0] * waist_to_row:.2f} m/s², {QD_MAX[0] * waist_to_row:.2f} m/s "
-          f"(waist {QDD_MAX[0]} rad/s², {QD_MAX[0]} rad/s at {waist_to_row:.2f} m)")
+    print(
+        f"arm along the row: {QDD_MAX[0] * waist_to_row:.2f} m/s², {QD_MAX[0] * waist_to_row:.2f} m/s "
+        f"(waist {QDD_MAX[0]} rad/s², {QD_MAX[0]} rad/s at {waist_to_row:.2f} m)"
+    )
     print("| Speed (mm/s) | leaves | ceiling, instant convergence | settle 0.2 s | settle 0.4 s |")
     print("|---|---|---|---|---|")
     for band in DEFAULT_BANDS:

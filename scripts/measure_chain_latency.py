@@ -66,8 +66,22 @@ TARGETS = {"median_ms": 3.0, "p99_ms": 10.0}
 
 def record_bag(out: Path, domain: int) -> Path:
     """A short lockstep spray run with every topic recorded; returns its bag directory."""
-    argv = [sys.executable, "-m", "spray_eval.spray_run", "--leaves", "3", "--seed", "1", "--domain", str(domain),
-            "--out", str(out), "--no-plots", "--scenario-set", "row.first_leaf_x=0.7"]
+    argv = [
+        sys.executable,
+        "-m",
+        "spray_eval.spray_run",
+        "--leaves",
+        "3",
+        "--seed",
+        "1",
+        "--domain",
+        str(domain),
+        "--out",
+        str(out),
+        "--no-plots",
+        "--scenario-set",
+        "row.first_leaf_x=0.7",
+    ]
     subprocess.run(argv, env=child_env(domain), check=True, capture_output=True, text=True, timeout=600)
     bags = sorted(out.glob("*_spray_run*/bag"))
     if not bags:
@@ -83,9 +97,11 @@ class Probe(Node):
         self.lock = threading.Lock()
         self.stages: dict[str, dict[int, int]] = {"features": {}, "twist": {}, "command": {}}
         self.commands = self.stages["command"]  # image stamp -> first reception (ns, wall)
-        for stage, (topic, cls) in {"features": (topics.FEATURES, MomentFeatures),
-                                    "twist": (topics.TWIST_CMD, TwistStamped),
-                                    "command": (topics.JOINT_VELOCITY_CMD, JointState)}.items():
+        for stage, (topic, cls) in {
+            "features": (topics.FEATURES, MomentFeatures),
+            "twist": (topics.TWIST_CMD, TwistStamped),
+            "command": (topics.JOINT_VELOCITY_CMD, JointState),
+        }.items():
             self.create_subscription(cls, topic, self._sink(stage), PROBE_QOS, raw=True)
         self.statuses: collections.Counter = collections.Counter()  # the driver's status and reason, in short
         self.create_subscription(DiagnosticStatus, topics.DRIVER_STATUS, self._on_status, PROBE_QOS)
@@ -99,6 +115,7 @@ class Probe(Node):
             stamp = cdr_header_stamp_ns(bytes(data))
             with self.lock:
                 self.stages[stage].setdefault(stamp, info.get("received_timestamp") or time.time_ns())
+
         return on_message
 
 
@@ -171,14 +188,25 @@ class Replay(threading.Thread):
 
 
 def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Path, overrides: list[str]) -> dict:
-    argv = [sys.executable, str(ROOT / "scripts" / "launch.py"), "--set", "mode=realtime", "--set", "record=false",
-            "--set", f"domain_id={domain}", "--set", f"log_dir={log_dir}"]
+    argv = [
+        sys.executable,
+        str(ROOT / "scripts" / "launch.py"),
+        "--set",
+        "mode=realtime",
+        "--set",
+        "record=false",
+        "--set",
+        f"domain_id={domain}",
+        "--set",
+        f"log_dir={log_dir}",
+    ]
     for name in OTHERS_OFF:
         argv += ["--set", f"{name}.enabled=false"]
     for o in overrides:
         argv += ["--set", o]
-    launcher = subprocess.Popen(argv, env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                text=True, start_new_session=True)
+    launcher = subprocess.Popen(
+        argv, env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(launcher.stdout), daemon=True)
     reader.start()
@@ -192,8 +220,10 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
     try:
         player = BagPlayer(node, bag, PlayOptions(topics=CHAIN_INPUTS))  # its publishers: the recorded QoS
         end = time.monotonic() + 60.0
-        while time.monotonic() < end and not (player.wait_for_subscribers(0.1, [topics.HAND_IMAGE])
-                                              and node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0):
+        while time.monotonic() < end and not (
+            player.wait_for_subscribers(0.1, [topics.HAND_IMAGE])
+            and node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0
+        ):
             ex.spin_once(timeout_sec=0.05)
         time.sleep(1.0)  # let every link match
         replay = Replay(player.publishers, window, published)
@@ -231,12 +261,24 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
         stages = {k: dict(v) for k, v in node.stages.items()}
     commands = stages["command"]
     lat = [(commands[s] - p) * 1e-6 for s, p in measured.items() if s in commands]
-    chain = [("published", measured), ("features", stages["features"]), ("twist", stages["twist"]),
-             ("command", commands)]
-    parts = {f"{a}->{b}": [(db[s] - da[s]) * 1e-6 for s in da if s in db and s in commands]
-             for (a, da), (b, db) in zip(chain, chain[1:], strict=False)}
-    return {"latency_ms": lat, "images": len(measured), "unanswered": len(measured) - len(lat), "cpu": cpu,
-            "stages": parts, "statuses": dict(node.statuses)}
+    chain = [
+        ("published", measured),
+        ("features", stages["features"]),
+        ("twist", stages["twist"]),
+        ("command", commands),
+    ]
+    parts = {
+        f"{a}->{b}": [(db[s] - da[s]) * 1e-6 for s in da if s in db and s in commands]
+        for (a, da), (b, db) in zip(chain, chain[1:], strict=False)
+    }
+    return {
+        "latency_ms": lat,
+        "images": len(measured),
+        "unanswered": len(measured) - len(lat),
+        "cpu": cpu,
+        "stages": parts,
+        "statuses": dict(node.statuses),
+    }
 
 
 def main(argv=None) -> int:
@@ -251,8 +293,11 @@ def main(argv=None) -> int:
     work = Path(tempfile.mkdtemp(prefix="chain_latency_"))
     bag = Path(args.bag) if args.bag else record_bag(work / "recorded", args.domain)
     window = load_window(bag, args.window)
-    print(f"measure_chain_latency: bag {bag} ({len(window)} messages over {args.window:g} s, looped), "
-          f"{args.rounds} rounds x {args.seconds:g} s", flush=True)
+    print(
+        f"measure_chain_latency: bag {bag} ({len(window)} messages over {args.window:g} s, looped), "
+        f"{args.rounds} rounds x {args.seconds:g} s",
+        flush=True,
+    )
     pooled, images, unanswered, cpus, loads = [], 0, 0, [], [os.getloadavg()[0]]
     for r in range(args.rounds):
         res = one_round(bag, window, args.seconds, args.domain, work / f"round{r}", args.set)
@@ -262,20 +307,29 @@ def main(argv=None) -> int:
         cpus.append(res["cpu"])
         loads.append(os.getloadavg()[0])
         lat = np.array(res["latency_ms"])
-        stages = ", ".join(f"{k} {np.median(v):.2f}/{np.percentile(v, 99):.2f}" for k, v in res["stages"].items()
-                           if v)
-        print(f"  round {r + 1}: {len(lat)} frames, median {np.median(lat):.2f} ms, p99 "
-              f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s; "
-              f"stages (median/p99 ms): {stages}", flush=True)
-        print("    driver statuses: " + "; ".join(f"{n} x {s} {r}" for (s, r), n in
-                                                 sorted(res["statuses"].items(), key=lambda kv: -kv[1])), flush=True)
+        stages = ", ".join(f"{k} {np.median(v):.2f}/{np.percentile(v, 99):.2f}" for k, v in res["stages"].items() if v)
+        print(
+            f"  round {r + 1}: {len(lat)} frames, median {np.median(lat):.2f} ms, p99 "
+            f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s; "
+            f"stages (median/p99 ms): {stages}",
+            flush=True,
+        )
+        print(
+            "    driver statuses: "
+            + "; ".join(f"{n} x {s} {r}" for (s, r), n in sorted(res["statuses"].items(), key=lambda kv: -kv[1])),
+            flush=True,
+        )
     lat = np.array(pooled)
     med, p99 = float(np.median(lat)), float(np.percentile(lat, 99))
-    print(f"chain alone (publication of the hand image -> joint command): median {med:.2f} ms, p99 {p99:.2f} ms, "
-          f"max {lat.max():.2f} ms over {len(lat)} frames ({unanswered} of {images} unanswered); chain CPU "
-          f"{np.nanmean(cpus):.2f} s/s; load average {min(loads):.1f}-{max(loads):.1f} (2 cores)")
-    print(f"targets: median <= {TARGETS['median_ms']} ms {'met' if med <= TARGETS['median_ms'] else 'NOT met'}, "
-          f"p99 <= {TARGETS['p99_ms']} ms {'met' if p99 <= TARGETS['p99_ms'] else 'NOT met'}")
+    print(
+        f"chain alone (publication of the hand image -> joint command): median {med:.2f} ms, p99 {p99:.2f} ms, "
+        f"max {lat.max():.2f} ms over {len(lat)} frames ({unanswered} of {images} unanswered); chain CPU "
+        f"{np.nanmean(cpus):.2f} s/s; load average {min(loads):.1f}-{max(loads):.1f} (2 cores)"
+    )
+    print(
+        f"targets: median <= {TARGETS['median_ms']} ms {'met' if med <= TARGETS['median_ms'] else 'NOT met'}, "
+        f"p99 <= {TARGETS['p99_ms']} ms {'met' if p99 <= TARGETS['p99_ms'] else 'NOT met'}"
+    )
     return 0
 
 

@@ -99,6 +99,7 @@ class Probe(Node):
                 self.recorder.note(stage, stamp, recv)
                 if stage == "image":
                     self.recorder.note("published", stamp, info.get("source_timestamp") or recv)
+
         return on_message
 
     def _on_state(self, data, _info):
@@ -118,22 +119,40 @@ def variants(compare: str, methods: list, custom=()) -> list[tuple[str, str, lis
     if compare == "composition":
         return [("composed", "potential_field", ["compose=true"]), ("separate", "potential_field", ["compose=false"])]
     if compare == "executor":
-        return [(f"{kind} container", "potential_field", ["compose=true", f"container_executor={kind}"])
-                for kind in ("events", "single_threaded")]
+        return [
+            (f"{kind} container", "potential_field", ["compose=true", f"container_executor={kind}"])
+            for kind in ("events", "single_threaded")
+        ]
     return [(m, m, []) for m in methods]
 
 
 def start_graph(method: str, domain: int, tmp: Path, args, overrides=()) -> tuple[subprocess.Popen, list]:
     scenario = tmp / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"row": {"first_leaf_x": args.first_leaf_x}}))
-    argv = [sys.executable, str(LAUNCH), "--quiet", "--set", "mode=realtime", "--set", "record=false",
-            "--set", f"method={method}", "--set", f"domain_id={domain}", "--set", f"log_dir={tmp / 'runs'}",
-            "--set", f"simulator.parameters.num_leaves={args.num_leaves}",
-            "--set", f"simulator.parameters.scenario_file={scenario}"]
+    argv = [
+        sys.executable,
+        str(LAUNCH),
+        "--quiet",
+        "--set",
+        "mode=realtime",
+        "--set",
+        "record=false",
+        "--set",
+        f"method={method}",
+        "--set",
+        f"domain_id={domain}",
+        "--set",
+        f"log_dir={tmp / 'runs'}",
+        "--set",
+        f"simulator.parameters.num_leaves={args.num_leaves}",
+        "--set",
+        f"simulator.parameters.scenario_file={scenario}",
+    ]
     for item in overrides:
         argv += ["--set", item]
-    proc = subprocess.Popen(argv, env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        argv, env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
     lines: list[str] = []
     threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     return proc, lines
@@ -187,8 +206,10 @@ def measure(method: str, domain: int, args, overrides=()) -> dict:
             deadline = time.monotonic() + args.startup_timeout
             while probe.first_command is None:
                 if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"{method}: no joint command within {args.startup_timeout} s "
-                                       f"(launcher exit {proc.poll()}):\n" + "".join(lines[-40:]))
+                    raise RuntimeError(
+                        f"{method}: no joint command within {args.startup_timeout} s "
+                        f"(launcher exit {proc.poll()}):\n" + "".join(lines[-40:])
+                    )
                 time.sleep(0.05)
             time.sleep(args.warmup)
             pids = node_pids(lines)
@@ -211,8 +232,14 @@ def measure(method: str, domain: int, args, overrides=()) -> dict:
         if not alive:
             raise RuntimeError(f"{method}: the graph ended during the measurement:\n" + "".join(lines[-40:]))
         frames = {s: f for s, f in probe.recorder.frames().items() if t0_ns <= s <= t1_ns - 200_000_000}
-        return {"frames": frames, "cpu": cpu_use(cpu0, cpu1, wall1 - wall0), "wall": wall1 - wall0,
-                "states": dict(probe.states), "repeats": dict(probe.recorder.repeats), "load": (load0, load1)}
+        return {
+            "frames": frames,
+            "cpu": cpu_use(cpu0, cpu1, wall1 - wall0),
+            "wall": wall1 - wall0,
+            "states": dict(probe.states),
+            "repeats": dict(probe.recorder.repeats),
+            "load": (load0, load1),
+        }
 
 
 def merge_rounds(rounds: list[dict]) -> dict:
@@ -228,25 +255,42 @@ def merge_rounds(rounds: list[dict]) -> dict:
             cpu[name] += use * r["wall"]
         wall += r["wall"]
     loads = [x for r in rounds for x in r["load"]]
-    return {"report": latency_report(frames, 1.0 / TARGETS["rate_hz"]),
-            "cpu": {name: total / wall for name, total in cpu.items()}, "states": dict(states),
-            "repeats": dict(repeats), "load": (min(loads), max(loads))}
+    return {
+        "report": latency_report(frames, 1.0 / TARGETS["rate_hz"]),
+        "cpu": {name: total / wall for name, total in cpu.items()},
+        "states": dict(states),
+        "repeats": dict(repeats),
+        "load": (min(loads), max(loads)),
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--methods", nargs="+", default=["potential_field", "baseline"])
-    ap.add_argument("--compare", choices=("methods", "composition", "executor"), default="methods",
-                    help="methods: the --methods in the default graph; composition: the potential field with the "
-                         "control chain composed in one process and with a process per node; executor: the "
-                         "container with rclpy's EventsExecutor and with its SingleThreadedExecutor")
-    ap.add_argument("--variant", action="append", default=[], metavar="LABEL=SET,SET",
-                    help="instead of --compare: a variant of the potential field with these launcher overrides "
-                         "(repeat; e.g. --variant composed=compose=true --variant separate=compose=false)")
+    ap.add_argument(
+        "--compare",
+        choices=("methods", "composition", "executor"),
+        default="methods",
+        help="methods: the --methods in the default graph; composition: the potential field with the "
+        "control chain composed in one process and with a process per node; executor: the "
+        "container with rclpy's EventsExecutor and with its SingleThreadedExecutor",
+    )
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        metavar="LABEL=SET,SET",
+        help="instead of --compare: a variant of the potential field with these launcher overrides "
+        "(repeat; e.g. --variant composed=compose=true --variant separate=compose=false)",
+    )
     ap.add_argument("--duration", type=float, default=20.0, help="measured wall seconds per variant (all rounds)")
-    ap.add_argument("--rounds", type=int, default=2,
-                    help="alternate the variants this many times (A B A B ...), duration/rounds each, so that a "
-                         "change of the machine's load between them affects both")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=2,
+        help="alternate the variants this many times (A B A B ...), duration/rounds each, so that a "
+        "change of the machine's load between them affects both",
+    )
     ap.add_argument("--warmup", type=float, default=3.0, help="s after the first joint command before measuring")
     ap.add_argument("--domain", type=int, default=86, help="ROS_DOMAIN_ID of the graphs and the probe")
     ap.add_argument("--num-leaves", type=int, default=10)
@@ -261,9 +305,12 @@ def main(argv=None) -> int:
     rounds: dict = {label: [] for label, _, _ in todo}
     for k in range(args.rounds):
         for label, method, overrides in todo:
-            print(f"-- round {k + 1}/{args.rounds}: {label} ({method}{', ' if overrides else ''}"
-                  f"{', '.join(overrides)}), realtime graph, ROS_DOMAIN_ID {args.domain}, "
-                  f"{per_round.duration:g} s measured", flush=True)
+            print(
+                f"-- round {k + 1}/{args.rounds}: {label} ({method}{', ' if overrides else ''}"
+                f"{', '.join(overrides)}), realtime graph, ROS_DOMAIN_ID {args.domain}, "
+                f"{per_round.duration:g} s measured",
+                flush=True,
+            )
             rounds[label].append(measure(method, args.domain, per_round, overrides))
     results = {}
     for label, _, _ in todo:
@@ -273,13 +320,18 @@ def main(argv=None) -> int:
         total = sum(res["states"].values()) or 1
         print("  task states: " + ", ".join(f"{k} {v / total:.0%}" for k, v in sorted(res["states"].items())))
         print("  CPU (user+sys s per wall s): " + ", ".join(f"{k} {v:.2f}" for k, v in res["cpu"].items()))
-        print(f"  machine load average (1 min, 2 cores shared): {res['load'][0]:.1f} to {res['load'][1]:.1f} "
-              "at the rounds' starts and ends")
-        print(f"  repeated receives per stage (driver timer re-publishing the last stamp): {res['repeats']}",
-              flush=True)
+        print(
+            f"  machine load average (1 min, 2 cores shared): {res['load'][0]:.1f} to {res['load'][1]:.1f} "
+            "at the rounds' starts and ends"
+        )
+        print(
+            f"  repeated receives per stage (driver timer re-publishing the last stamp): {res['repeats']}", flush=True
+        )
 
-    print("\nThe probe subscribes to the hand image too: one more 0.9 MB copy per frame and one more process on "
-          "the shared cores, included in these figures.")
+    print(
+        "\nThe probe subscribes to the hand image too: one more 0.9 MB copy per frame and one more process on "
+        "the shared cores, included in these figures."
+    )
     if len(results) == 2:
         (la, ra), (lb, rb) = results.items()
         print(f"ratio of medians {la} / {lb}:")
@@ -288,38 +340,50 @@ def main(argv=None) -> int:
             print(f"  {name:16s} {a:7.2f} / {b:7.2f} ms = {a / b:.3f}")
         for proc in ra["cpu"]:
             if proc in rb["cpu"] and proc.split("[")[0] in ("planner", "control") and rb["cpu"][proc] > 0:
-                print(f"  {proc} CPU {ra['cpu'][proc]:7.3f} / {rb['cpu'][proc]:7.3f}    = "
-                      f"{ra['cpu'][proc] / rb['cpu'][proc]:.3f}")
+                print(
+                    f"  {proc} CPU {ra['cpu'][proc]:7.3f} / {rb['cpu'][proc]:7.3f}    = "
+                    f"{ra['cpu'][proc] / rb['cpu'][proc]:.3f}"
+                )
         if args.compare != "methods" or args.variant:
-            total = {label: sum(v for k, v in r["cpu"].items() if not k.startswith("probe")) for label, r in
-                     results.items()}
+            total = {
+                label: sum(v for k, v in r["cpu"].items() if not k.startswith("probe")) for label, r in results.items()
+            }
             print(f"  graph CPU (every node)  {total[la]:7.3f} / {total[lb]:7.3f}    = {total[la] / total[lb]:.3f}")
     print("\ntargets (issue 'Close the loop'): end-to-end median < 5 ms, p99 < 10 ms at 30 Hz, PF overhead < 5 %")
     for method, res in results.items():
         r = res["report"]
         e2e, per = r.intervals["end_to_end"], r.period
-        print(f"  {method}: median {e2e['median_ms']:.2f} ms {'met' if e2e['median_ms'] < 5 else 'NOT met'}; "
-              f"p99 {e2e['p99_ms']:.2f} ms {'met' if e2e['p99_ms'] < 10 else 'NOT met'}; control period median "
-              f"{per['median_ms']:.2f} ms ({1e3 / per['median_ms']:.1f} Hz), {r.unanswered} of {r.images} frames "
-              "unanswered")
+        print(
+            f"  {method}: median {e2e['median_ms']:.2f} ms {'met' if e2e['median_ms'] < 5 else 'NOT met'}; "
+            f"p99 {e2e['p99_ms']:.2f} ms {'met' if e2e['p99_ms'] < 10 else 'NOT met'}; control period median "
+            f"{per['median_ms']:.2f} ms ({1e3 / per['median_ms']:.1f} Hz), {r.unanswered} of {r.images} frames "
+            "unanswered"
+        )
     if "potential_field" in results and "baseline" in results:
         a = results["potential_field"]["report"].intervals["end_to_end"]["median_ms"]
         b = results["baseline"]["report"].intervals["end_to_end"]["median_ms"]
         overhead = a / b - 1.0
-        print(f"  PF overhead (end-to-end median): {overhead:+.1%} "
-              f"{'met' if overhead < TARGETS['pf_overhead'] else 'NOT met'}")
+        print(
+            f"  PF overhead (end-to-end median): {overhead:+.1%} "
+            f"{'met' if overhead < TARGETS['pf_overhead'] else 'NOT met'}"
+        )
         a = results["potential_field"]["report"].intervals["features->twist"]["median_ms"]
         b = results["baseline"]["report"].intervals["features->twist"]["median_ms"]
         print(f"  PF overhead (planner stage features->twist, median): {a / b - 1.0:+.1%}")
     cores = os.cpu_count() or 1
     worst = max(max(res["load"]) for res in results.values())
     if worst > cores:
-        print(f"\nWARNING: load average up to {worst:.1f} on {cores} cores during the measurement: the figures "
-              "measure the contention with other processes (the simulator falls behind the wall clock, queues "
-              "fill, frames are dropped), not the graph alone"
-              + (", and the variants did not run under the same load" if args.rounds < 2 else
-                 f"; the variants alternated in {args.rounds} rounds, so the load weighed on both, but not alike")
-              + ". Rerun on a quiet machine before judging the targets.")
+        print(
+            f"\nWARNING: load average up to {worst:.1f} on {cores} cores during the measurement: the figures "
+            "measure the contention with other processes (the simulator falls behind the wall clock, queues "
+            "fill, frames are dropped), not the graph alone"
+            + (
+                ", and the variants did not run under the same load"
+                if args.rounds < 2
+                else f"; the variants alternated in {args.rounds} rounds, so the load weighed on both, but not alike"
+            )
+            + ". Rerun on a quiet machine before judging the targets."
+        )
     return 0
 
 

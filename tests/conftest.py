@@ -94,7 +94,7 @@ def live_descendants(pid: int) -> dict[int, str]:
             continue
         try:
             stat = (entry / "stat").read_text()
-            fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) ": state, ppid, ...
+            fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": state, ppid, ...
             if fields[0] == "Z":
                 continue
             parents[int(entry.name)] = int(fields[1])
@@ -133,5 +133,8 @@ def no_leftover_processes(request):
     left = {pid: cmd for pid, cmd in live_descendants(os.getpid()).items() if pid not in before}
     if left:
         stop_pids(list(left))
-        warnings.warn(f"{request.node.nodeid} left {len(left)} process(es) running, stopped now: "
-                      + "; ".join(f"{pid} {cmd[:120]}" for pid, cmd in left.items()), stacklevel=1)
+        warnings.warn(
+            f"{request.node.nodeid} left {len(left)} process(es) running, stopped now: "
+            + "; ".join(f"{pid} {cmd[:120]}" for pid, cmd in left.items()),
+            stacklevel=1,
+        )

@@ -2,23 +2,27 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = 'spray_arm_driver'
+PACKAGE = "spray_arm_driver"
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='Spray arm maintainers',
-    maintainer_email='maintainers@spray-arm.dev',
-    description='Arm velocity driver: camera twist to safe joint velocities, with limits and a watchdog.',
-    license='Apache-2.0',
-    entry_points={'console_scripts': ['velocity_driver = spray_arm_driver.driver_node:main',
-                                    'arm_guard = spray_arm_driver.arm_guard:main']},
+    maintainer="Spray arm maintainers",
+    maintainer_email="maintainers@spray-arm.dev",
+    description="Arm velocity driver: camera twist to safe joint velocities, with limits and a watchdog.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "velocity_driver = spray_arm_driver.driver_node:main",
+            "arm_guard = spray_arm_driver.arm_guard:main",
+        ]
+    },
 )

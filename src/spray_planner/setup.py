@@ -2,27 +2,29 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = 'spray_planner'
+PACKAGE = "spray_planner"
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='Spray arm maintainers',
-    maintainer_email='maintainers@spray-arm.dev',
+    maintainer="Spray arm maintainers",
+    maintainer_email="maintainers@spray-arm.dev",
     description=(
-        'Improved potential-field planner with image-based visual servoing, the image-moment '
-        'baseline, and the spray task.'
+        "Improved potential-field planner with image-based visual servoing, the image-moment "
+        "baseline, and the spray task."
     ),
-    license='Apache-2.0',
-    entry_points={'console_scripts': [
-        'planner = spray_planner.planner_node:main',
-    ]},
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "planner = spray_planner.planner_node:main",
+        ]
+    },
 )

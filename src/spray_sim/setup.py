@@ -2,23 +2,24 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = 'spray_sim'
+PACKAGE = "spray_sim"
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='Spray arm maintainers',
-    maintainer_email='maintainers@spray-arm.dev',
-    description=('Simulator of the spray robot: arm dynamics, platform motion, crop row, rendered cameras, '
-                 'ground truth.'),
-    license='Apache-2.0',
-    entry_points={'console_scripts': ['simulator = spray_sim.sim_node:main']},
+    maintainer="Spray arm maintainers",
+    maintainer_email="maintainers@spray-arm.dev",
+    description=(
+        "Simulator of the spray robot: arm dynamics, platform motion, crop row, rendered cameras, ground truth."
+    ),
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["simulator = spray_sim.sim_node:main"]},
 )

@@ -73,8 +73,11 @@ def make_image(i, w=640, h=480):
 
 
 def make_joints(i):
-    js = JointState(name=["waist", "shoulder", "elbow", "wrist"], position=[0.01 * i, -0.5, 1.0, 0.1 * (i % 7)],
-                    velocity=[0.0, 0.1, -0.1, float(i)])
+    js = JointState(
+        name=["waist", "shoulder", "elbow", "wrist"],
+        position=[0.01 * i, -0.5, 1.0, 0.1 * (i % 7)],
+        velocity=[0.0, 0.1, -0.1, float(i)],
+    )
     return stamp(js, 10**9 * 100 + i * 10_000_000)
 
 
@@ -86,15 +89,21 @@ def make_twist(i):
 
 
 def make_features(i):
-    f = MomentFeatures(status=0, xg=320.0 + i, yg=240.0 - i, size=50.0, area=2000.0 + i, image_width=640,
-                       image_height=480, blob_id=i)
+    f = MomentFeatures(
+        status=0, xg=320.0 + i, yg=240.0 - i, size=50.0, area=2000.0 + i, image_width=640, image_height=480, blob_id=i
+    )
     return stamp(f, 10**9 * 100 + i * 33_333_333)
 
 
 def start_recorder(tmp_path, domain_id, topics, *extra):
     out = tmp_path / "rec"
-    proc = subprocess.Popen([*BAG_CLI, "record", "-o", str(out), "--topics", *topics, *extra],
-                            env=child_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*BAG_CLI, "record", "-o", str(out), "--topics", *topics, *extra],
+        env=child_env(domain_id),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     return proc, out
 
 
@@ -103,9 +112,11 @@ def test_recorded_messages_equal_published(ros_domain, tmp_path):
     node = Node("bag_test_publisher", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    streams = {"/hand_camera/image_raw": (Image, qos.SENSOR_QOS, make_image, 15),
-               "/joint_states": (JointState, qos.SENSOR_QOS, make_joints, 120),
-               "/servo/twist_cmd": (TwistStamped, qos.COMMAND_QOS, make_twist, 15)}
+    streams = {
+        "/hand_camera/image_raw": (Image, qos.SENSOR_QOS, make_image, 15),
+        "/joint_states": (JointState, qos.SENSOR_QOS, make_joints, 120),
+        "/servo/twist_cmd": (TwistStamped, qos.COMMAND_QOS, make_twist, 15),
+    }
     streams["/perception/features"] = (MomentFeatures, qos.COMMAND_QOS, make_features, 15)  # a type of ours
     pubs = {t: node.create_publisher(c, t, p) for t, (c, p, _, _) in streams.items()}
     proc, out = start_recorder(tmp_path, ros_domain, list(streams))
@@ -164,8 +175,9 @@ def test_kill_9_leaves_a_recoverable_bag(ros_domain, tmp_path):
     ex.add_node(node)
     pub_j = node.create_publisher(JointState, "/joint_states", qos.SENSOR_QOS)
     pub_i = node.create_publisher(Image, "/hand_camera/image_raw", qos.SENSOR_QOS)
-    proc, out = start_recorder(tmp_path, ros_domain, ["/joint_states", "/hand_camera/image_raw"],
-                               "--chunk-size", "200000")
+    proc, out = start_recorder(
+        tmp_path, ros_domain, ["/joint_states", "/hand_camera/image_raw"], "--chunk-size", "200000"
+    )
     n = 0
     try:
         assert wait_matched(ex, [pub_j, pub_i])
@@ -186,14 +198,14 @@ def test_kill_9_leaves_a_recoverable_bag(ros_domain, tmp_path):
     t0 = time.monotonic()
     info = subprocess.run([*BAG_CLI, "info", str(out)], capture_output=True, text=True, timeout=20)
     assert info.returncode == 2 and "recover" in info.stderr and "not closed" in info.stderr
-    rec = subprocess.run([*BAG_CLI, "recover", str(out), "-o", str(tmp_path / "fixed")], capture_output=True,
-                         text=True, timeout=30)
+    rec = subprocess.run(
+        [*BAG_CLI, "recover", str(out), "-o", str(tmp_path / "fixed")], capture_output=True, text=True, timeout=30
+    )
     assert time.monotonic() - t0 < 20
     assert rec.returncode == 0, rec.stderr
     assert "NOT closed properly" in rec.stdout and "messages recovered:" in rec.stdout
     with AnyReader([tmp_path / "fixed"], default_typestore=TS) as reader:
-        joints = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
-                  if c.topic == "/joint_states"]
+        joints = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/joint_states"]
     assert 0 < len(joints) <= n + 1  # what was written up to the last complete chunk, in order, intact
     assert [j.velocity[3] for j in joints] == [float(i) for i in range(len(joints))]
     total = int(rec.stdout.split("total messages recovered:")[1].split()[0])
@@ -208,17 +220,27 @@ def write_play_bag(path, n_joints=100, n_images=10):
         w.add_topic("/joint_states", "sensor_msgs/msg/JointState", [], TS.hash_rihs01("sensor_msgs/msg/JointState"))
         w.add_topic("/cam", "sensor_msgs/msg/Image", [], TS.hash_rihs01("sensor_msgs/msg/Image"))
         events = [(start + i * 10**7, "j", i) for i in range(n_joints)] + [
-            (start + i * 10**8 + 5, "c", i) for i in range(n_images)]
+            (start + i * 10**8 + 5, "c", i) for i in range(n_images)
+        ]
         for t, kind, i in sorted(events):
-            hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9),
-                                           frame_id="x")
+            hdr = T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id="x"
+            )
             if kind == "j":
-                msg = T["sensor_msgs/msg/JointState"](header=hdr, name=["a"], position=np.array([float(i)]),
-                                                      velocity=np.array([]), effort=np.array([]))
+                msg = T["sensor_msgs/msg/JointState"](
+                    header=hdr, name=["a"], position=np.array([float(i)]), velocity=np.array([]), effort=np.array([])
+                )
                 w.write("/joint_states", bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState")), t, t)
             else:
-                msg = T["sensor_msgs/msg/Image"](header=hdr, height=4, width=4, encoding="mono8", is_bigendian=0,
-                                                 step=4, data=np.full(16, i, np.uint8))
+                msg = T["sensor_msgs/msg/Image"](
+                    header=hdr,
+                    height=4,
+                    width=4,
+                    encoding="mono8",
+                    is_bigendian=0,
+                    step=4,
+                    data=np.full(16, i, np.uint8),
+                )
                 w.write("/cam", bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/Image")), t, t)
     return start
 
@@ -233,9 +255,25 @@ def test_play_cli_with_remap_rate_and_clock(ros_domain, tmp_path):
     node.create_subscription(JointState, "/replayed", lambda m: got["j"].append((time.monotonic(), m)), 200)
     node.create_subscription(Image, "/cam", lambda m: got["c"].append(m), 50)
     node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(stamp_to_ns(m.clock)), 100)
-    proc = subprocess.Popen([*BAG_CLI, "play", str(tmp_path / "p"), "--remap", "/joint_states:=/replayed",
-                             "--rate", "2", "--clock", "50", "--wait-for-subscribers", "10"],
-                            env=child_env(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            *BAG_CLI,
+            "play",
+            str(tmp_path / "p"),
+            "--remap",
+            "/joint_states:=/replayed",
+            "--rate",
+            "2",
+            "--clock",
+            "50",
+            "--wait-for-subscribers",
+            "10",
+        ],
+        env=child_env(ros_domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         end = time.monotonic() + 25
         while proc.poll() is None and time.monotonic() < end:
@@ -265,8 +303,7 @@ def test_player_api_start_offset_topic_selection_and_loop(ros_domain, tmp_path):
     node.create_subscription(JointState, "/joint_states", lambda m: got.append(stamp_to_ns(m.header.stamp)), 200)
     node.create_subscription(Image, "/cam", lambda m: cams.append(m), 50)
     try:
-        player = BagPlayer(node, tmp_path / "p", PlayOptions(topics=["/joint_states"], start_offset_s=0.25,
-                                                              rate=4.0))
+        player = BagPlayer(node, tmp_path / "p", PlayOptions(topics=["/joint_states"], start_offset_s=0.25, rate=4.0))
         assert list(player.publishers) == ["/joint_states"]
         assert player.wait_for_subscribers(10.0)
         player.start()
@@ -299,14 +336,20 @@ def test_cli_fails_fast_and_clearly_on_bad_bags(tmp_path, ros_domain):
     with BagWriter(tmp_path / "unknown") as w:
         w.add_topic("/x", "nope_msgs/msg/Nope", [], "", definition="int32 x\n")
         w.write("/x", b"\x00\x01\x00\x00\x05\x00\x00\x00", 10, 10)
-    cases = [("info", "trunc.mcap", "truncated or not closed"), ("play", "trunc.mcap", "truncated or not closed"),
-             ("play", "corrupt.mcap", "corrupt chunk"), ("play", "unknown", "unknown message type 'nope_msgs"),
-             ("info", "missing_dir", "no such bag"), ("recover", "nothing", "no such bag")]
+    cases = [
+        ("info", "trunc.mcap", "truncated or not closed"),
+        ("play", "trunc.mcap", "truncated or not closed"),
+        ("play", "corrupt.mcap", "corrupt chunk"),
+        ("play", "unknown", "unknown message type 'nope_msgs"),
+        ("info", "missing_dir", "no such bag"),
+        ("recover", "nothing", "no such bag"),
+    ]
     env = child_env(ros_domain)
     for command, name, words in cases:
         t0 = time.monotonic()
-        r = subprocess.run([*BAG_CLI, command, str(tmp_path / name)], capture_output=True, text=True, timeout=30,
-                           env=env)
+        r = subprocess.run(
+            [*BAG_CLI, command, str(tmp_path / name)], capture_output=True, text=True, timeout=30, env=env
+        )
         assert r.returncode != 0, (command, name, r.stdout)
         assert words in r.stderr, (command, name, r.stderr[-500:])
         assert time.monotonic() - t0 < 15
@@ -317,9 +360,25 @@ def test_full_rate_stream_loses_nothing_and_sigterm_closes_the_bag(ros_domain):
     process, through scripts/bench_recorder.py; the recorder is stopped with SIGTERM and must have written (and
     closed, or the bag would not open) every published message."""
     script = Path(__file__).resolve().parents[2] / "scripts" / "bench_recorder.py"
-    r = subprocess.run([sys.executable, str(script), "--seconds", "3", "--compressions", "zstd",
-                        "--domain", str(ros_domain), "--stop-signal", "TERM", "--json"],
-                       capture_output=True, text=True, timeout=90, env=child_env(ros_domain))
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(script),
+            "--seconds",
+            "3",
+            "--compressions",
+            "zstd",
+            "--domain",
+            str(ros_domain),
+            "--stop-signal",
+            "TERM",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=90,
+        env=child_env(ros_domain),
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     result = json.loads(r.stdout.strip().splitlines()[-1])
     assert result["published"] > 500 and result["lost"] == {}
@@ -332,9 +391,27 @@ def test_record_all_discovers_late_topics_excludes_and_splits(ros_domain, tmp_pa
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     out = tmp_path / "all"
-    proc = subprocess.Popen([*BAG_CLI, "record", "-a", "-o", str(out), "--exclude", "^/(rosout|parameter_events|skip)",
-                             "--compression", "lz4", "--max-bag-size", "5000", "--chunk-size", "1000"],
-                            env=child_env(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            *BAG_CLI,
+            "record",
+            "-a",
+            "-o",
+            str(out),
+            "--exclude",
+            "^/(rosout|parameter_events|skip)",
+            "--compression",
+            "lz4",
+            "--max-bag-size",
+            "5000",
+            "--chunk-size",
+            "1000",
+        ],
+        env=child_env(ros_domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         spin_for(ex, 1.0)  # the recorder is up before these topics exist
         pub_i = node.create_publisher(Image, "/late/image", qos.SENSOR_QOS)
@@ -353,8 +430,9 @@ def test_record_all_discovers_late_topics_excludes_and_splits(ros_domain, tmp_pa
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     assert proc.returncode == 0, proc.stderr.read()[-2000:]
-    info = json.loads(subprocess.run([*BAG_CLI, "info", "--json", str(out)], capture_output=True, text=True,
-                                     timeout=20).stdout)
+    info = json.loads(
+        subprocess.run([*BAG_CLI, "info", "--json", str(out)], capture_output=True, text=True, timeout=20).stdout
+    )
     counts = {t["name"]: t["count"] for t in info["topics"]}
     assert counts == {"/late/image": 12, "/latched": 1}
     assert len(info["files"]) >= 3 and info["files"][1] == "all_1.mcap" and info["compression"] == ["lz4"]
@@ -413,10 +491,19 @@ def test_a_crash_loses_at_most_about_a_second(ros_domain, tmp_path):
     pub_j = node.create_publisher(JointState, "/joint_states", qos.SENSOR_QOS)
     pub_i = node.create_publisher(Image, "/hand_camera/image_raw", qos.SENSOR_QOS)
     diag = []
-    node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: diag.extend(s for s in m.status if "recorder" in s.name), qos.EVENT_QOS)
-    proc, out = start_recorder(tmp_path, ros_domain, ["/joint_states", "/hand_camera/image_raw", "/diagnostics"],
-                               "--chunk-size", str(64 * 1024 * 1024))
+    node.create_subscription(
+        DiagnosticArray,
+        "/diagnostics",
+        lambda m: diag.extend(s for s in m.status if "recorder" in s.name),
+        qos.EVENT_QOS,
+    )
+    proc, out = start_recorder(
+        tmp_path,
+        ros_domain,
+        ["/joint_states", "/hand_camera/image_raw", "/diagnostics"],
+        "--chunk-size",
+        str(64 * 1024 * 1024),
+    )
     sent_j, sent_i = [], []  # (index, wall time published)
     try:
         assert wait_matched(ex, [pub_j, pub_i])
@@ -439,23 +526,34 @@ def test_a_crash_loses_at_most_about_a_second(ros_domain, tmp_path):
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     assert proc.returncode == -signal.SIGKILL
-    rec = subprocess.run([*BAG_CLI, "recover", str(out), "-o", str(tmp_path / "fixed")], capture_output=True,
-                         text=True, timeout=60)
+    rec = subprocess.run(
+        [*BAG_CLI, "recover", str(out), "-o", str(tmp_path / "fixed")], capture_output=True, text=True, timeout=60
+    )
     assert rec.returncode == 0, rec.stderr
     with AnyReader([tmp_path / "fixed"], default_typestore=TS) as reader:
-        got_j = {int(reader.deserialize(raw, c.msgtype).velocity[3]) for c, _, raw in reader.messages()
-                 if c.topic == "/joint_states"}
-        got_i = {int(reader.deserialize(raw, c.msgtype).data[0]) for c, _, raw in reader.messages()
-                 if c.topic == "/hand_camera/image_raw"}
+        got_j = {
+            int(reader.deserialize(raw, c.msgtype).velocity[3])
+            for c, _, raw in reader.messages()
+            if c.topic == "/joint_states"
+        }
+        got_i = {
+            int(reader.deserialize(raw, c.msgtype).data[0])
+            for c, _, raw in reader.messages()
+            if c.topic == "/hand_camera/image_raw"
+        }
     cutoff = t_kill - 1.5
     missing_j = [k for k, t in sent_j if t <= cutoff and k not in got_j]
     # make_image(i)'s first byte is i % 256: the images are told apart by it (fewer than 256 here)
     missing_i = [i for i, t in sent_i if t <= cutoff and i % 256 not in got_i]
     lost_s = t_kill - max((t for k, t in sent_j if k in got_j), default=t_kill - 6.0)
-    print(f"kill -9: the recovered bag ends {lost_s:.2f} s before the kill ({len(got_j)} of {len(sent_j)} joint "
-          f"states, {len(got_i)} of {len(sent_i)} images)")
-    assert not missing_j, f"{len(missing_j)} joint states published >= 1.5 s before the kill are missing " \
-                          f"(the bag ends {lost_s:.2f} s before it)"
+    print(
+        f"kill -9: the recovered bag ends {lost_s:.2f} s before the kill ({len(got_j)} of {len(sent_j)} joint "
+        f"states, {len(got_i)} of {len(sent_i)} images)"
+    )
+    assert not missing_j, (
+        f"{len(missing_j)} joint states published >= 1.5 s before the kill are missing "
+        f"(the bag ends {lost_s:.2f} s before it)"
+    )
     assert not missing_i, f"images missing: {missing_i}"
     drops = [int(kv.value) for s in diag for kv in s.values if kv.key == "dropped_queue_full"]
     assert drops and max(drops) == 0, f"the recorder dropped messages: {drops}"  # a loss is not explained by drops
@@ -473,8 +571,7 @@ def test_a_slow_writer_keeps_the_queue_bounded_and_reports_the_drops(ros_domain,
     from spray_bag.recorder_node import RecorderNode, RecorderOptions
 
     ctx = make_context(ros_domain)
-    opts = RecorderOptions(output=str(tmp_path / "rec"), topics=["/big"], max_queue_s=0.5,
-                           max_queue_bytes=40 * 10**6)
+    opts = RecorderOptions(output=str(tmp_path / "rec"), topics=["/big"], max_queue_s=0.5, max_queue_bytes=40 * 10**6)
     node = RecorderNode(opts, context=ctx)
     published = []
     node.diag._publisher.publish = published.append  # the /diagnostics arrays the node sends

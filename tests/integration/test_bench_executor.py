@@ -14,7 +14,13 @@ def test_both_executors_serve_the_timer(capfd, ros_domain):
     spec.loader.exec_module(bench)
     assert bench.main(["--seconds", "0.3", "--rounds", "1", "--domain", str(ros_domain)]) == 0
     out = capfd.readouterr().out
-    counts = {m.group(1): int(m.group(2)) for m in re.finditer(r"(single_threaded|events)\s+\d+ us CPU per "
-                                                                 r"callback \((\d+) callbacks", out)}
+    counts = {
+        m.group(1): int(m.group(2))
+        for m in re.finditer(
+            r"(single_threaded|events)\s+\d+ us CPU per "
+            r"callback \((\d+) callbacks",
+            out,
+        )
+    }
     assert set(counts) == {"single_threaded", "events"} and min(counts.values()) > 50, out
     assert re.search(r"ratio events / single_threaded \d+\.\d\d", out), out

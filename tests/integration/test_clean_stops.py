@@ -41,36 +41,90 @@ def script(package: str, name: str) -> str:
 
 def command(kind: str, name: str, tmp_path: Path) -> list[str]:
     if kind == "scene_localizer":
-        return [script("spray_perception", "scene_localizer"), "--ros-args", "-r", f"__node:={name}",
-                "--params-file", str(ROOT / "src/spray_perception/config/perception.yaml")]
+        return [
+            script("spray_perception", "scene_localizer"),
+            "--ros-args",
+            "-r",
+            f"__node:={name}",
+            "--params-file",
+            str(ROOT / "src/spray_perception/config/perception.yaml"),
+        ]
     if kind == "evaluator":
-        return [script("spray_eval", "spray_evaluator"), "--ros-args", "-r", f"__node:={name}",
-                "--params-file", str(ROOT / "src/spray_eval/config/evaluator.yaml"),
-                "-p", f"output_dir:={tmp_path / name}"]
+        return [
+            script("spray_eval", "spray_evaluator"),
+            "--ros-args",
+            "-r",
+            f"__node:={name}",
+            "--params-file",
+            str(ROOT / "src/spray_eval/config/evaluator.yaml"),
+            "-p",
+            f"output_dir:={tmp_path / name}",
+        ]
     if kind == "moment_extractor":
-        return [script("spray_perception", "moment_extractor"), "--ros-args", "-r", f"__node:={name}",
-                "--params-file", str(ROOT / "src/spray_perception/config/perception.yaml")]
+        return [
+            script("spray_perception", "moment_extractor"),
+            "--ros-args",
+            "-r",
+            f"__node:={name}",
+            "--params-file",
+            str(ROOT / "src/spray_perception/config/perception.yaml"),
+        ]
     if kind == "velocity_driver":
-        return [script("spray_arm_driver", "velocity_driver"), "--ros-args", "-r", f"__node:={name}",
-                "--params-file", str(ROOT / "src/spray_arm_driver/config/driver.yaml")]
+        return [
+            script("spray_arm_driver", "velocity_driver"),
+            "--ros-args",
+            "-r",
+            f"__node:={name}",
+            "--params-file",
+            str(ROOT / "src/spray_arm_driver/config/driver.yaml"),
+        ]
     if kind == "simulator":  # realtime: it runs at once, publishing both cameras (default name: its params)
-        return [script("spray_sim", "simulator"), "--ros-args", "--params-file",
-                str(ROOT / "src/spray_sim/config/sim.yaml"), "-p", "mode:=realtime"]
+        return [
+            script("spray_sim", "simulator"),
+            "--ros-args",
+            "--params-file",
+            str(ROOT / "src/spray_sim/config/sim.yaml"),
+            "-p",
+            "mode:=realtime",
+        ]
     if kind == "recorder":
         return [script("spray_bag", "record"), "-o", str(tmp_path / name), "--all"]
     if kind == "container":  # spray_launch.container with the EventsExecutor: callbacks run inside C++
         spec = tmp_path / f"{name}.container.yaml"
-        spec.write_text(yaml.safe_dump({"container": name, "executor": "events", "components": [
-            {"name": f"{name}_me", "component": "spray_perception.moment_extractor_node:MomentExtractorNode",
-             "ros_args": ["--ros-args", "-r", f"__node:={name}_me", "--params-file",
-                          str(ROOT / "src/spray_perception/config/perception.yaml")]}]}))
+        spec.write_text(
+            yaml.safe_dump(
+                {
+                    "container": name,
+                    "executor": "events",
+                    "components": [
+                        {
+                            "name": f"{name}_me",
+                            "component": "spray_perception.moment_extractor_node:MomentExtractorNode",
+                            "ros_args": [
+                                "--ros-args",
+                                "-r",
+                                f"__node:={name}_me",
+                                "--params-file",
+                                str(ROOT / "src/spray_perception/config/perception.yaml"),
+                            ],
+                        }
+                    ],
+                }
+            )
+        )
         return [script("spray_launch", "container"), str(spec)]
     raise ValueError(kind)
 
 
-UP = {"scene_localizer": "scene localizer:", "evaluator": "evaluator up", "moment_extractor": "moment extractor:",
-      "velocity_driver": "velocity driver:", "simulator": "simulator ready", "recorder": "recording all topics",
-      "container": "moment extractor:"}
+UP = {
+    "scene_localizer": "scene localizer:",
+    "evaluator": "evaluator up",
+    "moment_extractor": "moment extractor:",
+    "velocity_driver": "velocity driver:",
+    "simulator": "simulator ready",
+    "recorder": "recording all topics",
+    "container": "moment extractor:",
+}
 
 
 class Streamer:
@@ -92,13 +146,29 @@ class Streamer:
             "diag": n.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
         }
         rng = np.random.default_rng(1)
-        self.scene = Image(height=240, width=320, encoding="rgb8", step=960,
-                           data=rng.integers(0, 255, 320 * 240 * 3, dtype=np.uint8).tobytes())
-        self.hand = Image(height=120, width=160, encoding="rgb8", step=480,
-                          data=rng.integers(0, 255, 160 * 120 * 3, dtype=np.uint8).tobytes())
+        self.scene = Image(
+            height=240,
+            width=320,
+            encoding="rgb8",
+            step=960,
+            data=rng.integers(0, 255, 320 * 240 * 3, dtype=np.uint8).tobytes(),
+        )
+        self.hand = Image(
+            height=120,
+            width=160,
+            encoding="rgb8",
+            step=480,
+            data=rng.integers(0, 255, 160 * 120 * 3, dtype=np.uint8).tobytes(),
+        )
         self.info = CameraInfo(width=320, height=240, distortion_model="plumb_bob", d=[0.0] * 5)
-        self.diag = DiagnosticArray(status=[DiagnosticStatus(name=f"n{k}", message="ok", values=[
-            KeyValue(key=f"k{j}", value="v") for j in range(8)]) for k in range(40)])
+        self.diag = DiagnosticArray(
+            status=[
+                DiagnosticStatus(
+                    name=f"n{k}", message="ok", values=[KeyValue(key=f"k{j}", value="v") for j in range(8)]
+                )
+                for k in range(40)
+            ]
+        )
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -108,8 +178,9 @@ class Streamer:
         i = 0
         while not self._stop.is_set():
             now = self.node.get_clock().now().to_msg()
-            js = JointState(name=["waist", "shoulder", "elbow", "wrist"], position=[0.1, -0.5, 1.0, 0.0],
-                            velocity=[0.0] * 4)
+            js = JointState(
+                name=["waist", "shoulder", "elbow", "wrist"], position=[0.1, -0.5, 1.0, 0.0], velocity=[0.0] * 4
+            )
             js.header.stamp = now
             self.pubs["joints"].publish(js)
             self.pubs["truth_joints"].publish(js)
@@ -138,8 +209,13 @@ def run_batch(kinds: list[str], domain: int, tmp_path: Path, round_no: int, rng:
     for i, kind in enumerate(kinds):
         name = f"{kind}_{round_no}_{i}"
         log = open(tmp_path / f"{name}.log", "w+")  # noqa: SIM115 (closed below)
-        p = subprocess.Popen(command(kind, name, tmp_path), env=child_env(domain, PYTHONUNBUFFERED=1),
-                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        p = subprocess.Popen(
+            command(kind, name, tmp_path),
+            env=child_env(domain, PYTHONUNBUFFERED=1),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         procs.append((kind, name, p, log))
     try:
         # each node up (its start line logged), then a while receiving, then SIGINT at its own moment
@@ -191,10 +267,21 @@ def test_sigint_stops_every_node_kind_cleanly_many_times(tmp_path, ros_domain):
     finally:
         streamer.close()
     assert sent > 100
-    bad = [(kind, name, code, out[-3000:]) for kind, name, code, out in results
-           if code != 0 or "Traceback" in out or "RuntimeError" in out]
+    bad = [
+        (kind, name, code, out[-3000:])
+        for kind, name, code, out in results
+        if code != 0 or "Traceback" in out or "RuntimeError" in out
+    ]
     counts = {k: sum(1 for r in results if r[0] == k) for k in UP}
-    assert counts == {"scene_localizer": 20, "evaluator": 20, "moment_extractor": 4, "velocity_driver": 4,
-                      "simulator": 4, "recorder": 4, "container": 4}
+    assert counts == {
+        "scene_localizer": 20,
+        "evaluator": 20,
+        "moment_extractor": 4,
+        "velocity_driver": 4,
+        "simulator": 4,
+        "recorder": 4,
+        "container": 4,
+    }
     assert not bad, f"{len(bad)} of {len(results)} stops were not clean:\n" + "\n\n".join(
-        f"--- {name} ({kind}): exit {code}\n{out}" for kind, name, code, out in bad)
+        f"--- {name} ({kind}): exit {code}\n{out}" for kind, name, code, out in bad
+    )

@@ -52,15 +52,19 @@ def node_configs(overrides, run_dir, domain) -> dict:
     return out
 
 
-@pytest.mark.parametrize("overrides", [[], ["planner.servo_gain=12", "scene_localizer.segmentation.scale=1"]],
-                         ids=["shipped", "with --set"])
+@pytest.mark.parametrize(
+    "overrides", [[], ["planner.servo_gain=12", "scene_localizer.segmentation.scale=1"]], ids=["shipped", "with --set"]
+)
 def test_the_closed_loop_and_the_graph_run_with_the_same_values(overrides, ros_domain, tmp_path):
     loop = configuration.resolve(overrides, run_dir=tmp_path).values()
     nodes = node_configs(overrides, tmp_path, ros_domain)
     assert set(nodes) == set(loop) == set(configuration.NODE_CONFIGS)
     for name in nodes:
-        differ = {k: (nodes[name].get(k), loop[name].get(k)) for k in nodes[name].keys() | loop[name].keys()
-                  if nodes[name].get(k) != loop[name].get(k) or type(nodes[name].get(k)) is not type(loop[name].get(k))}
+        differ = {
+            k: (nodes[name].get(k), loop[name].get(k))
+            for k in nodes[name].keys() | loop[name].keys()
+            if nodes[name].get(k) != loop[name].get(k) or type(nodes[name].get(k)) is not type(loop[name].get(k))
+        }
         assert not differ, f"{name}: (node, closed loop) differ: {differ}"
     if overrides:
         assert nodes["planner"]["servo_gain"] == 12.0 and nodes["scene_localizer"]["segmentation.scale"] == 1

@@ -38,10 +38,24 @@ ATOL = 1e-9
 
 
 def _driver(domain: int, log_path: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "spray_arm_driver.driver_node", "--ros-args", "--params-file", str(PARAMS),
-           "-p", "use_sim_time:=false", *extra]
-    return subprocess.Popen(cmd, env=child_env(domain, PYTHONUNBUFFERED=1), stdout=open(log_path, "w"),
-                            stderr=subprocess.STDOUT, start_new_session=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "spray_arm_driver.driver_node",
+        "--ros-args",
+        "--params-file",
+        str(PARAMS),
+        "-p",
+        "use_sim_time:=false",
+        *extra,
+    ]
+    return subprocess.Popen(
+        cmd,
+        env=child_env(domain, PYTHONUNBUFFERED=1),
+        stdout=open(log_path, "w"),
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
 
 
 class Harness:
@@ -65,8 +79,9 @@ class Harness:
         n = self.node
         n.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_cmd, qos.COMMAND_QOS)
         n.create_subscription(DiagnosticStatus, DRIVER_STATUS, self.statuses.append, qos.COMMAND_QOS)
-        n.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, lambda m: self.diagnostics.extend(m.status),
-                              qos.EVENT_QOS)
+        n.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS, lambda m: self.diagnostics.extend(m.status), qos.EVENT_QOS
+        )
         self.pub_js = n.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
         self.pub_twist = n.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
         if joint_states:
@@ -74,8 +89,9 @@ class Harness:
         n.create_timer(1.0 / 30.0, self._publish_twist)
 
     def _on_cmd(self, msg: JointState) -> None:
-        self.commands.append((time.monotonic(), stamp_to_ns(msg.header.stamp), list(msg.name),
-                              np.array(msg.velocity, float)))
+        self.commands.append(
+            (time.monotonic(), stamp_to_ns(msg.header.stamp), list(msg.name), np.array(msg.velocity, float))
+        )
 
     def _publish_joint_state(self) -> None:
         msg = JointState()
@@ -161,15 +177,22 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     30 Hz twists, too little for a test harness on a loaded 2-core machine (the watchdog is unit-tested)."""
     proc, h, log = driver_and_harness
     expected = twist_to_joint_velocities(ArmModel().reduced_camera_jacobian(Q), TWIST[[0, 1, 2, 5]], QD_MAX).qd
-    assert h.spin_until(lambda: h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0
-                        and h.node.count_subscribers(topics.TWIST_CMD) > 0, 15.0), log.read_text()
+    assert h.spin_until(
+        lambda: (
+            h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0 and h.node.count_subscribers(topics.TWIST_CMD) > 0
+        ),
+        15.0,
+    ), log.read_text()
     h.spin_for(0.3)  # joint states flow
     assert not h.commands  # nothing before the first twist
 
     # 1. Commands follow the twist, at the control rate plus one answer per twist, stamped with the twists.
     h.twist_enabled = True
-    assert h.spin_until(lambda: len(h.commands) > 5 and np.allclose(h.commands[-1][3], expected, atol=ATOL),
-                        5.0), (h.commands[-3:], expected, log.read_text())
+    assert h.spin_until(lambda: len(h.commands) > 5 and np.allclose(h.commands[-1][3], expected, atol=ATOL), 5.0), (
+        h.commands[-3:],
+        expected,
+        log.read_text(),
+    )
     n0, t0 = len(h.commands), time.monotonic()
     h.spin_for(1.0)
     window = h.commands[n0:]
@@ -201,8 +224,13 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     h.twist_enabled = False
     n_diag = len(h.diagnostics)
     nan_stamp = h.send_twist([math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
-    assert h.spin_until(lambda: any(_level(s) == DiagnosticStatus.ERROR[0] and "twist rejected" in s.message
-                                    and "non-finite" in s.message for s in h.diagnostics[n_diag:]), 3.0)
+    assert h.spin_until(
+        lambda: any(
+            _level(s) == DiagnosticStatus.ERROR[0] and "twist rejected" in s.message and "non-finite" in s.message
+            for s in h.diagnostics[n_diag:]
+        ),
+        3.0,
+    )
     assert h.spin_until(lambda: h.commands[-1][1] == nan_stamp and not np.any(h.commands[-1][3]), 2.0)
     assert any(c[1] == nan_stamp for c in h.commands)
     wrong = h.send_twist(TWIST, frame="base_link")
@@ -210,8 +238,7 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     assert h.spin_until(lambda: any(c[1] == wrong for c in h.commands), 2.0)
     assert proc.poll() is None
     h.twist_enabled = True  # good twists are followed again
-    assert h.spin_until(lambda: h.commands[-1][1] > wrong and np.allclose(h.commands[-1][3], expected, atol=ATOL),
-                        3.0)
+    assert h.spin_until(lambda: h.commands[-1][1] > wrong and np.allclose(h.commands[-1][3], expected, atol=ATOL), 3.0)
     rejected = [s for s in h.statuses if int(_values(s).get("rejected_twists", "0")) >= 2]
     assert rejected
 
@@ -264,16 +291,44 @@ def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
     env = child_env(domain, PYTHONUNBUFFERED=1)
     driver_log, sim_log = tmp_path / "driver.log", tmp_path / "sim.log"
     driver = subprocess.Popen(
-        [sys.executable, "-m", "spray_arm_driver.driver_node", "--ros-args", "--params-file", str(PARAMS),
-         "-p", "use_sim_time:=true"], env=env, stdout=open(driver_log, "w"), stderr=subprocess.STDOUT)
+        [
+            sys.executable,
+            "-m",
+            "spray_arm_driver.driver_node",
+            "--ros-args",
+            "--params-file",
+            str(PARAMS),
+            "-p",
+            "use_sim_time:=true",
+        ],
+        env=env,
+        stdout=open(driver_log, "w"),
+        stderr=subprocess.STDOUT,
+    )
     # The simulator waits for the driver's command publisher, not for the planner -> driver link: make sure the
     # first twist is not sent before the driver subscribes.
     assert h.spin_until(lambda: h.pub_twist.get_subscription_count() > 0, 15.0), driver_log.read_text()
     sim = subprocess.Popen(
-        [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file",
-         str(ROOT / "src" / "spray_sim" / "config" / "sim.yaml"), "-p", "max_sim_time:=1.8", "-p", "num_leaves:=2",
-         "-p", "publish_scene_camera:=false", "-p", "lockstep_timeout:=0.6"],
-        env=env, stdout=open(sim_log, "w"), stderr=subprocess.STDOUT)
+        [
+            sys.executable,
+            "-m",
+            "spray_sim.sim_node",
+            "--ros-args",
+            "--params-file",
+            str(ROOT / "src" / "spray_sim" / "config" / "sim.yaml"),
+            "-p",
+            "max_sim_time:=1.8",
+            "-p",
+            "num_leaves:=2",
+            "-p",
+            "publish_scene_camera:=false",
+            "-p",
+            "lockstep_timeout:=0.6",
+        ],
+        env=env,
+        stdout=open(sim_log, "w"),
+        stderr=subprocess.STDOUT,
+    )
     try:
         end = time.monotonic() + 35.0
         while sim.poll() is None and time.monotonic() < end:
@@ -282,8 +337,11 @@ def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
             for due, stamp in [p for p in pending if p[0] <= now]:
                 pending.remove((due, stamp))
                 k = frames.index(stamp)
-                msg = array_to_twist_stamped([0.04 * math.sin(k / 8.0), 0.0, 0.02, 0.0, 0.0, 0.2],
-                                             stamp=ns_to_stamp(stamp), frame_id=CAMERA_FRAME)
+                msg = array_to_twist_stamped(
+                    [0.04 * math.sin(k / 8.0), 0.0, 0.02, 0.0, 0.0, 0.2],
+                    stamp=ns_to_stamp(stamp),
+                    frame_id=CAMERA_FRAME,
+                )
                 h.pub_twist.publish(msg)
                 h.sent_stamps.append(stamp)
         h.spin_for(0.5)
@@ -324,12 +382,15 @@ def test_after_a_stall_the_queued_twists_of_old_frames_are_not_executed(make_dri
     bound (two frame periods, less a control period of room) are counted as late, never executed, and the
     driver says LATE, not lost."""
     proc, h, log = make_driver_and_harness()  # the shipped bounds
-    assert h.spin_until(lambda: h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0
-                        and h.node.count_subscribers(topics.TWIST_CMD) > 0, 15.0), log.read_text()
+    assert h.spin_until(
+        lambda: (
+            h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0 and h.node.count_subscribers(topics.TWIST_CMD) > 0
+        ),
+        15.0,
+    ), log.read_text()
     h.spin_for(0.3)
     burst_twist = TWIST * 2.0
-    expected = twist_to_joint_velocities(ArmModel().reduced_camera_jacobian(Q), burst_twist[[0, 1, 2, 5]],
-                                         QD_MAX).qd
+    expected = twist_to_joint_velocities(ArmModel().reduced_camera_jacobian(Q), burst_twist[[0, 1, 2, 5]], QD_MAX).qd
     stamps = [h.send_twist(burst_twist, age=0.297 - 0.033 * k) for k in range(10)]
     h.spin_for(1.0)
     for _, stamp, _, qd in h.commands:

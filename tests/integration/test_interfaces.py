@@ -26,15 +26,36 @@ def sample_messages():
 
     from spray_interfaces.msg import Crop, CropArray, MomentFeatures, SprayTaskState
 
-    features = MomentFeatures(status=MomentFeatures.STATUS_TOUCHES_BORDER, xg=321.5, yg=-12.25, size=88.0,
-                              area=5000.5, orientation=-0.7, mu20=1e6, mu11=-2.5e5, mu02=3e6, image_width=640,
-                              image_height=480, blob_id=4_000_000_000, processing_time=0.0042)
+    features = MomentFeatures(
+        status=MomentFeatures.STATUS_TOUCHES_BORDER,
+        xg=321.5,
+        yg=-12.25,
+        size=88.0,
+        area=5000.5,
+        orientation=-0.7,
+        mu20=1e6,
+        mu11=-2.5e5,
+        mu02=3e6,
+        image_width=640,
+        image_height=480,
+        blob_id=4_000_000_000,
+        processing_time=0.0042,
+    )
     features.header.stamp = Time(sec=12, nanosec=345)
     features.header.frame_id = "hand_camera_optical"
-    crops = CropArray(crops=[
-        Crop(id=i, position=Point(x=0.1 * i, y=-0.2, z=0.0), diameter=0.05 + i, position_stddev=0.003,
-             observations=i * 3, last_seen=Time(sec=i, nanosec=7)) for i in range(3)
-    ])
+    crops = CropArray(
+        crops=[
+            Crop(
+                id=i,
+                position=Point(x=0.1 * i, y=-0.2, z=0.0),
+                diameter=0.05 + i,
+                position_stddev=0.003,
+                observations=i * 3,
+                last_seen=Time(sec=i, nanosec=7),
+            )
+            for i in range(3)
+        ]
+    )
     crops.header.frame_id = "base_link"
     state = SprayTaskState(state="SPRAY", reason="nozzle over crop 2", crop_id=-1, nozzle_open=True)
     return [features, crops, state]
@@ -98,8 +119,9 @@ def test_messages_travel_between_processes(ros_domain):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     domain = ros_domain
-    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=child_env(domain), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    echo = subprocess.Popen(
+        [sys.executable, "-c", ECHO], env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     ctx = rclpy.Context()
     try:
         assert echo.stdout.readline().strip() == "READY", echo.stderr.read()
@@ -107,15 +129,15 @@ def test_messages_travel_between_processes(ros_domain):
         node = rclpy.create_node("interfaces_test", context=ctx)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         sent = dict(zip(("features", "crops", "state"), sample_messages(), strict=True))
         got = {}
         pubs = {}
         for name, msg in sent.items():
             pubs[name] = node.create_publisher(type(msg), "/test_interfaces/in/" + name, qos)
-            node.create_subscription(type(msg), "/test_interfaces/out/" + name,
-                                     lambda m, n=name: got.setdefault(n, m), qos)
+            node.create_subscription(
+                type(msg), "/test_interfaces/out/" + name, lambda m, n=name: got.setdefault(n, m), qos
+            )
         end = time.monotonic() + 20.0
         while time.monotonic() < end and len(got) < len(sent):
             for name, pub in pubs.items():
@@ -139,9 +161,7 @@ NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
 def test_profile_content():
     root = ET.parse(PROFILE).getroot()
-    descriptors = {
-        d.find("f:transport_id", NS).text: d for d in root.iterfind(".//f:transport_descriptor", NS)
-    }
+    descriptors = {d.find("f:transport_id", NS).text: d for d in root.iterfind(".//f:transport_descriptor", NS)}
     kinds = {tid: d.find("f:type", NS).text for tid, d in descriptors.items()}
     assert sorted(kinds.values()) == ["SHM", "UDPv4"]
     shm = next(d for d in descriptors.values() if d.find("f:type", NS).text == "SHM")
@@ -156,8 +176,10 @@ def test_profile_content():
 
 def test_profile_loads_without_parser_errors(ros_domain):
     """Fast DDS prints XMLPARSER errors (and ignores the profile) for a misspelt element; ours has none."""
-    code = ("import rclpy; rclpy.init(); n = rclpy.create_node('profile_check'); "
-            "print('NODE_OK', flush=True); n.destroy_node(); rclpy.shutdown()")
+    code = (
+        "import rclpy; rclpy.init(); n = rclpy.create_node('profile_check'); "
+        "print('NODE_OK', flush=True); n.destroy_node(); rclpy.shutdown()"
+    )
     env = child_env(ros_domain, FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE))
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
     assert "NODE_OK" in proc.stdout, proc.stderr
@@ -168,8 +190,7 @@ def test_profile_loads_without_parser_errors(ros_domain):
     bad.write_text(broken)
     try:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(bad)
-        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                              timeout=60)
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
         assert "XMLPARSER" in proc.stdout + proc.stderr
     finally:
         bad.unlink()
@@ -192,8 +213,12 @@ def test_fix_rosidl_cmake_paths(tmp_path):
     cmake = tmp_path / "share" / "std_msgs" / "cmake"
     cmake.mkdir(parents=True)
     f = cmake / "export_std_msgs__rosidl_generator_pyExport.cmake"
-    f.write_text(EXPORT.format(py="/opt/python/cp311-cp311/include/python3.11",
-                               np="/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include"))
+    f.write_text(
+        EXPORT.format(
+            py="/opt/python/cp311-cp311/include/python3.11",
+            np="/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include",
+        )
+    )
     run = [sys.executable, str(FIX_SCRIPT), "--prefix", str(tmp_path)]
     assert subprocess.run(run + ["--check"], capture_output=True).returncode == 1
     assert subprocess.run(run, capture_output=True).returncode == 0
@@ -208,6 +233,10 @@ def test_fix_rosidl_cmake_paths(tmp_path):
 @pytest.mark.skipif(not (ROOT / ".venv").is_dir(), reason="needs the project venv")
 def test_venv_export_files_are_fixed():
     """setup.sh ran the fix on this venv: no export file still points at the wheel build machine."""
-    proc = subprocess.run([str(ROOT / ".venv" / "bin" / "python"), str(FIX_SCRIPT), "--check"],
-                          env=child_env(), capture_output=True, text=True)
+    proc = subprocess.run(
+        [str(ROOT / ".venv" / "bin" / "python"), str(FIX_SCRIPT), "--check"],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -32,7 +32,7 @@ from spray_core.ros.process import child_env
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "scripts" / "launch.py"
 
-DUMMY = '''
+DUMMY = """
 import subprocess, sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -50,25 +50,30 @@ try:
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
 print(f"dummy {node.get_name()} stopping", flush=True)
-'''
+"""
 
-STUBBORN = '''
+STUBBORN = """
 import signal, time
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 signal.signal(signal.SIGTERM, signal.SIG_IGN)
 print("stubborn up", flush=True)
 while True:
     time.sleep(1)
-'''
+"""
 
 
 class Launcher:
     """scripts/launch.py as a child process; its console output collected line by line."""
 
     def __init__(self, graph_file: Path, domain_id: int, *extra):
-        self.proc = subprocess.Popen([sys.executable, str(LAUNCH), str(graph_file), *extra],
-                                     env=child_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, str(LAUNCH), str(graph_file), *extra],
+            env=child_env(domain_id),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         self.lines: list[str] = []
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
@@ -124,7 +129,7 @@ def proc_table() -> dict[int, tuple[int, int, str]]:
                 stat = (entry / "stat").read_text()
             except OSError:
                 continue
-            fields = stat[stat.rfind(")") + 2:].split()
+            fields = stat[stat.rfind(")") + 2 :].split()
             out[int(entry.name)] = (int(fields[1]), int(fields[2]), fields[0])
     return out
 
@@ -151,12 +156,16 @@ def assert_nothing_left(pids: set[int], tmp_path: Path):
                 mentioning.add(p)
         except OSError:
             pass
-    assert not (alive | in_groups | mentioning), (
-        f"left behind: {alive | in_groups | mentioning} (of {sorted(pids)})")
+    assert not (alive | in_groups | mentioning), f"left behind: {alive | in_groups | mentioning} (of {sorted(pids)})"
 
 
-GUARD = {"name": "arm_guard", "package": "spray_arm_driver", "executable": "arm_guard", "required": False,
-         "args": ["--duration", "${stop_arm_duration}"]}
+GUARD = {
+    "name": "arm_guard",
+    "package": "spray_arm_driver",
+    "executable": "arm_guard",
+    "required": False,
+    "args": ["--duration", "${stop_arm_duration}"],
+}
 
 
 def write_graph(tmp_path: Path, nodes: list, guard: bool = True, **settings) -> Path:
@@ -184,10 +193,16 @@ class StopListener(Node):
 
 def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_domain):
     domain = ros_domain
-    graph = write_graph(tmp_path, [
-        {"name": "alpha", "program": "dummy.py", "required": True, "parameters": {"greeting": "${method}"}},
-        {"name": "beta", "program": "dummy.py", "required": False, "args": ["--spawn"]},
-    ], domain_id=domain, mode="lockstep", record=False)
+    graph = write_graph(
+        tmp_path,
+        [
+            {"name": "alpha", "program": "dummy.py", "required": True, "parameters": {"greeting": "${method}"}},
+            {"name": "beta", "program": "dummy.py", "required": False, "args": ["--spawn"]},
+        ],
+        domain_id=domain,
+        mode="lockstep",
+        record=False,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     listener = StopListener(context)
@@ -195,20 +210,26 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
     executor.add_node(listener)
     launcher = Launcher(graph, domain, "--set", "method=baseline")
     try:
+
         def spin(t):
             executor.spin_once(timeout_sec=t)
 
         launcher.wait_for(r"\[alpha\] dummy alpha up: greeting=baseline use_sim_time=True", 25.0, spin)
         launcher.wait_for(r"\[beta\] dummy beta up", 10.0, spin)
-        pids = {name: int(launcher.wait_for(rf"started {name} \(pid (\d+)\)", 1.0).group(1))
-                for name in ("alpha", "beta")}
+        pids = {
+            name: int(launcher.wait_for(rf"started {name} \(pid (\d+)\)", 1.0).group(1)) for name in ("alpha", "beta")
+        }
         launcher.descendants |= descendants(launcher.proc.pid)
         assert len(launcher.descendants) >= 3, launcher.descendants  # alpha, beta and beta's grandchild
 
         # a node that is not required dies: reported with its last log lines, the run goes on, no stop
         os.kill(pids["beta"], signal.SIGKILL)
-        launcher.wait_for(r"node beta \(pid \d+\) died unexpectedly: killed by SIGKILL \(not required: the run "
-                          r"goes on\)", 5.0, spin)
+        launcher.wait_for(
+            r"node beta \(pid \d+\) died unexpectedly: killed by SIGKILL \(not required: the run "
+            r"goes on\)",
+            5.0,
+            spin,
+        )
         launcher.wait_for(r"\|.*dummy beta up", 1.0, spin)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
@@ -229,8 +250,9 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
         rclpy.shutdown(context=context)
     out = launcher.text
     assert code == 1, out
-    assert re.search(r"node alpha \(pid \d+\) died unexpectedly: killed by SIGKILL \(required: ending the run\)",
-                     out), out
+    assert re.search(
+        r"node alpha \(pid \d+\) died unexpectedly: killed by SIGKILL \(required: ending the run\)", out
+    ), out
     assert "arm stop sent" in out, out
     assert listener.velocity and listener.nozzle, f"no stop received:\n{out}"
     for msg in listener.velocity:
@@ -248,10 +270,17 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
 
 def test_sigterm_stops_every_child_and_kills_stragglers(tmp_path, ros_domain):
     domain = ros_domain
-    graph = write_graph(tmp_path, [
-        {"name": "alpha", "program": "dummy.py", "args": ["--spawn"]},
-        {"name": "stubborn", "program": "stubborn.py", "pass_ros_args": False, "quiet": True},
-    ], domain_id=domain, mode="realtime", record=False, shutdown_timeout=1.0)
+    graph = write_graph(
+        tmp_path,
+        [
+            {"name": "alpha", "program": "dummy.py", "args": ["--spawn"]},
+            {"name": "stubborn", "program": "stubborn.py", "pass_ros_args": False, "quiet": True},
+        ],
+        domain_id=domain,
+        mode="realtime",
+        record=False,
+        shutdown_timeout=1.0,
+    )
     launcher = Launcher(graph, domain)
     try:
         launcher.wait_for(r"\[alpha\] dummy alpha up: greeting= use_sim_time=False", 25.0)
@@ -285,15 +314,33 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
     files and inline parameters (method from --set), its remappings (the planner's nozzle moved to
     /test/nozzle); at SIGTERM both say their last word (the planner closes the nozzle, the driver zeroes), and
     nothing is left behind."""
-    graph = write_graph(tmp_path, [
-        {"name": "planner", "package": "spray_planner", "executable": "planner",
-         "component": "spray_planner.planner_node:PlannerNode", "container": "control",
-         "params_files": ["pkg://spray_planner/config/planner.yaml"], "parameters": {"method": "${method}"},
-         "remappings": {topics.NOZZLE: "/test/nozzle"}},
-        {"name": "velocity_driver", "package": "spray_arm_driver", "executable": "velocity_driver",
-         "component": "spray_arm_driver.driver_node:VelocityDriverNode", "container": "control",
-         "params_files": ["pkg://spray_arm_driver/config/driver.yaml"]},
-    ], domain_id=domain, mode="realtime", record=False, container_executor=executor_kind)
+    graph = write_graph(
+        tmp_path,
+        [
+            {
+                "name": "planner",
+                "package": "spray_planner",
+                "executable": "planner",
+                "component": "spray_planner.planner_node:PlannerNode",
+                "container": "control",
+                "params_files": ["pkg://spray_planner/config/planner.yaml"],
+                "parameters": {"method": "${method}"},
+                "remappings": {topics.NOZZLE: "/test/nozzle"},
+            },
+            {
+                "name": "velocity_driver",
+                "package": "spray_arm_driver",
+                "executable": "velocity_driver",
+                "component": "spray_arm_driver.driver_node:VelocityDriverNode",
+                "container": "control",
+                "params_files": ["pkg://spray_arm_driver/config/driver.yaml"],
+            },
+        ],
+        domain_id=domain,
+        mode="realtime",
+        record=False,
+        container_executor=executor_kind,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     listener = StopListener(context, nozzle_topic="/test/nozzle")
@@ -301,18 +348,24 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
     executor.add_node(listener)
     launcher = Launcher(graph, domain, "--set", "method=baseline")
     try:
+
         def spin(t):
             executor.spin_once(timeout_sec=t)
 
-        pid = int(launcher.wait_for(r"started control \(pid (\d+)\) \[planner, velocity_driver\]", 10.0,
-                                    spin).group(1))
-        launcher.wait_for(rf"\[control\] container control \({executor_kind} executor\): planner, "
-                          r"velocity_driver", 25.0, spin)
+        pid = int(launcher.wait_for(r"started control \(pid (\d+)\) \[planner, velocity_driver\]", 10.0, spin).group(1))
+        launcher.wait_for(
+            rf"\[control\] container control \({executor_kind} executor\): planner, "
+            r"velocity_driver",
+            25.0,
+            spin,
+        )
         launcher.wait_for(r"\[control\] .*\[planner\]: planner up: method=baseline", 25.0, spin)
         launcher.wait_for(r"\[control\] .*\[velocity_driver\]: velocity driver:", 10.0, spin)
+
         def discovered():  # node names come with the graph info, a little after the endpoints
-            return (listener.count_publishers("/test/nozzle") >= 1
-                    and {"planner", "velocity_driver"} <= set(listener.get_node_names()))
+            return listener.count_publishers("/test/nozzle") >= 1 and {"planner", "velocity_driver"} <= set(
+                listener.get_node_names()
+            )
 
         end = time.monotonic() + 10.0
         while not discovered() and time.monotonic() < end:
@@ -352,10 +405,10 @@ class TimedListener(StopListener):
         super().__init__(context)
         self.velocity_t: list[float] = []
         self.nozzle_t: list[float] = []
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD,
-                                 lambda m: self.velocity_t.append(time.monotonic()), qos.AUDIT_QOS)
-        self.create_subscription(Bool, topics.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()),
-                                 qos.AUDIT_QOS)
+        self.create_subscription(
+            JointState, topics.JOINT_VELOCITY_CMD, lambda m: self.velocity_t.append(time.monotonic()), qos.AUDIT_QOS
+        )
+        self.create_subscription(Bool, topics.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()), qos.AUDIT_QOS)
 
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
@@ -364,8 +417,13 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     4.3-4.8 s from a freshly started helper). Measured here from the SIGKILL this test sends to the first of each
     received by this test's own subscriber (receive timestamps); names = ACTIVE_JOINTS, velocity 0, stamp from
     the guard's clock (wall time in realtime, in lockstep the sim time of the /clock this test publishes)."""
-    graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py", "required": True}],
-                        domain_id=ros_domain, mode=mode, record=False)
+    graph = write_graph(
+        tmp_path,
+        [{"name": "alpha", "program": "dummy.py", "required": True}],
+        domain_id=ros_domain,
+        mode=mode,
+        record=False,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
     listener = TimedListener(context)
@@ -378,6 +436,7 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     sim_now.clock.sec, sim_now.clock.nanosec = 123, 456_000_000
     launcher = Launcher(graph, ros_domain)
     try:
+
         def spin(t):
             if mode == "lockstep":
                 clock_pub.publish(sim_now)
@@ -387,8 +446,9 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
         launcher.wait_for(r"\[arm_guard\] arm guard ready", 25.0, spin)
         pid = int(launcher.wait_for(r"started alpha \(pid (\d+)\)", 1.0).group(1))
         end = time.monotonic() + 10.0  # the guard's publishers matched with ours (long before any death)
-        while time.monotonic() < end and not (listener.count_publishers(topics.JOINT_VELOCITY_CMD)
-                                               and listener.count_publishers(topics.NOZZLE)):
+        while time.monotonic() < end and not (
+            listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE)
+        ):
             spin(0.05)
         spin(0.5)
         assert not listener.velocity and not listener.nozzle, "the guard published before any death"
@@ -415,9 +475,11 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     to_nozzle = (listener.nozzle_t[0] - t_kill) * 1e3
     own = re.search(r"triggered, ([\d.]+) ms after the death", out)
     first = re.search(r"the first ([\d.]+) ms after the trigger", out)
-    print(f"{mode}: death -> first zero command {to_cmd:.1f} ms, nozzle=false {to_nozzle:.1f} ms (launcher: "
-          f"waitpid -> SIGUSR1 {own.group(1) if own else '?'} ms; guard: SIGUSR1 -> publish "
-          f"{first.group(1) if first else '?'} ms)")
+    print(
+        f"{mode}: death -> first zero command {to_cmd:.1f} ms, nozzle=false {to_nozzle:.1f} ms (launcher: "
+        f"waitpid -> SIGUSR1 {own.group(1) if own else '?'} ms; guard: SIGUSR1 -> publish "
+        f"{first.group(1) if first else '?'} ms)"
+    )
     assert to_cmd <= 50.0, f"death -> first zero command {to_cmd:.1f} ms (> 50 ms)\n{out}"
     assert to_nozzle <= 50.0, f"death -> nozzle=false {to_nozzle:.1f} ms (> 50 ms)\n{out}"
     for msg in listener.velocity:
@@ -432,7 +494,7 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
     assert_nothing_left(launcher.descendants, tmp_path)
 
 
-COMMANDER = '''
+COMMANDER = """
 import signal, sys, time
 import rclpy
 from rclpy.duration import Duration
@@ -455,7 +517,7 @@ while not stop:  # a driver that goes on commanding the arm at 1.96 rad/s
 pub.publish(JointState(name=list(ACTIVE_JOINTS), velocity=[0.0] * len(ACTIVE_JOINTS)))  # its last word
 pub.wait_for_all_acked(Duration(seconds=1.0))
 print(f"commander stopped by signal {stop[0]}", flush=True)
-'''
+"""
 
 
 def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_domain):
@@ -464,9 +526,13 @@ def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_
     seconds, the commander's last word and the guard's stop are zero commands, and nothing commands the arm
     after that."""
     (tmp_path / "commander.py").write_text(COMMANDER)
-    graph = write_graph(tmp_path, [{"name": "alpha", "program": "dummy.py"},
-                                   {"name": "commander", "program": "commander.py"}],
-                        domain_id=ros_domain, mode="realtime", record=False)
+    graph = write_graph(
+        tmp_path,
+        [{"name": "alpha", "program": "dummy.py"}, {"name": "commander", "program": "commander.py"}],
+        domain_id=ros_domain,
+        mode="realtime",
+        record=False,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
     listener = TimedListener(context)
@@ -475,11 +541,15 @@ def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_
     launcher = Launcher(graph, ros_domain)
     children = {}
     try:
+
         def spin(t):
             executor.spin_once(timeout_sec=t)
 
-        for name, pattern in (("alpha", "dummy alpha up"), ("commander", "commander up"),
-                              ("arm_guard", "arm guard ready")):
+        for name, pattern in (
+            ("alpha", "dummy alpha up"),
+            ("commander", "commander up"),
+            ("arm_guard", "arm guard ready"),
+        ):
             launcher.wait_for(rf"\[{name}\] {pattern}", 25.0, spin)
             children[name] = int(launcher.wait_for(rf"started {name} \(pid (\d+)\)", 1.0).group(1))
         end = time.monotonic() + 10.0
@@ -534,12 +604,25 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
     from mcap.reader import make_reader
     from sensor_msgs.msg import Image
 
-    graph = write_graph(tmp_path, [
-        {"name": "recorder", "package": "spray_bag", "executable": "record", "required": False,
-         "pass_ros_args": False, "shutdown_timeout": 30.0,
-         "args": ["-o", "${run_dir}/bag", "--topics", "/cam", topics.JOINT_STATES]},
-        {"name": "alpha", "program": "dummy.py"},
-    ], guard=False, domain_id=ros_domain, mode="realtime", record=True)
+    graph = write_graph(
+        tmp_path,
+        [
+            {
+                "name": "recorder",
+                "package": "spray_bag",
+                "executable": "record",
+                "required": False,
+                "pass_ros_args": False,
+                "shutdown_timeout": 30.0,
+                "args": ["-o", "${run_dir}/bag", "--topics", "/cam", topics.JOINT_STATES],
+            },
+            {"name": "alpha", "program": "dummy.py"},
+        ],
+        guard=False,
+        domain_id=ros_domain,
+        mode="realtime",
+        record=True,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
     node = rclpy.create_node("bag_stream", context=context)
@@ -547,8 +630,13 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
     executor.add_node(node)
     pub_img = node.create_publisher(Image, "/cam", qos.SENSOR_QOS)
     pub_js = node.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
-    img = Image(height=480, width=640, encoding="rgb8", step=1920,
-                data=np.random.default_rng(3).integers(0, 255, 640 * 480 * 3, dtype=np.uint8).tobytes())
+    img = Image(
+        height=480,
+        width=640,
+        encoding="rgb8",
+        step=1920,
+        data=np.random.default_rng(3).integers(0, 255, 640 * 480 * 3, dtype=np.uint8).tobytes(),
+    )
     launcher = Launcher(graph, ros_domain)
     sent = 0
 
@@ -595,8 +683,13 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
         for _, channel, _ in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts.get("/cam", 0) > 10 and counts.get(topics.JOINT_STATES, 0) > 50, counts
-    info = subprocess.run([sys.executable, "-m", "spray_bag.cli", "info", "--json", str(bag)], capture_output=True,
-                          text=True, timeout=30, env=child_env(ros_domain))
+    info = subprocess.run(
+        [sys.executable, "-m", "spray_bag.cli", "info", "--json", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=child_env(ros_domain),
+    )
     assert info.returncode == 0, info.stderr
     assert sum(t["count"] for t in json.loads(info.stdout)["topics"]) == summary.statistics.message_count
     assert_nothing_left(launcher.descendants, tmp_path)

@@ -180,9 +180,9 @@ def _run_bad_input_sequence(
 ):
     img_pub = h.node.create_publisher(Image, image_topic, qos.SENSOR_QOS)
     info_pub = h.node.create_publisher(CameraInfo, info_topic, qos.SENSOR_QOS)
-    assert h.spin_until(
-        lambda: img_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0, 20.0
-    ), f"node did not subscribe:\n{proc.output()}"
+    assert h.spin_until(lambda: img_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0, 20.0), (
+        f"node did not subscribe:\n{proc.output()}"
+    )
     stamp_ns = [1_000_000_000]
 
     def send(msg: Image) -> int:
@@ -194,13 +194,11 @@ def _run_bad_input_sequence(
     # A frame before any camera_info: reported (the scene localizer cannot back-project without intrinsics).
     start = len(h.diagnostics)
     send(good_img)
-    assert h.spin_until(
-        lambda: _diag_since(h, start, missing_info_level, "no camera_info") is not None, 10.0
-    ), f"no 'no camera_info' status:\n{[s.message for s in h.diagnostics]}\n{proc.output()}"
-    info_pub.publish(good_info)
-    assert h.spin_until(
-        lambda: _diag_since(h, start, DiagnosticStatus.OK[0], "camera_info accepted") is not None, 10.0
+    assert h.spin_until(lambda: _diag_since(h, start, missing_info_level, "no camera_info") is not None, 10.0), (
+        f"no 'no camera_info' status:\n{[s.message for s in h.diagnostics]}\n{proc.output()}"
     )
+    info_pub.publish(good_info)
+    assert h.spin_until(lambda: _diag_since(h, start, DiagnosticStatus.OK[0], "camera_info accepted") is not None, 10.0)
     t = send(good_img)
     assert h.spin_until(lambda: answered(t), 10.0), f"no answer to a good frame:\n{proc.output()}"
 
@@ -208,14 +206,11 @@ def _run_bad_input_sequence(
         start = len(h.diagnostics)
         send(bad)
         ok = h.spin_until(
-            lambda w=words, st=start: (
-                _diag_since(h, st, DiagnosticStatus.ERROR[0], "image rejected", *w) is not None
-            ),
+            lambda w=words, st=start: _diag_since(h, st, DiagnosticStatus.ERROR[0], "image rejected", *w) is not None,
             10.0,
         )
         assert ok, (
-            f"{label}: no diagnostics error with {words}: {[s.message for s in h.diagnostics[start:]]}"
-            f"\n{proc.output()}"
+            f"{label}: no diagnostics error with {words}: {[s.message for s in h.diagnostics[start:]]}\n{proc.output()}"
         )
         assert proc.alive(), f"{node_name} died on a bad image ({label}):\n{proc.output()}"
     for label, bad, words in _bad_infos(good_info):
@@ -247,9 +242,7 @@ def test_moment_extractor_rejects_bad_input_and_keeps_running(ros_domain, tmp_pa
     h = Harness(domain, "bad_input_hand")
     try:
         features = []
-        h.node.create_subscription(
-            spray_msgs.MomentFeatures, topics.FEATURES, features.append, qos.COMMAND_QOS
-        )
+        h.node.create_subscription(spray_msgs.MomentFeatures, topics.FEATURES, features.append, qos.COMMAND_QOS)
         cam = syn.hand_camera()
         pose = syn.down_looking_pose(0.0, 0.0, 0.3)
         leaf = Leaf(leaf_outline(0.05, np.random.default_rng(1)), np.array([0.01, -0.01, 0.0]))
@@ -263,8 +256,7 @@ def test_moment_extractor_rejects_bad_input_and_keeps_running(ros_domain, tmp_pa
 
         def answered(t_ns: int) -> bool:
             return any(
-                f.header.stamp.sec * 10**9 + f.header.stamp.nanosec == t_ns and f.status == ok_status
-                for f in features
+                f.header.stamp.sec * 10**9 + f.header.stamp.nanosec == t_ns and f.status == ok_status for f in features
             )
 
         _run_bad_input_sequence(
@@ -297,15 +289,12 @@ def test_scene_localizer_rejects_bad_input_and_keeps_running(ros_domain, tmp_pat
     try:
         crops, vels = [], []
         h.node.create_subscription(spray_msgs.CropArray, topics.CROPS, crops.append, qos.COMMAND_QOS)
-        h.node.create_subscription(
-            TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, vels.append, qos.COMMAND_QOS
-        )
+        h.node.create_subscription(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, vels.append, qos.COMMAND_QOS)
         cam = syn.scene_camera()
         geometry = RobotGeometry.load()  # the node reads the same file
         base_from_cam = geometry.base_from_scene_camera
         leaves = [
-            Leaf(leaf_outline(0.05, np.random.default_rng(3)), np.array([x, geometry.row_y, 0.125]))
-            for x in (0.8, 1.3)
+            Leaf(leaf_outline(0.05, np.random.default_rng(3)), np.array([x, geometry.row_y, 0.125])) for x in (0.8, 1.3)
         ]
         good = array_to_image(
             syn.render_rgb(cam, base_from_cam, leaves, np.random.default_rng(4), noise_sigma=3.0),
@@ -335,9 +324,7 @@ def test_scene_localizer_rejects_bad_input_and_keeps_running(ros_domain, tmp_pat
         last = crops[-1]
         assert len(last.crops) == 2
         for c in last.crops:
-            err = min(
-                math.hypot(c.position.x - lf.position[0], c.position.y - lf.position[1]) for lf in leaves
-            )
+            err = min(math.hypot(c.position.x - lf.position[0], c.position.y - lf.position[1]) for lf in leaves)
             assert err < 0.005
         assert abs(vels[-1].twist.twist.linear.x) < 0.005  # the platform stood still
     finally:
@@ -385,9 +372,7 @@ def _ns(stamp) -> int:
 def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
     sim_exe = _script("spray_sim", "simulator")
     if sim_exe is None:
-        pytest.skip(
-            f"the simulator node is not installed ({INSTALL}/spray_sim/lib/spray_sim/simulator missing)"
-        )
+        pytest.skip(f"the simulator node is not installed ({INSTALL}/spray_sim/lib/spray_sim/simulator missing)")
     for script in ("moment_extractor", "scene_localizer"):
         if _script("spray_perception", script) is None:
             pytest.skip(f"{script} console script not installed (run `make setup`)")
@@ -416,17 +401,13 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
             qos.AUDIT_QOS,
         )
         h.node.create_subscription(spray_msgs.CropArray, topics.CROPS, crops.append, qos.AUDIT_QOS)
-        h.node.create_subscription(
-            TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, vels.append, qos.AUDIT_QOS
-        )
+        h.node.create_subscription(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, vels.append, qos.AUDIT_QOS)
 
         def on_hand_truth(m):
             if m.markers:
                 hand_truth[_ns(m.markers[0].header.stamp)] = [k for k in m.markers if k.action == k.ADD]
 
-        h.node.create_subscription(
-            MarkerArray, topics.truth_topic("hand_features"), on_hand_truth, qos.AUDIT_QOS
-        )
+        h.node.create_subscription(MarkerArray, topics.truth_topic("hand_features"), on_hand_truth, qos.AUDIT_QOS)
         h.node.create_subscription(
             PoseStamped,
             topics.truth_topic("base_pose"),
@@ -467,14 +448,10 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
         for script in ("moment_extractor", "scene_localizer"):
             procs.append(_start_node(tmp_path, script, domain))
         assert h.spin_until(
-            lambda: (
-                h.node.count_publishers(topics.FEATURES) > 0 and h.node.count_publishers(topics.CROPS) > 0
-            ),
+            lambda: h.node.count_publishers(topics.FEATURES) > 0 and h.node.count_publishers(topics.CROPS) > 0,
             20.0,
         )
-        sim = Proc(
-            [str(sim_exe), "--ros-args", "--params-file", str(sim_params)], domain, tmp_path / "sim.log"
-        )
+        sim = Proc([str(sim_exe), "--ros-args", "--params-file", str(sim_params)], domain, tmp_path / "sim.log")
         procs.append(sim)
         finished = h.spin_until(lambda: not sim.alive(), 150.0)
         h.spin_until(lambda: False, 1.0)  # drain the last messages
@@ -512,11 +489,7 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
         # (2) Crop positions in base_link against the leaves (odom) seen from the true base pose.
         assert leaves, "no /sim/truth/leaves"
         leaf_pts = np.array(
-            [
-                [m.pose.position.x, m.pose.position.y, m.pose.position.z]
-                for m in leaves[-1].markers
-                if m.ns == "leaves"
-            ]
+            [[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in leaves[-1].markers if m.ns == "leaves"]
         )
         pos_err = []
         for arr in crops:
@@ -524,9 +497,7 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
             if t not in poses:
                 continue
             p = poses[t].pose
-            world_from_base = tf.make_transform(
-                _quat_matrix(p.orientation), (p.position.x, p.position.y, p.position.z)
-            )
+            world_from_base = tf.make_transform(_quat_matrix(p.orientation), (p.position.x, p.position.y, p.position.z))
             truth_base = tf.apply(tf.invert(world_from_base), leaf_pts)
             for c in arr.crops:
                 if _ns(c.last_seen) != t:

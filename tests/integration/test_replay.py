@@ -81,8 +81,14 @@ ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "scripts" / "launch.py"
 LIVE_DOMAIN = REPLAY_DOMAIN = -1  # set by the test from the ros_domains fixture (tests/conftest.py)
 RATE = 0.5  # replay at half the recorded pace: room for the nodes on a shared 2-core machine
-REPLAYED = [topics.HAND_IMAGE, topics.HAND_INFO, topics.SCENE_IMAGE, topics.SCENE_INFO, topics.JOINT_STATES,
-            topics.CLOCK]
+REPLAYED = [
+    topics.HAND_IMAGE,
+    topics.HAND_INFO,
+    topics.SCENE_IMAGE,
+    topics.SCENE_INFO,
+    topics.JOINT_STATES,
+    topics.CLOCK,
+]
 NODES = ("moment_extractor", "scene_localizer", "planner")
 OUTPUTS = {  # topic -> message class, the outputs compared
     topics.FEATURES: MomentFeatures,
@@ -95,15 +101,34 @@ OUTPUTS = {  # topic -> message class, the outputs compared
 }
 # Every output arrives: reliable, and a deep history so nothing is overwritten while the test is busy.
 DEEP = AUDIT_QOS
-FEATURE_FIELDS = ("status", "image_width", "image_height", "blob_id", "xg", "yg", "size", "area", "orientation",
-                  "mu20", "mu11", "mu02", "enclosing_diameter")
+FEATURE_FIELDS = (
+    "status",
+    "image_width",
+    "image_height",
+    "blob_id",
+    "xg",
+    "yg",
+    "size",
+    "area",
+    "orientation",
+    "mu20",
+    "mu11",
+    "mu02",
+    "enclosing_diameter",
+)
 
 
 # ----------------------------------------------------------------------------------------------- the live run
 DRAINED_BYTES = 64_000  # bag growth over 2 s below which the recorder has written every frame (an image: 0.9 MB)
 GATE = "/replay_test/start_gate"  # an extra lockstep ack topic: holds the simulator until the recorder is ready
-SIM_TOPICS = (topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.SCENE_IMAGE, topics.SCENE_INFO,
-              topics.JOINT_STATES)
+SIM_TOPICS = (
+    topics.CLOCK,
+    topics.HAND_IMAGE,
+    topics.HAND_INFO,
+    topics.SCENE_IMAGE,
+    topics.SCENE_INFO,
+    topics.JOINT_STATES,
+)
 
 
 def record_live_run(tmp: Path) -> Path:
@@ -120,22 +145,45 @@ def record_live_run(tmp: Path) -> Path:
     scenario.write_text(yaml.safe_dump({"row": {"first_leaf_x": 0.5}}))
     log_dir = tmp / "runs"
     acks = f"[{topics.JOINT_VELOCITY_CMD}, {GATE}]"
-    argv = [sys.executable, str(LAUNCH), "--quiet", "--set", "mode=lockstep", "--set", "record=true",
-            "--set", "method=potential_field", "--set", f"domain_id={LIVE_DOMAIN}", "--set", f"log_dir={log_dir}",
-            "--set", "simulator.parameters.num_leaves=2", "--set", f"simulator.parameters.scenario_file={scenario}",
-            "--set", f"simulator.parameters.lockstep_ack_topics={acks}",
-            "--set", "simulator.parameters.startup_timeout=30.0",
-            # when the simulator is done the run goes on until the recorder has drained its backlog (below)
-            "--set", "simulator.exit_ends_run=false", "--set", "simulator.required=false",
-            # each node in its own process, as in the replay: in the shipped container the planner can answer a
-            # frame before the callback of that frame's last joint state has run (arrival order across topics
-            # is not guaranteed, and the extractor's work no longer separates them); seen once in a full-suite
-            # run as 3 servo twists beyond the tolerance, which assumes the lockstep order of joint states
-            "--set", "compose=false",
-            # a complete bag rather than crash safety: on this loaded machine the recorder's writer runs seconds
-            # behind (seen: 11 s, 260 MB), and its default queue bound (1 s, 256 MB: what a kill -9 may lose)
-            # would drop what does not fit
-            "--set", "record_options.args=[--all, --max-queue-seconds, '120', --max-queue-bytes, '4000000000']"]
+    argv = [
+        sys.executable,
+        str(LAUNCH),
+        "--quiet",
+        "--set",
+        "mode=lockstep",
+        "--set",
+        "record=true",
+        "--set",
+        "method=potential_field",
+        "--set",
+        f"domain_id={LIVE_DOMAIN}",
+        "--set",
+        f"log_dir={log_dir}",
+        "--set",
+        "simulator.parameters.num_leaves=2",
+        "--set",
+        f"simulator.parameters.scenario_file={scenario}",
+        "--set",
+        f"simulator.parameters.lockstep_ack_topics={acks}",
+        "--set",
+        "simulator.parameters.startup_timeout=30.0",
+        # when the simulator is done the run goes on until the recorder has drained its backlog (below)
+        "--set",
+        "simulator.exit_ends_run=false",
+        "--set",
+        "simulator.required=false",
+        # each node in its own process, as in the replay: in the shipped container the planner can answer a
+        # frame before the callback of that frame's last joint state has run (arrival order across topics
+        # is not guaranteed, and the extractor's work no longer separates them); seen once in a full-suite
+        # run as 3 servo twists beyond the tolerance, which assumes the lockstep order of joint states
+        "--set",
+        "compose=false",
+        # a complete bag rather than crash safety: on this loaded machine the recorder's writer runs seconds
+        # behind (seen: 11 s, 260 MB), and its default queue bound (1 s, 256 MB: what a kill -9 may lose)
+        # would drop what does not fit
+        "--set",
+        "record_options.args=[--all, --max-queue-seconds, '120', --max-queue-bytes, '4000000000']",
+    ]
     context = Context()
     rclpy.init(context=context, domain_id=LIVE_DOMAIN)
     node = Node("replay_test_gate", context=context)
@@ -157,8 +205,14 @@ def record_live_run(tmp: Path) -> Path:
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    proc = subprocess.Popen(argv, env=child_env(LIVE_DOMAIN), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        argv,
+        env=child_env(LIVE_DOMAIN),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     out_lines: list[str] = []
     reader = threading.Thread(target=lambda: out_lines.extend(proc.stdout), daemon=True)
     reader.start()
@@ -170,8 +224,10 @@ def record_live_run(tmp: Path) -> Path:
             if gate is None:
                 # the simulator's topics and the graph's outputs (seen: a bag without the first four twists
                 # when the recorder found the planner late)
-                recorded = all(any(i.node_name == "spray_bag_recorder" for i in
-                                   node.get_subscriptions_info_by_topic(t)) for t in (*SIM_TOPICS, *OUTPUTS))
+                recorded = all(
+                    any(i.node_name == "spray_bag_recorder" for i in node.get_subscriptions_info_by_topic(t))
+                    for t in (*SIM_TOPICS, *OUTPUTS)
+                )
                 if recorded and ready_since is None:
                     ready_since = time.monotonic()
                 if ready_since is not None and time.monotonic() - ready_since > 0.5:  # let the matching finish
@@ -283,8 +339,12 @@ def start_nodes(run_dir: Path, tmp: Path) -> dict:
         params = Path(argv[argv.index("--params-file", argv.index("--params-file") + 1) + 1])
         assert yaml.safe_load(params.read_text())[name]["ros__parameters"]["use_sim_time"] is True
         log = open(tmp / f"replay_{name}.log", "wb")  # noqa: SIM115 - closed by the process end
-        procs[name] = (subprocess.Popen(argv, env=child_env(REPLAY_DOMAIN), stdout=log, stderr=subprocess.STDOUT,
-                                        start_new_session=True), log)
+        procs[name] = (
+            subprocess.Popen(
+                argv, env=child_env(REPLAY_DOMAIN), stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+            ),
+            log,
+        )
     return procs
 
 
@@ -328,9 +388,16 @@ def replay(run_dir: Path, bag: Path, tmp: Path, n_images: int, prime: dict) -> d
         # every replayed topic matched by the nodes (the planner and the extractor both read the hand
         # camera_info, every use_sim_time node /clock) and every output publisher matched by the collector
         assert player.wait_for_subscribers(timeout=30.0), {
-            t: p.get_subscription_count() for t, p in player.publishers.items()}
-        need = {topics.HAND_IMAGE: 1, topics.HAND_INFO: 2, topics.SCENE_IMAGE: 1, topics.SCENE_INFO: 1,
-                topics.JOINT_STATES: 1, topics.CLOCK: 3}
+            t: p.get_subscription_count() for t, p in player.publishers.items()
+        }
+        need = {
+            topics.HAND_IMAGE: 1,
+            topics.HAND_INFO: 2,
+            topics.SCENE_IMAGE: 1,
+            topics.SCENE_INFO: 1,
+            topics.JOINT_STATES: 1,
+            topics.CLOCK: 3,
+        }
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline:
             subs_ok = all(player.publishers[t].get_subscription_count() >= n for t, n in need.items())
@@ -338,15 +405,20 @@ def replay(run_dir: Path, bag: Path, tmp: Path, n_images: int, prime: dict) -> d
             # the links inside the replayed graph too (seen once: the planner missed the first two features
             # messages, its subscription not yet matched): the planner and this collector read the
             # perception outputs
-            inner_ok = all(node.count_subscribers(t) >= 2
-                           for t in (topics.FEATURES, topics.CROPS, topics.PLATFORM_VELOCITY))
+            inner_ok = all(
+                node.count_subscribers(t) >= 2 for t in (topics.FEATURES, topics.CROPS, topics.PLATFORM_VELOCITY)
+            )
             if subs_ok and pubs_ok and inner_ok:
                 break
             time.sleep(0.05)
         else:
-            pytest.fail("replay graph not connected: " + str(
-                {t: player.publishers[t].get_subscription_count() for t in need}
-                | {t: node.count_publishers(t) for t in OUTPUTS}))
+            pytest.fail(
+                "replay graph not connected: "
+                + str(
+                    {t: player.publishers[t].get_subscription_count() for t in need}
+                    | {t: node.count_publishers(t) for t in OUTPUTS}
+                )
+            )
         time.sleep(1.0)  # let the matching finish both ways (reliable: the readers must know the writers)
         for topic, data in prime.items():
             player.publishers[topic].publish(data)
@@ -360,8 +432,10 @@ def replay(run_dir: Path, bag: Path, tmp: Path, n_images: int, prime: dict) -> d
             time.sleep(0.05)
         time.sleep(0.5)
         got = node.snapshot()
-        print(f"replay: played {sum(played.values())} messages in {time.monotonic() - t0:.1f} s at rate {RATE}; "
-              f"received {({t: len(v) for t, v in got.items()})}")
+        print(
+            f"replay: played {sum(played.values())} messages in {time.monotonic() - t0:.1f} s at rate {RATE}; "
+            f"received { ({t: len(v) for t, v in got.items()}) }"
+        )
         for name, (proc, _) in procs.items():
             assert proc.poll() is None, f"replay node {name} died: see {tmp}/replay_{name}.log"
         return got
@@ -391,8 +465,9 @@ def check_features(live: dict, rep: dict, stamps) -> None:
 def check_crops(live: dict, rep: dict, stamps, tol: float = 1e-9) -> None:
     for s in stamps:
         a, b = live[s].crops, rep[s].crops
-        assert [c.id for c in a] == [c.id for c in b], f"crops at {s * 1e-9:.3f} s: ids {[c.id for c in a]} " \
-                                                       f"live, {[c.id for c in b]} replay"
+        assert [c.id for c in a] == [c.id for c in b], (
+            f"crops at {s * 1e-9:.3f} s: ids {[c.id for c in a]} live, {[c.id for c in b]} replay"
+        )
         for ca, cb in zip(a, b, strict=True):
             va = [ca.position.x, ca.position.y, ca.position.z, ca.diameter, ca.position_stddev]
             vb = [cb.position.x, cb.position.y, cb.position.z, cb.diameter, cb.position_stddev]
@@ -403,8 +478,13 @@ def check_crops(live: dict, rep: dict, stamps, tol: float = 1e-9) -> None:
 def check_velocity(live: dict, rep: dict, stamps, tol: float = 1e-9) -> None:
     for s in stamps:
         a, b = live[s].twist, rep[s].twist
-        np.testing.assert_allclose([b.twist.linear.x, b.twist.linear.y], [a.twist.linear.x, a.twist.linear.y],
-                                   rtol=0, atol=tol, err_msg=f"platform velocity at {s * 1e-9:.3f} s")
+        np.testing.assert_allclose(
+            [b.twist.linear.x, b.twist.linear.y],
+            [a.twist.linear.x, a.twist.linear.y],
+            rtol=0,
+            atol=tol,
+            err_msg=f"platform velocity at {s * 1e-9:.3f} s",
+        )
         np.testing.assert_allclose(b.covariance, a.covariance, rtol=1e-9, atol=tol)
 
 
@@ -425,8 +505,9 @@ def crop_diameter_step(crops: dict) -> float:
     return worst
 
 
-def check_twists(live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_max: float, rel_d: float,
-                 live_plans=(), rep_plans=()) -> dict:
+def check_twists(
+    live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_max: float, rel_d: float, live_plans=(), rep_plans=()
+) -> dict:
     """Twists of the frames both runs servo (TARGET or SPRAY, same crop) on the same plan within the tolerance:
 
     the plan (the potential-field path of eq. 15 and its waypoints s_k*, on /planner/path stamped with the frame
@@ -444,8 +525,12 @@ def check_twists(live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_ma
     of a diameter estimate between consecutive crop lists (rel_d), again at most twice. Plus 1 mm/s for the rest
     (the planned path refreshed from these inputs).
     """
-    servo_all = [s for s in stamps if live_s[s].state in ("TARGET", "SPRAY")
-                 and (rep_s[s].state, rep_s[s].crop_id) == (live_s[s].state, live_s[s].crop_id)]
+    servo_all = [
+        s
+        for s in stamps
+        if live_s[s].state in ("TARGET", "SPRAY")
+        and (rep_s[s].state, rep_s[s].crop_id) == (live_s[s].state, live_s[s].crop_id)
+    ]
 
     def plan_of(plans, s):
         made = [p for p in plans if p <= s]
@@ -457,18 +542,29 @@ def check_twists(live: dict, rep: dict, live_s: dict, rep_s: dict, stamps, dv_ma
     b = np.array([twist_stamped_to_array(rep[s]) for s in servo])
     err = np.linalg.norm(b - a, axis=1)
     tol = 2.0 * dv_max + 2.0 * rel_d * np.linalg.norm(a, axis=1) + 1e-3
-    all_err = np.array([np.linalg.norm(twist_stamped_to_array(rep[s]) - twist_stamped_to_array(live[s]))
-                        for s in stamps])
-    stats = {"frames": len(stamps), "servo_frames": len(servo_all), "other_plan_frames": len(servo_all) - len(servo),
-             "plans": (len(live_plans), len(rep_plans)), "identical_fraction": float(np.mean(all_err < 1e-9)),
-             "servo_median_diff": float(np.median(err)), "servo_max_diff": float(err.max()),
-             "servo_max_tolerance": float(tol.max()), "dv_max": dv_max, "rel_d": rel_d,
-             "all_max_diff": float(all_err.max())}
+    all_err = np.array(
+        [np.linalg.norm(twist_stamped_to_array(rep[s]) - twist_stamped_to_array(live[s])) for s in stamps]
+    )
+    stats = {
+        "frames": len(stamps),
+        "servo_frames": len(servo_all),
+        "other_plan_frames": len(servo_all) - len(servo),
+        "plans": (len(live_plans), len(rep_plans)),
+        "identical_fraction": float(np.mean(all_err < 1e-9)),
+        "servo_median_diff": float(np.median(err)),
+        "servo_max_diff": float(err.max()),
+        "servo_max_tolerance": float(tol.max()),
+        "dv_max": dv_max,
+        "rel_d": rel_d,
+        "all_max_diff": float(all_err.max()),
+    }
     print(f"twists: {stats}")
     assert len(servo) > 30, f"hardly any servo frames in common: {stats}"
     bad = np.flatnonzero(err > tol)
-    assert not len(bad), (f"{len(bad)} servo twists differ beyond the tolerance: {stats}; first at "
-                          f"{[(servo[i] * 1e-9, err[i], tol[i]) for i in bad[:3]]}")
+    assert not len(bad), (
+        f"{len(bad)} servo twists differ beyond the tolerance: {stats}; first at "
+        f"{[(servo[i] * 1e-9, err[i], tol[i]) for i in bad[:3]]}"
+    )
     return stats
 
 
@@ -496,9 +592,11 @@ def match_nozzle(stream, per_frame) -> int:
             if x is True and is_open:
                 candidates.append(((j, True), extra))  # the planner's refresh of an open nozzle (every 10 ms)
         if not candidates:
-            raise AssertionError(f"nozzle command #{i} of {len(stream)}: {x} fits no reading; frames matched "
-                                 f"{sorted(j for j, _ in readings)}, which say "
-                                 f"{[per_frame[j] for j, _ in readings if j < n]}")
+            raise AssertionError(
+                f"nozzle command #{i} of {len(stream)}: {x} fits no reading; frames matched "
+                f"{sorted(j for j, _ in readings)}, which say "
+                f"{[per_frame[j] for j, _ in readings if j < n]}"
+            )
         readings = {}
         for key, extra in candidates:
             readings[key] = min(readings.get(key, extra), extra)
@@ -515,8 +613,12 @@ def test_match_nozzle_reads_closures_wherever_they_fall():
     assert match_nozzle([F, F, T, T, F, F, F, F, T, F], per_frame) == 1  # at a spray's end (the CI failure)
     assert match_nozzle([F, F, T, F, T, F, F, F, T, F, T, T], per_frame) == 1  # mid-spray; then anything
     assert match_nozzle([F, F, T, T, T, T, F, F, F, T, T, F], per_frame) == 0  # refreshes while open
-    for wrong in ([F, F, F, T, T, F, F, F, T, F], [F, F, T, T, F, F, F, F, F], [T, F, T, T, F, F, F, T, F],
-                  [F, F, T, T, F, T, F, F, T, F]):  # ... a True while closed is no refresh
+    for wrong in (
+        [F, F, F, T, T, F, F, F, T, F],
+        [F, F, T, T, F, F, F, F, F],
+        [T, F, T, T, F, F, F, T, F],
+        [F, F, T, T, F, T, F, F, T, F],
+    ):  # ... a True while closed is no refresh
         with pytest.raises(AssertionError):
             match_nozzle(wrong, per_frame)
 
@@ -557,8 +659,10 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     t_complete = max(stamp_to_ns(m.header.stamp) for _, m in rec[topics.JOINT_STATES])
     image_stamps = sorted(stamp_to_ns(m.header.stamp) for m in images)
     window = [s for s in image_stamps if s <= t_complete]
-    print(f"bag: {len(images)} images ({image_stamps[0] * 1e-9:.3f}-{image_stamps[-1] * 1e-9:.3f} s), complete "
-          f"up to {t_complete * 1e-9:.3f} s: {len(window)} frames compared")
+    print(
+        f"bag: {len(images)} images ({image_stamps[0] * 1e-9:.3f}-{image_stamps[-1] * 1e-9:.3f} s), complete "
+        f"up to {t_complete * 1e-9:.3f} s: {len(window)} frames compared"
+    )
     assert len(window) > 100 and len(window) >= len(images) - 3, "the bag lost the end of the run"
 
     # The simulator publishes a camera's image just before its camera_info (~30 us apart): live, the scene
@@ -572,8 +676,10 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
             prime.setdefault(m.topic, m.data)
     answered = {stamp_to_ns(m.header.stamp) for _, m in rec[topics.CROPS]}
     replayed, dropped = replay_bag(bag_path, tmp_path / "replay_bag", answered)
-    print(f"scene frames the live localizer did not answer (left out of the replay): "
-          f"{[round(x * 1e-9, 3) for x in dropped]}")
+    print(
+        f"scene frames the live localizer did not answer (left out of the replay): "
+        f"{[round(x * 1e-9, 3) for x in dropped]}"
+    )
     assert len(dropped) <= 10, "the live scene localizer lost too many frames to compare"
 
     got = replay(run_dir, replayed, tmp_path, len(images), prime)
@@ -586,8 +692,7 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
 
     # crops and platform velocity, per scene image stamp
     live_c, rep_c = by_stamp(m for _, m in rec[topics.CROPS]), by_stamp(got[topics.CROPS])
-    live_v, rep_v = (by_stamp(m for _, m in rec[topics.PLATFORM_VELOCITY]),
-                     by_stamp(got[topics.PLATFORM_VELOCITY]))
+    live_v, rep_v = (by_stamp(m for _, m in rec[topics.PLATFORM_VELOCITY]), by_stamp(got[topics.PLATFORM_VELOCITY]))
     scene_stamps = sorted(s for s in live_c if s <= t_complete)
     assert len(scene_stamps) > 30 and set(scene_stamps) <= set(rep_c) and set(scene_stamps) <= set(rep_v)
     assert any(len(live_c[s].crops) > 0 for s in scene_stamps), "no crop was ever localized: nothing compared"
@@ -599,17 +704,29 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     assert set(window) <= set(live_t) and set(image_stamps) <= set(rep_t)
     live_s, rep_s = by_stamp(m for _, m in rec[topics.TASK_STATE]), by_stamp(got[topics.TASK_STATE])
     assert set(window) <= set(live_s) and set(image_stamps) <= set(rep_s)
-    plan_stamps = [stamp_to_ns(m.header.stamp) for _, m in rec[topics.PATH]], [
-        stamp_to_ns(m.header.stamp) for m in got[topics.PATH]]
-    check_twists(live_t, rep_t, live_s, rep_s, window, max_velocity_step({s: live_v[s] for s in scene_stamps}),
-                 crop_diameter_step({s: live_c[s] for s in scene_stamps}), *plan_stamps)
+    plan_stamps = (
+        [stamp_to_ns(m.header.stamp) for _, m in rec[topics.PATH]],
+        [stamp_to_ns(m.header.stamp) for m in got[topics.PATH]],
+    )
+    check_twists(
+        live_t,
+        rep_t,
+        live_s,
+        rep_s,
+        window,
+        max_velocity_step({s: live_v[s] for s in scene_stamps}),
+        crop_diameter_step({s: live_c[s] for s in scene_stamps}),
+        *plan_stamps,
+    )
 
     # task states: the same sequence of (state, crop); when they change may shift only where the scene
     # localizer's asynchronous outputs decide (PREPOSITION: a crop list; TARGET: the predicted pixel's gate;
     # SPRAY: s* from the crop's diameter), never the spray itself: it lasts the same frames in both runs
     tl, tr = transitions(live_s, window), transitions(rep_s, window)
-    print("task transitions (live, replay): " + ", ".join(
-        f"{st}/{c} {a * 1e-9:.3f}|{b * 1e-9:.3f}" for (a, st, c), (b, _, _) in zip(tl, tr, strict=False)))
+    print(
+        "task transitions (live, replay): "
+        + ", ".join(f"{st}/{c} {a * 1e-9:.3f}|{b * 1e-9:.3f}" for (a, st, c), (b, _, _) in zip(tl, tr, strict=False))
+    )
     assert [x[1:] for x in tl] == [x[1:] for x in tr], f"task sequences differ:\n{tl}\n{tr}"
     assert any(x[1] == "SPRAY" for x in tl), "no spray in the compared part of the run"
     shifts = [(b - a) * 1e-9 for (a, _, _), (b, _, _) in zip(tl, tr, strict=True)]

@@ -18,7 +18,7 @@ import pytest
 
 from spray_core.ros.process import child_env, clean_shared_memory, find_fastdds, stop_process
 
-NODE = '''
+NODE = """
 import sys, time
 import rclpy
 from std_msgs.msg import String
@@ -32,7 +32,7 @@ while True:
     pub.publish(String(data=str(i)))
     rclpy.spin_once(node, timeout_sec=0.1)
     i += 1
-'''
+"""
 
 
 def shm_files(pid: int) -> set[Path]:
@@ -48,8 +48,13 @@ def shm_files(pid: int) -> set[Path]:
 def start(tmp_path, name, domain):
     script = tmp_path / "node.py"
     script.write_text(NODE)
-    proc = subprocess.Popen([sys.executable, str(script), name], env=child_env(domain, PYTHONUNBUFFERED=1),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), name],
+        env=child_env(domain, PYTHONUNBUFFERED=1),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     assert proc.stdout.readline().strip() == "up"
     end = time.monotonic() + 10
     segments: set[Path] = set()
@@ -101,9 +106,12 @@ def test_a_missing_fastdds_is_said_and_not_fatal(tmp_path, monkeypatch):
     assert process.clean_shared_memory(log=said.append) is None and "fastdds not found" in said[0]
     # the launcher says so and goes on with the run
     (tmp_path / "done.py").write_text("print('ran', flush=True)\n")
-    raw = {"settings": {"log_dir": str(tmp_path), "domain_id": 65, "stop_arm": "never"},
-           "nodes": [{"name": "done", "program": str(tmp_path / "done.py"), "pass_ros_args": False,
-                      "exit_ends_run": True}]}
+    raw = {
+        "settings": {"log_dir": str(tmp_path), "domain_id": 65, "stop_arm": "never"},
+        "nodes": [
+            {"name": "done", "program": str(tmp_path / "done.py"), "pass_ros_args": False, "exit_ends_run": True}
+        ],
+    }
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=tmp_path / "run")
     console = io.StringIO()
     monkeypatch.setattr(supervisor, "clean_shared_memory", process.clean_shared_memory)

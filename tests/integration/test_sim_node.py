@@ -31,8 +31,13 @@ from spray_core.ros.process import child_env, stop_process
 ROOT = Path(__file__).resolve().parents[2]
 SIM_YAML = ROOT / "src" / "spray_sim" / "config" / "sim.yaml"
 TRUTH = {
-    "leaves": MarkerArray, "hand_features": MarkerArray, "base_pose": PoseStamped, "base_twist": TwistStamped,
-    "nozzle": PointStamped, "spray_target": PointStamped, "spray_error": Vector3Stamped,
+    "leaves": MarkerArray,
+    "hand_features": MarkerArray,
+    "base_pose": PoseStamped,
+    "base_twist": TwistStamped,
+    "nozzle": PointStamped,
+    "spray_target": PointStamped,
+    "spray_error": Vector3Stamped,
     "joint_states": JointState,
 }
 
@@ -48,8 +53,17 @@ class Messages(defaultdict):
 class Recorder(Node):
     """Records what the simulator publishes; in lockstep it answers each hand frame with a zero command."""
 
-    def __init__(self, context, ack: bool, bad_command_at: int = -1, image_driven: bool = False,
-                 nozzle_frames: int = 0, future_at: int = -1, silent_after: int = 10**9, velocity=None):
+    def __init__(
+        self,
+        context,
+        ack: bool,
+        bad_command_at: int = -1,
+        image_driven: bool = False,
+        nozzle_frames: int = 0,
+        future_at: int = -1,
+        silent_after: int = 10**9,
+        velocity=None,
+    ):
         super().__init__("sim_test_recorder", context=context)
         self.image_driven = image_driven
         self.future_at = future_at  # the answer to this frame is stamped 100 s ahead (and nothing else is sent)
@@ -67,14 +81,19 @@ class Recorder(Node):
         self.bad_command_at = bad_command_at
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
         self.create_subscription(Image, topics.HAND_IMAGE, self._on_hand, qos.SENSOR_QOS)
-        subs = [(Image, topics.SCENE_IMAGE, qos.SENSOR_QOS), (CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS),
-                (CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS),
-                # deep: the rate is checked on what arrives, and this test's process is slow on a busy machine
-                (JointState, topics.JOINT_STATES, qos.AUDIT_QOS), (Clock, topics.CLOCK, qos.CLOCK_QOS),
-                (DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
-                (DiagnosticArray, topics.truth_topic("events"), qos.AUDIT_QOS)]
-        subs += [(t, topics.truth_topic(n), qos.LATCHED_QOS if n == "leaves" else qos.TRUTH_QOS)
-                 for n, t in TRUTH.items()]
+        subs = [
+            (Image, topics.SCENE_IMAGE, qos.SENSOR_QOS),
+            (CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS),
+            (CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS),
+            # deep: the rate is checked on what arrives, and this test's process is slow on a busy machine
+            (JointState, topics.JOINT_STATES, qos.AUDIT_QOS),
+            (Clock, topics.CLOCK, qos.CLOCK_QOS),
+            (DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
+            (DiagnosticArray, topics.truth_topic("events"), qos.AUDIT_QOS),
+        ]
+        subs += [
+            (t, topics.truth_topic(n), qos.LATCHED_QOS if n == "leaves" else qos.TRUTH_QOS) for n, t in TRUTH.items()
+        ]
         for msg_type, topic, profile in subs:
             self.create_subscription(msg_type, topic, lambda m, info, t=topic: self._record(t, m, info), profile)
 
@@ -114,9 +133,17 @@ class Recorder(Node):
         self.bool_ack.publish(Bool(data=True))
 
 
-def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: int = -1,
-                  timeout: float = 40.0, image_driven: bool = False, nozzle_frames: int = 0, during=None,
-                  **recorder):
+def run_simulator(
+    domain_id: int,
+    params: list[str],
+    ack: bool,
+    bad_command_at: int = -1,
+    timeout: float = 40.0,
+    image_driven: bool = False,
+    nozzle_frames: int = 0,
+    during=None,
+    **recorder,
+):
     """Run the simulator process against the Recorder; `during(proc, recorder)` is called while it runs."""
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -126,8 +153,9 @@ def run_simulator(domain_id: int, params: list[str], ack: bool, bad_command_at: 
     cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML)]
     for p in params:
         cmd += ["-p", p]
-    proc = subprocess.Popen(cmd, env=child_env(domain_id=domain_id), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd, env=child_env(domain_id=domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     try:
         deadline = time.monotonic() + timeout
         while proc.poll() is None and time.monotonic() < deadline:
@@ -214,12 +242,12 @@ def test_the_hand_image_leaves_before_the_scene_image_and_the_truth_of_its_insta
     """The control loop's input first: at an instant with a hand frame, a scene frame and the truth, the hand
     image is published (DDS source timestamp) before the scene image and the truth (sim_node._build_event)."""
     pub = lockstep_run[2].published
-    hand, scene, truth = (pub[t] for t in (topics.HAND_IMAGE, topics.SCENE_IMAGE,
-                                           topics.truth_topic("base_pose")))
+    hand, scene, truth = (pub[t] for t in (topics.HAND_IMAGE, topics.SCENE_IMAGE, topics.truth_topic("base_pose")))
     both = sorted(set(hand) & set(scene) & set(truth))
     assert len(both) >= 20, f"only {len(both)} instants with a hand frame, a scene frame and the truth"
-    assert all(hand[s] < scene[s] and hand[s] < truth[s] for s in both), \
-        [(s, scene[s] - hand[s], truth[s] - hand[s]) for s in both if not hand[s] < min(scene[s], truth[s])][:5]
+    assert all(hand[s] < scene[s] and hand[s] < truth[s] for s in both), [
+        (s, scene[s] - hand[s], truth[s] - hand[s]) for s in both if not hand[s] < min(scene[s], truth[s])
+    ][:5]
 
 
 def test_joint_states_at_least_100_hz_sim_time(lockstep_run):
@@ -278,8 +306,14 @@ def test_the_nozzle_closes_itself_when_its_commands_stop(lockstep_run):
 def test_startup_waits_for_the_named_observers(ros_domain, observer, waits):
     """`startup_wait_for_nodes`: the first frame only once the named node subscribes (this test's recorder
     does); a node that never comes is waited for `startup_timeout` and reported, and the run goes on."""
-    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=0.5", "seed:=1", "startup_timeout:=2.0",
-              f"startup_wait_for_nodes:=[{observer}]"]
+    params = [
+        "mode:=lockstep",
+        "num_leaves:=1",
+        "max_sim_time:=0.5",
+        "seed:=1",
+        "startup_timeout:=2.0",
+        f"startup_wait_for_nodes:=[{observer}]",
+    ]
     code, output, msgs = run_simulator(ros_domain, params, ack=True)
     assert code == 0, output
     warned = any("startup" in m for m, _ in diag_values(msgs, "lockstep"))
@@ -290,8 +324,14 @@ def test_startup_waits_for_the_named_observers(ros_domain, observer, waits):
 def test_lockstep_is_deterministic_with_image_driven_commands(ros_domain):
     """Two runs with the same seed and a graph whose commands depend on the pixels give the same arm motion:
     the lockstep gate (with the next frame computed while the graph answers) loses no determinism."""
-    params = ["mode:=lockstep", "num_leaves:=2", "max_sim_time:=1.5", "seed:=3", "lockstep_timeout:=5.0",
-              "publish_scene_camera:=false"]
+    params = [
+        "mode:=lockstep",
+        "num_leaves:=2",
+        "max_sim_time:=1.5",
+        "seed:=3",
+        "lockstep_timeout:=5.0",
+        "publish_scene_camera:=false",
+    ]
     runs = [run_simulator(ros_domain, params, ack=True, image_driven=True) for _ in range(2)]
     truth = []
     for code, output, msgs in runs:
@@ -309,14 +349,17 @@ def test_acks_from_any_stamped_topic_read_raw(ros_domains):
     base = ["mode:=lockstep", "num_leaves:=2", "max_sim_time:=0.5", "publish_scene_camera:=false"]
     first, second = ros_domains(2)
     code, output, msgs = run_simulator(
-        first, base + ['lockstep_ack_topics:=["/arm/joint_velocity_cmd", "/sim_test/twist_ack"]'], ack=True)
+        first, base + ['lockstep_ack_topics:=["/arm/joint_velocity_cmd", "/sim_test/twist_ack"]'], ack=True
+    )
     assert code == 0, output
     assert "acks from /sim_test/twist_ack (geometry_msgs/msg/TwistStamped" in output
     final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")][-1]
     assert int(final["lockstep_timeouts"]) == 0 and int(final["hand_frames"]) == 16
     code, output, msgs = run_simulator(
-        second, base + ['lockstep_ack_topics:=["/sim_test/bool_ack"]', "lockstep_timeout:=0.05",
-                    "startup_timeout:=3.0"], ack=True)
+        second,
+        base + ['lockstep_ack_topics:=["/sim_test/bool_ack"]', "lockstep_timeout:=0.05", "startup_timeout:=3.0"],
+        ack=True,
+    )
     assert code == 0, output
     errors = [m for m, _ in diag_values(msgs, ": lockstep") if "cannot acknowledge" in m]
     assert errors and "std_msgs/Header" in errors[0]
@@ -345,8 +388,14 @@ def test_a_future_stamped_command_is_rejected_and_acknowledges_nothing(ros_domai
     """The answer to frame 10 is stamped 100 s ahead: rejected, it acknowledges no frame (before: it opened the
     gate for every later frame, whose commands then all came late); frame 10 times out, the arm is stopped,
     and the run goes on in lockstep."""
-    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=1.0", "seed:=1", "lockstep_timeout:=0.3",
-              "publish_scene_camera:=false"]
+    params = [
+        "mode:=lockstep",
+        "num_leaves:=1",
+        "max_sim_time:=1.0",
+        "seed:=1",
+        "lockstep_timeout:=0.3",
+        "publish_scene_camera:=false",
+    ]
     code, output, msgs = run_simulator(ros_domain, params, ack=True, future_at=10)
     assert code == 0, output
     final = [v for msg, v in diag_values(msgs, ": simulator") if msg.startswith("finished")][-1]
@@ -365,10 +414,17 @@ def test_a_silent_control_chain_stops_the_arm_and_closes_the_nozzle_at_the_first
     from spray_sim.arm_dynamics import ArmDynamics
 
     braking = ArmDynamics(np.zeros(4)).braking_time(np.array([0.3, -0.3, 0.3, 0.3]))
-    params = ["mode:=lockstep", "num_leaves:=1", "max_sim_time:=1.2", "seed:=1", "lockstep_timeout:=0.3",
-              "publish_scene_camera:=false"]
-    code, output, msgs = run_simulator(ros_domain, params, ack=True, nozzle_frames=20, silent_after=20,
-                                       velocity=[0.3, -0.3, 0.3, 0.3])
+    params = [
+        "mode:=lockstep",
+        "num_leaves:=1",
+        "max_sim_time:=1.2",
+        "seed:=1",
+        "lockstep_timeout:=0.3",
+        "publish_scene_camera:=false",
+    ]
+    code, output, msgs = run_simulator(
+        ros_domain, params, ack=True, nozzle_frames=20, silent_after=20, velocity=[0.3, -0.3, 0.3, 0.3]
+    )
     assert code == 0, output
     last_acts = 19 / 30 + 1 / 30 + 0.010  # the 20th answer (frame stamped 19/30 s) acts a frame + 10 ms later
     events = event_log(msgs)

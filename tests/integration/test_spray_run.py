@@ -53,9 +53,13 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_sigterm(ros_domain, tmp_path):
     domain, dt = ros_domain, 1.0 / 30.0
     out = tmp_path / "eval"
-    proc = subprocess.Popen([sys.executable, "-m", "spray_eval.evaluator_node", "--ros-args", "-p",
-                             f"output_dir:={out}"], env=child_env(domain), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "spray_eval.evaluator_node", "--ros-args", "-p", f"output_dir:={out}"],
+        env=child_env(domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     node = Node("fake_graph", context=context)
@@ -108,15 +112,18 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
                 pub["features"].publish(f)
                 is_open = 10 <= k < 25 or k >= 45  # reopened at 45, then the features stop at 50
                 pub["nozzle"].publish(Bool(data=is_open))
-                st = SprayTaskState(state="SPRAY" if is_open else "TARGET", reason="synthetic", crop_id=-1,
-                                    nozzle_open=is_open)
+                st = SprayTaskState(
+                    state="SPRAY" if is_open else "TARGET", reason="synthetic", crop_id=-1, nozzle_open=is_open
+                )
                 st.header.stamp = stamp
                 pub["state"].publish(st)
             ex.spin_once(timeout_sec=0.005)
             time.sleep(0.005)
-        status = DiagnosticStatus(name="simulator: simulator", message="finished: synthetic row done",
-                                  values=[KeyValue(key="joint_limit_hits", value="0"),
-                                          KeyValue(key="command_age_ms_median", value="nan")])
+        status = DiagnosticStatus(
+            name="simulator: simulator",
+            message="finished: synthetic row done",
+            values=[KeyValue(key="joint_limit_hits", value="0"), KeyValue(key="command_age_ms_median", value="nan")],
+        )
         pub["diag"].publish(DiagnosticArray(status=[status]))
         results_file = out / "results.json"
         end = time.monotonic() + 10.0
@@ -151,9 +158,25 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
 def spray_run(tmp_path: Path, domain: int, *args, timeout: float = 300.0):
     """Run the main job; (exit code, console text, results dict or None, run directory)."""
     out = tmp_path / "runs"
-    proc = subprocess.Popen([sys.executable, "-m", "spray_eval.spray_run", "--out", str(out), "--domain",
-                             str(domain), "--no-record", *args], env=child_env(domain), cwd=str(ROOT),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "spray_eval.spray_run",
+            "--out",
+            str(out),
+            "--domain",
+            str(domain),
+            "--no-record",
+            *args,
+        ],
+        env=child_env(domain),
+        cwd=str(ROOT),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         text, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -175,11 +198,15 @@ def assert_safe(results: dict, text: str, nozzle_opened: bool = True) -> None:
     assert results["joint_samples_out_of_range"] == 0, (margins, text)
     status = results["simulator_status"]
     t0 = results.get("first_stamp") or 0.0
-    at_stop = {n: round(m["at"] - t0, 2) for n, m in results["joint_margins"].items()
-               if m["min_margin"] is None or m["min_margin"] <= 0.0}
+    at_stop = {
+        n: round(m["at"] - t0, 2)
+        for n, m in results["joint_margins"].items()
+        if m["min_margin"] is None or m["min_margin"] <= 0.0
+    }
     assert status.get("joint_limit_hits") == 0 and not at_stop, (
         f"a joint reached its hard stop (margin 0 at {at_stop} s into the run; simulator joint_limit_hits "
-        f"{status.get('joint_limit_hits')})\n{text}")
+        f"{status.get('joint_limit_hits')})\n{text}"
+    )
     assert status.get("stale_commands") == 0, (f"{status.get('stale_commands')} stale commands executed", text)
     if nozzle_opened:
         assert results["nozzle_open_checks"] > 0, text  # the check ran while the nozzle was open
@@ -187,8 +214,9 @@ def assert_safe(results: dict, text: str, nozzle_opened: bool = True) -> None:
 
 
 def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_domain, tmp_path):
-    code, text, results, run_dir = spray_run(tmp_path, ros_domain, "--leaves", "5", "--speed", "0.12", "--seed", "1",
-                                             "--method", "potential_field")
+    code, text, results, run_dir = spray_run(
+        tmp_path, ros_domain, "--leaves", "5", "--speed", "0.12", "--seed", "1", "--method", "potential_field"
+    )
     assert code == 0, text
     assert results is not None and results["complete"], text
     assert len(results["leaves"]) == 5
@@ -196,8 +224,12 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_do
     # the lockstep loop, so a run's timing is not exactly the closed loop's). Not an absolute count: on 5 leaves
     # that is a lottery of which sprays the jolts hit (this seed's leaves 1 and 3 are sprayed 0.11-0.13 d off the
     # centroid in the closed loop, where the code before session 6 gave 3 of 5 too; 5 of 5 without the jolts).
-    reference = closed_loop.run(closed_loop.LoopConfig(seed=1, overrides={
-        "row": {"num_leaves": 5}, "platform": {"speed_profile": {"type": "constant", "speed": 0.12}}}))
+    reference = closed_loop.run(
+        closed_loop.LoopConfig(
+            seed=1,
+            overrides={"row": {"num_leaves": 5}, "platform": {"speed_profile": {"type": "constant", "speed": 0.12}}},
+        )
+    )
     assert results["summary"]["sprayed"] == 5, text
     assert results["summary"]["effective"] >= reference.summary["effective"] - 1, (reference.summary, text)
     assert results["summary"]["worst_horizontal"] < 0.2, text
@@ -225,9 +257,19 @@ def test_realtime_short_run_of_the_full_graph(ros_domain, tmp_path, busy):
     # 3 leaves from 0.8 m, 0.45 m apart: about 14 s of sim time; three chances for the one spray asserted
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(busy)]
     try:
-        code, text, results, _ = spray_run(tmp_path, ros_domain, "--mode", "realtime", "--leaves", "3",
-                                           "--scenario-set", "row.first_leaf_x=0.8",
-                                           "--scenario-set", "row.spacing=[0.45, 0.45]", timeout=150.0)
+        code, text, results, _ = spray_run(
+            tmp_path,
+            ros_domain,
+            "--mode",
+            "realtime",
+            "--leaves",
+            "3",
+            "--scenario-set",
+            "row.first_leaf_x=0.8",
+            "--scenario-set",
+            "row.spacing=[0.45, 0.45]",
+            timeout=150.0,
+        )
     finally:
         for hog in hogs:
             stop_process(hog, timeout=2.0)
@@ -240,8 +282,10 @@ def test_realtime_short_run_of_the_full_graph(ros_domain, tmp_path, busy):
     counts = results["counts"]
     assert counts["features"] > 0.5 * published and counts["task_states"] > 0, counts
     assert_safe(results, text, nozzle_opened=False)
-    figures = (f"load {os.getloadavg()[0]:.1f}, {dropped} of {published + dropped} hand frames dropped, "
-               f"{status['stalls']} stalls, {results['summary']['sprayed']} sprayed")
+    figures = (
+        f"load {os.getloadavg()[0]:.1f}, {dropped} of {published + dropped} hand frames dropped, "
+        f"{status['stalls']} stalls, {results['summary']['sprayed']} sprayed"
+    )
     print(figures)
     if dropped < 0.1 * (published + dropped):  # the simulator kept up: the stack must have sprayed
         assert results["summary"]["sprayed"] >= 1 and counts.get("nozzle_openings", 0) >= 1, (figures, text)

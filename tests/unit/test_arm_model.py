@@ -112,8 +112,9 @@ def test_camera_mounting_convention(arm):
     r_noz, p_noz = arm.nozzle_pose(q)
     flange_offset = np.array([-0.011, -0.018])
     c, s_ = np.cos(psi), np.sin(psi)
-    expected = np.array([c * flange_offset[0] - s_ * flange_offset[1],
-                         s_ * flange_offset[0] + c * flange_offset[1], 0.0])
+    expected = np.array(
+        [c * flange_offset[0] - s_ * flange_offset[1], s_ * flange_offset[0] + c * flange_offset[1], 0.0]
+    )
     assert np.allclose(p_cam - p_noz, expected, atol=1e-12)
     assert np.allclose(r_cam.T @ (p_noz - p_cam), arm_model.NOZZLE_IN_CAMERA, atol=1e-12)
     assert tool_yaw(r_noz) == pytest.approx(psi)

@@ -7,7 +7,6 @@ CDR bytes come from rosbags' serializer (rclpy.serialization.serialize_message p
 that strict readers refuse; the recorder records the wire bytes, see tests/integration/test_bag_nodes.py).
 """
 
-
 import numpy as np
 import pytest
 import yaml
@@ -31,44 +30,61 @@ from spray_bag.writer import BagWriter
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
 HASHES = {  # RIHS01 hashes of the Jazzy types: rosbags checks the channel's topic_type_hash against its own
-    name: TS.hash_rihs01(name) for name in ("sensor_msgs/msg/Image", "sensor_msgs/msg/JointState",
-                                            "geometry_msgs/msg/TwistStamped")
+    name: TS.hash_rihs01(name)
+    for name in ("sensor_msgs/msg/Image", "sensor_msgs/msg/JointState", "geometry_msgs/msg/TwistStamped")
 }
-SENSOR_OFFER = qos_yaml.make_profile(history="unknown", depth=0, reliability="reliable", durability="volatile",
-                                     deadline_ns=qos_yaml.INFINITE_NS, lifespan_ns=qos_yaml.INFINITE_NS,
-                                     liveliness="automatic", liveliness_lease_duration_ns=qos_yaml.INFINITE_NS)
+SENSOR_OFFER = qos_yaml.make_profile(
+    history="unknown",
+    depth=0,
+    reliability="reliable",
+    durability="volatile",
+    deadline_ns=qos_yaml.INFINITE_NS,
+    lifespan_ns=qos_yaml.INFINITE_NS,
+    liveliness="automatic",
+    liveliness_lease_duration_ns=qos_yaml.INFINITE_NS,
+)
 
 
 def header(ns, frame="f"):
-    return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
-                                    frame_id=frame)
+    return T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame
+    )
 
 
 def image(i, w=64, h=48):
     data = ((np.arange(w * h * 3) + i) % 251).astype(np.uint8)
-    return T["sensor_msgs/msg/Image"](header=header(10**18 + i, "cam"), height=h, width=w, encoding="rgb8",
-                                      is_bigendian=0, step=w * 3, data=data)
+    return T["sensor_msgs/msg/Image"](
+        header=header(10**18 + i, "cam"), height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3, data=data
+    )
 
 
 def joints(i):
-    return T["sensor_msgs/msg/JointState"](header=header(10**18 + i), name=["waist", "elbow"],
-                                           position=np.array([0.1 * i, -0.2]), velocity=np.array([1.0, 2.0 * i]),
-                                           effort=np.array([], dtype=np.float64))
+    return T["sensor_msgs/msg/JointState"](
+        header=header(10**18 + i),
+        name=["waist", "elbow"],
+        position=np.array([0.1 * i, -0.2]),
+        velocity=np.array([1.0, 2.0 * i]),
+        effort=np.array([], dtype=np.float64),
+    )
 
 
 def twist(i):
     v3 = T["geometry_msgs/msg/Vector3"]
     return T["geometry_msgs/msg/TwistStamped"](
         header=header(10**18 + i, "hand_camera_optical"),
-        twist=T["geometry_msgs/msg/Twist"](linear=v3(x=0.01 * i, y=0.0, z=-1.0), angular=v3(x=0.0, y=0.5, z=0.0)))
+        twist=T["geometry_msgs/msg/Twist"](linear=v3(x=0.01 * i, y=0.0, z=-1.0), angular=v3(x=0.0, y=0.5, z=0.0)),
+    )
 
 
 def cdr(msg, type_name):
     return bytes(TS.serialize_cdr(msg, type_name))
 
 
-MAKERS = {"/cam": (image, "sensor_msgs/msg/Image"), "/joints": (joints, "sensor_msgs/msg/JointState"),
-          "/twist": (twist, "geometry_msgs/msg/TwistStamped")}
+MAKERS = {
+    "/cam": (image, "sensor_msgs/msg/Image"),
+    "/joints": (joints, "sensor_msgs/msg/JointState"),
+    "/twist": (twist, "geometry_msgs/msg/TwistStamped"),
+}
 
 
 def write_bag(path, n=20, compression="zstd", **kwargs):
@@ -94,10 +110,13 @@ def test_full_definition_has_dependencies_in_rosbag2_layout():
     assert f"\n{SEPARATOR}\nMSG: std_msgs/Header\n" in text and len(SEPARATOR) == 80
     # TwistStamped: sorted dependencies, each only once although Vector3 is used twice
     parts = split_full_text(cache.full_text("geometry_msgs/msg/TwistStamped"))
-    assert list(parts)[1:] == ["geometry_msgs/Twist", "geometry_msgs/Vector3", "std_msgs/Header",
-                               "builtin_interfaces/Time"]
-    assert parse_dependencies("uint8 X=1\nstring<=5 s\nHeader h\nfoo/Bar[] b # c\n", "pkg") == [
-        "foo/Bar", "pkg/Header"]
+    assert list(parts)[1:] == [
+        "geometry_msgs/Twist",
+        "geometry_msgs/Vector3",
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+    ]
+    assert parse_dependencies("uint8 X=1\nstring<=5 s\nHeader h\nfoo/Bar[] b # c\n", "pkg") == ["foo/Bar", "pkg/Header"]
 
 
 def test_spray_interfaces_definition_found_through_ament_prefix_path():
@@ -126,9 +145,11 @@ def test_qos_yaml_round_trip_and_old_integer_form():
     assert doc[0]["deadline"] == {"sec": 9223372036, "nsec": 854775807}
     assert qos_yaml.parse_profiles(text) == [SENSOR_OFFER]
     # metadata version <= 8: enums as integers; Foxy Fast DDS "infinite"
-    old = ("- history: 3\n  depth: 0\n  reliability: 2\n  durability: 1\n  deadline:\n    sec: 2147483647\n"
-           "    nsec: 4294967295\n  lifespan:\n    sec: 0\n    nsec: 0\n  liveliness: 1\n"
-           "  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false\n")
+    old = (
+        "- history: 3\n  depth: 0\n  reliability: 2\n  durability: 1\n  deadline:\n    sec: 2147483647\n"
+        "    nsec: 4294967295\n  lifespan:\n    sec: 0\n    nsec: 0\n  liveliness: 1\n"
+        "  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n  avoid_ros_namespace_conventions: false\n"
+    )
     p = qos_yaml.parse_profiles(old)[0]
     assert (p["reliability"], p["durability"], p["liveliness"]) == ("best_effort", "transient_local", "automatic")
     assert qos_yaml.duration_ns(p["deadline"]) == qos_yaml.INFINITE_NS
@@ -189,6 +210,7 @@ def test_round_trip_through_independent_readers(tmp_path, compression):
 def test_file_records_match_rosbag2_storage_mcap(tmp_path):
     write_bag(tmp_path / "b", n=3)
     from mcap.reader import make_reader
+
     with open(tmp_path / "b" / "b_0.mcap", "rb") as fh:
         reader = make_reader(fh)
         assert reader.get_header().profile == "ros2"
@@ -207,7 +229,10 @@ def test_file_records_match_rosbag2_storage_mcap(tmp_path):
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert meta["relative_file_paths"] == ["b_0.mcap"] and meta["files"][0]["message_count"] == 9
     assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]} == {
-        "/cam": 3, "/joints": 3, "/twist": 3}
+        "/cam": 3,
+        "/joints": 3,
+        "/twist": 3,
+    }
     assert meta["topics_with_message_count"][0]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
 
 

@@ -21,6 +21,7 @@ def test_both_variants_spray_the_same(capsys):
     # The variant is undone afterwards: the module's code is what the rest of the suite tests.
     from spray_planner import arm_bridge, servo
     from spray_planner.potential_field import plan_trajectory
+
     assert servo.plan_trajectory is plan_trajectory
     assert arm_bridge.ArmOnRobot._window_uncached is not bench._scalar_window
 

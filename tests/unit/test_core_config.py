@@ -58,15 +58,18 @@ def test_to_values_is_the_inverse_of_from_values():
     assert to_values(from_values(Outer, values)) == values
 
 
-@pytest.mark.parametrize("key, value, words", [
-    ("inner.rate", "fast", ["inner.rate", "expected float"]),
-    ("inner.scale", 2.0, ["inner.scale", "expected int"]),  # rclpy refuses a double for an integer too
-    ("enabled", 1, ["enabled", "expected bool"]),
-    ("inner.rate", 500.0, ["inner.rate", "outside its range [1.0, 120.0] Hz"]),
-    ("mode", "fast", ["mode", "not one of ['lockstep', 'realtime']"]),
-    ("topics", "/a", ["topics", "expected a list of str"]),
-    ("topics", ["/a", 3], ["topics", "expected a list of str"]),
-])
+@pytest.mark.parametrize(
+    "key, value, words",
+    [
+        ("inner.rate", "fast", ["inner.rate", "expected float"]),
+        ("inner.scale", 2.0, ["inner.scale", "expected int"]),  # rclpy refuses a double for an integer too
+        ("enabled", 1, ["enabled", "expected bool"]),
+        ("inner.rate", 500.0, ["inner.rate", "outside its range [1.0, 120.0] Hz"]),
+        ("mode", "fast", ["mode", "not one of ['lockstep', 'realtime']"]),
+        ("topics", "/a", ["topics", "expected a list of str"]),
+        ("topics", ["/a", 3], ["topics", "expected a list of str"]),
+    ],
+)
 def test_from_values_names_the_key_of_a_wrong_value(key, value, words):
     with pytest.raises(ConfigError) as exc:
         from_values(Outer, {key: value}, where="node 'x'")
@@ -109,8 +112,11 @@ def test_invalid_definitions_are_refused():
     class EmptyList:
         x: tuple = setting((), "nothing to type it by")
 
-    for cls, words in ((BadDefault, "outside its range"), (Twice, "two settings are named 'rate'"),
-                       (EmptyList, "non-empty default")):
+    for cls, words in (
+        (BadDefault, "outside its range"),
+        (Twice, "two settings are named 'rate'"),
+        (EmptyList, "non-empty default"),
+    ):
         with pytest.raises(ConfigError, match=words):
             describe(cls)
     with pytest.raises(ConfigError, match="unknown fields"):
@@ -119,8 +125,10 @@ def test_invalid_definitions_are_refused():
 
 def test_params_file_values_merges_wildcard_then_node_entry(tmp_path):
     f = tmp_path / "p.yaml"
-    f.write_text("/**:\n  ros__parameters: {rate: 10.0, shared: 1}\n"
-                 "planner:\n  ros__parameters: {rate: 20.0, gains: {kp: 1.5}}\n")
+    f.write_text(
+        "/**:\n  ros__parameters: {rate: 10.0, shared: 1}\n"
+        "planner:\n  ros__parameters: {rate: 20.0, gains: {kp: 1.5}}\n"
+    )
     assert params_file_values(f, "planner") == {"rate": 20.0, "shared": 1, "gains.kp": 1.5}
     assert params_file_values(f, "/ns/other") == {"rate": 10.0, "shared": 1}
     g = tmp_path / "q.yaml"

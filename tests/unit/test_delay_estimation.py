@@ -15,8 +15,12 @@ def drive(delay_ms: float, period_ms: float, tau: float, seconds: float = 6.0, q
     """Random-walk joint velocity commands every period_ms acting delay_ms later on the arm; the estimator sees
     the commands at their send time and the arm's velocities at 125 Hz."""
     rng = np.random.default_rng(seed)
-    cfg = ArmDynamicsConfig(motor_time_constant=tau, encoder_noise=0.0, command_timeout=10.0,
-                            **({} if qdd is None else {"qdd_max": (qdd,) * 4}))
+    cfg = ArmDynamicsConfig(
+        motor_time_constant=tau,
+        encoder_noise=0.0,
+        command_timeout=10.0,
+        **({} if qdd is None else {"qdd_max": (qdd,) * 4}),
+    )
     arm = ArmDynamics((Q_MIN + Q_MAX) / 2, cfg)
     est = DelayEstimator(prior=0.075)
     next_cmd_ns, cmd = 0, np.full(4, 0.2)

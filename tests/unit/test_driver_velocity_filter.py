@@ -252,8 +252,7 @@ def test_bad_twists_are_rejected_counted_and_the_arm_decays(twist, frame, words)
             t_zero = k * H
     assert t_zero is not None and t_zero <= bound + H + 1e-9
     # A good twist afterwards is taken again.
-    driver.set_twist(t + (k + 1) * H, six(np.array([0.05, 0.0, 0.0, 0.0])),
-                     stamp_ns=int((t + (k + 1) * H) * 1e9))
+    driver.set_twist(t + (k + 1) * H, six(np.array([0.05, 0.0, 0.0, 0.0])), stamp_ns=int((t + (k + 1) * H) * 1e9))
     assert driver.step(t + (k + 1) * H).status == DriverStatus.OK
 
 
@@ -476,8 +475,9 @@ def test_an_output_whose_send_was_held_up_past_the_zone_only_brakes():
 
 
 def test_no_faster_keeps_direction_and_caps_speed():
-    np.testing.assert_allclose(no_faster(np.array([0.5, -0.2, 0.3, -0.1]), np.array([0.3, -0.4, -0.1, 0.0])),
-                               [0.3, -0.2, 0.0, 0.0])
+    np.testing.assert_allclose(
+        no_faster(np.array([0.5, -0.2, 0.3, -0.1]), np.array([0.3, -0.4, -0.1, 0.0])), [0.3, -0.2, 0.0, 0.0]
+    )
 
 
 def test_joint_states_are_dated_by_their_stamp():
@@ -548,7 +548,13 @@ def test_a_stalled_driver_never_drives_a_joint_onto_its_hard_stop(stall_at):
     arm = ArmDynamics(q0, ArmDynamicsConfig(encoder_noise=0.0))
     driver = VelocityDriver(DriverConfig())
     push = np.array([0.0, 0.0, QD_MAX[2], 0.0])
-    _arm_loop(driver, arm, 2.5, lambda t, q: six(ARM.reduced_camera_jacobian(q) @ push), delay_ns=2_000_000,
-              stall=(stall_at, stall_at + 0.3))
+    _arm_loop(
+        driver,
+        arm,
+        2.5,
+        lambda t, q: six(ARM.reduced_camera_jacobian(q) @ push),
+        delay_ns=2_000_000,
+        stall=(stall_at, stall_at + 0.3),
+    )
     assert arm.limit_hits == 0 and arm.q[2] < Q_MAX[2], (arm.q, arm.limit_hits)
     assert arm.q[2] > Q_MAX[2] - 0.15  # it did go most of the way

@@ -19,8 +19,11 @@ def test_parse_bands():
 def test_seeds_are_reproducible_independent_and_shared_by_methods():
     a = benchmark.run_seed(0, (0.10, 0.15), 3)
     assert a == benchmark.run_seed(0, (0.10, 0.15), 3)
-    others = {benchmark.run_seed(0, (0.10, 0.15), 4), benchmark.run_seed(0, (0.25, 0.30), 3),
-              benchmark.run_seed(1, (0.10, 0.15), 3)}
+    others = {
+        benchmark.run_seed(0, (0.10, 0.15), 4),
+        benchmark.run_seed(0, (0.25, 0.30), 3),
+        benchmark.run_seed(1, (0.10, 0.15), 3),
+    }
     assert a not in others and len(others) == 3
     specs = benchmark.make_specs(list(benchmark.METHODS), [(0.25, 0.30), (0.70, 0.80)], 3, 4, 7)
     assert len(specs) == 2 * 2 * 3
@@ -35,9 +38,16 @@ def test_seeds_are_reproducible_independent_and_shared_by_methods():
 
 
 def test_converge_times_and_reason_categories():
-    events = [(1.0, "PREPOSITION", 1, 4, ""), (2.0, "TARGET", 1, 4, ""), (2.2, "PREPOSITION", 1, 4, "lost"),
-              (2.5, "TARGET", 1, 4, ""), (3.25, "SPRAY", 1, 4, ""), (3.75, "RELEASE", 1, 4, ""),
-              (4.0, "TARGET", 2, 5, ""), (5.0, "ABORT", 2, 5, "timeout")]
+    events = [
+        (1.0, "PREPOSITION", 1, 4, ""),
+        (2.0, "TARGET", 1, 4, ""),
+        (2.2, "PREPOSITION", 1, 4, "lost"),
+        (2.5, "TARGET", 1, 4, ""),
+        (3.25, "SPRAY", 1, 4, ""),
+        (3.75, "RELEASE", 1, 4, ""),
+        (4.0, "TARGET", 2, 5, ""),
+        (5.0, "ABORT", 2, 5, "timeout"),
+    ]
     assert benchmark.converge_times(events) == {4: pytest.approx(0.75)}
     assert benchmark.reason_category("aborted: lost target") == "lost target"
     assert benchmark.reason_category("spot off the centroid (0.13 d)") == "off centroid"
@@ -61,8 +71,9 @@ def _pct(text):
 @pytest.mark.slow  # a closed-loop run
 def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
     out = tmp_path / "bench"
-    rc = benchmark.main(["--bands", "0.25-0.30", "--runs", "1", "--leaves", "3", "--out", str(out), "--jobs", "2",
-                         "--seed", "3"])
+    rc = benchmark.main(
+        ["--bands", "0.25-0.30", "--runs", "1", "--leaves", "3", "--out", str(out), "--jobs", "2", "--seed", "3"]
+    )
     assert rc == 0
     printed = capsys.readouterr().out
     assert printed.count("effective, sim") == 2  # one progress line per run
@@ -101,8 +112,13 @@ def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
         why = next(ln for ln in md.split("## Reasons")[1].splitlines() if ln.startswith(f"| 250–300 | {name} |"))
         counts = [int(n) for n in re.findall(r": (\d+)", why)]
         assert sum(counts) == 3 - eff
-    for png in ("effective_rate.png", "trace_baseline.png", "trace_potential_field.png",
-                "image_path_baseline.png", "image_path_potential_field.png"):
+    for png in (
+        "effective_rate.png",
+        "trace_baseline.png",
+        "trace_potential_field.png",
+        "image_path_baseline.png",
+        "image_path_potential_field.png",
+    ):
         assert (out / png).stat().st_size > 10_000
 
 

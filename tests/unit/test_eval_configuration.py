@@ -52,20 +52,39 @@ def test_set_planner_servo_gain_reaches_the_closed_loops_task(task_config):
 
 def test_set_reaches_the_benchmarks_runs(task_config, tmp_path):
     with pytest.raises(Stop):
-        benchmark.main(["--methods", "potential_field", "--bands", "0.25-0.30", "--runs", "1", "--leaves", "1",
-                        "--jobs", "1", "--no-plots", "--out", str(tmp_path / "b"),
-                        "--set", "planner.servo_gain=12"])
+        benchmark.main(
+            [
+                "--methods",
+                "potential_field",
+                "--bands",
+                "0.25-0.30",
+                "--runs",
+                "1",
+                "--leaves",
+                "1",
+                "--jobs",
+                "1",
+                "--no-plots",
+                "--out",
+                str(tmp_path / "b"),
+                "--set",
+                "planner.servo_gain=12",
+            ]
+        )
     assert task_config["task"].servo_gain == 12.0 and task_config["task"].method == "potential_field"
 
 
-@pytest.mark.parametrize("override, words", [
-    ("planner.servo_gian=12", ["servo_gian", "did you mean 'servo_gain'"]),
-    ("planner.servo_gain=fast", ["servo_gain", "expected float"]),
-    ("planner.servo_gain=100", ["servo_gain", "outside its range [0.1, 30.0] 1/s"]),
-    ("scene_localizer.segmentation.scale=1.5", ["segmentation.scale", "expected int"]),
-    ("planer.servo_gain=12", ["'planer' is neither a setting", "nor a node of the graph"]),
-    ("mode=realtime", ["lockstep"]),
-])
+@pytest.mark.parametrize(
+    "override, words",
+    [
+        ("planner.servo_gian=12", ["servo_gian", "did you mean 'servo_gain'"]),
+        ("planner.servo_gain=fast", ["servo_gain", "expected float"]),
+        ("planner.servo_gain=100", ["servo_gain", "outside its range [0.1, 30.0] 1/s"]),
+        ("scene_localizer.segmentation.scale=1.5", ["segmentation.scale", "expected int"]),
+        ("planer.servo_gain=12", ["'planer' is neither a setting", "nor a node of the graph"]),
+        ("mode=realtime", ["lockstep"]),
+    ],
+)
 def test_a_bad_override_fails_clearly_before_anything_runs(override, words, monkeypatch, capsys, tmp_path):
     def never(*args, **kwargs):
         raise AssertionError("the run started")
@@ -86,10 +105,14 @@ def test_a_bad_override_fails_clearly_before_anything_runs(override, words, monk
 
 @pytest.mark.slow  # a closed-loop run
 def test_the_loop_records_the_values_it_ran_with(monkeypatch):
-    res = closed_loop.run(closed_loop.LoopConfig(seed=4, overrides={"row": {"num_leaves": 1}}),
-                          configuration.resolve(["planner.servo_gain=12"]))
+    res = closed_loop.run(
+        closed_loop.LoopConfig(seed=4, overrides={"row": {"num_leaves": 1}}),
+        configuration.resolve(["planner.servo_gain=12"]),
+    )
     assert res.settings["planner"]["servo_gain"] == 12.0 and res.settings["simulator"]["seed"] == 4
     assert res.settings["overrides"] == ["planner.servo_gain=12"]
     # the recorded values are a complete configuration again
-    assert to_values(from_values(configuration.NODE_CONFIGS["planner"], res.settings["planner"])) == \
-        res.settings["planner"]
+    assert (
+        to_values(from_values(configuration.NODE_CONFIGS["planner"], res.settings["planner"]))
+        == res.settings["planner"]
+    )

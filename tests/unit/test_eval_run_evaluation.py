@@ -26,8 +26,10 @@ from spray_core import transforms as tf
 from spray_core.arm_model import ACTIVE_JOINTS, Q_MAX, Q_MIN
 
 DT = 1.0 / 30.0
-LEAVES = [LeafInfo(0, 0.04, 0.10, 0.10 + 2.8 * 0.04, (1.20, -0.32, 0.10)),
-          LeafInfo(1, 0.05, 0.15, 0.15 + 2.8 * 0.05, (1.70, -0.36, 0.15))]
+LEAVES = [
+    LeafInfo(0, 0.04, 0.10, 0.10 + 2.8 * 0.04, (1.20, -0.32, 0.10)),
+    LeafInfo(1, 0.05, 0.15, 0.15 + 2.8 * 0.05, (1.70, -0.36, 0.15)),
+]
 
 
 # ---------------------------------------------------------------------------------------------- small parts
@@ -55,10 +57,20 @@ def test_nearest_leaf_by_centroid_and_horizontally():
 def test_quaternion_matrix_matches_rpy(rpy):
     r, p, y = rpy
     # quaternion of Rz(y) Ry(p) Rx(r) (the standard formula), checked against spray_core's rotation matrices
-    cr, sr, cp, sp, cy, sy = (math.cos(r / 2), math.sin(r / 2), math.cos(p / 2), math.sin(p / 2),
-                              math.cos(y / 2), math.sin(y / 2))
-    q = (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-         cr * cp * cy + sr * sp * sy)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r / 2),
+        math.sin(r / 2),
+        math.cos(p / 2),
+        math.sin(p / 2),
+        math.cos(y / 2),
+        math.sin(y / 2),
+    )
+    q = (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
     np.testing.assert_allclose(quaternion_matrix(*q), tf.rpy_matrix(r, p, y), atol=1e-12)
     np.testing.assert_allclose(quaternion_matrix(*(2 * v for v in q)), tf.rpy_matrix(r, p, y), atol=1e-12)
     with pytest.raises(ValueError):
@@ -171,8 +183,13 @@ def _frames_run(ev, t0, t1, target, horizontal, height, nozzle, features_ok=True
         if nozzle is not None:  # the planner: nozzle command, then the task state of the same frame
             ev.nozzle(nozzle)
             last = ev.task_log[-1] if ev.task_log else None
-            ev.task_state(t, last.state if last else "IDLE", last.reason if last else "start",
-                          last.crop_id if last else -1, nozzle)
+            ev.task_state(
+                t,
+                last.state if last else "IDLE",
+                last.reason if last else "start",
+                last.crop_id if last else -1,
+                nozzle,
+            )
         t += DT
     return t
 
@@ -238,8 +255,7 @@ def test_run_attributes_each_spray_to_the_leaf_the_spray_line_meets():
     assert not by_id[1]["effective"] and by_id[1]["sprayed"]
     assert by_id[1]["max_horizontal"] == pytest.approx(0.3) and "spot off the centroid" in by_id[1]["reason"]
     assert res["summary"]["effective"] == 1 and res["summary"]["sprayed"] == 2
-    assert [e["state"] for e in res["task_log"]] == ["IDLE", "PREPOSITION", "SPRAY", "RELEASE", "SPRAY",
-                                                     "RELEASE"]
+    assert [e["state"] for e in res["task_log"]] == ["IDLE", "PREPOSITION", "SPRAY", "RELEASE", "SPRAY", "RELEASE"]
     assert res["task_log"][-1]["leaf_id"] == 1
     assert res["nozzle_open_without_target"] == 0 and res["counts"]["nozzle_openings"] == 2
     assert res["crop_to_leaf"] == {"11": 0, "12": 1}
@@ -263,8 +279,11 @@ def test_a_spray_that_moves_to_another_leaf_counts_for_each_leaf_separately():
 
 def test_run_reasons_for_leaves_not_sprayed_come_from_the_task_log():
     ev = RunEvaluation()
-    leaves = [*LEAVES, LeafInfo(2, 0.04, 0.1, 0.212, (2.2, -0.32, 0.1)),
-              LeafInfo(3, 0.04, 0.1, 0.212, (2.7, -0.32, 0.1))]
+    leaves = [
+        *LEAVES,
+        LeafInfo(2, 0.04, 0.1, 0.212, (2.2, -0.32, 0.1)),
+        LeafInfo(3, 0.04, 0.1, 0.212, (2.7, -0.32, 0.1)),
+    ]
     ev.set_leaves(leaves)
     ev.base_pose(0.0, np.eye(4))
     ev.crops(0.0, [(1, leaves[0].position), (2, leaves[1].position), (3, leaves[2].position)])
@@ -300,8 +319,7 @@ def test_target_and_error_of_a_stamp_pair_in_either_order_and_a_lost_part_is_cou
     ev = RunEvaluation()
     ev.set_leaves(LEAVES)
     # each topic in order, the errors running ahead of the targets; stamp 0 lost its target, stamp 5 its error
-    for kind, k in (("e", 0), ("e", 1), ("e", 2), ("t", 1), ("e", 3), ("t", 2), ("e", 4), ("t", 3), ("t", 4),
-                    ("t", 5)):
+    for kind, k in (("e", 0), ("e", 1), ("e", 2), ("t", 1), ("e", 3), ("t", 2), ("e", 4), ("t", 3), ("t", 4), ("t", 5)):
         if kind == "e":
             ev.spray_error(k * DT, math.nan if k == 4 else 0.02, 0.0)  # NaN: spot undefined, an infinite error
         else:
@@ -310,8 +328,10 @@ def test_target_and_error_of_a_stamp_pair_in_either_order_and_a_lost_part_is_cou
     ev.nozzle(True)
     ev.task_state(0.0, "SPRAY", "", -1, True)  # open from 0 + latency: samples 2, 3, 4 are open
     res = ev.results()
-    assert res["input_errors"] == {"spray target missing for a truth stamp": 1,
-                                   "spray error missing for a truth stamp": 1}
+    assert res["input_errors"] == {
+        "spray target missing for a truth stamp": 1,
+        "spray error missing for a truth stamp": 1,
+    }
     assert res["counts"]["truth_samples"] == 5
     s0, s1 = ev.sprays.leaves[0], ev.sprays.leaves[1]
     assert (s0.samples, s1.samples) == (2, 1) and s0.max_horizontal == math.inf and s1.max_horizontal == 0.02
@@ -362,16 +382,19 @@ def _trace(spans, spray_duration=0.5, rate=30.0, t_end=3.0):
     return ev.results()[0]
 
 
-@pytest.mark.parametrize("spans, effective, why", [
-    ([(1.0, 1.5, 0.05, 0.01)], True, ""),  # one continuous 0.5 s spray on target
-    ([(1.0, 1.55, 0.05, 0.01)], True, ""),
-    ([(1.0, 1.3, 0.05, 0.01), (1.6, 1.9, 0.05, 0.01)], False, "cut short"),  # 0.3 + 0.3 s: never added up
-    ([(1.0, 1.45, 0.05, 0.01)], False, "cut short"),  # 0.45 s (0.9 x 0.5 s passed before)
-    ([(1.0, 1.5, 0.12, 0.01)], False, "spot off the centroid (0.12 d)"),
-    ([(1.0, 1.5, 0.05, 0.06)], False, "nozzle height off"),
-    # a short spray off target, then a complete one on target: the leaf got its spray
-    ([(0.5, 0.7, 0.3, 0.01), (1.0, 1.5, 0.05, 0.01)], True, ""),
-])
+@pytest.mark.parametrize(
+    "spans, effective, why",
+    [
+        ([(1.0, 1.5, 0.05, 0.01)], True, ""),  # one continuous 0.5 s spray on target
+        ([(1.0, 1.55, 0.05, 0.01)], True, ""),
+        ([(1.0, 1.3, 0.05, 0.01), (1.6, 1.9, 0.05, 0.01)], False, "cut short"),  # 0.3 + 0.3 s: never added up
+        ([(1.0, 1.45, 0.05, 0.01)], False, "cut short"),  # 0.45 s (0.9 x 0.5 s passed before)
+        ([(1.0, 1.5, 0.12, 0.01)], False, "spot off the centroid (0.12 d)"),
+        ([(1.0, 1.5, 0.05, 0.06)], False, "nozzle height off"),
+        # a short spray off target, then a complete one on target: the leaf got its spray
+        ([(0.5, 0.7, 0.3, 0.01), (1.0, 1.5, 0.05, 0.01)], True, ""),
+    ],
+)
 def test_an_effective_spray_is_one_continuous_spray_of_the_whole_duration_on_target(spans, effective, why):
     leaf = _trace(spans)
     assert leaf.effective(0.5) is effective

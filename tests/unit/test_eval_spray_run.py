@@ -18,11 +18,13 @@ GRAPH = ROOT / "src" / "spray_launch" / "config" / "spray_run.yaml"
 
 
 def test_scenario_overrides_from_speed_and_items():
-    over = spray_run.scenario_overrides(0.12, ["row.first_leaf_x=0.6", "row.spacing=[0.4, 0.4]",
-                                               "platform.jolts.enabled=false"])
-    assert over == {"platform": {"speed_profile": {"type": "constant", "speed": 0.12},
-                                 "jolts": {"enabled": False}},
-                    "row": {"first_leaf_x": 0.6, "spacing": [0.4, 0.4]}}
+    over = spray_run.scenario_overrides(
+        0.12, ["row.first_leaf_x=0.6", "row.spacing=[0.4, 0.4]", "platform.jolts.enabled=false"]
+    )
+    assert over == {
+        "platform": {"speed_profile": {"type": "constant", "speed": 0.12}, "jolts": {"enabled": False}},
+        "row": {"first_leaf_x": 0.6, "spacing": [0.4, 0.4]},
+    }
     assert spray_run.scenario_overrides(None, []) == {}
     with pytest.raises(LaunchError):
         spray_run.scenario_overrides(0.0, [])
@@ -31,10 +33,27 @@ def test_scenario_overrides_from_speed_and_items():
 
 
 def test_launch_overrides_make_a_valid_graph_with_the_evaluator(tmp_path):
-    ns = type("A", (), dict(mode="realtime", method="baseline", no_record=True, out=str(tmp_path), verbose=False,
-                            seed=4, leaves=3, domain=77, set=["planner.parameters.servo_gain=6.0"]))()
-    g = build_graph(load_graph_file(GRAPH), source=GRAPH, run_dir=tmp_path,
-                    overrides=spray_run.launch_overrides(ns, tmp_path / "scenario.yaml"))
+    ns = type(
+        "A",
+        (),
+        dict(
+            mode="realtime",
+            method="baseline",
+            no_record=True,
+            out=str(tmp_path),
+            verbose=False,
+            seed=4,
+            leaves=3,
+            domain=77,
+            set=["planner.parameters.servo_gain=6.0"],
+        ),
+    )()
+    g = build_graph(
+        load_graph_file(GRAPH),
+        source=GRAPH,
+        run_dir=tmp_path,
+        overrides=spray_run.launch_overrides(ns, tmp_path / "scenario.yaml"),
+    )
     assert g.settings["mode"] == "realtime" and g.settings["method"] == "baseline"
     assert g.settings["domain_id"] == 77 and not g.settings["record"] and "recorder" in g.disabled
     sim = g.node("simulator").parameters
@@ -48,22 +67,67 @@ def test_launch_overrides_make_a_valid_graph_with_the_evaluator(tmp_path):
 
 def _results():
     return {
-        "complete": True, "finished": "finished: platform passed the last leaf",
+        "complete": True,
+        "finished": "finished: platform passed the last leaf",
         "leaves": [
-            {"id": 0, "d": 0.04, "h": 0.21, "position": [1.2, -0.3, 0.1], "sprayed": True, "effective": True,
-             "max_horizontal": 0.051, "max_height": 0.004, "spray_time": 0.5, "reason": ""},
-            {"id": 1, "d": 0.05, "h": 0.29, "position": [1.7, -0.35, 0.15], "sprayed": True, "effective": False,
-             "max_horizontal": 0.31, "max_height": 0.02, "spray_time": 0.5, "reason": "spot off the centroid"},
-            {"id": 2, "d": 0.05, "h": 0.29, "position": [2.2, -0.3, 0.15], "sprayed": False, "effective": False,
-             "max_horizontal": 0.0, "max_height": 0.0, "spray_time": 0.0, "reason": "ABORT: no convergence"},
+            {
+                "id": 0,
+                "d": 0.04,
+                "h": 0.21,
+                "position": [1.2, -0.3, 0.1],
+                "sprayed": True,
+                "effective": True,
+                "max_horizontal": 0.051,
+                "max_height": 0.004,
+                "spray_time": 0.5,
+                "reason": "",
+            },
+            {
+                "id": 1,
+                "d": 0.05,
+                "h": 0.29,
+                "position": [1.7, -0.35, 0.15],
+                "sprayed": True,
+                "effective": False,
+                "max_horizontal": 0.31,
+                "max_height": 0.02,
+                "spray_time": 0.5,
+                "reason": "spot off the centroid",
+            },
+            {
+                "id": 2,
+                "d": 0.05,
+                "h": 0.29,
+                "position": [2.2, -0.3, 0.15],
+                "sprayed": False,
+                "effective": False,
+                "max_horizontal": 0.0,
+                "max_height": 0.0,
+                "spray_time": 0.0,
+                "reason": "ABORT: no convergence",
+            },
         ],
-        "summary": {"leaves": 3, "effective": 1, "effective_rate": 1 / 3, "sprayed": 2, "worst_horizontal": 0.31,
-                    "worst_height": 0.02},
+        "summary": {
+            "leaves": 3,
+            "effective": 1,
+            "effective_rate": 1 / 3,
+            "sprayed": 2,
+            "worst_horizontal": 0.31,
+            "worst_height": 0.02,
+        },
         "joint_margins": {"waist": {"min_margin": 0.2}, "elbow": {"min_margin": 0.06}},
-        "joint_samples_out_of_range": 0, "nozzle_open_without_target": 0, "nozzle_open_without_target_samples": 0,
-        "nozzle_open_checks": 31, "counts": {"nozzle_openings": 2},
-        "simulator_status": {"sim_time": 20.5, "hand_frames": 615.0, "commands": 615.0, "lockstep_timeouts": 0.0,
-                             "joint_limit_hits": 0.0},
+        "joint_samples_out_of_range": 0,
+        "nozzle_open_without_target": 0,
+        "nozzle_open_without_target_samples": 0,
+        "nozzle_open_checks": 31,
+        "counts": {"nozzle_openings": 2},
+        "simulator_status": {
+            "sim_time": 20.5,
+            "hand_frames": 615.0,
+            "commands": 615.0,
+            "lockstep_timeouts": 0.0,
+            "joint_limit_hits": 0.0,
+        },
     }
 
 
@@ -82,7 +146,9 @@ def test_error_plot_is_written(tmp_path):
 
     p = run_plots.plot_errors(_results(), tmp_path / "errors.png")
     assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    track = {"xyz": np.array([[1.0, -0.3, 0.2], [1.2, -0.3, 0.21], [1.3, -0.3, 0.2]]),
-             "open": np.array([False, True, False])}
+    track = {
+        "xyz": np.array([[1.0, -0.3, 0.2], [1.2, -0.3, 0.21], [1.3, -0.3, 0.2]]),
+        "open": np.array([False, True, False]),
+    }
     p = run_plots.plot_nozzle_path(_results(), track, tmp_path / "path.png")
     assert p.is_file() and p.stat().st_size > 1000

@@ -63,8 +63,14 @@ def test_four_dof_servo_turns_the_wrist_for_the_orientation_feature():
     assert v[3] > 0  # the orientation feature decreases with +ωz
     np.testing.assert_allclose(v[:3], 0.0, atol=1e-9)
     # Orientation is defined modulo π: an error of π − 0.1 is really −0.1.
-    v_wrap = baseline_velocity(CAM, np.array([500.0, 500.0, 262.0, np.pi / 2 - 0.05]),
-                               np.array([500.0, 500.0, 262.0, -np.pi / 2 + 0.05]), Z_STAR, 5.0, dof=4)
+    v_wrap = baseline_velocity(
+        CAM,
+        np.array([500.0, 500.0, 262.0, np.pi / 2 - 0.05]),
+        np.array([500.0, 500.0, 262.0, -np.pi / 2 + 0.05]),
+        Z_STAR,
+        5.0,
+        dof=4,
+    )
     assert v_wrap[3] == pytest.approx(-5.0 * 0.1)
 
 

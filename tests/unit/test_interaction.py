@@ -53,12 +53,12 @@ def test_interaction_matrix_matches_finite_differences_on_rendered_images():
 
 def test_interaction_matrix_matches_exact_polygon_derivatives():
     """The same check without rasterisation: exact polygon moments, tight tolerance."""
+
     def exact(T):
         f = features_from_moments(projected_moments(CAM, T, LEAF.world_polygon()))
         return np.array([f.xg, f.yg, f.size, f.orientation])
 
-    L = interaction_matrix(projected_moments(CAM, CAMERA_POSE, LEAF.world_polygon()), CAM, DEPTH,
-                           with_orientation=True)
+    L = interaction_matrix(projected_moments(CAM, CAMERA_POSE, LEAF.world_polygon()), CAM, DEPTH, with_orientation=True)
     for j in range(6):
         h = 1e-5
         fd = (exact(_camera_moved(j, h)) - exact(_camera_moved(j, -h))) / (2 * h)

@@ -21,18 +21,25 @@ def write(tmp_path, data):
     return path
 
 
-GOOD = {"container": "control", "components": [
-    {"name": "a", "component": "collections:OrderedDict", "ros_args": ["--ros-args", "-r", "__node:=a"]}]}
+GOOD = {
+    "container": "control",
+    "components": [
+        {"name": "a", "component": "collections:OrderedDict", "ros_args": ["--ros-args", "-r", "__node:=a"]}
+    ],
+}
 
 
-@pytest.mark.parametrize("data, message", [
-    ("container: [\n", "is not valid YAML"),
-    ({"components": GOOD["components"]}, "expected a mapping with 'container'"),
-    ({"container": "c", "components": []}, "'components' must be a non-empty list"),
-    ({"container": "c", "components": [{"name": "a", "component": "m:C"}]}, "components[0] needs 'name'"),
-    ({"container": "c", "components": [{"name": "a", "component": "m:C", "ros_args": [1]}]}, "components[0]"),
-    ({**GOOD, "executor": "multi"}, "executor must be one of single_threaded, events"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ("container: [\n", "is not valid YAML"),
+        ({"components": GOOD["components"]}, "expected a mapping with 'container'"),
+        ({"container": "c", "components": []}, "'components' must be a non-empty list"),
+        ({"container": "c", "components": [{"name": "a", "component": "m:C"}]}, "components[0] needs 'name'"),
+        ({"container": "c", "components": [{"name": "a", "component": "m:C", "ros_args": [1]}]}, "components[0]"),
+        ({**GOOD, "executor": "multi"}, "executor must be one of single_threaded, events"),
+    ],
+)
 def test_bad_spec_files_are_rejected(tmp_path, data, message):
     with pytest.raises(ContainerError) as exc:
         load_spec(write(tmp_path, data))
@@ -45,10 +52,12 @@ def test_components_are_looked_up_by_module_and_class():
     import collections
 
     assert load_component("collections:OrderedDict") is collections.OrderedDict
-    for ref, message in (("collections", "expected 'package.module:ClassName'"),
-                         ("no_such_module_xyz:C", "cannot import no_such_module_xyz"),
-                         ("collections:no_such_class", "has no class no_such_class"),
-                         ("collections:namedtuple", "has no class namedtuple")):  # a function, no class
+    for ref, message in (
+        ("collections", "expected 'package.module:ClassName'"),
+        ("no_such_module_xyz:C", "cannot import no_such_module_xyz"),
+        ("collections:no_such_class", "has no class no_such_class"),
+        ("collections:namedtuple", "has no class namedtuple"),
+    ):  # a function, no class
         with pytest.raises(ContainerError, match=message):
             load_component(ref)
 
@@ -62,15 +71,26 @@ def test_factories_give_each_node_only_its_own_arguments(tmp_path, monkeypatch):
 
     monkeypatch.setitem(sys.modules, "fake_components", type(sys)("fake_components"))
     sys.modules["fake_components"].Fake = Fake
-    spec = load_spec(write(tmp_path, {"container": "c", "components": [
-        {"name": "a", "component": "fake_components:Fake", "ros_args": ["--ros-args", "-r", "__node:=a"]},
-        {"name": "b", "component": "fake_components:Fake", "ros_args": ["--ros-args", "-r", "__node:=b"]}]}))
+    spec = load_spec(
+        write(
+            tmp_path,
+            {
+                "container": "c",
+                "components": [
+                    {"name": "a", "component": "fake_components:Fake", "ros_args": ["--ros-args", "-r", "__node:=a"]},
+                    {"name": "b", "component": "fake_components:Fake", "ros_args": ["--ros-args", "-r", "__node:=b"]},
+                ],
+            },
+        )
+    )
     factories = node_factories(spec)
     assert made == []  # built later, by spin_nodes
     for f in factories:
         f()
-    assert made == [{"cli_args": ["--ros-args", "-r", "__node:=a"], "use_global_arguments": False},
-                    {"cli_args": ["--ros-args", "-r", "__node:=b"], "use_global_arguments": False}]
+    assert made == [
+        {"cli_args": ["--ros-args", "-r", "__node:=a"], "use_global_arguments": False},
+        {"cli_args": ["--ros-args", "-r", "__node:=b"], "use_global_arguments": False},
+    ]
 
 
 def test_main_exits_2_with_the_reason(tmp_path, capsys):
@@ -80,13 +100,28 @@ def test_main_exits_2_with_the_reason(tmp_path, capsys):
 
 
 def test_supervisor_runs_a_container_as_one_child(tmp_path, ros_domain):
-    raw = {"settings": {"log_dir": str(tmp_path), "domain_id": ros_domain},
-           "nodes": [{"name": "sim", "module": "some.sim", "exit_ends_run": True},
-                     {"name": "planner", "module": "pkg.planner_node", "component": "pkg.planner_node:PlannerNode",
-                      "container": "control", "required": False, "outputs": {"log": "p.txt"},
-                      "shutdown_timeout": 7.0},
-                     {"name": "driver", "module": "pkg.driver_node", "component": "pkg.driver_node:DriverNode",
-                      "container": "control", "parameters": {"rate": 100}}]}
+    raw = {
+        "settings": {"log_dir": str(tmp_path), "domain_id": ros_domain},
+        "nodes": [
+            {"name": "sim", "module": "some.sim", "exit_ends_run": True},
+            {
+                "name": "planner",
+                "module": "pkg.planner_node",
+                "component": "pkg.planner_node:PlannerNode",
+                "container": "control",
+                "required": False,
+                "outputs": {"log": "p.txt"},
+                "shutdown_timeout": 7.0,
+            },
+            {
+                "name": "driver",
+                "module": "pkg.driver_node",
+                "component": "pkg.driver_node:DriverNode",
+                "container": "control",
+                "parameters": {"rate": 100},
+            },
+        ],
+    }
     run_dir = tmp_path / "run"
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=run_dir)
     sup = Supervisor(g, run_dir)
@@ -104,15 +139,21 @@ def test_supervisor_runs_a_container_as_one_child(tmp_path, ros_domain):
     spec = load_spec(spec_file)
     assert [c["name"] for c in spec["components"]] == ["planner", "driver"]
     driver_params = run_dir / "params" / "driver.params.yaml"
-    assert spec["components"][1]["ros_args"] == ["--ros-args", "-r", "__node:=driver", "--params-file",
-                                                 str(driver_params)]
+    assert spec["components"][1]["ros_args"] == [
+        "--ros-args",
+        "-r",
+        "__node:=driver",
+        "--params-file",
+        str(driver_params),
+    ]
     assert yaml.safe_load(driver_params.read_text())["driver"]["ros__parameters"]["rate"] == 100
     summary = yaml.safe_load((run_dir / "launch.yaml").read_text())
     assert summary["nodes"]["driver"]["container"] == "control" and summary["nodes"]["sim"]["container"] is None
     assert summary["nodes"]["driver"]["argv"][:3] == [sys.executable, "-m", "pkg.driver_node"]  # how it runs alone
-    assert summary["processes"] == {"sim": {"argv": sim.argv, "nodes": ["sim"], "priority": None},
-                                    "control": {"argv": control.argv, "nodes": ["planner", "driver"],
-                                                "priority": None}}
+    assert summary["processes"] == {
+        "sim": {"argv": sim.argv, "nodes": ["sim"], "priority": None},
+        "control": {"argv": control.argv, "nodes": ["planner", "driver"], "priority": None},
+    }
 
 
 def test_executor_kinds():
@@ -133,8 +174,9 @@ def test_the_container_executor_setting_reaches_the_spec_file(tmp_path):
         build_graph({"settings": {"container_executor": "multi"}, "nodes": nodes})
     for kind in ("single_threaded", "events"):
         run_dir = tmp_path / kind
-        g = build_graph({"settings": {"log_dir": str(tmp_path), "container_executor": kind}, "nodes": nodes},
-                        run_dir=run_dir)
+        g = build_graph(
+            {"settings": {"log_dir": str(tmp_path), "container_executor": kind}, "nodes": nodes}, run_dir=run_dir
+        )
         Supervisor(g, run_dir).prepare()
         assert load_spec(run_dir / "params" / "c.container.yaml")["executor"] == kind
 

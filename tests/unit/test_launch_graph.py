@@ -61,30 +61,36 @@ def test_domain_id_defaults_to_the_environment(monkeypatch):
     assert build_graph(graph([mod("a")])).settings["domain_id"] == 0
 
 
-@pytest.mark.parametrize("raw, message", [
-    ({"settings": {}, "nodes": [mod("a")], "extra": 1}, "unknown key(s) 'extra'"),
-    (graph([mod("a")], modes="lockstep"), "settings: unknown key(s) 'modes'"),
-    (graph([mod("a", paramters={"x": 1})]), "node 'a': unknown key(s) 'paramters'"),
-    (graph([mod("a")], mode="fast"), "settings.mode must be one of ['lockstep', 'realtime']"),
-    (graph([mod("a")], method="magic"), "settings.method must be one of"),
-    (graph([mod("a")], domain_id=300), "domain_id must be an integer in 0..232"),
-    (graph([mod("a")], record="yes"), "settings.record must be true or false"),
-    (graph([mod("a")], shutdown_timeout=-1), "shutdown_timeout must be a number >= 0"),
-    (graph([mod("a", shutdown_timeout="long")]), "node 'a': shutdown_timeout must be a number >= 0 (seconds) or null"),
-    (graph([]), "'nodes' must be a non-empty list"),
-    (graph([mod("a"), mod("a")]), "two nodes are named 'a'"),
-    (graph([{"name": "a"}]), "give exactly one of 'executable'"),
-    (graph([{"name": "a", "module": "m", "program": "p.py"}]), "give exactly one of"),
-    (graph([{"name": "a", "executable": "x"}]), "'executable' needs 'package'"),
-    (graph([mod("bad-name")]), "'name' must be a ROS node name"),
-    (graph([mod("a", required="no")]), "required must be true or false"),
-    (graph([mod("a", parameters={"x": None})]), "parameter x has no value"),
-    (graph([mod("a", parameters={"x": [1, "b"]})]), "a ROS array holds one type"),
-    (graph([mod("a", remappings=["a:b"])]), "must be 'from:=to'"),
-    (graph([mod("a", args=["${nope}"])]), "unknown substitution ${nope}"),
-    (graph([mod("a", args=["x${record_options}"])]), "cannot be part of the string"),
-    (graph([mod("a", enabled=False)]), "every node is disabled"),
-])
+@pytest.mark.parametrize(
+    "raw, message",
+    [
+        ({"settings": {}, "nodes": [mod("a")], "extra": 1}, "unknown key(s) 'extra'"),
+        (graph([mod("a")], modes="lockstep"), "settings: unknown key(s) 'modes'"),
+        (graph([mod("a", paramters={"x": 1})]), "node 'a': unknown key(s) 'paramters'"),
+        (graph([mod("a")], mode="fast"), "settings.mode must be one of ['lockstep', 'realtime']"),
+        (graph([mod("a")], method="magic"), "settings.method must be one of"),
+        (graph([mod("a")], domain_id=300), "domain_id must be an integer in 0..232"),
+        (graph([mod("a")], record="yes"), "settings.record must be true or false"),
+        (graph([mod("a")], shutdown_timeout=-1), "shutdown_timeout must be a number >= 0"),
+        (
+            graph([mod("a", shutdown_timeout="long")]),
+            "node 'a': shutdown_timeout must be a number >= 0 (seconds) or null",
+        ),
+        (graph([]), "'nodes' must be a non-empty list"),
+        (graph([mod("a"), mod("a")]), "two nodes are named 'a'"),
+        (graph([{"name": "a"}]), "give exactly one of 'executable'"),
+        (graph([{"name": "a", "module": "m", "program": "p.py"}]), "give exactly one of"),
+        (graph([{"name": "a", "executable": "x"}]), "'executable' needs 'package'"),
+        (graph([mod("bad-name")]), "'name' must be a ROS node name"),
+        (graph([mod("a", required="no")]), "required must be true or false"),
+        (graph([mod("a", parameters={"x": None})]), "parameter x has no value"),
+        (graph([mod("a", parameters={"x": [1, "b"]})]), "a ROS array holds one type"),
+        (graph([mod("a", remappings=["a:b"])]), "must be 'from:=to'"),
+        (graph([mod("a", args=["${nope}"])]), "unknown substitution ${nope}"),
+        (graph([mod("a", args=["x${record_options}"])]), "cannot be part of the string"),
+        (graph([mod("a", enabled=False)]), "every node is disabled"),
+    ],
+)
 def test_invalid_graphs_are_rejected_with_a_clear_message(raw, message):
     with pytest.raises(LaunchError) as exc:
         build_graph(raw, source="g.yaml")
@@ -118,9 +124,18 @@ def test_parse_override_reads_yaml_values():
 
 def test_overrides_of_settings_node_fields_and_parameters():
     raw = graph([mod("sim", parameters={"seed": 0, "cam": {"fx": 1.0}}), mod("planner", parameters=None)])
-    data = apply_overrides(raw, ["method=baseline", "record=false", "record_options.args=[-a]",
-                                 "sim.required=false", "sim.parameters.seed=3", "sim.parameters.cam.fx=2.5",
-                                 "planner.parameters.gain=0.5"])
+    data = apply_overrides(
+        raw,
+        [
+            "method=baseline",
+            "record=false",
+            "record_options.args=[-a]",
+            "sim.required=false",
+            "sim.parameters.seed=3",
+            "sim.parameters.cam.fx=2.5",
+            "planner.parameters.gain=0.5",
+        ],
+    )
     assert raw["nodes"][0]["parameters"]["seed"] == 0  # the raw graph is not modified
     g = build_graph(data)
     assert g.settings["method"] == "baseline" and g.settings["record"] is False
@@ -132,22 +147,33 @@ def test_overrides_of_settings_node_fields_and_parameters():
 
 def test_a_key_after_the_node_that_is_no_node_field_is_a_parameter():
     raw = graph([mod("sim", parameters={"seed": 0}), mod("planner")])
-    g = build_graph(raw, overrides=["planner.servo_gain=12", "sim.seed=3", "sim.segmentation.scale=2",
-                                    "sim.required=false", "sim.parameters.num_leaves=4"])
+    g = build_graph(
+        raw,
+        overrides=[
+            "planner.servo_gain=12",
+            "sim.seed=3",
+            "sim.segmentation.scale=2",
+            "sim.required=false",
+            "sim.parameters.num_leaves=4",
+        ],
+    )
     assert g.node("planner").parameters == {"servo_gain": 12}
     assert g.node("sim").parameters == {"seed": 3, "segmentation": {"scale": 2}, "num_leaves": 4}
     assert g.node("sim").required is False  # a node field stays a node field
 
 
-@pytest.mark.parametrize("override, message", [
-    ("methd=baseline", "'methd' is neither a setting"),
-    ("sim.args.x=1", "node field 'args' has no sub-keys"),
-    ("sim.name=x", "'name' is not a node field"),
-    ("sim=x", "'' is not a node field"),
-    ("sim.required.x=1", "node field 'required' has no sub-keys"),
-    ("mode.x=1", "setting 'mode' has no sub-keys"),
-    ("mode=fast", "settings.mode must be one of"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("methd=baseline", "'methd' is neither a setting"),
+        ("sim.args.x=1", "node field 'args' has no sub-keys"),
+        ("sim.name=x", "'name' is not a node field"),
+        ("sim=x", "'' is not a node field"),
+        ("sim.required.x=1", "node field 'required' has no sub-keys"),
+        ("mode.x=1", "setting 'mode' has no sub-keys"),
+        ("mode=fast", "settings.mode must be one of"),
+    ],
+)
 def test_bad_overrides_are_rejected(override, message):
     with pytest.raises(LaunchError, match=message.replace("(", r"\(").replace("[", r"\[")):
         build_graph(graph([mod("sim")]), overrides=[override])
@@ -157,8 +183,12 @@ def test_bad_overrides_are_rejected(override, message):
 def test_substitutions_keep_types_and_expand_lists():
     nodes = [
         mod("sim", parameters={"mode": "${mode}", "tag": "run-${method}-${record}", "sim_time": "${use_sim_time}"}),
-        mod("rec", enabled="${record}", args=["-o", "${run_dir}/bag", "${record_options.args}"],
-            outputs={"bag": "${run_dir}/bag"}),
+        mod(
+            "rec",
+            enabled="${record}",
+            args=["-o", "${run_dir}/bag", "${record_options.args}"],
+            outputs={"bag": "${run_dir}/bag"},
+        ),
     ]
     g = build_graph(graph(nodes, record_options={"args": ["--all", "-x", 3]}), run_dir="/tmp/run1")
     sim = g.node("sim")
@@ -172,18 +202,26 @@ def test_substitutions_keep_types_and_expand_lists():
 
 # ------------------------------------------------------------------------------ params files, argv
 def test_generated_params_file_has_the_ros2_layout_and_is_read_back(tmp_path):
-    g = build_graph(graph([mod("planner", parameters={"method": "${method}", "gains": {"k": 2}, "v": [1.0, 2.0]})],
-                          method="baseline"))
+    g = build_graph(
+        graph(
+            [mod("planner", parameters={"method": "${method}", "gains": {"k": 2}, "v": [1.0, 2.0]})], method="baseline"
+        )
+    )
     spec = g.node("planner")
     doc = params_document(spec, g.use_sim_time)
-    assert doc == {"planner": {"ros__parameters": {"method": "baseline", "gains": {"k": 2}, "v": [1.0, 2.0],
-                                                    "use_sim_time": True}}}
+    assert doc == {
+        "planner": {"ros__parameters": {"method": "baseline", "gains": {"k": 2}, "v": [1.0, 2.0], "use_sim_time": True}}
+    }
     path = write_params_file(spec, g.use_sim_time, tmp_path / "params")
     assert path == tmp_path / "params" / "planner.params.yaml"
     assert yaml.safe_load(path.read_text()) == doc
     # read back by the project's own loader, as rcl would: flattened dotted names
-    assert load_yaml_parameters(path, "planner") == {"method": "baseline", "gains.k": 2, "v": [1.0, 2.0],
-                                                     "use_sim_time": True}
+    assert load_yaml_parameters(path, "planner") == {
+        "method": "baseline",
+        "gains.k": 2,
+        "v": [1.0, 2.0],
+        "use_sim_time": True,
+    }
 
 
 def test_a_node_can_keep_its_own_use_sim_time():
@@ -228,13 +266,20 @@ def test_find_executable_in_colcon_layout_and_clear_errors(tmp_path):
 
 def test_resolve_reports_every_missing_program_before_starting(tmp_path):
     fake_install(tmp_path, "spray_sim", scripts=["simulator"], share=[("config/sim.yaml", "simulator: {}\n")])
-    raw = graph([
-        {"name": "simulator", "package": "spray_sim", "executable": "simulator",
-         "params_files": ["pkg://spray_sim/config/sim.yaml"]},
-        {"name": "planner", "package": "spray_planner", "executable": "planner"},
-        {"name": "driver", "package": "spray_sim", "executable": "velocity_driver"},
-        {"name": "extra", "program": "nope.py"},
-    ], install_dir=str(tmp_path / "install"))
+    raw = graph(
+        [
+            {
+                "name": "simulator",
+                "package": "spray_sim",
+                "executable": "simulator",
+                "params_files": ["pkg://spray_sim/config/sim.yaml"],
+            },
+            {"name": "planner", "package": "spray_planner", "executable": "planner"},
+            {"name": "driver", "package": "spray_sim", "executable": "velocity_driver"},
+            {"name": "extra", "program": "nope.py"},
+        ],
+        install_dir=str(tmp_path / "install"),
+    )
     g = build_graph(raw, source=tmp_path / "g.yaml")
     with pytest.raises(LaunchError) as exc:
         resolve_programs(g, ament_prefix_path="")
@@ -248,25 +293,53 @@ def test_resolve_reports_every_missing_program_before_starting(tmp_path):
 def test_command_line_order_names_and_remaps(tmp_path):
     prefix = fake_install(tmp_path, "spray_sim", scripts=["simulator"], share=[("config/sim.yaml", "simulator: {}\n")])
     (tmp_path / "local.yaml").write_text("simulator: {}\n")
-    raw = graph([{"name": "sim2", "package": "spray_sim", "executable": "simulator",
-                  "params_files": ["pkg://spray_sim/config/sim.yaml", "local.yaml"],
-                  "remappings": {"/joint_states": "/sim/joint_states"}, "args": ["--verbose"],
-                  "ros_args": ["--log-level", "debug"]},
-                 {"name": "dummy", "module": "pkg.mod", "remappings": ["/a:=/b"]},
-                 {"name": "plain", "program": "local.yaml", "pass_ros_args": False, "args": ["x"]}],
-                install_dir=str(tmp_path / "install"))
+    raw = graph(
+        [
+            {
+                "name": "sim2",
+                "package": "spray_sim",
+                "executable": "simulator",
+                "params_files": ["pkg://spray_sim/config/sim.yaml", "local.yaml"],
+                "remappings": {"/joint_states": "/sim/joint_states"},
+                "args": ["--verbose"],
+                "ros_args": ["--log-level", "debug"],
+            },
+            {"name": "dummy", "module": "pkg.mod", "remappings": ["/a:=/b"]},
+            {"name": "plain", "program": "local.yaml", "pass_ros_args": False, "args": ["x"]},
+        ],
+        install_dir=str(tmp_path / "install"),
+    )
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=tmp_path / "run")
     sim, dummy, plain = resolve_programs(g, ament_prefix_path="")
     gen = tmp_path / "run" / "params" / "sim2.params.yaml"
     argv = command_line(sim, gen)
-    assert argv == [str(prefix / "lib" / "spray_sim" / "simulator"), "--verbose", "--ros-args",
-                    "-r", "__node:=sim2",
-                    "--params-file", str(prefix / "share" / "spray_sim" / "config" / "sim.yaml"),
-                    "--params-file", str(tmp_path / "local.yaml"),
-                    "--params-file", str(gen),  # last: inline parameters win
-                    "-r", "/joint_states:=/sim/joint_states", "--log-level", "debug"]
-    assert command_line(dummy, None) == [sys.executable, "-m", "pkg.mod", "--ros-args", "-r", "__node:=dummy",
-                                         "-r", "/a:=/b"]
+    assert argv == [
+        str(prefix / "lib" / "spray_sim" / "simulator"),
+        "--verbose",
+        "--ros-args",
+        "-r",
+        "__node:=sim2",
+        "--params-file",
+        str(prefix / "share" / "spray_sim" / "config" / "sim.yaml"),
+        "--params-file",
+        str(tmp_path / "local.yaml"),
+        "--params-file",
+        str(gen),  # last: inline parameters win
+        "-r",
+        "/joint_states:=/sim/joint_states",
+        "--log-level",
+        "debug",
+    ]
+    assert command_line(dummy, None) == [
+        sys.executable,
+        "-m",
+        "pkg.mod",
+        "--ros-args",
+        "-r",
+        "__node:=dummy",
+        "-r",
+        "/a:=/b",
+    ]
     assert command_line(plain, None) == [sys.executable, str(tmp_path / "local.yaml"), "x"]
 
 
@@ -283,23 +356,45 @@ def test_params_file_references(tmp_path):
 
 
 def test_node_parameter_values_merge_files_inline_parameters_and_ros_args_as_rcl_does(tmp_path):
-    fake_install(tmp_path, "pkg", share=[
-        ("config/a.yaml", "/**:\n  ros__parameters: {shared: 1, rate: 5.0}\n"
-                          "planner:\n  ros__parameters: {rate: 10.0, gains: {kp: 1.0, ki: 0.1}, use_sim_time: false}\n"
-                          "other:\n  ros__parameters: {rate: 99.0}\n"),
-        ("config/b.yaml", "planner:\n  ros__parameters: {gains: {kp: 2.0}}\n"),
-        ("config/c.yaml", "nobody:\n  ros__parameters: {rate: 1.0}\n")])  # no entry for the planner: ignored
+    fake_install(
+        tmp_path,
+        "pkg",
+        share=[
+            (
+                "config/a.yaml",
+                "/**:\n  ros__parameters: {shared: 1, rate: 5.0}\n"
+                "planner:\n  ros__parameters: {rate: 10.0, gains: {kp: 1.0, ki: 0.1}, use_sim_time: false}\n"
+                "other:\n  ros__parameters: {rate: 99.0}\n",
+            ),
+            ("config/b.yaml", "planner:\n  ros__parameters: {gains: {kp: 2.0}}\n"),
+            ("config/c.yaml", "nobody:\n  ros__parameters: {rate: 1.0}\n"),
+        ],
+    )  # no entry for the planner: ignored
     late = tmp_path / "late.yaml"
     late.write_text("planner:\n  ros__parameters: {late: true}\n")
-    raw = graph([mod("planner", params_files=["pkg://pkg/config/a.yaml", "pkg://pkg/config/b.yaml",
-                                              "pkg://pkg/config/c.yaml"],
-                     parameters={"method": "${method}", "gains": {"ki": 0.2}},
-                     ros_args=["-p", "rate:=20.0", "--params-file", str(late), "-p", "other:rate:=7.0"])],
-                install_dir=str(tmp_path / "install"))
+    raw = graph(
+        [
+            mod(
+                "planner",
+                params_files=["pkg://pkg/config/a.yaml", "pkg://pkg/config/b.yaml", "pkg://pkg/config/c.yaml"],
+                parameters={"method": "${method}", "gains": {"ki": 0.2}},
+                ros_args=["-p", "rate:=20.0", "--params-file", str(late), "-p", "other:rate:=7.0"],
+            )
+        ],
+        install_dir=str(tmp_path / "install"),
+    )
     g = build_graph(raw, overrides=["planner.gains.kd=0.5", "method=baseline"])
     values = node_parameter_values(g, "planner", ament_prefix_path="")
-    assert values == {"shared": 1, "rate": 20.0, "gains.kp": 2.0, "gains.ki": 0.2, "gains.kd": 0.5,
-                      "method": "baseline", "use_sim_time": True, "late": True}
+    assert values == {
+        "shared": 1,
+        "rate": 20.0,
+        "gains.kp": 2.0,
+        "gains.ki": 0.2,
+        "gains.kd": 0.5,
+        "method": "baseline",
+        "use_sim_time": True,
+        "late": True,
+    }
     with pytest.raises(LaunchError, match="no \\(enabled\\) node 'driver'"):
         node_parameter_values(g, "driver")
 
@@ -309,17 +404,26 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
     raw = load_graph_file(SPRAY_RUN)
     g = build_graph(raw, source=SPRAY_RUN, run_dir="/tmp/r", overrides=["domain_id=62"])
     by_name = {n.name: n for n in g.nodes}
-    expected = {"simulator": ("spray_sim", "simulator"), "moment_extractor": ("spray_perception", "moment_extractor"),
-                "scene_localizer": ("spray_perception", "scene_localizer"), "planner": ("spray_planner", "planner"),
-                "velocity_driver": ("spray_arm_driver", "velocity_driver"), "recorder": ("spray_bag", "record"),
-                "evaluator": ("spray_eval", "spray_evaluator"), "arm_guard": ("spray_arm_driver", "arm_guard")}
+    expected = {
+        "simulator": ("spray_sim", "simulator"),
+        "moment_extractor": ("spray_perception", "moment_extractor"),
+        "scene_localizer": ("spray_perception", "scene_localizer"),
+        "planner": ("spray_planner", "planner"),
+        "velocity_driver": ("spray_arm_driver", "velocity_driver"),
+        "recorder": ("spray_bag", "record"),
+        "evaluator": ("spray_eval", "spray_evaluator"),
+        "arm_guard": ("spray_arm_driver", "arm_guard"),
+    }
     assert {k: (v.package, v.executable) for k, v in by_name.items()} == expected
     assert g.settings["arm_guard"] == "arm_guard" and not by_name["arm_guard"].required
     assert by_name["arm_guard"].args == ["--duration", "1.0"]  # ${stop_arm_duration}
     # the world, the control chain and the arm stop first; the scene localizer after them; the rest normal
     assert {n.name: n.priority for n in g.nodes if n.priority} == {
-        "arm_guard": {"nice": -10}, "simulator": {"nice": -10}, "velocity_driver": {"nice": -10},
-        "scene_localizer": {"nice": -5}}
+        "arm_guard": {"nice": -10},
+        "simulator": {"nice": -10},
+        "velocity_driver": {"nice": -10},
+        "scene_localizer": {"nice": -5},
+    }
     assert g.settings["record"] is True and g.settings["mode"] == "lockstep"
     assert by_name["simulator"].exit_ends_run and by_name["simulator"].parameters["mode"] == "lockstep"
     assert by_name["planner"].parameters["method"] == "potential_field"
@@ -336,15 +440,18 @@ def comp(name, container="control", **kw):
     return mod(name, component=f"pkg.{name}_node:{name.title()}Node", container=container, **kw)
 
 
-@pytest.mark.parametrize("node, message", [
-    (mod("a", container="control"), "container 'control' needs the node's 'component'"),
-    (mod("a", component="no_colon"), "component must be 'package.module:ClassName'"),
-    (comp("a", container="bad-name"), "container must be a name"),
-    (comp("a", args=["--x"]), "a node in a container cannot set args"),
-    (comp("a", exit_ends_run=True), "a node in a container cannot set exit_ends_run"),
-    (comp("a", pass_ros_args=False), "a node in a container cannot set pass_ros_args: false"),
-    (comp("a", container="a"), "its container 'a' has the name of a node"),
-])
+@pytest.mark.parametrize(
+    "node, message",
+    [
+        (mod("a", container="control"), "container 'control' needs the node's 'component'"),
+        (mod("a", component="no_colon"), "component must be 'package.module:ClassName'"),
+        (comp("a", container="bad-name"), "container must be a name"),
+        (comp("a", args=["--x"]), "a node in a container cannot set args"),
+        (comp("a", exit_ends_run=True), "a node in a container cannot set exit_ends_run"),
+        (comp("a", pass_ros_args=False), "a node in a container cannot set pass_ros_args: false"),
+        (comp("a", container="a"), "its container 'a' has the name of a node"),
+    ],
+)
 def test_invalid_containers_are_rejected(node, message):
     with pytest.raises(LaunchError) as exc:
         build_graph(graph([node, mod("other")]), source="g.yaml")
@@ -352,25 +459,47 @@ def test_invalid_containers_are_rejected(node, message):
 
 
 def test_nodes_of_a_container_make_one_process_with_their_own_ros_arguments(tmp_path):
-    raw = graph([comp("extractor"), mod("sim"), comp("planner", remappings={"/a": "/b"}, required=False),
-                 comp("other", container="second")], install_dir=str(tmp_path / "install"))
+    raw = graph(
+        [
+            comp("extractor"),
+            mod("sim"),
+            comp("planner", remappings={"/a": "/b"}, required=False),
+            comp("other", container="second"),
+        ],
+        install_dir=str(tmp_path / "install"),
+    )
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=tmp_path / "run")
     resolved = resolve_programs(g, ament_prefix_path="")
     procs = group_processes(resolved)
     assert [(p.name, p.container, [m.spec.name for m in p.members]) for p in procs] == [
-        ("control", True, ["extractor", "planner"]), ("sim", False, ["sim"]), ("second", True, ["other"])]
+        ("control", True, ["extractor", "planner"]),
+        ("sim", False, ["sim"]),
+        ("second", True, ["other"]),
+    ]
     pfiles = {n.spec.name: tmp_path / f"{n.spec.name}.params.yaml" for n in resolved}
     doc = container_document(procs[0], pfiles)
     assert doc["container"] == "control"
-    assert [c["component"] for c in doc["components"]] == ["pkg.extractor_node:ExtractorNode",
-                                                           "pkg.planner_node:PlannerNode"]
+    assert [c["component"] for c in doc["components"]] == [
+        "pkg.extractor_node:ExtractorNode",
+        "pkg.planner_node:PlannerNode",
+    ]
     # the very ROS arguments of the node's own command line: name, params files, remappings
     planner = resolved[2]
     alone = command_line(planner, pfiles["planner"])
-    assert doc["components"][1]["ros_args"] == alone[alone.index("--ros-args"):] == component_ros_args(
-        planner, pfiles["planner"])
-    assert doc["components"][1]["ros_args"] == ["--ros-args", "-r", "__node:=planner", "--params-file",
-                                                str(pfiles["planner"]), "-r", "/a:=/b"]
+    assert (
+        doc["components"][1]["ros_args"]
+        == alone[alone.index("--ros-args") :]
+        == component_ros_args(planner, pfiles["planner"])
+    )
+    assert doc["components"][1]["ros_args"] == [
+        "--ros-args",
+        "-r",
+        "__node:=planner",
+        "--params-file",
+        str(pfiles["planner"]),
+        "-r",
+        "/a:=/b",
+    ]
 
 
 def test_compose_false_runs_every_node_alone():
@@ -406,15 +535,18 @@ def test_shipped_graph_composes_the_control_chain_with_classes_that_exist():
 
 
 # --------------------------------------------------------------------------------------- priority
-@pytest.mark.parametrize("priority, message", [
-    ({"nice": -21}, "priority.nice must be an integer in -20..19"),
-    ({"nice": "high"}, "priority.nice must be an integer in -20..19"),
-    ({"policy": "deadline", "priority": 5}, "priority.policy must be one of ['fifo', 'rr']"),
-    ({"policy": "fifo", "priority": 0}, "priority.priority (real time) must be an integer in 1..99"),
-    ({"policy": "fifo"}, "priority must be {nice: N} or {policy: fifo|rr, priority: P}"),
-    ({"nice": 1, "policy": "fifo"}, "priority must be {nice: N}"),
-    (10, "priority must be {nice: N}"),
-])
+@pytest.mark.parametrize(
+    "priority, message",
+    [
+        ({"nice": -21}, "priority.nice must be an integer in -20..19"),
+        ({"nice": "high"}, "priority.nice must be an integer in -20..19"),
+        ({"policy": "deadline", "priority": 5}, "priority.policy must be one of ['fifo', 'rr']"),
+        ({"policy": "fifo", "priority": 0}, "priority.priority (real time) must be an integer in 1..99"),
+        ({"policy": "fifo"}, "priority must be {nice: N} or {policy: fifo|rr, priority: P}"),
+        ({"nice": 1, "policy": "fifo"}, "priority must be {nice: N}"),
+        (10, "priority must be {nice: N}"),
+    ],
+)
 def test_invalid_priorities_are_rejected(priority, message):
     with pytest.raises(LaunchError) as exc:
         build_graph({"nodes": [mod("a", priority=priority)]})
@@ -424,13 +556,18 @@ def test_invalid_priorities_are_rejected(priority, message):
 def test_priorities_of_nodes_and_containers(tmp_path):
     from spray_launch.supervisor import Supervisor
 
-    nodes = [mod("sim", priority={"nice": -5}),
-             mod("p", component="m:P", container="c", priority={"nice": -10}),
-             mod("d", component="m:D", container="c", priority={"policy": "fifo", "priority": 10}),
-             mod("e", component="m:E", container="c"),
-             mod("other")]
-    g = build_graph({"settings": {"log_dir": str(tmp_path)}, "nodes": nodes}, run_dir=tmp_path / "run",
-                    overrides=["other.priority.nice=3"])
+    nodes = [
+        mod("sim", priority={"nice": -5}),
+        mod("p", component="m:P", container="c", priority={"nice": -10}),
+        mod("d", component="m:D", container="c", priority={"policy": "fifo", "priority": 10}),
+        mod("e", component="m:E", container="c"),
+        mod("other"),
+    ]
+    g = build_graph(
+        {"settings": {"log_dir": str(tmp_path)}, "nodes": nodes},
+        run_dir=tmp_path / "run",
+        overrides=["other.priority.nice=3"],
+    )
     assert g.node("sim").priority == {"nice": -5} and g.node("other").priority == {"nice": 3}
     by_name = {c.name: c for c in Supervisor(g, tmp_path / "run").prepare()}
     assert by_name["c"].node.spec.priority == {"policy": "fifo", "priority": 10}  # the highest of its members'

@@ -39,10 +39,19 @@ def supervise(tmp_path, nodes, guard=True, **settings):
     marker = tmp_path / "stopped"
     guard_nodes = []
     if guard:
-        guard_nodes = [{"name": "arm_guard", "program": program(tmp_path, "guard", FAKE_GUARD),
-                        "args": [str(marker)], "required": False, "quiet": True}]
-    raw = {"settings": {"log_dir": str(tmp_path), "shutdown_timeout": 1.0, "domain_id": 65, **settings},
-           "nodes": [{"pass_ros_args": False, **n} for n in guard_nodes + nodes]}
+        guard_nodes = [
+            {
+                "name": "arm_guard",
+                "program": program(tmp_path, "guard", FAKE_GUARD),
+                "args": [str(marker)],
+                "required": False,
+                "quiet": True,
+            }
+        ]
+    raw = {
+        "settings": {"log_dir": str(tmp_path), "shutdown_timeout": 1.0, "domain_id": 65, **settings},
+        "nodes": [{"pass_ros_args": False, **n} for n in guard_nodes + nodes],
+    }
     run_dir = tmp_path / "run"
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=run_dir)
     console = io.StringIO()
@@ -55,8 +64,9 @@ def supervise(tmp_path, nodes, guard=True, **settings):
 def test_exit_ends_run_node_finishing_ends_the_run_normally(tmp_path):
     done = program(tmp_path, "done", "print('row done', flush=True)\ntime.sleep(0.3)\n")
     idle = program(tmp_path, "idle", "print('idle up', flush=True)\ntime.sleep(60)\n")
-    result, out, stops = supervise(tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True},
-                                              {"name": "other", "program": idle}])
+    result, out, stops = supervise(
+        tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True}, {"name": "other", "program": idle}]
+    )
     assert result.code == 0 and result.reason == "sim finished", out
     assert result.exit_codes["sim"] == 0 and result.exit_codes["other"] == -signal.SIGINT
     assert result.failures == [] and stops == 0 and result.arm_stopped is None
@@ -66,12 +76,15 @@ def test_exit_ends_run_node_finishing_ends_the_run_normally(tmp_path):
 
 
 def test_required_node_failure_stops_the_arm_and_reports_the_last_lines(tmp_path):
-    crash = program(tmp_path, "crash", "for i in range(30):\n    print(f'line {i}', flush=True)\n"
-                                       "time.sleep(0.3)\nsys.exit(3)\n")
+    crash = program(
+        tmp_path, "crash", "for i in range(30):\n    print(f'line {i}', flush=True)\ntime.sleep(0.3)\nsys.exit(3)\n"
+    )
     idle = program(tmp_path, "idle", "time.sleep(60)\n")
-    result, out, stops = supervise(tmp_path, [{"name": "planner", "program": crash},
-                                              {"name": "driver", "program": idle, "quiet": True}],
-                                   log_tail_lines=5)
+    result, out, stops = supervise(
+        tmp_path,
+        [{"name": "planner", "program": crash}, {"name": "driver", "program": idle, "quiet": True}],
+        log_tail_lines=5,
+    )
     assert result.code == 1 and result.failures == ["planner"], out
     assert "node planner (pid" in out and "died unexpectedly: exit code 3 (required: ending the run)" in out
     tail = [line for line in out.splitlines() if line.startswith("[launch]   | ")]
@@ -83,28 +96,39 @@ def test_required_node_failure_stops_the_arm_and_reports_the_last_lines(tmp_path
 def test_not_required_death_only_reports(tmp_path):
     crash = program(tmp_path, "crash", "sys.exit(4)\n")
     done = program(tmp_path, "done", "time.sleep(1.0)\n")
-    result, out, stops = supervise(tmp_path, [{"name": "recorder", "program": crash, "required": False},
-                                              {"name": "sim", "program": done, "exit_ends_run": True}])
+    result, out, stops = supervise(
+        tmp_path,
+        [
+            {"name": "recorder", "program": crash, "required": False},
+            {"name": "sim", "program": done, "exit_ends_run": True},
+        ],
+    )
     assert "node recorder" in out and "exit code 4 (not required: the run goes on)" in out
     assert result.code == 0 and result.failures == ["recorder"] and stops == 0
 
 
 def test_stop_arm_always_runs_on_a_normal_end_too(tmp_path):
     done = program(tmp_path, "done", "pass\n")
-    result, out, stops = supervise(tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True}],
-                                   stop_arm="always")
+    result, out, stops = supervise(
+        tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True}], stop_arm="always"
+    )
     assert result.code == 0 and stops == 1, out
 
 
 def test_sigterm_escalation_and_group_sweep(tmp_path):
-    stubborn = program(tmp_path, "stubborn", "import signal, subprocess\n"
-                                             "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
-                                             "subprocess.Popen([sys.executable, '-c', 'import signal, time; "
-                                             "signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)'])\n"
-                                             "print('up', flush=True)\ntime.sleep(60)\n")
+    stubborn = program(
+        tmp_path,
+        "stubborn",
+        "import signal, subprocess\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "subprocess.Popen([sys.executable, '-c', 'import signal, time; "
+        "signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)'])\n"
+        "print('up', flush=True)\ntime.sleep(60)\n",
+    )
     done = program(tmp_path, "done", "time.sleep(1.0)\n")
-    result, out, _ = supervise(tmp_path, [{"name": "stubborn", "program": stubborn},
-                                          {"name": "sim", "program": done, "exit_ends_run": True}])
+    result, out, _ = supervise(
+        tmp_path, [{"name": "stubborn", "program": stubborn}, {"name": "sim", "program": done, "exit_ends_run": True}]
+    )
     assert "still running after SIGINT: stubborn: SIGTERM" in out, out
     assert result.exit_codes["stubborn"] == -signal.SIGTERM
     assert len(result.leftovers) == 1  # its grandchild (ignores SIGINT and SIGTERM), killed in the sweep
@@ -114,8 +138,10 @@ def test_sigterm_escalation_and_group_sweep(tmp_path):
 def test_a_program_that_cannot_start_is_an_error(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text("")
-    raw = {"settings": {"log_dir": str(tmp_path), "python": str(tmp_path / "no_python")},
-           "nodes": [{"name": "x", "program": str(bad), "pass_ros_args": False}]}
+    raw = {
+        "settings": {"log_dir": str(tmp_path), "python": str(tmp_path / "no_python")},
+        "nodes": [{"name": "x", "program": str(bad), "pass_ros_args": False}],
+    }
     g = build_graph(raw, run_dir=tmp_path / "run")
     result = Supervisor(g, tmp_path / "run", console=io.StringIO()).run()
     assert result.code == 1 and "cannot start node 'x'" in result.reason
@@ -144,8 +170,9 @@ def test_children_hear_the_sigint_when_the_launcher_was_started_with_it_ignored(
     idle = program(tmp_path, "idle", "time.sleep(60)\n")
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        result, out, _ = supervise(tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True},
-                                              {"name": "other", "program": idle}])
+        result, out, _ = supervise(
+            tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True}, {"name": "other", "program": idle}]
+        )
     finally:
         signal.signal(signal.SIGINT, previous)
     assert result.code == 0, out
@@ -155,17 +182,29 @@ def test_children_hear_the_sigint_when_the_launcher_was_started_with_it_ignored(
 def test_a_node_with_a_longer_shutdown_timeout_may_finish_its_work(tmp_path):
     """The recorder writes its backlog after the SIGINT: with its own shutdown_timeout it is not SIGTERMed at the
     graph's timeout, while a node without one is."""
-    slow = program(tmp_path, "slow", "import signal\ndone = []\n"
-                                     "signal.signal(signal.SIGINT, lambda *a: done.append(1))\n"
-                                     "print('up', flush=True)\nwhile not done:\n    time.sleep(0.01)\n"
-                                     "time.sleep(1.5)\nprint('drained', flush=True)\n")
-    stubborn = program(tmp_path, "stubborn", "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
-                                             "print('up', flush=True)\ntime.sleep(60)\n")
+    slow = program(
+        tmp_path,
+        "slow",
+        "import signal\ndone = []\n"
+        "signal.signal(signal.SIGINT, lambda *a: done.append(1))\n"
+        "print('up', flush=True)\nwhile not done:\n    time.sleep(0.01)\n"
+        "time.sleep(1.5)\nprint('drained', flush=True)\n",
+    )
+    stubborn = program(
+        tmp_path,
+        "stubborn",
+        "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nprint('up', flush=True)\ntime.sleep(60)\n",
+    )
     done = program(tmp_path, "done", "time.sleep(1.0)\n")
-    result, out, _ = supervise(tmp_path, [{"name": "sim", "program": done, "exit_ends_run": True},
-                                          {"name": "recorder", "program": slow, "shutdown_timeout": 5.0},
-                                          {"name": "stubborn", "program": stubborn}],
-                               shutdown_timeout=0.5)
+    result, out, _ = supervise(
+        tmp_path,
+        [
+            {"name": "sim", "program": done, "exit_ends_run": True},
+            {"name": "recorder", "program": slow, "shutdown_timeout": 5.0},
+            {"name": "stubborn", "program": stubborn},
+        ],
+        shutdown_timeout=0.5,
+    )
     assert result.exit_codes["recorder"] == 0, out
     assert "[recorder] drained" in out
     assert "still running after SIGINT: stubborn: SIGTERM" in out and "recorder: SIGTERM" not in out, out
@@ -189,10 +228,14 @@ def test_a_node_with_a_priority_runs_at_it_and_the_launcher_says_so(tmp_path):
     probe = program(tmp_path, "probe", NICE_PROBE)
     done = program(tmp_path, "done", "time.sleep(1.0)\n")
     base = os.getpriority(os.PRIO_PROCESS, 0)
-    result, out, _ = supervise(tmp_path, [{"name": "niced", "program": probe, "priority": {"nice": 5},
-                                           "required": False},
-                                          {"name": "plain", "program": probe, "required": False},
-                                          {"name": "sim", "program": done, "exit_ends_run": True}])
+    result, out, _ = supervise(
+        tmp_path,
+        [
+            {"name": "niced", "program": probe, "priority": {"nice": 5}, "required": False},
+            {"name": "plain", "program": probe, "required": False},
+            {"name": "sim", "program": done, "exit_ends_run": True},
+        ],
+    )
     assert result.code == 0, out
     assert "[niced] nice 5 thread 5" in out, out
     assert f"[plain] nice {base} thread {base}" in out, out
@@ -217,8 +260,10 @@ def run_with_requests(tmp_path, times):
     import threading
 
     slow = program(tmp_path, "slow", SLOW_CLOSER)
-    raw = {"settings": {"log_dir": str(tmp_path), "shutdown_timeout": 20.0, "domain_id": 65},
-           "nodes": [{"name": "recorder", "program": slow, "pass_ros_args": False}]}
+    raw = {
+        "settings": {"log_dir": str(tmp_path), "shutdown_timeout": 20.0, "domain_id": 65},
+        "nodes": [{"name": "recorder", "program": slow, "pass_ros_args": False}],
+    }
     g = build_graph(raw, source=tmp_path / "g.yaml", run_dir=tmp_path / "run")
     console = io.StringIO()
     sup = Supervisor(g, tmp_path / "run", console=console)

@@ -14,9 +14,16 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[2] / "src"
-ROSDEP_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "cv2": "python3-opencv",
-               "pinocchio": "pinocchio", "matplotlib": "python3-matplotlib", "mcap": "python3-mcap",
-               "lz4": "python3-lz4", "zstandard": "python3-zstandard"}
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "yaml": "python3-yaml",
+    "cv2": "python3-opencv",
+    "pinocchio": "pinocchio",
+    "matplotlib": "python3-matplotlib",
+    "mcap": "python3-mcap",
+    "lz4": "python3-lz4",
+    "zstandard": "python3-zstandard",
+}
 ROS_PACKAGE_SUFFIXES = ("_msgs", "_interfaces")
 ROS_PACKAGES = {"rclpy", "ament_index_python", "rosidl_runtime_py", "rpyutils"}
 PYTHON_PACKAGES = sorted(p.parent.name for p in SRC.glob("*/setup.py"))

@@ -15,9 +15,7 @@ CAM = syn.hand_camera()
 
 
 def _leaf(x, y, d=0.05, seed=0, yaw=0.0, roll=0.0, pitch=0.0):
-    return Leaf(
-        leaf_outline(d, np.random.default_rng(seed)), np.array([x, y, 0.0]), yaw=yaw, roll=roll, pitch=pitch
-    )
+    return Leaf(leaf_outline(d, np.random.default_rng(seed)), np.array([x, y, 0.0]), yaw=yaw, roll=roll, pitch=pitch)
 
 
 def _truth(pose, leaf):

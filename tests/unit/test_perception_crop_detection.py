@@ -46,9 +46,7 @@ def test_detections_positions_and_diameters():
             assert err < 0.003, err  # well inside the 10 mm requirement
             # Diameter: enclosing circle of the back-projected outline; the sharp leaf tip is narrower than a
             # pixel of the scene camera (footprint ~1.5 mm), hence a tolerance of a few footprints.
-            assert abs(det.diameter - leaf.diameter) < max(
-                0.05 * leaf.diameter, 3 * det.footprint * seg.scale
-            )
+            assert abs(det.diameter - leaf.diameter) < max(0.05 * leaf.diameter, 3 * det.footprint * seg.scale)
 
 
 def test_detection_rejects_mismatched_camera():

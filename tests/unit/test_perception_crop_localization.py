@@ -75,8 +75,7 @@ def test_tracking_ids_are_stable_and_positions_accurate():
             assert min(np.linalg.norm(c.position - p) for p in truth) < 0.010
         if t >= 0.1 and first_ids is None:
             first_ids = {
-                c.track_id: int(np.argmin([abs(lf.position[0] - x - c.position[0]) for lf in leaves]))
-                for c in seen
+                c.track_id: int(np.argmin([abs(lf.position[0] - x - c.position[0]) for lf in leaves])) for c in seen
             }
         if first_ids:
             for c in seen:

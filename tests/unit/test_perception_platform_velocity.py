@@ -20,9 +20,7 @@ def test_velocity_fit_rejects_a_jolt_outlier():
     # A jolt displaces every crop by 3 cm in one frame.
     t_j = 0.3
     for tr in tracks:
-        tr.history = type(tr.history)(
-            (t, x + (0.03 if abs(t - t_j) < 1e-9 else 0.0), y) for t, x, y in tr.history
-        )
+        tr.history = type(tr.history)((t, x + (0.03 if abs(t - t_j) < 1e-9 else 0.0), y) for t, x, y in tr.history)
     est = fit_platform_velocity(tracks, 0.5, cfg)
     assert est is not None and est.valid
     assert est.velocity[0] == pytest.approx(0.2, rel=1e-6)

@@ -79,9 +79,7 @@ def test_two_leaves_two_blobs_and_small_noise_removed():
 
 
 def test_border_flag():
-    leaf = _leaf(
-        x=0.125, y=0.0
-    )  # the image's right edge is at x = 0.35 * tan(31°) = 0.21 m; leaf at the edge
+    leaf = _leaf(x=0.125, y=0.0)  # the image's right edge is at x = 0.35 * tan(31°) = 0.21 m; leaf at the edge
     u_edge = CAM.project(np.array([[0.21, 0.0, 0.35]]))[0, 0]
     assert u_edge > 639
     leaf_edge = _leaf(x=0.20, y=0.0)

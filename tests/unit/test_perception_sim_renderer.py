@@ -7,9 +7,7 @@ import pytest
 
 from spray_core import transforms as tf
 
-simulation = pytest.importorskip(
-    "spray_sim.simulation", reason="spray_sim's simulation core is not available"
-)
+simulation = pytest.importorskip("spray_sim.simulation", reason="spray_sim's simulation core is not available")
 scenario = pytest.importorskip("spray_sim.scenario", reason="spray_sim's scenario loader is not available")
 
 from spray_core.features import STATUS_OK  # noqa: E402
@@ -37,9 +35,7 @@ def test_scene_localization_and_speed_step_on_sim_frames():
         },
         render_hand=False,
     )
-    loc = CropLocalizer(
-        sc.scene.camera, sc.scene.base_from_camera, CANOPY, SegmentationConfig(scale=2, min_area=80)
-    )
+    loc = CropLocalizer(sc.scene.camera, sc.scene.base_from_camera, CANOPY, SegmentationConfig(scale=2, min_area=80))
     checked_pos, checked_speed, diam_err = 0, 0, []
     while sim.t < 3.0:
         _, events = sim.advance()
@@ -129,9 +125,13 @@ def test_ground_odometry_against_the_platform_truth_with_jolts():
     to 0.275 m/s): after 1.5 m of travel the summed displacement is within 5 mm, the velocity within 2 %."""
     from spray_perception.ground_flow import GroundOdometry
 
-    sc, sim = _sim({"row": {"num_leaves": 4},
-                    "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, 0.275]]}}},
-                   render_hand=False)
+    sc, sim = _sim(
+        {
+            "row": {"num_leaves": 4},
+            "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, 0.275]]}},
+        },
+        render_hand=False,
+    )
     odo = GroundOdometry(sc.scene.camera, sc.scene.base_from_camera)
     start, speed_errors = sim.world_from_base()[:2, 3].copy(), []
     for _, _ in _drive_scene(None, sim, 6.0, odo):
@@ -139,8 +139,10 @@ def test_ground_odometry_against_the_platform_truth_with_jolts():
         if sim.t > 1.5 and odo.velocity is not None:
             speed_errors.append(abs(odo.velocity[0] / v_true - 1.0))
     travelled = sim.world_from_base()[:2, 3] - start
-    print(f"travel {travelled} m, odometry error {1000 * (odo.travel - travelled)} mm, "
-          f"max speed error {max(speed_errors):.4f}")
+    print(
+        f"travel {travelled} m, odometry error {1000 * (odo.travel - travelled)} mm, "
+        f"max speed error {max(speed_errors):.4f}"
+    )
     assert travelled[0] > 1.3
     assert np.linalg.norm(odo.travel - travelled) < 0.005
     assert max(speed_errors) < 0.02 and len(speed_errors) > 30
@@ -156,13 +158,22 @@ def test_crop_heights_from_parallax_against_truth():
     from spray_perception.crop_localization import CropTrackerConfig
     from spray_perception.platform_velocity import VelocityFitConfig
 
-    sc, sim = _sim({"row": {"num_leaves": 8, "first_leaf_x": 0.9},
-                    "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, 0.275]]}}},
-                   render_hand=False)
+    sc, sim = _sim(
+        {
+            "row": {"num_leaves": 8, "first_leaf_x": 0.9},
+            "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [1.0, 0.275]]}},
+        },
+        render_hand=False,
+    )
     seg = SegmentationConfig(scale=2, min_area=80)
     parallax = CropLocalizer(sc.scene.camera, sc.scene.base_from_camera, 0.125, seg)
-    plane = CropLocalizer(sc.scene.camera, sc.scene.base_from_camera, 0.125, seg,
-                          CropTrackerConfig(velocity=VelocityFitConfig(from_ground=False)))
+    plane = CropLocalizer(
+        sc.scene.camera,
+        sc.scene.base_from_camera,
+        0.125,
+        seg,
+        CropTrackerConfig(velocity=VelocityFitConfig(from_ground=False)),
+    )
     err_parallax, err_plane = [], []
     while sim.t < 6.0:
         _, events = sim.advance()
@@ -184,8 +195,10 @@ def test_crop_heights_from_parallax_against_truth():
                 p = min(truth, key=lambda q: np.linalg.norm(q[:2] - c.position[:2]))
                 err_plane.append(np.abs(c.position - p)[[0, 2]])
     e, e0 = np.array(err_parallax), np.array(err_plane)
-    print(f"parallax: {len(e)} estimates, max |dx| {e[:, 0].max():.4f} m, max |dz| {e[:, 1].max():.4f} m, "
-          f"mean {e.mean(axis=0)}; plane: max {e0.max(axis=0)}, mean {e0.mean(axis=0)}")
+    print(
+        f"parallax: {len(e)} estimates, max |dx| {e[:, 0].max():.4f} m, max |dz| {e[:, 1].max():.4f} m, "
+        f"mean {e.mean(axis=0)}; plane: max {e0.max(axis=0)}, mean {e0.mean(axis=0)}"
+    )
     assert len(e) > 40
     p95 = np.percentile(e, 95, axis=0)
     assert p95[0] < 0.012 and p95[1] < 0.015, p95

@@ -63,7 +63,7 @@ def test_joint_force_is_the_negative_gradient(offset):
             qp, qm = q.copy(), q.copy()
             qp[i] += h
             qm[i] -= h
-            grad = (joint_potential(qp, Q_MIN[:3], Q_MAX[:3], 0.3) - joint_potential(qm, Q_MIN[:3], Q_MAX[:3], 0.3))
+            grad = joint_potential(qp, Q_MIN[:3], Q_MAX[:3], 0.3) - joint_potential(qm, Q_MIN[:3], Q_MAX[:3], 0.3)
             grad /= 2 * h
             f = joint_space_force(q, Q_MIN[:3], Q_MAX[:3], 0.3)
             assert f[i] == pytest.approx(-grad, rel=1e-4, abs=1e-8)
@@ -126,8 +126,14 @@ def test_plan_keeps_the_centroid_in_the_region_when_the_goal_is_near_its_border(
     s_star = np.array([780.0, 500.0, 262.0])  # inside the band: attraction and repulsion meet
     plan = plan_trajectory(CAM, np.array([500.0, 500.0, 262.0]), 0.49, s_star, np.zeros(3), params)
     assert np.all(plan.waypoints[:, 0] < 800.0)
-    no_fov = plan_trajectory(CAM, np.array([500.0, 500.0, 262.0]), 0.49, s_star, np.zeros(3),
-                             PotentialFieldParams(use_joint_limits=False, use_fov=False))
+    no_fov = plan_trajectory(
+        CAM,
+        np.array([500.0, 500.0, 262.0]),
+        0.49,
+        s_star,
+        np.zeros(3),
+        PotentialFieldParams(use_joint_limits=False, use_fov=False),
+    )
     assert no_fov.waypoints[-1, 0] == pytest.approx(780.0, abs=0.5)
     assert plan.waypoints[-1, 0] < no_fov.waypoints[-1, 0] - 1.0  # the barrier holds it off
 
@@ -139,8 +145,7 @@ def test_plan_respects_the_joint_band_with_the_arm():
 
     def joints_at(d, k):
         try:
-            return arm.inverse_kinematics(p0 + R0 @ d[:3], yaw=q0[0] + q0[3], frame=CAMERA_FRAME,
-                                          check_limits=False)
+            return arm.inverse_kinematics(p0 + R0 @ d[:3], yaw=q0[0] + q0[3], frame=CAMERA_FRAME, check_limits=False)
         except ValueError:
             return None
 
@@ -151,8 +156,9 @@ def test_plan_respects_the_joint_band_with_the_arm():
     plan = plan_trajectory(CAM, s0, 0.5, s_star, np.zeros(3), PotentialFieldParams(use_fov=False), iface)
     qs = np.array([joints_at(d, 0)[:3] for d in plan.displacements])
     assert np.all(qs < Q_MAX[:3]) and np.all(qs > Q_MIN[:3])
-    free = plan_trajectory(CAM, s0, 0.5, s_star, np.zeros(3),
-                           PotentialFieldParams(use_fov=False, use_joint_limits=False))
+    free = plan_trajectory(
+        CAM, s0, 0.5, s_star, np.zeros(3), PotentialFieldParams(use_fov=False, use_joint_limits=False)
+    )
     q_free = [joints_at(d, 0) for d in free.displacements]
     assert any(q is None or np.any(q[:3] >= Q_MAX[:3]) or np.any(q[:3] <= Q_MIN[:3]) for q in q_free)
 

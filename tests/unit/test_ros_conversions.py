@@ -61,6 +61,7 @@ def raw_image(encoding, width, height, step, data):
 
 # Time ---------------------------------------------------------------------------------------------------
 
+
 def test_stamp_conversions():
     t = ns_to_stamp(12_345_678_901)
     assert (t.sec, t.nanosec) == (12, 345_678_901)
@@ -73,6 +74,7 @@ def test_stamp_conversions():
 
 
 # Images -------------------------------------------------------------------------------------------------
+
 
 def test_rgb8_round_trip_is_a_view_of_the_message():
     a = rgb()
@@ -194,6 +196,7 @@ def test_array_to_image_rejects_bad_arrays(array_, encoding, match):
 
 # Cameras ------------------------------------------------------------------------------------------------
 
+
 def test_camera_info_round_trip_and_fields():
     cam = PinholeCamera(640, 480, 525.0, 520.0, 319.5, 239.5)
     info = camera_to_camera_info(cam, stamp=ns_to_stamp(7), frame_id="hand_camera_optical")
@@ -240,6 +243,7 @@ def test_distortion_allowed_when_asked():
 
 # Twists -------------------------------------------------------------------------------------------------
 
+
 def test_twist_round_trip():
     v = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
     msg = array_to_twist_stamped(v, stamp=ns_to_stamp(42), frame_id=topics.HAND_CAMERA_OPTICAL)
@@ -262,14 +266,21 @@ def test_twist_errors():
 
 # Topics and QoS -----------------------------------------------------------------------------------------
 
+
 def test_topic_names_match_the_architecture_page():
     assert topics.HAND_IMAGE == "/hand_camera/image_raw" and topics.SCENE_INFO == "/scene_camera/camera_info"
     assert topics.TWIST_CMD == "/servo/twist_cmd" and topics.JOINT_VELOCITY_CMD == "/arm/joint_velocity_cmd"
     assert topics.TRUTH_PREFIX == "/sim/truth" and topics.truth_topic("leaves") == "/sim/truth/leaves"
     assert all(t.startswith("/") for t in topics.ALL_TOPICS)
     assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 15
-    assert topics.ALL_FRAMES == ("odom", "base_link", "arm_base_link", "hand_camera_optical", "nozzle_link",
-                                 "scene_camera_optical")
+    assert topics.ALL_FRAMES == (
+        "odom",
+        "base_link",
+        "arm_base_link",
+        "hand_camera_optical",
+        "nozzle_link",
+        "scene_camera_optical",
+    )
     with open(os.path.join(os.path.dirname(__file__), "..", "..", "docs", "ARCHITECTURE.md")) as f:
         page = f.read()
     for name in topics.ALL_TOPICS + topics.ALL_FRAMES:
@@ -287,6 +298,7 @@ def test_qos_profiles():
 
 
 # Nodes --------------------------------------------------------------------------------------------------
+
 
 @pytest.fixture
 def make_node(tmp_path, monkeypatch, ros_domain):
@@ -390,8 +402,7 @@ def _spin_until(node, predicate, timeout=5.0):
 def test_unknown_parameters_from_file_and_command_line_are_reported(make_node):
     node = make_node(
         "unk",
-        "unk:\n  ros__parameters:\n    rate: 20.0\n    rtae: 1.0\n"
-        "/**:\n  ros__parameters:\n    colour: red\n",
+        "unk:\n  ros__parameters:\n    rate: 20.0\n    rtae: 1.0\n/**:\n  ros__parameters:\n    colour: red\n",
         extra_args=["-p", "bogus:=3"],
     )
     got = []
@@ -413,6 +424,7 @@ def test_use_sim_time_override_is_not_unknown(make_node):
 
 
 # YAML loader ----------------------------------------------------------------------------------------------
+
 
 def test_load_yaml_parameters(tmp_path):
     f = tmp_path / "p.yaml"
@@ -442,6 +454,7 @@ def test_load_yaml_parameters_errors(tmp_path):
 
 
 # Diagnostics --------------------------------------------------------------------------------------------
+
 
 class FakeLogger:
     def __init__(self):
@@ -490,8 +503,12 @@ def test_diagnostics_rate_limit_and_levels():
     diag = DiagnosticsReporter(node, "image input", clock=lambda: now[0])
     assert diag.error("bad encoding", topic="/x", width=3.14159265)
     s = node.published[-1].status[0]
-    assert (s.level, s.name, s.message, s.hardware_id) == (DiagnosticStatus.ERROR, "extractor: image input",
-                                                           "bad encoding", "/extractor")
+    assert (s.level, s.name, s.message, s.hardware_id) == (
+        DiagnosticStatus.ERROR,
+        "extractor: image input",
+        "bad encoding",
+        "/extractor",
+    )
     assert {kv.key: kv.value for kv in s.values} == {"topic": "/x", "width": "3.14159"}
     assert node.logger.lines[-1][0] == "error" and "bad encoding" in node.logger.lines[-1][1]
     for _ in range(5):
@@ -507,8 +524,11 @@ def test_diagnostics_rate_limit_and_levels():
     assert diag.error("bad encoding")
     assert diag.warn("slow", latency_ms=40.0)
     assert node.logger.lines[-1][0] == "warn"
-    assert [p.status[0].level for p in node.published[-3:]] == [DiagnosticStatus.OK, DiagnosticStatus.ERROR,
-                                                                DiagnosticStatus.WARN]
+    assert [p.status[0].level for p in node.published[-3:]] == [
+        DiagnosticStatus.OK,
+        DiagnosticStatus.ERROR,
+        DiagnosticStatus.WARN,
+    ]
     assert diag.suppressed_total == 5 and diag.published_total == 5
 
 
@@ -558,6 +578,7 @@ def test_diagnostics_memory_is_bounded():
 
 # Child processes ----------------------------------------------------------------------------------------
 
+
 def test_child_env(tmp_path, monkeypatch):
     from spray_core.ros.process import child_env, workspace_library_dirs
 
@@ -589,27 +610,34 @@ def test_joint_state_reader_takes_the_joints_in_any_order_and_checks_them():
     assert q.tolist() == [1.0, 2.0] and qd.tolist() == [0.1, 0.2]
     q, qd = reader.read(JointState(name=["a", "b"], position=[3.0, 4.0]))  # new order, no velocities
     assert q.tolist() == [3.0, 4.0] and qd is None
-    for bad in (JointState(name=["a"], position=[1.0]), JointState(name=["a", "b"], position=[1.0]),
-                JointState(name=["a", "b"], position=[1.0, float("nan")])):
+    for bad in (
+        JointState(name=["a"], position=[1.0]),
+        JointState(name=["a", "b"], position=[1.0]),
+        JointState(name=["a", "b"], position=[1.0, float("nan")]),
+    ):
         with pytest.raises(InvalidInputError):
             reader.read(bad)
 
 
-@pytest.mark.parametrize("encoding, shape, frame", [("rgb8", (480, 640, 3), "hand_camera_optical"),
-                                                     ("mono8", (5, 7), ""), ("bgr8", (3, 2, 3), "x")])
+@pytest.mark.parametrize(
+    "encoding, shape, frame",
+    [("rgb8", (480, 640, 3), "hand_camera_optical"), ("mono8", (5, 7), ""), ("bgr8", (3, 2, 3), "x")],
+)
 def test_an_image_read_from_its_bytes_equals_the_deserialized_one(encoding, shape, frame):
     from rclpy.serialization import deserialize_message, serialize_message
 
     from spray_core.ros.conversions import parse_image_cdr
 
     rng = np.random.default_rng(0)
-    msg = array_to_image(rng.integers(0, 255, shape, dtype=np.uint8), encoding, stamp=123_456_789_012,
-                         frame_id=frame)
+    msg = array_to_image(rng.integers(0, 255, shape, dtype=np.uint8), encoding, stamp=123_456_789_012, frame_id=frame)
     data = serialize_message(msg)
     raw = parse_image_cdr(data)
     ref = deserialize_message(data, Image)
     assert (raw.header.stamp.sec, raw.header.stamp.nanosec, raw.header.frame_id) == (
-        ref.header.stamp.sec, ref.header.stamp.nanosec, ref.header.frame_id)
+        ref.header.stamp.sec,
+        ref.header.stamp.nanosec,
+        ref.header.frame_id,
+    )
     assert (raw.height, raw.width, raw.encoding, raw.step) == (ref.height, ref.width, ref.encoding, ref.step)
     np.testing.assert_array_equal(image_to_array(raw), image_to_array(ref))
     for cut in (3, 10, 40, len(data) - 1):

@@ -51,8 +51,10 @@ def test_adaptive_ibvs_is_ibvs_with_visps_gain_of_the_normalized_error(offset_px
 
 
 def test_the_field_variants_keep_only_their_terms_and_never_switch_a_term_on():
-    terms = {m: (servo(m).params.use_fov, servo(m).params.use_joint_limits)
-             for m in ("potential_field", "pf_fov", "pf_attraction")}
+    terms = {
+        m: (servo(m).params.use_fov, servo(m).params.use_joint_limits)
+        for m in ("potential_field", "pf_fov", "pf_attraction")
+    }
     assert terms == {"potential_field": (True, True), "pf_fov": (True, False), "pf_attraction": (False, False)}
     off = VisualServo(CAM, "potential_field", 8.0, PotentialFieldParams(dof=3, use_fov=False))
     assert not off.params.use_fov  # the paper's scenarios switch terms off; the method does not switch them on

@@ -48,8 +48,9 @@ def test_hard_stops_clamp_position_and_zero_velocity():
 
 def test_motor_lag_step_response_time_constant():
     tau = 0.03
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(motor_time_constant=tau, command_timeout=10.0, encoder_noise=0.0,
-                                               qdd_max=(1e6,) * 4))
+    arm = ArmDynamics(
+        Q_MID, ArmDynamicsConfig(motor_time_constant=tau, command_timeout=10.0, encoder_noise=0.0, qdd_max=(1e6,) * 4)
+    )
     u = 0.2
     arm.push_command(0, [u, 0.0, 0.0, 0.0])
     _, qd = run(arm, 200 * MS, record=True)

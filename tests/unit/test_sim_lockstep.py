@@ -68,12 +68,14 @@ class FakeCondition:
 
 def _gate(frame=(CMD,), scene=(), recorder="", during_wait=None):
     clock = FakeClock()
-    gate = AckGate(frame, scene, control_topic=CMD, recorder_topic=recorder, clock=clock,
-                   cond=FakeCondition(clock, during_wait))
+    gate = AckGate(
+        frame, scene, control_topic=CMD, recorder_topic=recorder, clock=clock, cond=FakeCondition(clock, during_wait)
+    )
     return gate, clock
 
 
 # ------------------------------------------------------------------------------------------------ the table
+
 
 def test_an_ack_of_an_older_frame_does_not_answer_a_newer_one():
     gate, _ = _gate()
@@ -122,6 +124,7 @@ def test_scene_topics_owe_the_newest_published_scene_frame():
 
 
 # ------------------------------------------------------------------------------------------------- the wait
+
 
 def test_wait_times_out_after_exactly_the_injected_time():
     gate, clock = _gate()
@@ -198,6 +201,7 @@ def test_a_timeout_the_recorder_answered_resets_its_count():
 
 # --------------------------------------------------------------------------------------------- the pipeline
 
+
 def _pipeline(frames, stop_after=None):
     """run_pipelined over `frames` hand frames (stamp k), logging the calls; `stop_after`: running() turns False
     once that many frames are published."""
@@ -218,18 +222,34 @@ def _pipeline(frames, stop_after=None):
         state["published"] += 1
         log.append(("publish", stamp))
 
-    reason = run_pipelined(running, finished, compute, lambda s: log.append(("wait", s)), publish,
-                           lambda: log.append(("after", state["k"])))
+    reason = run_pipelined(
+        running,
+        finished,
+        compute,
+        lambda s: log.append(("wait", s)),
+        publish,
+        lambda: log.append(("after", state["k"])),
+    )
     return reason, log
 
 
 def test_the_next_frame_is_computed_before_and_published_after_the_last_one_is_answered():
     reason, log = _pipeline(3)
     assert reason == "done"
-    assert log == [("compute", 1), ("publish", 1), ("after", 1),
-                   ("compute", 2), ("wait", 1), ("publish", 2), ("after", 2),
-                   ("compute", 3), ("wait", 2), ("publish", 3), ("after", 3),
-                   ("wait", 3)]  # the last frame is answered too before the run ends
+    assert log == [
+        ("compute", 1),
+        ("publish", 1),
+        ("after", 1),
+        ("compute", 2),
+        ("wait", 1),
+        ("publish", 2),
+        ("after", 2),
+        ("compute", 3),
+        ("wait", 2),
+        ("publish", 3),
+        ("after", 3),
+        ("wait", 3),
+    ]  # the last frame is answered too before the run ends
 
 
 def test_a_stopped_pipeline_waits_for_nothing_more():
@@ -241,12 +261,22 @@ def test_a_stopped_pipeline_waits_for_nothing_more():
 def test_frames_without_a_hand_stamp_are_not_waited_for():
     log = []
     frames = iter([(10, None), (20, None)])
-    assert run_pipelined(lambda: True, lambda: None if log.count("publish") < 2 else "done", lambda: next(frames),
-                         lambda s: log.append("wait"), lambda t, s: log.append("publish"), lambda: None) == "done"
+    assert (
+        run_pipelined(
+            lambda: True,
+            lambda: None if log.count("publish") < 2 else "done",
+            lambda: next(frames),
+            lambda s: log.append("wait"),
+            lambda t, s: log.append("publish"),
+            lambda: None,
+        )
+        == "done"
+    )
     assert log == ["publish", "publish"]  # free-run
 
 
 # ----------------------------------------------------------------------------------------- the parameters
+
 
 def test_ack_topics_of_the_parameters():
     assert ack_topics([CMD], [""]) == ([CMD], [], "")
@@ -258,6 +288,7 @@ def test_ack_topics_of_the_parameters():
 
 
 # -------------------------------------------------------------------------------------------------- CDR
+
 
 def test_cdr_header_stamp_of_serialized_messages():
     for msg in (TwistStamped(), JointState(), Image()):
@@ -283,6 +314,7 @@ def test_only_types_that_start_with_a_header_can_acknowledge():
 
 
 # ---------------------------------------------------------------------------------------------- start-up
+
 
 class FakeGraph:
     def __init__(self, publishers=(), subscribers=None, matched=(), image=True):
@@ -324,8 +356,15 @@ def test_startup_waits_for_raw_ack_subscriptions_unless_their_type_is_bad():
 
 
 def test_startup_waits_for_the_recorder_observers_and_links():
-    needs = startup_needs([CMD], False, ["/sim/truth/nozzle"], wait_for_recorder=True, recorder_node="rec",
-                          nodes=["evaluator", ""], links=["/perception/features", ""])
+    needs = startup_needs(
+        [CMD],
+        False,
+        ["/sim/truth/nozzle"],
+        wait_for_recorder=True,
+        recorder_node="rec",
+        nodes=["evaluator", ""],
+        links=["/perception/features", ""],
+    )
     assert needs.recorded == (topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES)
     assert needs.observers == ("evaluator",) and needs.links == ("/perception/features",)
     assert needs.watched == needs.recorded + ("/sim/truth/nozzle",)

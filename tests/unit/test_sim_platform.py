@@ -39,8 +39,7 @@ def test_steps_and_constant_profiles():
 
 
 def _platform(seed=0, speed=0.3):
-    sc = load_scenario(None, seed=seed, overrides={"platform": {"speed_profile": {"type": "constant",
-                                                                                   "speed": speed}}})
+    sc = load_scenario(None, seed=seed, overrides={"platform": {"speed_profile": {"type": "constant", "speed": speed}}})
     return sc, PlatformMotion.from_scenario(sc, max_distance=30.0)
 
 
@@ -63,8 +62,9 @@ def test_jolts_within_configured_bounds(seed):
     assert np.max(np.abs(states[:, 1:])) <= np.deg2rad(2.0) + 1e-12
     assert np.min(states[:, 0]) >= 0.0  # bumps, smooth: starts and ends at zero
     j = jolts[0]
-    assert plat.jolt_state(j.t0 + 1e-6)[0][0] < 1e-6 and plat.jolt_state(j.t0 + j.duration / 2)[0][0] == \
-        pytest.approx(j.dz)
+    assert plat.jolt_state(j.t0 + 1e-6)[0][0] < 1e-6 and plat.jolt_state(j.t0 + j.duration / 2)[0][0] == pytest.approx(
+        j.dz
+    )
 
 
 def test_pose_is_a_pure_function_of_time_and_seed():

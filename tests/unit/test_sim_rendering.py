@@ -31,8 +31,7 @@ def soil():
 
 def _leaf(d=0.045, pos=(0.0, 0.0, 0.12), yaw=0.7, roll=0.05, pitch=-0.08, seed=2):
     rng = np.random.default_rng(seed)
-    leaf = Leaf(leaf_outline(d, rng), position=np.array(pos), yaw=yaw, roll=roll, pitch=pitch,
-                color=(50, 140, 45))
+    leaf = Leaf(leaf_outline(d, rng), position=np.array(pos), yaw=yaw, roll=roll, pitch=pitch, color=(50, 140, 45))
     return CropLeaf(leaf, pos[2])
 
 
@@ -80,7 +79,7 @@ def test_leaf_texture_has_veins_and_colour_variation():
     g = tex[..., 1].astype(float)
     assert g.std() > 4.0
     # the midrib runs along the leaf x axis through the centre: brighter than the blade beside it
-    assert g[centre - 1:centre + 2, 40:-40].mean() > g[centre + 25:centre + 35, 40:-40].mean() + 10
+    assert g[centre - 1 : centre + 2, 40:-40].mean() > g[centre + 25 : centre + 35, 40:-40].mean() + 10
     assert np.allclose(tex_from_leaf @ [0, 0, 1], [tex.shape[1] / 2, tex.shape[0] / 2, 1])
 
 

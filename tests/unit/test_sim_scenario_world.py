@@ -77,8 +77,14 @@ def test_geometry_comes_from_the_shared_robot_file_unless_overridden():
     assert np.allclose(sc.base_from_arm, robot.base_from_arm)
     assert np.allclose(sc.scene.base_from_camera, robot.base_from_scene_camera)
     assert sc.row["row_y"] == robot.row_y
-    own = load_scenario(None, overrides={"row": {"row_y": -0.3}, "arm": {"mount_rpy": [0, 0, 0]},
-                                         "cameras": {"scene": {"mount_xyz": [0.1, -0.3, 0.6]}}})
+    own = load_scenario(
+        None,
+        overrides={
+            "row": {"row_y": -0.3},
+            "arm": {"mount_rpy": [0, 0, 0]},
+            "cameras": {"scene": {"mount_xyz": [0.1, -0.3, 0.6]}},
+        },
+    )
     assert own.row["row_y"] == -0.3 and np.allclose(own.base_from_arm[:3, :3], np.eye(3))
     assert np.allclose(own.scene.base_from_camera[:3, 3], [0.1, -0.3, 0.6])
 
@@ -94,12 +100,15 @@ def test_bad_scenarios_are_rejected():
         load_scenario(None, overrides={"row": {"leaf_width_ratio": [0.5, 1.5]}})
 
 
-@pytest.mark.parametrize("overrides, key", [
-    ({"row": {"num_leafs": 3}}, "'row.num_leafs'"),  # a typo fails, it is not ignored
-    ({"platfrom": {}}, "'platfrom'"),
-    ({"platform": {"jolts": {"max_pich": 0.1}}}, "'platform.jolts.max_pich'"),
-    ({"cameras": {"hand": {"fps": 60}}}, "'cameras.hand.fps'"),
-])
+@pytest.mark.parametrize(
+    "overrides, key",
+    [
+        ({"row": {"num_leafs": 3}}, "'row.num_leafs'"),  # a typo fails, it is not ignored
+        ({"platfrom": {}}, "'platfrom'"),
+        ({"platform": {"jolts": {"max_pich": 0.1}}}, "'platform.jolts.max_pich'"),
+        ({"cameras": {"hand": {"fps": 60}}}, "'cameras.hand.fps'"),
+    ],
+)
 def test_unknown_scenario_keys_are_rejected_with_the_known_ones(overrides, key):
     with pytest.raises(InvalidInputError, match=f"unknown scenario key {key}") as exc:
         load_scenario(None, overrides=overrides)
@@ -107,8 +116,14 @@ def test_unknown_scenario_keys_are_rejected_with_the_known_ones(overrides, key):
 
 
 def test_the_documented_optional_keys_are_accepted():
-    sc = load_scenario(None, overrides={"row": {"row_y": -0.30}, "arm": {"initial_q": [-0.5, -1.0, 1.4, 0.2]},
-                                        "platform": {"speed_profile": {"type": "constant", "speed": 0.2}}})
+    sc = load_scenario(
+        None,
+        overrides={
+            "row": {"row_y": -0.30},
+            "arm": {"initial_q": [-0.5, -1.0, 1.4, 0.2]},
+            "platform": {"speed_profile": {"type": "constant", "speed": 0.2}},
+        },
+    )
     assert sc.row["row_y"] == -0.30 and np.allclose(sc.initial_q, [-0.5, -1.0, 1.4, 0.2])
 
 

@@ -30,8 +30,9 @@ def sim():
 
 def test_quaternion_of_rotations():
     assert tm.quaternion(np.eye(3)) == pytest.approx((0.0, 0.0, 0.0, 1.0))
-    assert tm.quaternion(tf.rot_z(math.pi / 2)) == pytest.approx((0.0, 0.0, math.sin(math.pi / 4),
-                                                                  math.cos(math.pi / 4)))
+    assert tm.quaternion(tf.rot_z(math.pi / 2)) == pytest.approx(
+        (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
+    )
     assert tm.quaternion(tf.rot_x(-0.4)) == pytest.approx((math.sin(-0.2), 0.0, 0.0, math.cos(-0.2)))
 
 
@@ -85,8 +86,12 @@ def test_event_log_in_time_order_each_event_once():
     valve.command(False, 400)
     valve.update(400)
     items = log.new_events(arm_events, valve.changes)
-    assert [(t, kind) for t, kind, _, _ in items] == [(100, "nozzle_open"), (300, "arm_watchdog"),
-                                                      (400, "nozzle_closed"), (500, "arm_rest")]
+    assert [(t, kind) for t, kind, _, _ in items] == [
+        (100, "nozzle_open"),
+        (300, "arm_watchdog"),
+        (400, "nozzle_closed"),
+        (500, "arm_rest"),
+    ]
     assert items[2][2] == "nozzle closed (command)"
     assert items[2][3] == {"cause": "command", "last_command_s": f"{100 * 1e-9:.6f}"}
     assert items[1][2] == tm.ARM_EVENT_TEXTS["watchdog"]
@@ -96,13 +101,22 @@ def test_event_log_in_time_order_each_event_once():
 
 
 def test_event_message():
-    msg = tm.event_message(1_500_000_000, STAMP, "nozzle_closed", "nozzle closed (deadman)",
-                           {"cause": "deadman", "last_command_s": ""}, "/simulator")
+    msg = tm.event_message(
+        1_500_000_000,
+        STAMP,
+        "nozzle_closed",
+        "nozzle closed (deadman)",
+        {"cause": "deadman", "last_command_s": ""},
+        "/simulator",
+    )
     assert msg.header.stamp == STAMP and msg.header.frame_id == "nozzle_closed"
     (status,) = msg.status
     assert status.name == "simulator: nozzle_closed" and status.hardware_id == "/simulator"
-    assert [(kv.key, kv.value) for kv in status.values] == [("sim_time", "1.500000"), ("cause", "deadman"),
-                                                            ("last_command_s", "")]
+    assert [(kv.key, kv.value) for kv in status.values] == [
+        ("sim_time", "1.500000"),
+        ("cause", "deadman"),
+        ("last_command_s", ""),
+    ]
 
 
 def test_running_status_says_what_happened_since_the_last_one():
@@ -120,14 +134,31 @@ def test_running_status_says_what_happened_since_the_last_one():
 
 
 def test_status_values(sim):
-    stats = {"frames": 3, "scene_frames": 1, "lockstep_timeouts": 0, "lockstep_halts": 0, "commands": 3,
-             "rejected_commands": 1, "late_commands": 0, "ack_wait_s": 0.5, "compute_s": 1.0, "publish_s": 0.25}
+    stats = {
+        "frames": 3,
+        "scene_frames": 1,
+        "lockstep_timeouts": 0,
+        "lockstep_halts": 0,
+        "commands": 3,
+        "rejected_commands": 1,
+        "late_commands": 0,
+        "ack_wait_s": 0.5,
+        "compute_s": 1.0,
+        "publish_s": 0.25,
+    }
     values = tm.status_values("realtime", sim, stats, NozzleValve(0.05), PacingStats(), [0.01, 0.03], [], 2.0)
-    assert list(values)[:6] == ["mode", "sim_time", "real_time_factor", "hand_frames", "scene_frames",
-                                "lockstep_timeouts"]
+    assert list(values)[:6] == [
+        "mode",
+        "sim_time",
+        "real_time_factor",
+        "hand_frames",
+        "scene_frames",
+        "lockstep_timeouts",
+    ]
     assert values["mode"] == "realtime" and values["hand_frames"] == 3 and values["rejected_commands"] == 1
     assert values["command_age_ms_median"] == pytest.approx(20.0)
     assert math.isnan(values["command_receive_delay_ms_p99"])
     assert values["ack_wait_fraction"] == 0.25 and values["publish_fraction"] == 0.125
-    assert math.isnan(tm.status_values("lockstep", sim, stats, NozzleValve(0.05), PacingStats(), [], [],
-                                       0.0)["real_time_factor"])
+    assert math.isnan(
+        tm.status_values("lockstep", sim, stats, NozzleValve(0.05), PacingStats(), [], [], 0.0)["real_time_factor"]
+    )

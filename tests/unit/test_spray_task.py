@@ -35,8 +35,13 @@ def robot_arm():
 
 
 def make_task(robot_arm, **cfg):
-    pf = PotentialFieldParams(visual_period=PERIOD, dof=3, fov_band=60.0, joint_band=0.1,
-                              fov_region=(60.0, CAMERA.width - 61.0, 60.0, CAMERA.height - 61.0))
+    pf = PotentialFieldParams(
+        visual_period=PERIOD,
+        dof=3,
+        fov_band=60.0,
+        joint_band=0.1,
+        fov_region=(60.0, CAMERA.width - 61.0, 60.0, CAMERA.height - 61.0),
+    )
     return SprayTask(TaskConfig(**cfg), robot_arm, CAMERA, pf, tool_yaw=TOOL_YAW)
 
 
@@ -119,12 +124,14 @@ def test_s_star_blends_the_scene_and_the_eye_in_hand_diameter(robot_arm, weight)
         assert np.allclose(d.s_star, matched_features(t).s, atol=1e-6)  # the nozzle is over the centroid
 
 
-@pytest.mark.parametrize("y, z", [(ROW_Y, LEAF_Z + HEIGHT_FACTOR * DIAMETER), (-0.25, 0.20), (-0.35, 0.30),
-                                  (-0.30, 0.05), (-0.9, 0.2)])
+@pytest.mark.parametrize(
+    "y, z", [(ROW_Y, LEAF_Z + HEIGHT_FACTOR * DIAMETER), (-0.25, 0.20), (-0.35, 0.30), (-0.30, 0.05), (-0.9, 0.2)]
+)
 def test_reachable_window_matches_a_scalar_ik_sweep(robot_arm, y, z):
     """The vectorized window against its definition: the longest run of the 5 mm sweep where the scalar IK
     reaches the point with the joints `margin` inside their range (and None where nothing is reachable)."""
     from spray_planner.arm_bridge import WINDOW_SWEEP_X
+
     margin = 0.05
     ok = [robot_arm.reachable((x, y, z), TOOL_YAW, margin) for x in WINDOW_SWEEP_X]
     runs, start = [], None
@@ -147,8 +154,9 @@ def test_crop_without_enough_window_left_is_not_started(robot_arm):
     v = np.array([0.3, 0.0, 0.0])
     window = task.memory.window(task_crop(task, 1, 0.0))
     # 0.9 s of window left at 0.3 m/s: not worth starting; a crop further up the row is.
-    task.update_crops([(1, (window[0] + 0.27, ROW_Y, LEAF_Z), DIAMETER),
-                       (2, (window[0] + 0.50, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    task.update_crops(
+        [(1, (window[0] + 0.27, ROW_Y, LEAF_Z), DIAMETER), (2, (window[0] + 0.50, ROW_Y, LEAF_Z), DIAMETER)], 0.0
+    )
     d = task.step(0.0, None, spray_pose_q(robot_arm, 0.0), v)
     assert d.state == PREPOSITION and d.crop_id == 2
 
@@ -163,8 +171,10 @@ def test_crop_not_in_view_by_the_acquire_deadline_is_skipped_with_its_reason(rob
     task = make_task(robot_arm, min_window_time=1.2, acquire_deadline=1.0)
     v = np.array([0.3, 0.0, 0.0])
     window = task.memory.window(task_crop(task, 1, 0.0))
-    task.update_crops([(1, (window[0] + 0.3 * 1.25, ROW_Y, LEAF_Z), DIAMETER),
-                       (2, (window[0] + 0.3 * 2.5, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    task.update_crops(
+        [(1, (window[0] + 0.3 * 1.25, ROW_Y, LEAF_Z), DIAMETER), (2, (window[0] + 0.3 * 2.5, ROW_Y, LEAF_Z), DIAMETER)],
+        0.0,
+    )
     q = spray_pose_q(robot_arm, 0.0)
     d = task.step(0.0, None, q, v)
     assert d.state == PREPOSITION and d.crop_id == 1
@@ -297,8 +307,16 @@ def _spraying_task(robot_arm):
     return task, q, t
 
 
-@pytest.mark.parametrize("field, value", [("enclosing_diameter", float("inf")), ("enclosing_diameter", 1e-300),
-                                          ("xg", 1e300), ("size", float("nan")), ("size", 0.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("enclosing_diameter", float("inf")),
+        ("enclosing_diameter", 1e-300),
+        ("xg", 1e300),
+        ("size", float("nan")),
+        ("size", 0.0),
+    ],
+)
 def test_a_bad_feature_field_is_rejected_and_never_planned_on(robot_arm, field, value):
     """One bad field used to poison the target: inf made planning fail every frame, 1e-300 kept the size from
     converging (and the settled rule sprayed 0.23-0.31 d off), xg = yg = 1e300 passed as valid while spraying."""
@@ -320,8 +338,12 @@ def test_feature_checks_follow_the_camera():
     ok = matched_features(0.0)
     ok.check(CAMERA)
     FeatureObservation(0.0, 1, np.full(3, np.nan), 0.0).check(CAMERA)  # NO_TARGET carries nothing to check
-    for s, e in (((700.0, 200.0, 30.0), 200.0), ((300.0, -1.0, 30.0), 200.0), ((300.0, 200.0, 30.0), 0.5),
-                 ((300.0, 200.0, 5000.0), 200.0)):
+    for s, e in (
+        ((700.0, 200.0, 30.0), 200.0),
+        ((300.0, -1.0, 30.0), 200.0),
+        ((300.0, 200.0, 30.0), 0.5),
+        ((300.0, 200.0, 5000.0), 200.0),
+    ):
         with pytest.raises(ValueError):
             FeatureObservation(0.0, STATUS_OK, np.array(s), e).check(CAMERA)
     with pytest.raises(ValueError, match="status"):

@@ -113,10 +113,12 @@ def main(argv=None) -> int:
             sent += 1
         for pub in (vel_pub, noz_pub):
             pub.wait_for_all_acked(Duration(seconds=1.0))
-        say(f"{STOP_SENT}: {sent} zero commands ({len(names)} joints) and nozzle=false in "
+        say(
+            f"{STOP_SENT}: {sent} zero commands ({len(names)} joints) and nozzle=false in "
             f"{time.monotonic() - t0:.2f} s, the first {first_ms:.2f} ms after the trigger; subscribers: "
             f"{vel_pub.get_subscription_count()} on {topics.JOINT_VELOCITY_CMD}, "
-            f"{noz_pub.get_subscription_count()} on {topics.NOZZLE}")
+            f"{noz_pub.get_subscription_count()} on {topics.NOZZLE}"
+        )
         return not ended
 
     code = 0
@@ -125,14 +127,17 @@ def main(argv=None) -> int:
         clock = "sim time (/clock)" if node.get_parameter("use_sim_time").value else "wall time"
         if args.once:
             end = time.monotonic() + args.wait
-            while time.monotonic() < end and (vel_pub.get_subscription_count() == 0
-                                              or noz_pub.get_subscription_count() == 0):
+            while time.monotonic() < end and (
+                vel_pub.get_subscription_count() == 0 or noz_pub.get_subscription_count() == 0
+            ):
                 if signal.sigtimedwait(ENDS, 0.02) is not None:
                     return 0
             stop_arm(time.monotonic(), "--once")
             return 0
-        say(f"{READY}: SIGUSR1 stops the arm ({len(names)} joints on {topics.JOINT_VELOCITY_CMD}, "
-            f"{topics.NOZZLE}; stamps in {clock}); publishing nothing until then")
+        say(
+            f"{READY}: SIGUSR1 stops the arm ({len(names)} joints on {topics.JOINT_VELOCITY_CMD}, "
+            f"{topics.NOZZLE}; stamps in {clock}); publishing nothing until then"
+        )
         while True:
             info = signal.sigwaitinfo({TRIGGER, *ENDS})
             if info.si_signo != TRIGGER:

@@ -17,5 +17,6 @@ BACKENDS = ("sim",)  # driver_node.BACKENDS has their classes (they need rclpy)
 class DriverNodeConfig:
     driver: DriverConfig = group(DriverConfig, prefix="")
     backend: str = setting("sim", "where the commands go: sim (/arm/joint_velocity_cmd)", choices=BACKENDS)
-    status_rate: float = setting(10.0, "rate of /arm/driver_status (also at once on a status change)", unit="Hz",
-                                 range=(0.1, 1000.0))
+    status_rate: float = setting(
+        10.0, "rate of /arm/driver_status (also at once on a status change)", unit="Hz", range=(0.1, 1000.0)
+    )

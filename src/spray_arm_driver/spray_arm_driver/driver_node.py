@@ -125,8 +125,9 @@ class VelocityDriverNode(Node):
                 raise
             self.core.set_joint_state(self._now(), q, stamp=stamp_to_ns(msg.header.stamp) * 1e-9, qd=qd)
         except InvalidInputError as exc:  # counted by the core or above
-            self.diag_js.error(f"joint state rejected: {exc}", topic=topics.JOINT_STATES,
-                               rejected=self.core.rejected_joint_states)
+            self.diag_js.error(
+                f"joint state rejected: {exc}", topic=topics.JOINT_STATES, rejected=self.core.rejected_joint_states
+            )
 
     def on_twist(self, msg: TwistStamped) -> None:
         t = msg.twist
@@ -134,16 +135,24 @@ class VelocityDriverNode(Node):
         try:
             self.core.set_twist(self._now(), raw, msg.header.frame_id, stamp_to_ns(msg.header.stamp))
         except StaleInputError as exc:  # well formed but too old: counted, not executed, not answered
-            self.diag_twist.warn(str(exc), topic=topics.TWIST_CMD, late=self.core.late_twists,
-                                 accepted=self.core.accepted_twists)
+            self.diag_twist.warn(
+                str(exc), topic=topics.TWIST_CMD, late=self.core.late_twists, accepted=self.core.accepted_twists
+            )
             return
         except InvalidInputError as exc:
-            self.diag_twist.error(f"twist rejected: {exc}", topic=topics.TWIST_CMD,
-                                  rejected=self.core.rejected_twists, accepted=self.core.accepted_twists)
+            self.diag_twist.error(
+                f"twist rejected: {exc}",
+                topic=topics.TWIST_CMD,
+                rejected=self.core.rejected_twists,
+                accepted=self.core.accepted_twists,
+            )
         else:
             if self.core.ignored_angular:
-                self.diag_twist.warn("twist has wx/wy: ignored (the tool stays level; only vx, vy, vz, wz act)",
-                                     wx=t.angular.x, wy=t.angular.y)
+                self.diag_twist.warn(
+                    "twist has wx/wy: ignored (the tool stays level; only vx, vy, vz, wz act)",
+                    wx=t.angular.x,
+                    wy=t.angular.y,
+                )
         self._control()  # answer every twist at once (lockstep acknowledgement, latency)
 
     def on_timer(self) -> None:
@@ -161,8 +170,11 @@ class VelocityDriverNode(Node):
         # the status: at status_rate, at once when the arm is being stopped (STALE, LATE, HALTED), and on any other
         # change at most every 50 ms (OK and DECELERATING_LIMIT may alternate at the control rate near a limit)
         changed = out.status != self._last_status
-        if ((changed and (out.status in URGENT or now >= self._last_status_t + 0.05))
-                or now >= self._next_status_t or now < self._next_status_t - 1.0):
+        if (
+            (changed and (out.status in URGENT or now >= self._last_status_t + 0.05))
+            or now >= self._next_status_t
+            or now < self._next_status_t - 1.0
+        ):
             self._publish_status(out)
             self._last_status, self._last_status_t = out.status, now
             self._next_status_t = now + self._status_period
@@ -190,8 +202,12 @@ class VelocityDriverNode(Node):
             "image_to_command_ms_p99": _percentile_ms(self.core.image_to_command, 99),
         }
         level = LEVELS[out.status]
-        status = DiagnosticStatus(level=level, name=f"{NODE_NAME}: driver", message=out.status.value,
-                                  hardware_id=self.get_fully_qualified_name())
+        status = DiagnosticStatus(
+            level=level,
+            name=f"{NODE_NAME}: driver",
+            message=out.status.value,
+            hardware_id=self.get_fully_qualified_name(),
+        )
         status.values = [KeyValue(key=k, value=format_value(v)) for k, v in values.items()]
         self.status_pub.publish(status)
         self.diag.report(level, out.status.value, **values)

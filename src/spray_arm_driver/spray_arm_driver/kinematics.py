@@ -20,8 +20,7 @@ class JointVelocityResult:
     speed_scale: float  # 1.0, or the factor applied to respect the joint velocity limits
 
 
-def damped_least_squares(J: np.ndarray, twist: np.ndarray, singular_threshold: float = 0.02,
-                         max_damping: float = 0.05):
+def damped_least_squares(J: np.ndarray, twist: np.ndarray, singular_threshold: float = 0.02, max_damping: float = 0.05):
     """q̇ solving J q̇ ≈ twist; returns (q̇, μ, σ_min)."""
     J = np.asarray(J, dtype=float)
     v = np.asarray(twist, dtype=float)
@@ -47,8 +46,13 @@ def scale_to_velocity_limits(qd: np.ndarray, qd_max: np.ndarray) -> tuple[np.nda
     return qd * scale, scale
 
 
-def twist_to_joint_velocities(J_reduced: np.ndarray, twist: np.ndarray, qd_max: np.ndarray,
-                              singular_threshold: float = 0.02, max_damping: float = 0.05) -> JointVelocityResult:
+def twist_to_joint_velocities(
+    J_reduced: np.ndarray,
+    twist: np.ndarray,
+    qd_max: np.ndarray,
+    singular_threshold: float = 0.02,
+    max_damping: float = 0.05,
+) -> JointVelocityResult:
     """Tool twist (vx, vy, vz, ωz) in the camera frame -> limited joint velocities, via the 4x4 reduced Jacobian.
 
     A 3-vector twist means ωz = 0 (the camera keeps its heading: q4 turns against q1).

@@ -92,44 +92,65 @@ class DriverConfig:
     """The driver core's settings (the velocity driver's ROS parameters; the limit arrays are not parameters)."""
 
     control_rate: float = setting(100.0, "control and publishing rate (node clock)", unit="Hz", range=(1.0, 1000.0))
-    command_timeout: float = setting(0.05, "without an accepted twist this long the arm decelerates to zero (STALE)",
-                                     unit="s", range=(0.001, 10.0))
-    joint_state_timeout: float = setting(0.05, "without /joint_states this long the arm decelerates to zero (STALE)",
-                                         unit="s", range=(0.001, 10.0))
-    joint_limit_margin: float = setting(0.02, "commands stop every joint this far inside its limits", unit="rad",
-                                        range=(0.0, 0.3))
-    limit_braking_fraction: float = setting(0.5, "share of QDD_MAX the joint-limit braking rule plans with",
-                                            range=(0.05, 1.0))
+    command_timeout: float = setting(
+        0.05, "without an accepted twist this long the arm decelerates to zero (STALE)", unit="s", range=(0.001, 10.0)
+    )
+    joint_state_timeout: float = setting(
+        0.05, "without /joint_states this long the arm decelerates to zero (STALE)", unit="s", range=(0.001, 10.0)
+    )
+    joint_limit_margin: float = setting(
+        0.02, "commands stop every joint this far inside its limits", unit="rad", range=(0.0, 0.3)
+    )
+    limit_braking_fraction: float = setting(
+        0.5, "share of QDD_MAX the joint-limit braking rule plans with", range=(0.05, 1.0)
+    )
     # The frame + 10 ms the simulator models, plus the motor's lag: the joint keeps its speed that long, so the
     # braking rule measures the distance left from where it will be.
-    actuation_delay: float = setting(0.075, "from a command to its effect on the joints (the joint-limit braking "
-                                     "rule plans from there)", unit="s", range=(0.0, 1.0))
+    actuation_delay: float = setting(
+        0.075,
+        "from a command to its effect on the joints (the joint-limit braking rule plans from there)",
+        unit="s",
+        range=(0.0, 1.0),
+    )
     # The command acts that much later, when the arm has moved on (at the last output), and on a rotating arm the
     # same twist needs other joint speeds there (0: at the measured joints).
-    jacobian_lookahead: float = setting(0.075, "ahead of the measured joints at which the Jacobian is taken",
-                                        unit="s", range=(0.0, 1.0))
-    singular_threshold: float = setting(0.02, "smallest singular value of the reduced camera Jacobian below which "
-                                        "damping starts", range=(1e-4, 1.0))
+    jacobian_lookahead: float = setting(
+        0.075, "ahead of the measured joints at which the Jacobian is taken", unit="s", range=(0.0, 1.0)
+    )
+    singular_threshold: float = setting(
+        0.02, "smallest singular value of the reduced camera Jacobian below which damping starts", range=(1e-4, 1.0)
+    )
     max_damping: float = setting(0.05, "damping factor μ at a singularity", range=(1e-4, 1.0))
     # s: by its stamp; two frame periods
-    max_twist_age: float = setting(2.0 / 30.0, "a twist answering an older frame is not executed (LATE)", unit="s",
-                                   range=(0.001, 10.0))
+    max_twist_age: float = setting(
+        2.0 / 30.0, "a twist answering an older frame is not executed (LATE)", unit="s", range=(0.001, 10.0)
+    )
     # the bound holds where the command acts: a command sent this close to it may arrive after it, so it may only
     # brake (no joint faster than the last output, none reversed)
-    transport_allowance: float = setting(0.010, "time a command may take to leave the driver; within it of "
-                                         "max_twist_age the held twist only brakes", unit="s",
-                                         range=(0.0, 1.0))
+    transport_allowance: float = setting(
+        0.010,
+        "time a command may take to leave the driver; within it of max_twist_age the held twist only brakes",
+        unit="s",
+        range=(0.0, 1.0),
+    )
     # lockstep: /clock may lag a frame
-    future_stamp_tolerance: float = setting(0.05, "how far a stamp may lie ahead of the node clock before the "
-                                            "message is rejected", unit="s", range=(0.0, 10.0))
+    future_stamp_tolerance: float = setting(
+        0.05,
+        "how far a stamp may lie ahead of the node clock before the message is rejected",
+        unit="s",
+        range=(0.0, 10.0),
+    )
     # the arm's tool reaches about 1 m/s
-    max_linear_speed: float = setting(2.0, "twists faster than this are rejected as implausible", unit="m/s",
-                                      range=(0.01, 100.0))
-    max_angular_speed: float = setting(6.0, "twists turning faster (wz) are rejected as implausible", unit="rad/s",
-                                       range=(0.01, 100.0))
+    max_linear_speed: float = setting(
+        2.0, "twists faster than this are rejected as implausible", unit="m/s", range=(0.01, 100.0)
+    )
+    max_angular_speed: float = setting(
+        6.0, "twists turning faster (wz) are rejected as implausible", unit="rad/s", range=(0.01, 100.0)
+    )
     # the braking rule's room
-    backend_watchdog: float = setting(0.05, "the backend holds the last command on its own this long when "
-                                      "commands stop", unit="s", range=(0.0, 1.0))
+    backend_watchdog: float = setting(
+        0.05, "the backend holds the last command on its own this long when commands stop", unit="s", range=(0.0, 1.0)
+    )
     # actuation_delay and jacobian_lookahead are its priors
     measure_delay: bool = setting(True, "estimate the command -> effect delay online")
     q_min: np.ndarray = field(default_factory=lambda: Q_MIN.copy())
@@ -143,19 +164,35 @@ class DriverConfig:
         return 1.0 / self.control_rate
 
     def __post_init__(self):
-        for name in ("control_rate", "command_timeout", "joint_state_timeout", "limit_braking_fraction",
-                     "singular_threshold", "max_damping", "max_twist_age", "max_linear_speed", "max_angular_speed"):
+        for name in (
+            "control_rate",
+            "command_timeout",
+            "joint_state_timeout",
+            "limit_braking_fraction",
+            "singular_threshold",
+            "max_damping",
+            "max_twist_age",
+            "max_linear_speed",
+            "max_angular_speed",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and > 0, got {value}")
-        for name in ("joint_limit_margin", "actuation_delay", "jacobian_lookahead", "future_stamp_tolerance",
-                     "backend_watchdog", "transport_allowance"):
+        for name in (
+            "joint_limit_margin",
+            "actuation_delay",
+            "jacobian_lookahead",
+            "future_stamp_tolerance",
+            "backend_watchdog",
+            "transport_allowance",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InvalidInputError(f"DriverConfig.{name} must be finite and >= 0, got {value}")
         if self.limit_braking_fraction > 1.0:
             raise InvalidInputError(
-                f"DriverConfig.limit_braking_fraction must be <= 1, got {self.limit_braking_fraction}")
+                f"DriverConfig.limit_braking_fraction must be <= 1, got {self.limit_braking_fraction}"
+            )
         for name in ("q_min", "q_max", "qd_max", "qdd_max"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (4,) or not np.all(np.isfinite(arr)):
@@ -197,8 +234,9 @@ def _braking_speed(distance: np.ndarray, a: np.ndarray, h: float, tau: float = 0
     return np.where(d > 0.0, v, 0.0)
 
 
-def joint_limit_caps(q: np.ndarray, config: DriverConfig, h: float,
-                     hold: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def joint_limit_caps(
+    q: np.ndarray, config: DriverConfig, h: float, hold: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(cap_up, cap_down) >= 0: the largest speeds towards q_max and towards q_min allowed at position q, keeping
     room for the time `hold` (default: the configured `actuation_delay`) during which the joint goes on at its
     speed before a new command acts."""
@@ -260,8 +298,7 @@ class VelocityDriver:
         self.non_finite_outputs = 0  # outputs the kinematics made non-finite (replaced by a deceleration)
         self.lost = 0  # times the twists stopped coming (the watchdog tripped)
         self._was_fresh = False
-        self.delay = (DelayEstimator(prior=min(max(cfg.jacobian_lookahead, 0.0), 0.25))
-                      if cfg.measure_delay else None)
+        self.delay = DelayEstimator(prior=min(max(cfg.jacobian_lookahead, 0.0), 0.25)) if cfg.measure_delay else None
         self.image_to_command: list[float] = []  # s from a twist's frame to its arrival here (recent, bounded)
         # Longest time one output step may take credit for (longer gaps: the arm was not following anyway).
         self.max_step_time = max(2.0 * cfg.control_period, cfg.command_timeout)
@@ -271,8 +308,10 @@ class VelocityDriver:
         if not math.isfinite(stamp):
             raise InvalidInputError(f"{what} has a non-finite stamp {stamp}")
         if stamp > t + self.config.future_stamp_tolerance:
-            raise InvalidInputError(f"{what} stamped {stamp:.3f} s lies in the future (clock {t:.3f} s, "
-                                    f"tolerance {self.config.future_stamp_tolerance:.3f} s)")
+            raise InvalidInputError(
+                f"{what} stamped {stamp:.3f} s lies in the future (clock {t:.3f} s, "
+                f"tolerance {self.config.future_stamp_tolerance:.3f} s)"
+            )
 
     def set_joint_state(self, t: float, q, stamp: float | None = None, qd=None) -> None:
         """Measured active joint positions (ACTIVE_JOINTS order; with their velocities `qd`, the delay estimate)
@@ -282,7 +321,8 @@ class VelocityDriver:
         try:
             if arr.shape != (4,) or not np.all(np.isfinite(arr)):
                 raise InvalidInputError(
-                    f"joint state needs 4 finite positions {list(ACTIVE_JOINTS)}, got {arr.tolist()}")
+                    f"joint state needs 4 finite positions {list(ACTIVE_JOINTS)}, got {arr.tolist()}"
+                )
             self._check_stamp("joint state", float(t), stamp)
             vel = None if qd is None else np.asarray(qd, dtype=float).reshape(-1)
             if vel is not None and (vel.shape != (4,) or not np.all(np.isfinite(vel))):
@@ -319,8 +359,10 @@ class VelocityDriver:
         age = t - stamp
         if age > cfg.max_twist_age:  # as in stale_reason
             self.late_twists += 1
-            self.last_error = (f"twist late: it answers a frame {age * 1e3:.0f} ms old "
-                               f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed")
+            self.last_error = (
+                f"twist late: it answers a frame {age * 1e3:.0f} ms old "
+                f"(bound {cfg.max_twist_age * 1e3:.0f} ms); not executed"
+            )
             if self._twist is None or t - self._twist_stamp > cfg.max_twist_age:
                 self._twist, self._late = None, True
                 self._no_twist_reason = self.last_error
@@ -330,7 +372,8 @@ class VelocityDriver:
         try:
             if frame_id not in ACCEPTED_FRAMES:
                 raise InvalidInputError(
-                    f"twist in frame {frame_id!r}: the driver takes twists in {CAMERA_FRAME!r} (or '' for it)")
+                    f"twist in frame {frame_id!r}: the driver takes twists in {CAMERA_FRAME!r} (or '' for it)"
+                )
             v = np.asarray(twist, dtype=float).reshape(-1)
             if v.size != 6:
                 raise InvalidInputError(f"a twist needs 6 values (vx, vy, vz, wx, wy, wz), got {v.size}")
@@ -340,7 +383,8 @@ class VelocityDriver:
             if speed > cfg.max_linear_speed or turn > cfg.max_angular_speed:
                 raise InvalidInputError(
                     f"implausible twist: |v| = {speed:.4g} m/s, |wz| = {turn:.4g} rad/s (bounds "
-                    f"{cfg.max_linear_speed:g} m/s, {cfg.max_angular_speed:g} rad/s)")
+                    f"{cfg.max_linear_speed:g} m/s, {cfg.max_angular_speed:g} rad/s)"
+                )
         except InvalidInputError as exc:
             self._reject(exc)
             raise
@@ -388,8 +432,7 @@ class VelocityDriver:
         # the held twist only brakes (step 6)
         frame_age = t - self._twist_stamp
         if frame_age > cfg.max_twist_age:
-            return (f"twist late: its frame is {frame_age * 1e3:.0f} ms old "
-                    f"(bound {cfg.max_twist_age * 1e3:.0f} ms)")
+            return f"twist late: its frame is {frame_age * 1e3:.0f} ms old (bound {cfg.max_twist_age * 1e3:.0f} ms)"
         return ""
 
     def step(self, t: float) -> DriverOutput:
@@ -403,8 +446,18 @@ class VelocityDriver:
         effect, effect_upper = self.effect_delay()
 
         if self._q is None:
-            return self._emit(t, np.zeros(4), DriverStatus.HALTED, "no joint state received yet",
-                              smin, mu, limit_scale, twist_age, js_age, effect)
+            return self._emit(
+                t,
+                np.zeros(4),
+                DriverStatus.HALTED,
+                "no joint state received yet",
+                smin,
+                mu,
+                limit_scale,
+                twist_age,
+                js_age,
+                effect,
+            )
 
         reason = self.stale_reason(t)
         fresh = not reason
@@ -422,18 +475,37 @@ class VelocityDriver:
                 target = np.zeros(4)
                 smin = float(np.linalg.svd(J, compute_uv=False).min())
             else:  # (its own SVD gives σ_min)
-                res = twist_to_joint_velocities(J, self._twist, cfg.qd_max, cfg.singular_threshold,
-                                                cfg.max_damping)
+                res = twist_to_joint_velocities(J, self._twist, cfg.qd_max, cfg.singular_threshold, cfg.max_damping)
                 target, mu, smin = res.qd, res.damping, res.min_singular_value
         except ValueError as exc:  # non-finite Jacobian and the like: stop, say why
             self.last_error = f"kinematics failed: {exc}"
-            return self._emit(t, rate_limit(self.qd, np.zeros(4), cfg.qdd_max, h), DriverStatus.HALTED,
-                              self.last_error, smin, mu, limit_scale, twist_age, js_age, effect)
+            return self._emit(
+                t,
+                rate_limit(self.qd, np.zeros(4), cfg.qdd_max, h),
+                DriverStatus.HALTED,
+                self.last_error,
+                smin,
+                mu,
+                limit_scale,
+                twist_age,
+                js_age,
+                effect,
+            )
         if not np.all(np.isfinite(target)):  # an overflow in the kinematics must never reach the arm or the state
             self.non_finite_outputs += 1
             self.last_error = f"kinematics gave non-finite joint velocities {target.tolist()}: decelerating"
-            return self._emit(t, rate_limit(self.qd, np.zeros(4), cfg.qdd_max, h), DriverStatus.HALTED,
-                              self.last_error, smin, mu, limit_scale, twist_age, js_age, effect)
+            return self._emit(
+                t,
+                rate_limit(self.qd, np.zeros(4), cfg.qdd_max, h),
+                DriverStatus.HALTED,
+                self.last_error,
+                smin,
+                mu,
+                limit_scale,
+                twist_age,
+                js_age,
+                effect,
+            )
 
         # the joint keeps its speed until a command acts, and the backend may hold it for its watchdog's time
         hold = effect_upper + max(0.0, cfg.backend_watchdog - h)
@@ -488,5 +560,6 @@ class VelocityDriver:
         self._t_out = t
         if self.delay is not None:
             self.delay.command(t, self.qd)
-        return DriverOutput(self.qd.copy(), status, self.stamp_ns, reason, smin, mu, limit_scale,
-                            twist_age, js_age, effect)
+        return DriverOutput(
+            self.qd.copy(), status, self.stamp_ns, reason, smin, mu, limit_scale, twist_age, js_age, effect
+        )

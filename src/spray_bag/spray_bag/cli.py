@@ -32,18 +32,33 @@ def _record_args(p: argparse.ArgumentParser):
     p.add_argument("--poll-period", type=float, default=0.1, help="graph polling period, s")
     p.add_argument("--include-hidden-topics", action="store_true")
     p.add_argument("--queue-depth", type=int, default=1000, help="subscription history depth")
-    p.add_argument("--max-queue-seconds", type=float, default=1.0,
-                   help="the writer's queue holds at most this many s (its oldest message); newer ones are dropped "
-                        "and counted (what a crash can lose)")
+    p.add_argument(
+        "--max-queue-seconds",
+        type=float,
+        default=1.0,
+        help="the writer's queue holds at most this many s (its oldest message); newer ones are dropped "
+        "and counted (what a crash can lose)",
+    )
     p.add_argument("--max-queue-bytes", type=int, default=256 * 1024 * 1024, help="... and at most this many bytes")
-    p.add_argument("--progress-topic", default="",
-                   help="publish sensor_msgs/TimeReference here after each --progress-source message written (the "
-                        "lockstep simulator waits for it: a lockstep recording loses nothing)")
+    p.add_argument(
+        "--progress-topic",
+        default="",
+        help="publish sensor_msgs/TimeReference here after each --progress-source message written (the "
+        "lockstep simulator waits for it: a lockstep recording loses nothing)",
+    )
     p.add_argument("--progress-source", default="/hand_camera/image_raw", help="the topic whose stamps it reports")
-    p.add_argument("--flush-interval", type=float, default=0.5,
-                   help="s between forced chunk closes (what a crash can lose on top of the queue)")
-    p.add_argument("--drain-timeout", type=float, default=4.0,
-                   help="s to keep taking queued messages after SIGINT/SIGTERM (until 0.3 s without one)")
+    p.add_argument(
+        "--flush-interval",
+        type=float,
+        default=0.5,
+        help="s between forced chunk closes (what a crash can lose on top of the queue)",
+    )
+    p.add_argument(
+        "--drain-timeout",
+        type=float,
+        default=4.0,
+        help="s to keep taking queued messages after SIGINT/SIGTERM (until 0.3 s without one)",
+    )
 
 
 def _play_args(p: argparse.ArgumentParser):
@@ -53,11 +68,23 @@ def _play_args(p: argparse.ArgumentParser):
     p.add_argument("-l", "--loop", action="store_true")
     p.add_argument("--topics", nargs="+", default=None)
     p.add_argument("-m", "--remap", nargs="+", default=[], metavar="OLD:=NEW")
-    p.add_argument("--clock", type=float, nargs="?", const=100.0, default=0.0, metavar="HZ",
-                   help="publish /clock at HZ (default 100 when given without a value)")
+    p.add_argument(
+        "--clock",
+        type=float,
+        nargs="?",
+        const=100.0,
+        default=0.0,
+        metavar="HZ",
+        help="publish /clock at HZ (default 100 when given without a value)",
+    )
     p.add_argument("--delay", type=float, default=0.0, help="s to wait before playing")
-    p.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
-                   help="wait up to S seconds until every publisher is matched")
+    p.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="wait up to S seconds until every publisher is matched",
+    )
 
 
 def run_record(args) -> int:
@@ -68,13 +95,24 @@ def run_record(args) -> int:
     from spray_bag.recorder_node import RecorderNode, RecorderOptions
 
     output = args.output or datetime.datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-    opts = RecorderOptions(output=output, topics=list(args.topics_pos) + list(args.topics), all_topics=args.all,
-                           exclude=args.exclude, compression=args.compression, max_bag_size=args.max_bag_size,
-                           max_bag_duration_s=args.max_bag_duration, chunk_size=args.chunk_size,
-                           poll_period_s=args.poll_period, include_hidden=args.include_hidden_topics,
-                           queue_depth=args.queue_depth, max_queue_s=args.max_queue_seconds,
-                           max_queue_bytes=args.max_queue_bytes, flush_interval_s=args.flush_interval,
-                           progress_topic=args.progress_topic, progress_source=args.progress_source)
+    opts = RecorderOptions(
+        output=output,
+        topics=list(args.topics_pos) + list(args.topics),
+        all_topics=args.all,
+        exclude=args.exclude,
+        compression=args.compression,
+        max_bag_size=args.max_bag_size,
+        max_bag_duration_s=args.max_bag_duration,
+        chunk_size=args.chunk_size,
+        poll_period_s=args.poll_period,
+        include_hidden=args.include_hidden_topics,
+        queue_depth=args.queue_depth,
+        max_queue_s=args.max_queue_seconds,
+        max_queue_bytes=args.max_queue_bytes,
+        flush_interval_s=args.flush_interval,
+        progress_topic=args.progress_topic,
+        progress_source=args.progress_source,
+    )
     stop = threading.Event()
     node = None
 
@@ -107,8 +145,18 @@ def run_record(args) -> int:
             elif time.monotonic() - quiet_since > 0.3:
                 break
         node.stop()
-        print(json.dumps({"output": output, "received": dict(node.received), "written": dict(node.written),
-                          "dropped": node.dropped, "dropped_queue_full": dict(node.overflow)}), flush=True)
+        print(
+            json.dumps(
+                {
+                    "output": output,
+                    "received": dict(node.received),
+                    "written": dict(node.written),
+                    "dropped": node.dropped,
+                    "dropped_queue_full": dict(node.overflow),
+                }
+            ),
+            flush=True,
+        )
     finally:
         if node is not None:
             node.stop()
@@ -124,8 +172,15 @@ def run_play(args) -> int:
     from spray_bag.player import BagPlayer, PlayOptions, parse_remaps
     from spray_bag.reader import Bag
 
-    opts = PlayOptions(rate=args.rate, start_offset_s=args.start_offset, loop=args.loop, topics=args.topics,
-                       remap=parse_remaps(args.remap), clock_hz=args.clock or 0.0, delay_s=args.delay)
+    opts = PlayOptions(
+        rate=args.rate,
+        start_offset_s=args.start_offset,
+        loop=args.loop,
+        topics=args.topics,
+        remap=parse_remaps(args.remap),
+        clock_hz=args.clock or 0.0,
+        delay_s=args.delay,
+    )
     Bag(args.bag).close()  # bag errors before ROS starts
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("spray_bag_player")
@@ -197,6 +252,7 @@ def _single(command: str):
     def entry(argv=None) -> int:
         argv = sys.argv[1:] if argv is None else argv
         return main([command, *argv])
+
     return entry
 
 

@@ -14,10 +14,25 @@ from pathlib import Path
 from spray_bag.errors import UnknownTypeError
 
 SEPARATOR = "=" * 80
-PRIMITIVE_TYPES = frozenset({
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-    "int64", "uint64", "string", "wstring",
-})
+PRIMITIVE_TYPES = frozenset(
+    {
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+        "wstring",
+    }
+)
 # Same patterns as message_definition_cache.cpp.
 _TYPENAME = re.compile(r"^([a-zA-Z][a-zA-Z0-9_]*)/((?:msg|srv)/)?([a-zA-Z][a-zA-Z0-9_]*)$")
 _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
@@ -61,7 +76,8 @@ class DefinitionCache:
                 return path
         raise UnknownTypeError(
             f"no definition for '{type_name}': {package}/{namespace}/{name}.msg not found under the share/ "
-            f"folder of any AMENT_PREFIX_PATH entry ({len(self.prefixes)} prefixes)")
+            f"folder of any AMENT_PREFIX_PATH entry ({len(self.prefixes)} prefixes)"
+        )
 
     def text(self, type_name: str) -> str:
         key = "/".join(split_type_name(type_name)[::2])

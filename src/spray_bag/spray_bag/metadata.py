@@ -58,25 +58,39 @@ class BagMetadata:
             "starting_time": {"nanoseconds_since_epoch": int(self.starting_time_ns)},
             "message_count": int(self.message_count),
             "topics_with_message_count": [
-                {"topic_metadata": {
-                    "name": t.name, "type": t.type, "serialization_format": t.serialization_format,
-                    "offered_qos_profiles": [qos_yaml.normalize(p) for p in t.offered_qos_profiles],
-                    "type_description_hash": t.type_description_hash},
-                 "message_count": int(t.message_count)} for t in self.topics],
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.type,
+                        "serialization_format": t.serialization_format,
+                        "offered_qos_profiles": [qos_yaml.normalize(p) for p in t.offered_qos_profiles],
+                        "type_description_hash": t.type_description_hash,
+                    },
+                    "message_count": int(t.message_count),
+                }
+                for t in self.topics
+            ],
             "compression_format": self.compression_format,
             "compression_mode": self.compression_mode,
             "relative_file_paths": list(self.relative_file_paths),
-            "files": [{"path": f.path, "starting_time": {"nanoseconds_since_epoch": int(f.starting_time_ns)},
-                       "duration": {"nanoseconds": int(f.duration_ns)}, "message_count": int(f.message_count)}
-                      for f in self.files],
+            "files": [
+                {
+                    "path": f.path,
+                    "starting_time": {"nanoseconds_since_epoch": int(f.starting_time_ns)},
+                    "duration": {"nanoseconds": int(f.duration_ns)},
+                    "message_count": int(f.message_count),
+                }
+                for f in self.files
+            ],
             "custom_data": self.custom_data,
             "ros_distro": self.ros_distro,
         }
 
     def dump(self) -> str:
         """Text of metadata.yaml."""
-        return yaml.safe_dump({"rosbag2_bagfile_information": self.to_dict()}, sort_keys=False,
-                              default_flow_style=False)
+        return yaml.safe_dump(
+            {"rosbag2_bagfile_information": self.to_dict()}, sort_keys=False, default_flow_style=False
+        )
 
     def serialized(self) -> str:
         """The YAML stored in the MCAP `rosbag2` metadata record under `serialized_metadata`."""
@@ -102,22 +116,39 @@ def from_dict(info: dict) -> BagMetadata:
         topics = []
         for entry in info.get("topics_with_message_count") or []:
             tm = entry["topic_metadata"]
-            topics.append(TopicInfo(
-                name=tm["name"], type=tm["type"], serialization_format=tm.get("serialization_format", "cdr"),
-                offered_qos_profiles=qos_yaml.parse_profiles(tm.get("offered_qos_profiles", "")),
-                type_description_hash=tm.get("type_description_hash", "") or "",
-                message_count=int(entry.get("message_count", 0))))
-        files = [FileInfo(path=f["path"], starting_time_ns=_ns(f.get("starting_time"), "nanoseconds_since_epoch"),
-                          duration_ns=_ns(f.get("duration"), "nanoseconds"),
-                          message_count=int(f.get("message_count", 0))) for f in info.get("files") or []]
+            topics.append(
+                TopicInfo(
+                    name=tm["name"],
+                    type=tm["type"],
+                    serialization_format=tm.get("serialization_format", "cdr"),
+                    offered_qos_profiles=qos_yaml.parse_profiles(tm.get("offered_qos_profiles", "")),
+                    type_description_hash=tm.get("type_description_hash", "") or "",
+                    message_count=int(entry.get("message_count", 0)),
+                )
+            )
+        files = [
+            FileInfo(
+                path=f["path"],
+                starting_time_ns=_ns(f.get("starting_time"), "nanoseconds_since_epoch"),
+                duration_ns=_ns(f.get("duration"), "nanoseconds"),
+                message_count=int(f.get("message_count", 0)),
+            )
+            for f in info.get("files") or []
+        ]
         return BagMetadata(
-            version=int(info.get("version", 0)), storage_identifier=info.get("storage_identifier", ""),
+            version=int(info.get("version", 0)),
+            storage_identifier=info.get("storage_identifier", ""),
             relative_file_paths=list(info.get("relative_file_paths") or [f.path for f in files]),
             starting_time_ns=_ns(info.get("starting_time"), "nanoseconds_since_epoch"),
-            duration_ns=_ns(info.get("duration"), "nanoseconds"), message_count=int(info.get("message_count", 0)),
-            topics=topics, files=files, compression_format=info.get("compression_format", "") or "",
-            compression_mode=info.get("compression_mode", "") or "", custom_data=info.get("custom_data"),
-            ros_distro=info.get("ros_distro", "") or "")
+            duration_ns=_ns(info.get("duration"), "nanoseconds"),
+            message_count=int(info.get("message_count", 0)),
+            topics=topics,
+            files=files,
+            compression_format=info.get("compression_format", "") or "",
+            compression_mode=info.get("compression_mode", "") or "",
+            custom_data=info.get("custom_data"),
+            ros_distro=info.get("ros_distro", "") or "",
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise BagError(f"metadata does not have the rosbag2 layout: {type(exc).__name__}: {exc}") from exc
 

@@ -62,8 +62,9 @@ class BagPlayer:
         if wanted is not None:
             missing = [t for t in wanted if t not in self.bag.topics]
             if missing:
-                raise BagError(f"topics not in the bag: {', '.join(missing)} (bag has: "
-                               f"{', '.join(sorted(self.bag.topics))})")
+                raise BagError(
+                    f"topics not in the bag: {', '.join(missing)} (bag has: {', '.join(sorted(self.bag.topics))})"
+                )
         self.topics = [t for t in self.bag.topics.values() if wanted is None or t.name in wanted]
         self.publishers = {}
         for t in self.topics:
@@ -132,6 +133,7 @@ class BagPlayer:
                 self.play()
             except Exception as exc:  # reported through .error, the thread must not die silently
                 self.error = exc
+
         self._thread = threading.Thread(target=run, name="bag_player", daemon=True)
         self._thread.start()
         return self._thread

@@ -49,9 +49,17 @@ def enum_name(kind: str, value) -> str:
     return value
 
 
-def make_profile(history="keep_last", depth=10, reliability="reliable", durability="volatile",
-                 deadline_ns=0, lifespan_ns=0, liveliness="system_default", liveliness_lease_duration_ns=0,
-                 avoid_ros_namespace_conventions=False) -> dict:
+def make_profile(
+    history="keep_last",
+    depth=10,
+    reliability="reliable",
+    durability="volatile",
+    deadline_ns=0,
+    lifespan_ns=0,
+    liveliness="system_default",
+    liveliness_lease_duration_ns=0,
+    avoid_ros_namespace_conventions=False,
+) -> dict:
     """One profile in rosbag2's key order (enums as ints or strings, durations in ns)."""
     return {
         "history": enum_name("history", history),
@@ -69,12 +77,16 @@ def make_profile(history="keep_last", depth=10, reliability="reliable", durabili
 def normalize(profile: dict) -> dict:
     """A parsed profile (any version) in the version-9 form of make_profile."""
     return make_profile(
-        history=profile.get("history", "keep_last"), depth=profile.get("depth", 0),
-        reliability=profile.get("reliability", "reliable"), durability=profile.get("durability", "volatile"),
-        deadline_ns=duration_ns(profile.get("deadline", {})), lifespan_ns=duration_ns(profile.get("lifespan", {})),
+        history=profile.get("history", "keep_last"),
+        depth=profile.get("depth", 0),
+        reliability=profile.get("reliability", "reliable"),
+        durability=profile.get("durability", "volatile"),
+        deadline_ns=duration_ns(profile.get("deadline", {})),
+        lifespan_ns=duration_ns(profile.get("lifespan", {})),
         liveliness=profile.get("liveliness", "system_default"),
         liveliness_lease_duration_ns=duration_ns(profile.get("liveliness_lease_duration", {})),
-        avoid_ros_namespace_conventions=profile.get("avoid_ros_namespace_conventions", False))
+        avoid_ros_namespace_conventions=profile.get("avoid_ros_namespace_conventions", False),
+    )
 
 
 def dump_profiles(profiles: list[dict]) -> str:
@@ -102,8 +114,12 @@ def adapt_request_to_offers(offers: list[dict]) -> dict:
     offers = [normalize(o) for o in offers]
     reliable = bool(offers) and all(o["reliability"] == "reliable" for o in offers)
     latched = bool(offers) and all(o["durability"] == "transient_local" for o in offers)
-    return make_profile(history="keep_last", depth=10, reliability="reliable" if reliable else "best_effort",
-                        durability="transient_local" if latched else "volatile")
+    return make_profile(
+        history="keep_last",
+        depth=10,
+        reliability="reliable" if reliable else "best_effort",
+        durability="transient_local" if latched else "volatile",
+    )
 
 
 def adapt_offer_to_recorded(offers: list[dict]) -> dict:

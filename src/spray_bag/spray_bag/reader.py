@@ -27,10 +27,21 @@ from spray_bag.metadata import BagMetadata, TopicInfo
 
 MAGIC = b"\x89MCAP0\r\n"
 RECORD_SIZE_LIMIT = 2**31
-_READ_ERRORS = (McapError, CRCValidationError, struct.error, ValueError, EOFError, zlib.error, RuntimeError,
-                KeyError, IndexError, MemoryError)
+_READ_ERRORS = (
+    McapError,
+    CRCValidationError,
+    struct.error,
+    ValueError,
+    EOFError,
+    zlib.error,
+    RuntimeError,
+    KeyError,
+    IndexError,
+    MemoryError,
+)
 try:  # decompression errors of the optional codecs
     import zstandard
+
     _READ_ERRORS += (zstandard.ZstdError,)
 except ImportError:  # pragma: no cover
     pass
@@ -87,7 +98,8 @@ def _check_magic(path: Path, fh) -> None:
     if fh.read(len(MAGIC)) != MAGIC:
         raise TruncatedBagError(
             f"{path}: truncated or not closed: no MCAP footer at the end ({size} bytes); the recorder was killed "
-            f"or the file was cut; run `recover {path}` to read what is in it")
+            f"or the file was cut; run `recover {path}` to read what is in it"
+        )
     fh.seek(0)
 
 
@@ -107,8 +119,9 @@ class McapFile:
             raise
         except _READ_ERRORS as exc:
             self.close()
-            raise CorruptBagError(f"{self.path}: footer or summary unreadable ({type(exc).__name__}: {exc}); "
-                                  f"run `recover {self.path}`") from exc
+            raise CorruptBagError(
+                f"{self.path}: footer or summary unreadable ({type(exc).__name__}: {exc}); run `recover {self.path}`"
+            ) from exc
         if self.summary is None:
             self.close()
             raise TruncatedBagError(f"{self.path}: no summary section (file not finished); run `recover`")
@@ -118,12 +131,15 @@ class McapFile:
             schema = self.schemas.get(ch.schema_id)
             if schema is None:
                 self.close()
-                raise MissingSchemaError(f"{self.path}: channel {cid} '{ch.topic}' refers to schema {ch.schema_id} "
-                                         "which is not in the file")
+                raise MissingSchemaError(
+                    f"{self.path}: channel {cid} '{ch.topic}' refers to schema {ch.schema_id} which is not in the file"
+                )
             if not schema.data or schema.encoding not in ("ros2msg", "ros2idl"):
                 self.close()
-                raise MissingSchemaError(f"{self.path}: schema '{schema.name}' of topic '{ch.topic}' is empty or has "
-                                         f"encoding '{schema.encoding}' (expected ros2msg or ros2idl)")
+                raise MissingSchemaError(
+                    f"{self.path}: schema '{schema.name}' of topic '{ch.topic}' is empty or has "
+                    f"encoding '{schema.encoding}' (expected ros2msg or ros2idl)"
+                )
         self.statistics: Statistics | None = self.summary.statistics
 
     @property
@@ -181,9 +197,12 @@ class Bag:
                 info = self.topics.get(ch.topic)
                 if info is None:
                     info = TopicInfo(
-                        name=ch.topic, type=normalize_type(schema.name), serialization_format=ch.message_encoding,
+                        name=ch.topic,
+                        type=normalize_type(schema.name),
+                        serialization_format=ch.message_encoding,
                         offered_qos_profiles=_parse_qos(f.path, ch),
-                        type_description_hash=ch.metadata.get("topic_type_hash", ""))
+                        type_description_hash=ch.metadata.get("topic_type_hash", ""),
+                    )
                     self.topics[ch.topic] = info
                 info.message_count += counts.get(cid, 0)
 
@@ -257,21 +276,34 @@ def info_dict(path) -> dict:
         if not distro and bag.yaml_metadata is not None:
             distro = bag.yaml_metadata.ros_distro
         return {
-            "files": [str(p.name) for p in bag.paths], "size": sum(f.size for f in bag.files),
-            "storage_id": "mcap", "ros_distro": distro, "start_ns": start, "end_ns": end,
-            "duration_ns": end - start, "message_count": bag.message_count,
+            "files": [str(p.name) for p in bag.paths],
+            "size": sum(f.size for f in bag.files),
+            "storage_id": "mcap",
+            "ros_distro": distro,
+            "start_ns": start,
+            "end_ns": end,
+            "duration_ns": end - start,
+            "message_count": bag.message_count,
             "compression": sorted(set().union(*(f.compressions() for f in bag.files))),
-            "topics": [{"name": t.name, "type": t.type, "count": t.message_count,
-                        "serialization_format": t.serialization_format,
-                        "qos": t.offered_qos_profiles, "type_hash": t.type_description_hash}
-                       for t in sorted(bag.topics.values(), key=lambda t: t.name)],
+            "topics": [
+                {
+                    "name": t.name,
+                    "type": t.type,
+                    "count": t.message_count,
+                    "serialization_format": t.serialization_format,
+                    "qos": t.offered_qos_profiles,
+                    "type_hash": t.type_description_hash,
+                }
+                for t in sorted(bag.topics.values(), key=lambda t: t.name)
+            ],
         }
 
 
 def info_text(path) -> str:
     d = info_dict(path)
     lines = [
-        f"Files:             {d['files'][0]}", *[f"                   {n}" for n in d["files"][1:]],
+        f"Files:             {d['files'][0]}",
+        *[f"                   {n}" for n in d["files"][1:]],
         f"Bag size:          {_fmt_size(d['size'])}",
         "Storage id:        mcap",
         f"ROS Distro:        {d['ros_distro'] or 'unknown'}",
@@ -284,8 +316,10 @@ def info_text(path) -> str:
     topics = d["topics"]
     for i, t in enumerate(topics):
         head = "Topic information: " if i == 0 else "                   "
-        lines.append(f"{head}Topic: {t['name']} | Type: {t['type']} | Count: {t['count']} | "
-                     f"Serialization Format: {t['serialization_format']}")
+        lines.append(
+            f"{head}Topic: {t['name']} | Type: {t['type']} | Count: {t['count']} | "
+            f"Serialization Format: {t['serialization_format']}"
+        )
     if not topics:
         lines.append("Topic information: ")
     return "\n".join(lines)
@@ -325,14 +359,20 @@ class RecoveryReport:
         for f in self.files:
             state = "complete (footer and summary present)" if f.complete else "NOT closed properly"
             lines.append(f"{f.path}: {state}; {f.size} bytes, {f.bytes_read} readable")
-            lines.append(f"  messages recovered: {f.messages}" + (
-                f" ({(f.end_ns - f.start_ns) / 1e9:.3f} s, up to {f.end_ns})" if f.messages else ""))
+            lines.append(
+                f"  messages recovered: {f.messages}"
+                + (f" ({(f.end_ns - f.start_ns) / 1e9:.3f} s, up to {f.end_ns})" if f.messages else "")
+            )
             if f.error and f.bytes_read >= f.size and f.error.startswith("EndOfFile"):
-                lines.append(f"  lost after byte {f.bytes_read}: the file ends after a complete record; the chunk "
-                             "that was still being filled in memory and the summary are lost")
+                lines.append(
+                    f"  lost after byte {f.bytes_read}: the file ends after a complete record; the chunk "
+                    "that was still being filled in memory and the summary are lost"
+                )
             elif f.error:
-                lines.append(f"  lost after byte {f.bytes_read}: {f.error}; the rest of the file "
-                             f"({f.size - f.bytes_read} bytes), the unfinished chunk and the summary are lost")
+                lines.append(
+                    f"  lost after byte {f.bytes_read}: {f.error}; the rest of the file "
+                    f"({f.size - f.bytes_read} bytes), the unfinished chunk and the summary are lost"
+                )
             for topic, n in sorted(f.counts.items()):
                 lines.append(f"    {topic}: {n}")
         lines.append(f"total messages recovered: {self.messages}")
@@ -400,14 +440,19 @@ def recover(path, output=None, compression: str = "zstd") -> RecoveryReport:
     writer = None
     if output is not None:
         from spray_bag.writer import BagWriter
+
         writer = BagWriter(output, compression=compression)
 
     def sink(schema, ch, msg):
         if ch.topic not in writer.topics:
-            writer.add_topic(ch.topic, normalize_type(schema.name) if schema else "unknown/msg/Unknown",
-                             qos_yaml.parse_profiles(ch.metadata.get("offered_qos_profiles", "")),
-                             ch.metadata.get("topic_type_hash", ""), ch.message_encoding,
-                             definition=schema.data.decode("utf-8", "replace") if schema else "")
+            writer.add_topic(
+                ch.topic,
+                normalize_type(schema.name) if schema else "unknown/msg/Unknown",
+                qos_yaml.parse_profiles(ch.metadata.get("offered_qos_profiles", "")),
+                ch.metadata.get("topic_type_hash", ""),
+                ch.message_encoding,
+                definition=schema.data.decode("utf-8", "replace") if schema else "",
+            )
         writer.write(ch.topic, msg.data, msg.log_time, msg.publish_time)
 
     report = RecoveryReport([scan_file(p, sink if writer is not None else None) for p in paths])

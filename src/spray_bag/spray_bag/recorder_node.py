@@ -155,9 +155,13 @@ class RecorderNode(Node):
             raise BagError("nothing to record: give topics or --all")
         self.options = options
         self.exclude = re.compile(options.exclude) if options.exclude else None
-        self.writer = BagWriter(options.output, compression=options.compression, chunk_size=options.chunk_size,
-                                max_bag_size=options.max_bag_size,
-                                max_bag_duration_ns=int(options.max_bag_duration_s * 1e9))
+        self.writer = BagWriter(
+            options.output,
+            compression=options.compression,
+            chunk_size=options.chunk_size,
+            max_bag_size=options.max_bag_size,
+            max_bag_duration_ns=int(options.max_bag_duration_s * 1e9),
+        )
         self.queue = WriteQueue(options.max_queue_s, options.max_queue_bytes)
         self.received: Counter = Counter()
         self.written: Counter = Counter()
@@ -169,8 +173,11 @@ class RecorderNode(Node):
         self.dropped = 0  # messages received but dropped by abandon()
         self.flushes = 0
         self.diag = DiagnosticsReporter(self, "recorder")
-        self.progress_pub = (self.create_publisher(TimeReference, options.progress_topic, qos.COMMAND_QOS)
-                             if options.progress_topic else None)
+        self.progress_pub = (
+            self.create_publisher(TimeReference, options.progress_topic, qos.COMMAND_QOS)
+            if options.progress_topic
+            else None
+        )
         self._reported_overflow = 0
         self._last_activity: tuple = ()
         self._last_status = -float("inf")
@@ -217,9 +224,11 @@ class RecorderNode(Node):
             request.depth = max(1, int(self.options.queue_depth))
             self.queue.put(("__topic__", name, type_name, offers, type_hash))
             self.subscriptions_by_topic[name] = self.create_subscription(
-                cls, name, _Sink(self, name), request, raw=True)
-            self.get_logger().info(f"subscribed to {name} [{type_name}] "
-                                   f"{qos_yaml.adapt_request_to_offers(offers)['reliability']}")
+                cls, name, _Sink(self, name), request, raw=True
+            )
+            self.get_logger().info(
+                f"subscribed to {name} [{type_name}] {qos_yaml.adapt_request_to_offers(offers)['reliability']}"
+            )
 
     def enqueue(self, topic: str, data, recv_ns: int, src_ns: int) -> bool:
         """Queue a message for the writer; False (dropped, counted) when the queue is at its byte bound."""
@@ -244,13 +253,23 @@ class RecorderNode(Node):
         if activity == self._last_activity and now - self._last_status < heartbeat_s:
             return
         self._last_activity, self._last_status = activity, now
-        values = {"queued": self.queue.qsize(), "queued_mb": self.queue.bytes / 1e6, "backlog_s": self.queue.age(),
-                  "received": sum(self.received.values()), "written": sum(self.written.values()),
-                  "dropped_queue_full": dropped, "write_errors": self.write_errors, "chunk_flushes": self.flushes}
+        values = {
+            "queued": self.queue.qsize(),
+            "queued_mb": self.queue.bytes / 1e6,
+            "backlog_s": self.queue.age(),
+            "received": sum(self.received.values()),
+            "written": sum(self.written.values()),
+            "dropped_queue_full": dropped,
+            "write_errors": self.write_errors,
+            "chunk_flushes": self.flushes,
+        }
         if dropped > self._reported_overflow:
             worst = ", ".join(f"{t} {n}" for t, n in self.overflow.most_common(3))
-            self.diag.warn(f"dropping messages: the writer is behind (queue bound {self.options.max_queue_s:g} s, "
-                           f"{self.options.max_queue_bytes / 1e6:g} MB); dropped {worst}", **values)
+            self.diag.warn(
+                f"dropping messages: the writer is behind (queue bound {self.options.max_queue_s:g} s, "
+                f"{self.options.max_queue_bytes / 1e6:g} MB); dropped {worst}",
+                **values,
+            )
         else:
             self.diag.ok("recording", **values)
         self._reported_overflow = dropped
@@ -317,15 +336,15 @@ class RecorderNode(Node):
     def backlog(self) -> int:
         return self.queue.qsize()
 
-
     def abandon(self) -> None:
         """Drop the messages still queued for writing (a second stop request: the supervisor's SIGTERM after its
         SIGINT). The bag is then closed at once, valid, without them, instead of being cut by the SIGKILL that
         follows while a long backlog is written (seen: a 2 GB run bag left without its footer)."""
         if not self._abandoned:
             self._abandoned = True
-            self.get_logger().warning(f"stop requested again: dropping the {self.queue.qsize()} queued messages "
-                                      "and closing the bag now")
+            self.get_logger().warning(
+                f"stop requested again: dropping the {self.queue.qsize()} queued messages and closing the bag now"
+            )
 
     def stop(self):
         """Stop subscribing, drain the queue (unless abandoned), close the bag. Idempotent; returns the bag
@@ -342,6 +361,6 @@ class RecorderNode(Node):
                 f"closed {self.options.output}: {meta.message_count} messages in {len(meta.files)} file(s); "
                 f"received {sum(self.received.values())}, written {sum(self.written.values())}"
                 + (f", dropped {self.dropped} (stop requested twice)" if self.dropped else "")
-                + (f", dropped {over} while the writer was behind (queue bound): {dict(self.overflow)}"
-                   if over else ""))
+                + (f", dropped {over} while the writer was behind (queue bound): {dict(self.overflow)}" if over else "")
+            )
         return self.writer.metadata()

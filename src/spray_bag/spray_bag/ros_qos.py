@@ -14,10 +14,16 @@ def _ns(d) -> int:
 
 def profile_from_rclpy(p: QoSProfile) -> dict:
     return qos_yaml.make_profile(
-        history=int(p.history), depth=int(p.depth), reliability=int(p.reliability), durability=int(p.durability),
-        deadline_ns=_ns(p.deadline), lifespan_ns=_ns(p.lifespan), liveliness=int(p.liveliness),
+        history=int(p.history),
+        depth=int(p.depth),
+        reliability=int(p.reliability),
+        durability=int(p.durability),
+        deadline_ns=_ns(p.deadline),
+        lifespan_ns=_ns(p.lifespan),
+        liveliness=int(p.liveliness),
         liveliness_lease_duration_ns=_ns(p.liveliness_lease_duration),
-        avoid_ros_namespace_conventions=bool(p.avoid_ros_namespace_conventions))
+        avoid_ros_namespace_conventions=bool(p.avoid_ros_namespace_conventions),
+    )
 
 
 def rclpy_from_profile(d: dict) -> QoSProfile:
@@ -31,13 +37,16 @@ def rclpy_from_profile(d: dict) -> QoSProfile:
         return Duration(nanoseconds=qos_yaml.duration_ns(d[key]))
 
     return QoSProfile(
-        history=HistoryPolicy(history), depth=depth,
+        history=HistoryPolicy(history),
+        depth=depth,
         reliability=ReliabilityPolicy(qos_yaml.RELIABILITY.index(d["reliability"])),
         durability=DurabilityPolicy(qos_yaml.DURABILITY.index(d["durability"])),
-        deadline=dur("deadline"), lifespan=dur("lifespan"),
+        deadline=dur("deadline"),
+        lifespan=dur("lifespan"),
         liveliness=LivelinessPolicy(qos_yaml.LIVELINESS.index(d["liveliness"])),
         liveliness_lease_duration=dur("liveliness_lease_duration"),
-        avoid_ros_namespace_conventions=d["avoid_ros_namespace_conventions"])
+        avoid_ros_namespace_conventions=d["avoid_ros_namespace_conventions"],
+    )
 
 
 def import_message_class(type_name: str):
@@ -52,8 +61,10 @@ def import_message_class(type_name: str):
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
-        raise UnknownTypeError(f"unknown message type '{type_name}': no Python module '{module_name}' "
-                               f"({exc}); is the package built and sourced?") from exc
+        raise UnknownTypeError(
+            f"unknown message type '{type_name}': no Python module '{module_name}' "
+            f"({exc}); is the package built and sourced?"
+        ) from exc
     cls = getattr(module, name, None)
     if cls is None:
         raise UnknownTypeError(f"unknown message type '{type_name}': module '{module_name}' has no '{name}'")

@@ -65,9 +65,17 @@ class BagWriter:
     """bag = BagWriter('out/run1'); bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState', offers, hash);
     bag.write('/joint_states', cdr_bytes, log_time_ns, publish_time_ns); bag.close()."""
 
-    def __init__(self, directory, compression: str = "zstd", chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 max_bag_size: int = 0, max_bag_duration_ns: int = 0, definitions: DefinitionCache | None = None,
-                 ros_distro: str | None = None, custom_data: dict | None = None):
+    def __init__(
+        self,
+        directory,
+        compression: str = "zstd",
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        max_bag_size: int = 0,
+        max_bag_duration_ns: int = 0,
+        definitions: DefinitionCache | None = None,
+        ros_distro: str | None = None,
+        custom_data: dict | None = None,
+    ):
         if compression not in COMPRESSIONS:
             raise BagError(f"unknown compression '{compression}' (choose from {sorted(COMPRESSIONS)})")
         self.directory = Path(directory)
@@ -115,15 +123,22 @@ class BagWriter:
         info = topic.info
         if info.type not in self._schema_ids:
             self._schema_ids[info.type] = self._writer.register_schema(
-                name=info.type, encoding="ros2msg", data=topic.definition.encode("utf-8"))
+                name=info.type, encoding="ros2msg", data=topic.definition.encode("utf-8")
+            )
         self._channel_ids[info.name] = self._writer.register_channel(
-            topic=info.name, message_encoding=info.serialization_format, schema_id=self._schema_ids[info.type],
-            metadata={"offered_qos_profiles": qos_yaml.dump_profiles(info.offered_qos_profiles),
-                      "topic_type_hash": info.type_description_hash})
+            topic=info.name,
+            message_encoding=info.serialization_format,
+            schema_id=self._schema_ids[info.type],
+            metadata={
+                "offered_qos_profiles": qos_yaml.dump_profiles(info.offered_qos_profiles),
+                "topic_type_hash": info.type_description_hash,
+            },
+        )
 
     def _close_file(self):
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": self.metadata().serialized(),
-                                              "ROS_DISTRO": self.ros_distro})
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": self.metadata().serialized(), "ROS_DISTRO": self.ros_distro}
+        )
         self._writer.finish()
         self._stream.close()
         self._writer = None
@@ -136,17 +151,30 @@ class BagWriter:
         return self.max_bag_duration_ns > 0 and log_time_ns - self._file_start >= self.max_bag_duration_ns
 
     # -- API ---------------------------------------------------------------------------------------------------
-    def add_topic(self, name: str, type_name: str, offered_qos_profiles: list[dict] | None = None,
-                  type_description_hash: str = "", serialization_format: str = "cdr",
-                  definition: str | None = None) -> None:
+    def add_topic(
+        self,
+        name: str,
+        type_name: str,
+        offered_qos_profiles: list[dict] | None = None,
+        type_description_hash: str = "",
+        serialization_format: str = "cdr",
+        definition: str | None = None,
+    ) -> None:
         """Declare a topic (once); its type's definition comes from the installed .msg files unless given."""
         if name in self.topics:
             return
         if definition is None:
             definition = self.definitions.full_text(type_name)
-        topic = _Topic(TopicInfo(name=name, type=type_name, serialization_format=serialization_format,
-                                 offered_qos_profiles=list(offered_qos_profiles or []),
-                                 type_description_hash=type_description_hash or ""), definition)
+        topic = _Topic(
+            TopicInfo(
+                name=name,
+                type=type_name,
+                serialization_format=serialization_format,
+                offered_qos_profiles=list(offered_qos_profiles or []),
+                type_description_hash=type_description_hash or "",
+            ),
+            definition,
+        )
         self.topics[name] = topic
         self._register(topic)
 
@@ -159,9 +187,13 @@ class BagWriter:
             self._close_file()
             self._open_file()
         t = self.topics[topic]
-        self._writer.add_message(channel_id=self._channel_ids[topic], log_time=int(log_time_ns), data=data,
-                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
-                                 sequence=t.info.message_count & 0xFFFFFFFF)
+        self._writer.add_message(
+            channel_id=self._channel_ids[topic],
+            log_time=int(log_time_ns),
+            data=data,
+            publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
+            sequence=t.info.message_count & 0xFFFFFFFF,
+        )
         t.info.message_count += 1
         t.file_count += 1
         f = self.files[-1]
@@ -184,11 +216,18 @@ class BagWriter:
         start = min((f.starting_time_ns for f in files if f.message_count), default=0)
         end = max((f.starting_time_ns + f.duration_ns for f in files if f.message_count), default=0)
         return BagMetadata(
-            storage_identifier="mcap", relative_file_paths=[f.path for f in self.files],
-            starting_time_ns=start, duration_ns=max(0, end - start),
+            storage_identifier="mcap",
+            relative_file_paths=[f.path for f in self.files],
+            starting_time_ns=start,
+            duration_ns=max(0, end - start),
             message_count=sum(f.message_count for f in self.files),
-            topics=[t.info for t in self.topics.values()], files=list(self.files),
-            compression_format="", compression_mode="", custom_data=self.custom_data, ros_distro=self.ros_distro)
+            topics=[t.info for t in self.topics.values()],
+            files=list(self.files),
+            compression_format="",
+            compression_mode="",
+            custom_data=self.custom_data,
+            ros_distro=self.ros_distro,
+        )
 
     def close(self) -> BagMetadata:
         """Finish the current file (summary, indexes, statistics) and write metadata.yaml. Idempotent."""

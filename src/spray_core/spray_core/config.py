@@ -97,23 +97,27 @@ class Setting:
         expected = self.type.__name__ if self.item_type is None else f"a list of {self.item_type.__name__}"
         if self.type is tuple:
             if not isinstance(value, (list, tuple)):
-                raise ConfigError(f"{label}{self.name} = {value!r}: expected {expected} like the default "
-                                  f"{list(self.default)!r}")
+                raise ConfigError(
+                    f"{label}{self.name} = {value!r}: expected {expected} like the default {list(self.default)!r}"
+                )
             try:
                 value = tuple(_scalar(v, self.item_type) for v in value)
             except TypeError:
-                raise ConfigError(f"{label}{self.name} = {value!r}: expected {expected} like the default "
-                                  f"{list(self.default)!r}") from None
+                raise ConfigError(
+                    f"{label}{self.name} = {value!r}: expected {expected} like the default {list(self.default)!r}"
+                ) from None
         else:
             try:
                 value = _scalar(value, self.type)
             except TypeError:
-                raise ConfigError(f"{label}{self.name} = {value!r}: expected {expected} like the default "
-                                  f"{self.default!r}") from None
+                raise ConfigError(
+                    f"{label}{self.name} = {value!r}: expected {expected} like the default {self.default!r}"
+                ) from None
         if self.range is not None and not self.range[0] <= value <= self.range[1]:
             unit = f" {self.unit}" if self.unit else ""
-            raise ConfigError(f"{label}{self.name} = {value!r} is outside its range "
-                              f"[{self.range[0]}, {self.range[1]}]{unit}")
+            raise ConfigError(
+                f"{label}{self.name} = {value!r} is outside its range [{self.range[0]}, {self.range[1]}]{unit}"
+            )
         if self.choices is not None and value not in self.choices:
             raise ConfigError(f"{label}{self.name} = {value!r} is not one of {list(self.choices)}")
         return value
@@ -129,14 +133,14 @@ def _scalar(value, kind: type):
     return value
 
 
-def setting(default, description: str, unit: str = "", range: tuple | None = None,
-            choices: Iterable | None = None):
+def setting(default, description: str, unit: str = "", range: tuple | None = None, choices: Iterable | None = None):
     """A dataclass field that is a setting (a ROS parameter): its default, a one-line description, the unit
     (SI / REP-103; "px" for image quantities), an inclusive (min, max) range or the allowed choices."""
     if isinstance(default, list):
         default = tuple(default)
-    meta = _SettingMeta(description, unit, tuple(range) if range is not None else None,
-                        tuple(choices) if choices is not None else None)
+    meta = _SettingMeta(
+        description, unit, tuple(range) if range is not None else None, tuple(choices) if choices is not None else None
+    )
     return dataclasses.field(default=default, metadata={_SETTING: meta})
 
 
@@ -159,16 +163,20 @@ def _setting_of(name: str, path: tuple, default, meta: _SettingMeta, owner: str)
     kind, item = type(default), None
     if isinstance(default, tuple):
         if not default or type(default[0]) not in _SCALARS or any(type(v) is not type(default[0]) for v in default):
-            raise ConfigError(f"{owner}.{path[-1]}: a list setting needs a non-empty default of one scalar type, "
-                              f"got {default!r}")
+            raise ConfigError(
+                f"{owner}.{path[-1]}: a list setting needs a non-empty default of one scalar type, got {default!r}"
+            )
         kind, item = tuple, type(default[0])
     elif kind not in _SCALARS:
-        raise ConfigError(f"{owner}.{path[-1]}: a setting's default must be a bool, int, float, str or a list of "
-                          f"them, got {default!r}")
+        raise ConfigError(
+            f"{owner}.{path[-1]}: a setting's default must be a bool, int, float, str or a list of "
+            f"them, got {default!r}"
+        )
     if meta.range is not None and meta.choices is not None:
         raise ConfigError(f"{owner}.{path[-1]}: give a range or choices, not both")
-    if meta.range is not None and (kind not in (int, float) or len(meta.range) != 2
-                                   or not meta.range[0] <= meta.range[1]):
+    if meta.range is not None and (
+        kind not in (int, float) or len(meta.range) != 2 or not meta.range[0] <= meta.range[1]
+    ):
         raise ConfigError(f"{owner}.{path[-1]}: a range is (min, max) of a numeric setting, got {meta.range!r}")
     s = Setting(name, path, default, kind, item, meta.description, meta.unit, meta.range, meta.choices)
     s.check(default, owner)  # the default itself must be valid

@@ -35,13 +35,25 @@ COARSE = 4  # the coarse grid takes every 4th delay candidate (8 ms at the defau
 
 
 class DelayEstimator:
-    def __init__(self, prior: float, min_delay: float = 0.0, max_delay: float = 0.25, resolution: float = 0.002,
-                 window: float = 1.5, update_interval: float = 1.0, min_excitation: float = 0.02,
-                 max_fit_ratio: float = 0.5, history: int = 20, upper_quantile: float = 90.0,
-                 lags=(0.0, 0.015, 0.03, 0.045, 0.06)):
+    def __init__(
+        self,
+        prior: float,
+        min_delay: float = 0.0,
+        max_delay: float = 0.25,
+        resolution: float = 0.002,
+        window: float = 1.5,
+        update_interval: float = 1.0,
+        min_excitation: float = 0.02,
+        max_fit_ratio: float = 0.5,
+        history: int = 20,
+        upper_quantile: float = 90.0,
+        lags=(0.0, 0.015, 0.03, 0.045, 0.06),
+    ):
         if not (0.0 <= min_delay <= prior <= max_delay) or not resolution > 0 or not window > 0:
-            raise ValueError(f"need 0 <= min_delay <= prior <= max_delay, resolution > 0, window > 0 "
-                             f"(got {min_delay}, {prior}, {max_delay}, {resolution}, {window})")
+            raise ValueError(
+                f"need 0 <= min_delay <= prior <= max_delay, resolution > 0, window > 0 "
+                f"(got {min_delay}, {prior}, {max_delay}, {resolution}, {window})"
+            )
         self.prior = float(prior)
         self.candidates = np.arange(min_delay, max_delay + 0.5 * resolution, resolution)
         self.lags = np.asarray(lags, dtype=float)

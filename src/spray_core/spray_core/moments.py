@@ -106,12 +106,8 @@ def polygon_moments(vertices: np.ndarray) -> ImageMoments:
     m11 = ((x0 * y1 + 2 * x0 * y0 + 2 * x1 * y1 + x1 * y0) * c).sum() / 24.0
     m30 = ((x0**3 + x0**2 * x1 + x0 * x1**2 + x1**3) * c).sum() / 20.0
     m03 = ((y0**3 + y0**2 * y1 + y0 * y1**2 + y1**3) * c).sum() / 20.0
-    m21 = (
-        (x0**2 * (3 * y0 + y1) + 2 * x0 * x1 * (y0 + y1) + x1**2 * (y0 + 3 * y1)) * c
-    ).sum() / 60.0
-    m12 = (
-        (y0**2 * (3 * x0 + x1) + 2 * y0 * y1 * (x0 + x1) + y1**2 * (x0 + 3 * x1)) * c
-    ).sum() / 60.0
+    m21 = ((x0**2 * (3 * y0 + y1) + 2 * x0 * x1 * (y0 + y1) + x1**2 * (y0 + 3 * y1)) * c).sum() / 60.0
+    m12 = ((y0**2 * (3 * x0 + x1) + 2 * y0 * y1 * (x0 + x1) + y1**2 * (x0 + 3 * x1)) * c).sum() / 60.0
     sign = 1.0 if m00 >= 0 else -1.0
     if abs(m00) < 1e-12:
         raise NoTargetError("polygon has zero area")

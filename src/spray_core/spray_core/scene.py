@@ -19,8 +19,9 @@ from .moments import ImageMoments, polygon_moments
 SUBPIXEL_BITS = 4  # cv2.fillPoly fixed-point precision: 1/16 px
 
 
-def leaf_outline(diameter: float, rng: np.random.Generator | None = None, n_vertices: int = 160,
-                 width_ratio=(0.55, 0.75)) -> np.ndarray:
+def leaf_outline(
+    diameter: float, rng: np.random.Generator | None = None, n_vertices: int = 160, width_ratio=(0.55, 0.75)
+) -> np.ndarray:
     """(N, 2) outline in metres, counter-clockwise, area centroid at the origin, enclosing diameter `diameter`.
 
     Polar shape: an ovate body (cos θ term makes one end broad, the other pointed; its width / length drawn

@@ -39,8 +39,10 @@ DEFAULT_GAINS = (4.0, 8.0, 12.0, 16.0)
 REFERENCE = BASELINE_FEEDFORWARD  # the paired differences are against (b)
 # name -> (scenario overrides, graph overrides): each changes one factor of the default scenario
 CONDITIONS = {
-    "harsh jolts": ({"platform": {"jolts": {"spacing": [0.25, 0.5], "max_dz": 0.016, "max_pitch": 0.07,
-                                            "max_roll": 0.07}}}, ()),
+    "harsh jolts": (
+        {"platform": {"jolts": {"spacing": [0.25, 0.5], "max_dz": 0.016, "max_pitch": 0.07, "max_roll": 0.07}}},
+        (),
+    ),
     "latency +50 ms": ({}, ("simulator.command_latency=0.060",)),
     "elongated leaves": ({"row": {"leaf_width_ratio": [0.30, 0.40]}}, ()),
     "far off the row": ({"row": {"lateral_offset": [0.06, 0.08]}}, ()),
@@ -91,8 +93,10 @@ def parse_names(text: str, known, what: str) -> list[str]:
 
 
 def specs_for(variant: Variant, bands, runs: int, leaves: int, base_seed: int) -> list[AblationSpec]:
-    return [AblationSpec(**{**vars(s), "trace": False}, variant=variant.label, extra_scenario=variant.scenario)
-            for s in bm.make_specs([variant.method], bands, runs, leaves, base_seed, trace=False)]
+    return [
+        AblationSpec(**{**vars(s), "trace": False}, variant=variant.label, extra_scenario=variant.scenario)
+        for s in bm.make_specs([variant.method], bands, runs, leaves, base_seed, trace=False)
+    ]
 
 
 def run_variants(variants, bands, runs, leaves, base_seed, jobs, base_overrides, graph, progress) -> dict:
@@ -102,8 +106,9 @@ def run_variants(variants, bands, runs, leaves, base_seed, jobs, base_overrides,
 
     work = []
     for v in variants:
-        configs = configuration.resolve([*base_overrides, *v.graph, f"method={v.method}",
-                                         f"planner.servo_gain={v.gain}"], graph)
+        configs = configuration.resolve(
+            [*base_overrides, *v.graph, f"method={v.method}", f"planner.servo_gain={v.gain}"], graph
+        )
         work += [(s, configs) for s in specs_for(v, bands, runs, leaves, base_seed)]
     work.sort(key=lambda job: job[0].speed)  # the long (slow) runs first
     out: dict = {v.label: [] for v in variants}
@@ -113,8 +118,10 @@ def run_variants(variants, bands, runs, leaves, base_seed, jobs, base_overrides,
         out[r["spec"]["variant"]].append(r)
         done = sum(len(x) for x in out.values())
         eff = sum(x["effective"] for x in r["rows"])
-        progress(f"[{done:>3}/{len(work)}] {r['spec']['variant']:<32} {bm.band_label(r['spec']['band'])} "
-                 f"run {r['spec']['run']}: {eff}/{len(r['rows'])} effective | {time.perf_counter() - t0:.0f} s")
+        progress(
+            f"[{done:>3}/{len(work)}] {r['spec']['variant']:<32} {bm.band_label(r['spec']['band'])} "
+            f"run {r['spec']['run']}: {eff}/{len(r['rows'])} effective | {time.perf_counter() - t0:.0f} s"
+        )
 
     bm.run_all(work, jobs, on_result)
     return out
@@ -130,18 +137,28 @@ def cell(results, band: str, reference=None) -> dict:
     runs = [res for res in results if bm.band_label(res["spec"]["band"]) == band]
     k, n = sum(r["effective"] for r in rows), len(rows)
     lo, hi = wilson_interval(k, n)
-    c = {"effective": k, "leaves": n, "rate": k / n if n else float("nan"), "ci": (lo, hi),
-         "converge_mean": bm._stat([r["converge_time"] for r in rows], np.mean),
-         "fov_losses": sum(res["constraints"]["fov_losses"] for res in runs),
-         "joint_approaches": sum(res["constraints"]["joint_approaches"] for res in runs),
-         "min_joint_margin": min((res["constraints"]["min_joint_margin"] for res in runs), default=float("nan")),
-         "hard_stop_hits": sum(res["constraints"]["hard_stop_hits"] for res in runs)}
+    c = {
+        "effective": k,
+        "leaves": n,
+        "rate": k / n if n else float("nan"),
+        "ci": (lo, hi),
+        "converge_mean": bm._stat([r["converge_time"] for r in rows], np.mean),
+        "fov_losses": sum(res["constraints"]["fov_losses"] for res in runs),
+        "joint_approaches": sum(res["constraints"]["joint_approaches"] for res in runs),
+        "min_joint_margin": min((res["constraints"]["min_joint_margin"] for res in runs), default=float("nan")),
+        "hard_stop_hits": sum(res["constraints"]["hard_stop_hits"] for res in runs),
+    }
     if reference is not None:
         mine = {key: v for key, v in effective_by_leaf(results).items() if key[0] == band}
         ref = {key: v for key, v in effective_by_leaf(reference).items() if key[0] == band}
         d = paired_difference(mine, ref)
-        c["paired"] = {"difference": d.difference, "ci": d.interval(), "n": d.n, "only_this": d.a_only,
-                       "only_reference": d.b_only}
+        c["paired"] = {
+            "difference": d.difference,
+            "ci": d.interval(),
+            "n": d.n,
+            "only_this": d.a_only,
+            "only_reference": d.b_only,
+        }
     return c
 
 
@@ -158,58 +175,78 @@ def signed_ci(ci) -> str:
 
 
 def markdown(sweep, best, comparison, conditions, meta) -> str:
-    lines = ["# Ablation: what each term of the improved method buys", "",
-             f"Command: `{meta['command']}` ({meta['wall_time']:.0f} s wall, {meta['jobs']} jobs). "
-             f"{meta['leaves']} leaves per run; default scenario with its jolts; everything else the shipped graph's.",
-             "", f"## 1. Gain sweep ({meta['sweep_runs']} runs per band, rows of their own: seeds from "
-             f"{meta['seed'] + 1})", "",
-             "| Method | " + " | ".join(f"λ = {g:g}" for g in meta["gains"]) + " | best |",
-             "|---|" + "---|" * (len(meta["gains"]) + 1)]
+    lines = [
+        "# Ablation: what each term of the improved method buys",
+        "",
+        f"Command: `{meta['command']}` ({meta['wall_time']:.0f} s wall, {meta['jobs']} jobs). "
+        f"{meta['leaves']} leaves per run; default scenario with its jolts; everything else the shipped graph's.",
+        "",
+        f"## 1. Gain sweep ({meta['sweep_runs']} runs per band, rows of their own: seeds from {meta['seed'] + 1})",
+        "",
+        "| Method | " + " | ".join(f"λ = {g:g}" for g in meta["gains"]) + " | best |",
+        "|---|" + "---|" * (len(meta["gains"]) + 1),
+    ]
     for m in meta["methods"]:
         cells = []
         for g in meta["gains"]:
             k, n = sweep[m][g]
             cells.append(f"{k}/{n}")
         lines.append(f"| {METHOD_LABELS[m]} | " + " | ".join(cells) + f" | {best[m]:g} |")
-    lines += ["", f"## 2. Comparison at each method's best gain ({meta['runs']} runs per band, seeds from "
-              f"{meta['seed']})", "",
-              "Rate with its 95 % Wilson interval; paired difference against (b) on the same leaves, with its 95 % "
-              "interval (percentage points); FOV losses: the tracked leaf lost or on the border while targeted "
-              "(entries); JL: joint-limit band entries (θ = the planner's joint_band), closest joint margin, "
-              "hard-stop hits.", "",
-              "| Speed (mm/s) | Method | λ | Effective | Rate (95 % CI) | vs (b) (95 % CI) | Converge (s) | "
-              "FOV losses | JL entries | Closest margin (rad) | Hard stops |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        f"## 2. Comparison at each method's best gain ({meta['runs']} runs per band, seeds from {meta['seed']})",
+        "",
+        "Rate with its 95 % Wilson interval; paired difference against (b) on the same leaves, with its 95 % "
+        "interval (percentage points); FOV losses: the tracked leaf lost or on the border while targeted "
+        "(entries); JL: joint-limit band entries (θ = the planner's joint_band), closest joint margin, "
+        "hard-stop hits.",
+        "",
+        "| Speed (mm/s) | Method | λ | Effective | Rate (95 % CI) | vs (b) (95 % CI) | Converge (s) | "
+        "FOV losses | JL entries | Closest margin (rad) | Hard stops |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for band in meta["bands"]:
         for m in meta["methods"]:
             c = comparison[m][band]
             p = c.get("paired")
             vs = "–" if m == REFERENCE or p is None else f"{100 * p['difference']:+.0f} ({signed_ci(p['ci'])})"
-            lines.append(f"| {bm.band_mm(tuple(map(float, band.split('-'))))} | {METHOD_LABELS[m]} | {best[m]:g} | "
-                         f"{c['effective']}/{c['leaves']} | {pct(c['rate'])} ({ci_text(c['ci'])}) | {vs} | "
-                         f"{bm._f(c['converge_mean'], '.2f')} | {c['fov_losses']} | {c['joint_approaches']} | "
-                         f"{bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']} |")
+            lines.append(
+                f"| {bm.band_mm(tuple(map(float, band.split('-'))))} | {METHOD_LABELS[m]} | {best[m]:g} | "
+                f"{c['effective']}/{c['leaves']} | {pct(c['rate'])} ({ci_text(c['ci'])}) | {vs} | "
+                f"{bm._f(c['converge_mean'], '.2f')} | {c['fov_losses']} | {c['joint_approaches']} | "
+                f"{bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']} |"
+            )
     if conditions:
-        lines += ["", f"## 3. Conditions where the constraints should matter ({meta['condition_band']} m/s, "
-                  f"{meta['condition_runs']} runs each, seeds from {meta['seed']}, each factor alone)", "",
-                  "| Condition | Method | Effective | Rate (95 % CI) | vs (b) (95 % CI) | FOV losses | JL entries | "
-                  "Closest margin (rad) | Hard stops |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"## 3. Conditions where the constraints should matter ({meta['condition_band']} m/s, "
+            f"{meta['condition_runs']} runs each, seeds from {meta['seed']}, each factor alone)",
+            "",
+            "| Condition | Method | Effective | Rate (95 % CI) | vs (b) (95 % CI) | FOV losses | JL entries | "
+            "Closest margin (rad) | Hard stops |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for name, per_method in conditions.items():
             for m in meta["methods"]:
                 c = per_method[m]
                 p = c.get("paired")
                 vs = "–" if m == REFERENCE or p is None else f"{100 * p['difference']:+.0f} ({signed_ci(p['ci'])})"
-                lines.append(f"| {name} | {METHOD_LABELS[m]} | {c['effective']}/{c['leaves']} | {pct(c['rate'])} "
-                             f"({ci_text(c['ci'])}) | {vs} | {c['fov_losses']} | {c['joint_approaches']} | "
-                             f"{bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']} |")
+                lines.append(
+                    f"| {name} | {METHOD_LABELS[m]} | {c['effective']}/{c['leaves']} | {pct(c['rate'])} "
+                    f"({ci_text(c['ci'])}) | {vs} | {c['fov_losses']} | {c['joint_approaches']} | "
+                    f"{bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']} |"
+                )
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="spray_ablation", description=__doc__.split("\n")[0])
     ap.add_argument("--methods", default=",".join(ABLATION), help=f"comma-separated, of {','.join(METHODS)}")
-    ap.add_argument("--bands", default=",".join(bm.band_label(b) for b in DEFAULT_BANDS),
-                    help="speed bands in m/s (default: the paper's two)")
+    ap.add_argument(
+        "--bands",
+        default=",".join(bm.band_label(b) for b in DEFAULT_BANDS),
+        help="speed bands in m/s (default: the paper's two)",
+    )
     ap.add_argument("--gains", default=",".join(f"{g:g}" for g in DEFAULT_GAINS), help="the sweep's servo gains λ")
     ap.add_argument("--sweep-runs", type=int, default=2, help="runs per band and gain in the sweep")
     ap.add_argument("--runs", type=int, default=5, help="runs per band in the comparison")
@@ -219,8 +256,14 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override the graph as the launcher does (the method and gain come from the ablation)")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the graph as the launcher does (the method and gain come from the ablation)",
+    )
     ap.add_argument("--graph", default="")
     ap.add_argument("--out", default="out/ablation")
     a = ap.parse_args(argv)
@@ -245,11 +288,15 @@ def main(argv=None) -> int:
         print(text, flush=True)
 
     common = dict(leaves=a.leaves, jobs=a.jobs, base_overrides=a.overrides, graph=graph, progress=progress)
-    print(f"ablation 1/3: gain sweep, {len(methods)} methods × {len(gains)} gains × {len(bands)} bands × "
-          f"{a.sweep_runs} runs", flush=True)
+    print(
+        f"ablation 1/3: gain sweep, {len(methods)} methods × {len(gains)} gains × {len(bands)} bands × "
+        f"{a.sweep_runs} runs",
+        flush=True,
+    )
     try:
-        sweep_res = run_variants([Variant(m, g) for m in methods for g in gains], bands, a.sweep_runs,
-                                 base_seed=a.seed + 1, **common)
+        sweep_res = run_variants(
+            [Variant(m, g) for m in methods for g in gains], bands, a.sweep_runs, base_seed=a.seed + 1, **common
+        )
     except ValueError as exc:  # LaunchError, ConfigError: before any run
         ap.error(f"invalid configuration: {exc}")
     sweep, best = {}, {}
@@ -265,13 +312,17 @@ def main(argv=None) -> int:
     comp_res = run_variants([Variant(m, best[m]) for m in methods], bands, a.runs, base_seed=a.seed, **common)
     by_method = {m: comp_res[Variant(m, best[m]).label] for m in methods}
     band_labels = [bm.band_label(b) for b in bands]
-    comparison = {m: {b: cell(by_method[m], b, by_method[REFERENCE] if m != REFERENCE else None)
-                      for b in band_labels} for m in methods}
+    comparison = {
+        m: {b: cell(by_method[m], b, by_method[REFERENCE] if m != REFERENCE else None) for b in band_labels}
+        for m in methods
+    }
 
     cond_cells, cond_res = {}, {}
     if conditions:
-        print(f"ablation 3/3: conditions, {len(conditions)} × {len(methods)} methods × {a.condition_runs} runs",
-              flush=True)
+        print(
+            f"ablation 3/3: conditions, {len(conditions)} × {len(methods)} methods × {a.condition_runs} runs",
+            flush=True,
+        )
         variants = [Variant(m, best[m], name, *CONDITIONS[name]) for name in conditions for m in methods]
         cond_res = run_variants(variants, cond_band, a.condition_runs, base_seed=a.seed, **common)
         cb = bm.band_label(cond_band[0])
@@ -280,11 +331,21 @@ def main(argv=None) -> int:
             cond_cells[name] = {m: cell(per[m], cb, per[REFERENCE] if m != REFERENCE else None) for m in methods}
 
     wall = time.perf_counter() - t0
-    meta = {"command": "python -m spray_eval.ablation " + " ".join(sys.argv[1:] if argv is None else argv),
-            "wall_time": wall, "jobs": a.jobs, "leaves": a.leaves, "seed": a.seed, "methods": methods,
-            "gains": gains, "bands": band_labels, "runs": a.runs, "sweep_runs": a.sweep_runs,
-            "condition_band": bm.band_label(cond_band[0]), "condition_runs": a.condition_runs,
-            "overrides": list(a.overrides)}
+    meta = {
+        "command": "python -m spray_eval.ablation " + " ".join(sys.argv[1:] if argv is None else argv),
+        "wall_time": wall,
+        "jobs": a.jobs,
+        "leaves": a.leaves,
+        "seed": a.seed,
+        "methods": methods,
+        "gains": gains,
+        "bands": band_labels,
+        "runs": a.runs,
+        "sweep_runs": a.sweep_runs,
+        "condition_band": bm.band_label(cond_band[0]),
+        "condition_runs": a.condition_runs,
+        "overrides": list(a.overrides),
+    }
     md = markdown(sweep, best, comparison, cond_cells, meta)
     (out / "ablation.md").write_text(md)
     rows = []
@@ -293,9 +354,18 @@ def main(argv=None) -> int:
             rows += [{"phase": phase, "variant": label, **r} for x in results for r in x["rows"]]
     bm.write_csv(rows, out / "leaves.csv", ("phase", "variant", *bm.CSV_FIELDS))
     with open(out / "summary.json", "w") as f:
-        json.dump({"meta": meta, "sweep": {m: {str(g): v for g, v in s.items()} for m, s in sweep.items()},
-                   "best_gain": best, "comparison": comparison, "conditions": cond_cells}, f, indent=1,
-                  default=float)
+        json.dump(
+            {
+                "meta": meta,
+                "sweep": {m: {str(g): v for g, v in s.items()} for m, s in sweep.items()},
+                "best_gain": best,
+                "comparison": comparison,
+                "conditions": cond_cells,
+            },
+            f,
+            indent=1,
+            default=float,
+        )
     print()
     print(md)
     print(f"wrote {out / 'ablation.md'}, {out / 'leaves.csv'}, {out / 'summary.json'} in {wall:.0f} s")

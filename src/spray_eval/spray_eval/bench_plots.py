@@ -31,13 +31,22 @@ def plot_rates(cells: list[dict], paper: dict, path) -> Path:
         x = np.array([1000 * np.mean(_band(c["band"])) for c in sel])
         xerr = np.array([500 * (_band(c["band"])[1] - _band(c["band"])[0]) for c in sel])
         y = np.array([c["effective_rate"] for c in sel])
-        ax.errorbar(x, y, xerr=xerr, color=COLORS.get(m), marker="o", capsize=3,
-                    label=f"{LABELS.get(m, m)} (simulation)")
+        ax.errorbar(
+            x, y, xerr=xerr, color=COLORS.get(m), marker="o", capsize=3, label=f"{LABELS.get(m, m)} (simulation)"
+        )
         pts = sorted((1000 * np.mean(b), v[0]) for (pm, b), v in paper.items() if pm == m)
         if pts:
             px, py = zip(*pts, strict=True)
-            ax.plot(px, py, ls="--", marker="s", mfc="none", ms=9, color=COLORS.get(m),
-                    label=f"{LABELS.get(m, m)} (paper, Table 1)")
+            ax.plot(
+                px,
+                py,
+                ls="--",
+                marker="s",
+                mfc="none",
+                ms=9,
+                color=COLORS.get(m),
+                label=f"{LABELS.get(m, m)} (paper, Table 1)",
+            )
     ax.set_xlabel("platform speed (mm/s)")
     ax.set_ylabel("effective spray rate (%)")
     ax.set_ylim(-3, 103)
@@ -67,19 +76,32 @@ def plot_trace(result: dict, path, before: float = 0.3) -> Path:
     gs = fig.add_gridspec(nrows, ncols, height_ratios=[1.2] + [1] * (nrows - 1))
     ax = fig.add_subplot(gs[0, :])
     ax.plot(nozzle[:, 0], nozzle[:, 1], color="0.6", lw=0.8, label="nozzle (odom x, y)")
-    ax.plot(np.where(open_, nozzle[:, 0], np.nan), np.where(open_, nozzle[:, 1], np.nan), color="tab:blue", lw=2,
-            label="nozzle, spraying")
-    ax.plot(np.where(open_, spot[:, 0], np.nan), np.where(open_, spot[:, 1], np.nan), ".", color="tab:red", ms=2,
-            label="spot, spraying")
+    ax.plot(
+        np.where(open_, nozzle[:, 0], np.nan),
+        np.where(open_, nozzle[:, 1], np.nan),
+        color="tab:blue",
+        lw=2,
+        label="nozzle, spraying",
+    )
+    ax.plot(
+        np.where(open_, spot[:, 0], np.nan),
+        np.where(open_, spot[:, 1], np.nan),
+        ".",
+        color="tab:red",
+        ms=2,
+        label="spot, spraying",
+    )
     for lid, g in geo.items():
         ok = rows.get(lid, {}).get("effective", 0)
         ax.add_patch(plt.Circle((g[0], g[1]), g[3] / 2, color="tab:green" if ok else "tab:red", alpha=0.35))
         ax.annotate(str(lid), (g[0], g[1] + g[3] / 2 + 0.005), ha="center", fontsize=7)
     ax.set_xlabel("odom x (m)")
     ax.set_ylabel("odom y (m)")
-    ax.set_title(f"{LABELS.get(spec['method'], spec['method'])}, band {spec['band'][0]:.2f}–{spec['band'][1]:.2f} "
-                 f"m/s, v = {spec['speed']:.3f} m/s, seed {spec['seed']}\n(leaves: green effective, red not)",
-                 fontsize=9)
+    ax.set_title(
+        f"{LABELS.get(spec['method'], spec['method'])}, band {spec['band'][0]:.2f}–{spec['band'][1]:.2f} "
+        f"m/s, v = {spec['speed']:.3f} m/s, seed {spec['seed']}\n(leaves: green effective, red not)",
+        fontsize=9,
+    )
     ax.legend(fontsize=7, loc="upper right")
     ax.grid(alpha=0.3)
     for k, lid in enumerate(sprayed):
@@ -120,7 +142,7 @@ def plot_image_paths(result: dict, path, width: int = 640, height: int = 480) ->
     ncols = max(1, min(5, len(leaves)))
     nrows = max(1, int(np.ceil(len(leaves) / ncols)))
     fig, axes = plt.subplots(nrows, ncols, figsize=(3 * ncols + 1, 2.6 * nrows + 0.6), squeeze=False)
-    for ax in axes.flat[len(leaves):]:
+    for ax in axes.flat[len(leaves) :]:
         ax.axis("off")
     for ax, lid in zip(axes.flat, leaves, strict=False):
         p = np.array([r[2:] for r in by_leaf[lid]], dtype=float)
@@ -136,10 +158,12 @@ def plot_image_paths(result: dict, path, width: int = 640, height: int = 480) ->
         r = rows.get(lid, {})
         ax.set_title(f"leaf {lid}: {'effective' if r.get('effective') else r.get('category', '')}", fontsize=8)
     spec = result["spec"]
-    fig.suptitle(f"{LABELS.get(spec['method'], spec['method'])}, v = {spec['speed']:.3f} m/s, seed {spec['seed']}: "
-                 "leaf centroid in the hand image (px; blue: first sight, red: spraying, +: s*)", fontsize=9)
+    fig.suptitle(
+        f"{LABELS.get(spec['method'], spec['method'])}, v = {spec['speed']:.3f} m/s, seed {spec['seed']}: "
+        "leaf centroid in the hand image (px; blue: first sight, red: spraying, +: s*)",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
-

@@ -54,8 +54,10 @@ class RtRun:
     leaves: int
 
     def scenario(self) -> dict:
-        return {"row": {"num_leaves": self.leaves, "first_leaf_x": FIRST_LEAF_X},
-                "platform": {"speed_profile": {"type": "constant", "speed": self.speed}}}
+        return {
+            "row": {"num_leaves": self.leaves, "first_leaf_x": FIRST_LEAF_X},
+            "platform": {"speed_profile": {"type": "constant", "speed": self.speed}},
+        }
 
 
 def parse_condition(text: str) -> tuple[str, str | int | None]:
@@ -107,10 +109,29 @@ def realtime_run(run: RtRun, domain: int, out: Path, overrides: list[str], timeo
     run_out = out / "runs" / f"{run.method}_{run.speed:.3f}_{run.condition.replace(':', '-')}_{run.seed}"
     run_out.mkdir(parents=True, exist_ok=True)
     scen = run.scenario()
-    argv = [sys.executable, "-m", "spray_eval.spray_run", "--mode", "realtime", "--method", run.method,
-            "--leaves", str(run.leaves), "--seed", str(run.seed), "--speed", str(run.speed), "--no-record",
-            "--no-plots", "--domain", str(domain), "--out", str(run_out),
-            "--scenario-set", f"row.first_leaf_x={scen['row']['first_leaf_x']}"]
+    argv = [
+        sys.executable,
+        "-m",
+        "spray_eval.spray_run",
+        "--mode",
+        "realtime",
+        "--method",
+        run.method,
+        "--leaves",
+        str(run.leaves),
+        "--seed",
+        str(run.seed),
+        "--speed",
+        str(run.speed),
+        "--no-record",
+        "--no-plots",
+        "--domain",
+        str(domain),
+        "--out",
+        str(run_out),
+        "--scenario-set",
+        f"row.first_leaf_x={scen['row']['first_leaf_x']}",
+    ]
     for o in overrides:
         argv += ["--set", o]
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(arg if kind == "busy" else 0)]
@@ -131,21 +152,35 @@ def realtime_run(run: RtRun, domain: int, out: Path, overrides: list[str], timeo
         for hog in hogs:
             stop_process(hog, timeout=2.0)
     results_files = sorted(run_out.glob("*_spray_run*/results.json"))
-    row = {"run": asdict(run), "wall": time.monotonic() - t0, "load": load0, "ok": False, "output": text[-2000:],
-           "stalls_injected": len(staller.stalls) if staller else 0}
+    row = {
+        "run": asdict(run),
+        "wall": time.monotonic() - t0,
+        "load": load0,
+        "ok": False,
+        "output": text[-2000:],
+        "stalls_injected": len(staller.stalls) if staller else 0,
+    }
     if not results_files:
         return row
     res = json.loads(results_files[-1].read_text())
     st = res.get("simulator_status", {})
     s = res.get("summary", {})
-    row.update(ok=bool(res.get("complete")), effective=int(s.get("effective", 0)), leaves=int(s.get("leaves", 0)),
-               sprayed=int(s.get("sprayed", 0)), hits=_num(st.get("joint_limit_hits")),
-               stale=_num(st.get("stale_commands")), hand_frames=_num(st.get("hand_frames")),
-               dropped=_num(st.get("hand_frames_dropped")), sim_stalls=_num(st.get("stalls")),
-               longest_stall_ms=_num(st.get("longest_stall_ms")),
-               latency_median_ms=_num(st.get("command_age_ms_median")),
-               latency_p99_ms=_num(st.get("command_age_ms_p99")), rtf=_num(st.get("real_time_factor")),
-               nozzle_without_target=int(res.get("nozzle_open_without_target", 0)))
+    row.update(
+        ok=bool(res.get("complete")),
+        effective=int(s.get("effective", 0)),
+        leaves=int(s.get("leaves", 0)),
+        sprayed=int(s.get("sprayed", 0)),
+        hits=_num(st.get("joint_limit_hits")),
+        stale=_num(st.get("stale_commands")),
+        hand_frames=_num(st.get("hand_frames")),
+        dropped=_num(st.get("hand_frames_dropped")),
+        sim_stalls=_num(st.get("stalls")),
+        longest_stall_ms=_num(st.get("longest_stall_ms")),
+        latency_median_ms=_num(st.get("command_age_ms_median")),
+        latency_p99_ms=_num(st.get("command_age_ms_p99")),
+        rtf=_num(st.get("real_time_factor")),
+        nozzle_without_target=int(res.get("nozzle_open_without_target", 0)),
+    )
     return row
 
 
@@ -172,8 +207,11 @@ def _lockstep_worker(args) -> dict:
 
 # ------------------------------------------------------------------------------------------------ the table
 def cell_rows(rows: list[dict], method: str, speed: float, condition: str) -> list[dict]:
-    return [r for r in rows if r["run"]["method"] == method and abs(r["run"]["speed"] - speed) < 1e-9
-            and r["run"]["condition"] == condition]
+    return [
+        r
+        for r in rows
+        if r["run"]["method"] == method and abs(r["run"]["speed"] - speed) < 1e-9 and r["run"]["condition"] == condition
+    ]
 
 
 def _pct(k, n) -> str:
@@ -181,17 +219,21 @@ def _pct(k, n) -> str:
 
 
 def markdown(rows: list[dict], refs: dict, meta: dict) -> str:
-    lines = ["# Realtime benchmark: the whole ROS graph on the wall clock", "",
-             f"{meta['runs']} runs x {meta['leaves']} leaves per cell (seeds {meta['seeds']}), constant speed, first "
-             f"leaf at {FIRST_LEAF_X} m; {len(rows)} runs in {meta['wall']:.0f} s; load average at the runs' starts "
-             f"{meta['load_min']:.1f}-{meta['load_max']:.1f} (2 cores). Lockstep: the in-process closed loop on "
-             "the same rows. Latency: image exposure -> the first joint command answering it at the arm "
-             "(median of the runs' medians / largest p99). `python -m spray_eval.bench_realtime` "
-             f"{meta['argv']}", "",
-             "| method | speed (m/s) | condition | effective realtime | lockstep | difference (points) | hard-stop "
-             "hits | stale commands executed | hand frames dropped | simulator stalls | latency median / p99 (ms) "
-             "| real-time factor |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Realtime benchmark: the whole ROS graph on the wall clock",
+        "",
+        f"{meta['runs']} runs x {meta['leaves']} leaves per cell (seeds {meta['seeds']}), constant speed, first "
+        f"leaf at {FIRST_LEAF_X} m; {len(rows)} runs in {meta['wall']:.0f} s; load average at the runs' starts "
+        f"{meta['load_min']:.1f}-{meta['load_max']:.1f} (2 cores). Lockstep: the in-process closed loop on "
+        "the same rows. Latency: image exposure -> the first joint command answering it at the arm "
+        "(median of the runs' medians / largest p99). `python -m spray_eval.bench_realtime` "
+        f"{meta['argv']}",
+        "",
+        "| method | speed (m/s) | condition | effective realtime | lockstep | difference (points) | hard-stop "
+        "hits | stale commands executed | hand frames dropped | simulator stalls | latency median / p99 (ms) "
+        "| real-time factor |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for method in meta["methods"]:
         for speed in meta["speeds"]:
             for cond in meta["conditions"]:
@@ -212,29 +254,44 @@ def markdown(rows: list[dict], refs: dict, meta: dict) -> str:
                     f"{dropped:.0f} of {frames:.0f} ({100.0 * dropped / max(frames, 1):.1f} %) | "
                     f"{sum(r['sim_stalls'] for r in sel):.0f} "
                     f"(longest {np.nanmax([r['longest_stall_ms'] for r in sel]):.0f} ms) | "
-                    f"{med:.1f} / {p99:.1f} | {np.nanmin([r['rtf'] for r in sel]):.3f} |")
+                    f"{med:.1f} / {p99:.1f} | {np.nanmin([r['rtf'] for r in sel]):.3f} |"
+                )
     failed = [r for r in rows if not r.get("ok")]
     if failed:
-        lines += ["", f"{len(failed)} run(s) did not complete: "
-                  + "; ".join(f"{r['run']['method']} {r['run']['speed']} {r['run']['condition']} seed "
-                              f"{r['run']['seed']}" for r in failed)]
+        lines += [
+            "",
+            f"{len(failed)} run(s) did not complete: "
+            + "; ".join(
+                f"{r['run']['method']} {r['run']['speed']} {r['run']['condition']} seed {r['run']['seed']}"
+                for r in failed
+            ),
+        ]
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="bench_realtime", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    ap = argparse.ArgumentParser(
+        prog="bench_realtime",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+    )
     ap.add_argument("--methods", default=",".join((POTENTIAL_FIELD, BASELINE)))
     ap.add_argument("--speeds", default="0.12,0.275", help="m/s, comma-separated")
-    ap.add_argument("--conditions", default="quiet,busy:1,stall:control",
-                    help="comma-separated: quiet, busy:N, stall:NODE")
+    ap.add_argument(
+        "--conditions", default="quiet,busy:1,stall:control", help="comma-separated: quiet, busy:N, stall:NODE"
+    )
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--leaves", type=int, default=4)
     ap.add_argument("--domain", type=int, default=93)
     ap.add_argument("--out", default="out/bench_realtime")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="launcher override for the graph and the closed loop alike (planner.servo_gain=12)")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="launcher override for the graph and the closed loop alike (planner.servo_gain=12)",
+    )
     args = ap.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
     if any(m not in METHODS for m in methods):
@@ -251,9 +308,12 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     runs = [RtRun(m, v, c, s, args.leaves) for v in speeds for c in conditions for m in methods for s in seeds]
     t0 = time.monotonic()
-    print(f"bench_realtime: {len(runs)} realtime runs ({len(methods)} methods x {len(speeds)} speeds x "
-          f"{len(conditions)} conditions x {args.runs} runs), {args.leaves} leaves each; lockstep references "
-          "first", flush=True)
+    print(
+        f"bench_realtime: {len(runs)} realtime runs ({len(methods)} methods x {len(speeds)} speeds x "
+        f"{len(conditions)} conditions x {args.runs} runs), {args.leaves} leaves each; lockstep references "
+        "first",
+        flush=True,
+    )
     import multiprocessing
 
     from . import configuration
@@ -272,23 +332,45 @@ def main(argv=None) -> int:
         row = realtime_run(run, args.domain, out, args.set)
         rows.append(row)
         left = (time.monotonic() - t0) / i * (len(runs) - i)
-        figures = (f"{row.get('effective', '-')}/{row.get('leaves', '-')} effective (lockstep "
-                   f"{refs[(run.method, run.speed, run.seed)]['effective']}), hits {row.get('hits', '-')}, stale "
-                   f"{row.get('stale', '-')}, dropped {row.get('dropped', '-')}, latency "
-                   f"{row.get('latency_median_ms', float('nan')):.1f}/{row.get('latency_p99_ms', float('nan')):.1f} "
-                   f"ms, load {row['load']:.1f}") if row["ok"] else "FAILED: " + row["output"][-300:]
-        print(f"[{i}/{len(runs)}] {run.method} {run.speed} {run.condition} seed {run.seed}: {figures} "
-              f"({row['wall']:.0f} s; about {left / 60:.1f} min left)", flush=True)
+        figures = (
+            (
+                f"{row.get('effective', '-')}/{row.get('leaves', '-')} effective (lockstep "
+                f"{refs[(run.method, run.speed, run.seed)]['effective']}), hits {row.get('hits', '-')}, stale "
+                f"{row.get('stale', '-')}, dropped {row.get('dropped', '-')}, latency "
+                f"{row.get('latency_median_ms', float('nan')):.1f}/{row.get('latency_p99_ms', float('nan')):.1f} "
+                f"ms, load {row['load']:.1f}"
+            )
+            if row["ok"]
+            else "FAILED: " + row["output"][-300:]
+        )
+        print(
+            f"[{i}/{len(runs)}] {run.method} {run.speed} {run.condition} seed {run.seed}: {figures} "
+            f"({row['wall']:.0f} s; about {left / 60:.1f} min left)",
+            flush=True,
+        )
         (out / "runs.json").write_text(json.dumps({"rows": rows}, indent=1, default=float))
     loads = [r["load"] for r in rows]
-    meta = {"runs": args.runs, "leaves": args.leaves, "seeds": f"{seeds[0]}-{seeds[-1]}", "methods": methods,
-            "speeds": speeds, "conditions": conditions, "wall": time.monotonic() - t0, "load_min": min(loads),
-            "load_max": max(loads), "argv": " ".join(argv if argv is not None else sys.argv[1:])}
+    meta = {
+        "runs": args.runs,
+        "leaves": args.leaves,
+        "seeds": f"{seeds[0]}-{seeds[-1]}",
+        "methods": methods,
+        "speeds": speeds,
+        "conditions": conditions,
+        "wall": time.monotonic() - t0,
+        "load_min": min(loads),
+        "load_max": max(loads),
+        "argv": " ".join(argv if argv is not None else sys.argv[1:]),
+    }
     table = markdown(rows, refs, meta)
     (out / "table.md").write_text(table)
-    (out / "runs.json").write_text(json.dumps({"meta": meta, "rows": rows,
-                                               "lockstep": {f"{k[0]} {k[1]} {k[2]}": v for k, v in refs.items()}},
-                                              indent=1, default=float))
+    (out / "runs.json").write_text(
+        json.dumps(
+            {"meta": meta, "rows": rows, "lockstep": {f"{k[0]} {k[1]} {k[2]}": v for k, v in refs.items()}},
+            indent=1,
+            default=float,
+        )
+    )
     print(table)
     return 0 if all(r.get("ok") for r in rows) else 1
 

@@ -57,14 +57,31 @@ PAPER = {
     ("potential_field", (0.25, 0.30)): (80.3, 19.7),
 }
 START_RAMP = 1.0  # s from rest to the run's speed (the default scenario's ramp)
+
+
 # m of travel of a run of n leaves, for the time estimate before the first run has finished: the default row's
 # first leaf at 1.2 m, 0.5 m mean spacing, the simulator's 0.3 m end margin
 def expected_run_length(leaves: int) -> float:
     return 1.2 + 0.5 * (leaves - 1) + 0.3
 
 
-CSV_FIELDS = ("method", "band", "speed", "seed", "run", "leaf_id", "diameter", "effective", "horizontal",
-              "height", "spray_time", "sprays", "converge_time", "category", "reason")
+CSV_FIELDS = (
+    "method",
+    "band",
+    "speed",
+    "seed",
+    "run",
+    "leaf_id",
+    "diameter",
+    "effective",
+    "horizontal",
+    "height",
+    "spray_time",
+    "sprays",
+    "converge_time",
+    "category",
+    "reason",
+)
 
 
 # ------------------------------------------------------------------------------------------------ arguments
@@ -101,6 +118,7 @@ def _arg_type(parser):
             return parser(text)
         except ValueError as e:
             raise argparse.ArgumentTypeError(str(e)) from None
+
     convert.__name__ = parser.__name__.replace("parse_", "")
     return convert
 
@@ -138,8 +156,10 @@ class RunSpec:
     trace: bool = False  # record the nozzle's and spot's paths (for the plot)
 
     def overrides(self) -> dict:
-        return {"row": {"num_leaves": int(self.leaves)},
-                "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [START_RAMP, self.speed]]}}}
+        return {
+            "row": {"num_leaves": int(self.leaves)},
+            "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [START_RAMP, self.speed]]}},
+        }
 
 
 def converge_times(events) -> dict[int, float]:
@@ -179,8 +199,17 @@ def _tracing(trace: list):
     class TracingSimulation(base):
         def spray(self):
             st = super().spray()
-            trace.append((self.t, bool(self.nozzle_open), int(st.leaf_id), *np.asarray(st.spot, float)[:3],
-                          *np.asarray(st.nozzle_position, float)[:3], float(st.nozzle_height), bool(st.valid)))
+            trace.append(
+                (
+                    self.t,
+                    bool(self.nozzle_open),
+                    int(st.leaf_id),
+                    *np.asarray(st.spot, float)[:3],
+                    *np.asarray(st.nozzle_position, float)[:3],
+                    float(st.nozzle_height),
+                    bool(st.valid),
+                )
+            )
             return st
 
     closed_loop.Simulation = TracingSimulation
@@ -210,19 +239,35 @@ def execute(spec: RunSpec, configs=None) -> dict:
     rows = []
     for lf in res.leaves:
         reason = lf["reason"]
-        rows.append({
-            "method": spec.method, "band": band_label(spec.band), "speed": round(spec.speed, 4), "seed": spec.seed,
-            "run": spec.run, "leaf_id": lf["leaf_id"], "diameter": round(lf["diameter"], 4),
-            "effective": int(lf["samples"] > 0 and not reason),
-            "horizontal": lf["max_horizontal"] if lf["samples"] else float("nan"),
-            "height": lf["max_height"] if lf["samples"] else float("nan"),
-            "spray_time": round(lf["spray_time"], 3), "sprays": lf["sprays"],
-            "converge_time": conv.get(lf["leaf_id"], float("nan")),
-            "category": reason_category(reason), "reason": reason,
-        })
-    out = {"spec": asdict(spec), "rows": rows, "sim_time": res.sim_time, "wall_time": wall, "cpu_time": cpu,
-           "frames": res.frames, "constraints": res.constraints,
-           "events": res.events if spec.trace else None}
+        rows.append(
+            {
+                "method": spec.method,
+                "band": band_label(spec.band),
+                "speed": round(spec.speed, 4),
+                "seed": spec.seed,
+                "run": spec.run,
+                "leaf_id": lf["leaf_id"],
+                "diameter": round(lf["diameter"], 4),
+                "effective": int(lf["samples"] > 0 and not reason),
+                "horizontal": lf["max_horizontal"] if lf["samples"] else float("nan"),
+                "height": lf["max_height"] if lf["samples"] else float("nan"),
+                "spray_time": round(lf["spray_time"], 3),
+                "sprays": lf["sprays"],
+                "converge_time": conv.get(lf["leaf_id"], float("nan")),
+                "category": reason_category(reason),
+                "reason": reason,
+            }
+        )
+    out = {
+        "spec": asdict(spec),
+        "rows": rows,
+        "sim_time": res.sim_time,
+        "wall_time": wall,
+        "cpu_time": cpu,
+        "frames": res.frames,
+        "constraints": res.constraints,
+        "events": res.events if spec.trace else None,
+    }
     if spec.trace:
         out["trace"] = trace
         out["image_path"] = res.image_path
@@ -242,8 +287,9 @@ def _leaf_geometry(spec: RunSpec, configs=None) -> list:
     from .closed_loop import LoopConfig, loop_scenario
 
     configs = configs or configuration.resolve()
-    simulator, scenario = loop_scenario(LoopConfig(seed=spec.seed, scenario=spec.scenario,
-                                                   overrides=spec.overrides()), configs.simulator)
+    simulator, scenario = loop_scenario(
+        LoopConfig(seed=spec.seed, scenario=spec.scenario, overrides=spec.overrides()), configs.simulator
+    )
     sim = Simulation(scenario, replace(simulator.sim, render_hand=False, publish_scene_camera=False))
     return [(lf.leaf_id, *map(float, lf.leaf.position[:3]), float(lf.diameter)) for lf in sim.leaves]
 
@@ -251,6 +297,7 @@ def _leaf_geometry(spec: RunSpec, configs=None) -> list:
 def _worker_init() -> None:
     try:
         import cv2
+
         cv2.setNumThreads(1)  # one worker per core: no thread oversubscription
     except ImportError:
         pass
@@ -277,8 +324,11 @@ def make_specs(methods, bands, runs, leaves, base_seed, scenario="", trace=True)
             seed = run_seed(base_seed, band, i)
             v = run_speed(seed, band)
             for m in methods:
-                specs.append(RunSpec(m, tuple(band), i, seed, v, leaves, scenario,
-                                     trace=trace and i == 0 and band == tuple(bands[0])))
+                specs.append(
+                    RunSpec(
+                        m, tuple(band), i, seed, v, leaves, scenario, trace=trace and i == 0 and band == tuple(bands[0])
+                    )
+                )
     return specs
 
 
@@ -306,7 +356,9 @@ def cell_summary(rows: list[dict]) -> dict:
         if not r["effective"]:
             reasons[r["category"] or "unknown"] = reasons.get(r["category"] or "unknown", 0) + 1
     return {
-        "leaves": n, "effective": eff, "ineffective": n - eff,
+        "leaves": n,
+        "effective": eff,
+        "ineffective": n - eff,
         "effective_rate": 100.0 * eff / n if n else float("nan"),
         "ineffective_rate": 100.0 * (n - eff) / n if n else float("nan"),
         "sprayed": len(sprayed),
@@ -341,37 +393,55 @@ def _f(x, fmt, unit=""):
 
 
 def markdown(cells, meta: dict) -> str:
-    lines = ["# Spray benchmark: Table 1 of Zhao et al. 2020 in simulation", "",
-             f"{meta['runs']} runs × {meta['leaves']} leaves per cell, base seed {meta['seed']}, scenario "
-             f"`{meta['scenario'] or 'default'}`, speed uniform in the band (constant after a {START_RAMP:.0f} s start "
-             f"ramp). {meta['total_runs']} runs in {meta['wall_time']:.0f} s wall with {meta['jobs']} jobs "
-             f"({meta['sim_time']:.0f} s of sim time, {meta['cpu_time']:.0f} s of CPU in the runs). Configuration: "
-             f"the shipped graph's{' with --set ' + ' '.join(meta['overrides']) if meta.get('overrides') else ''}.",
-             "",
-             "## Effective spray rate (paper's Table 1 form)", "",
-             "| Speed (mm/s) | Method | Effective | Effective rate | Ineffective rate | Paper effective | "
-             "Paper ineffective |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Spray benchmark: Table 1 of Zhao et al. 2020 in simulation",
+        "",
+        f"{meta['runs']} runs × {meta['leaves']} leaves per cell, base seed {meta['seed']}, scenario "
+        f"`{meta['scenario'] or 'default'}`, speed uniform in the band (constant after a {START_RAMP:.0f} s start "
+        f"ramp). {meta['total_runs']} runs in {meta['wall_time']:.0f} s wall with {meta['jobs']} jobs "
+        f"({meta['sim_time']:.0f} s of sim time, {meta['cpu_time']:.0f} s of CPU in the runs). Configuration: "
+        f"the shipped graph's{' with --set ' + ' '.join(meta['overrides']) if meta.get('overrides') else ''}.",
+        "",
+        "## Effective spray rate (paper's Table 1 form)",
+        "",
+        "| Speed (mm/s) | Method | Effective | Effective rate | Ineffective rate | Paper effective | "
+        "Paper ineffective |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
         p = c["paper"]
-        lines.append(f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['effective']}/{c['leaves']} | "
-                     f"{_f(c['effective_rate'], '.1f', ' %')} | {_f(c['ineffective_rate'], '.1f', ' %')} | "
-                     f"{f'{p[0]:.1f} %' if p else '–'} | {f'{p[1]:.1f} %' if p else '–'} |")
-    lines += ["", "## Errors and time to converge", "",
-              "Max over each spray of |spot − centroid| / d and |height − h| / h (tolerances 0.10 d and 5 %), mean "
-              "and worst over the sprayed leaves; time from TARGET entry to SPRAY entry.", "",
-              "| Speed (mm/s) | Method | Sprayed | Horizontal mean / d | Horizontal worst / d | Height mean / h | "
-              "Height worst / h | Converge mean (s) | Converge worst (s) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['effective']}/{c['leaves']} | "
+            f"{_f(c['effective_rate'], '.1f', ' %')} | {_f(c['ineffective_rate'], '.1f', ' %')} | "
+            f"{f'{p[0]:.1f} %' if p else '–'} | {f'{p[1]:.1f} %' if p else '–'} |"
+        )
+    lines += [
+        "",
+        "## Errors and time to converge",
+        "",
+        "Max over each spray of |spot − centroid| / d and |height − h| / h (tolerances 0.10 d and 5 %), mean "
+        "and worst over the sprayed leaves; time from TARGET entry to SPRAY entry.",
+        "",
+        "| Speed (mm/s) | Method | Sprayed | Horizontal mean / d | Horizontal worst / d | Height mean / h | "
+        "Height worst / h | Converge mean (s) | Converge worst (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
-        lines.append(f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['sprayed']}/{c['leaves']} | "
-                     f"{_f(c['mean_horizontal'], '.3f')} | {_f(c['worst_horizontal'], '.3f')} | "
-                     f"{_f(100 * c['mean_height'], '.2f', ' %')} | {_f(100 * c['worst_height'], '.2f', ' %')} | "
-                     f"{_f(c['mean_converge'], '.2f')} | {_f(c['worst_converge'], '.2f')} |")
-    lines += ["", "## Reasons of the ineffective sprays", "", "| Speed (mm/s) | Method | Ineffective | Reasons |",
-              "|---|---|---|---|"]
+        lines.append(
+            f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['sprayed']}/{c['leaves']} | "
+            f"{_f(c['mean_horizontal'], '.3f')} | {_f(c['worst_horizontal'], '.3f')} | "
+            f"{_f(100 * c['mean_height'], '.2f', ' %')} | {_f(100 * c['worst_height'], '.2f', ' %')} | "
+            f"{_f(c['mean_converge'], '.2f')} | {_f(c['worst_converge'], '.2f')} |"
+        )
+    lines += [
+        "",
+        "## Reasons of the ineffective sprays",
+        "",
+        "| Speed (mm/s) | Method | Ineffective | Reasons |",
+        "|---|---|---|---|",
+    ]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
         why = ", ".join(f"{k}: {v}" for k, v in c["reasons"].items()) or "–"
@@ -384,9 +454,16 @@ def write_csv(rows, path: Path, fields=CSV_FIELDS) -> None:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in rows:
-            w.writerow({k: (f"{r[k]:.5f}" if isinstance(r[k], float) and k in ("horizontal", "height",
-                                                                                 "converge_time") else r[k])
-                        for k in fields})
+            w.writerow(
+                {
+                    k: (
+                        f"{r[k]:.5f}"
+                        if isinstance(r[k], float) and k in ("horizontal", "height", "converge_time")
+                        else r[k]
+                    )
+                    for k in fields
+                }
+            )
 
 
 def _sort_key(r):
@@ -396,11 +473,18 @@ def _sort_key(r):
 # ---------------------------------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="spray_benchmark", description=__doc__.split("\n")[0])
-    ap.add_argument("--methods", type=_arg_type(parse_methods), default=list(METHODS),
-                    help=f"comma-separated, of {','.join(KNOWN_METHODS)} (default: {','.join(METHODS)})")
-    ap.add_argument("--bands", type=_arg_type(parse_bands), default=list(DEFAULT_BANDS),
-                    help="speed bands in m/s, e.g. 0.10-0.15,0.25-0.30 (default: the paper's two + 0.40-0.50, "
-                         "0.70-0.80)")
+    ap.add_argument(
+        "--methods",
+        type=_arg_type(parse_methods),
+        default=list(METHODS),
+        help=f"comma-separated, of {','.join(KNOWN_METHODS)} (default: {','.join(METHODS)})",
+    )
+    ap.add_argument(
+        "--bands",
+        type=_arg_type(parse_bands),
+        default=list(DEFAULT_BANDS),
+        help="speed bands in m/s, e.g. 0.10-0.15,0.25-0.30 (default: the paper's two + 0.40-0.50, 0.70-0.80)",
+    )
     ap.add_argument("--runs", type=int, default=10, help="runs per cell (default 10)")
     ap.add_argument("--leaves", type=int, default=10, help="leaves per run (default 10)")
     ap.add_argument("--seed", type=int, default=0, help="base seed")
@@ -408,9 +492,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/bench", help="output folder (default out/bench)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override the graph as the launcher does, e.g. planner.servo_gain=12 (the method comes "
-                         "from --methods); repeatable")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the graph as the launcher does, e.g. planner.servo_gain=12 (the method comes "
+        "from --methods); repeatable",
+    )
     ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")
     a = ap.parse_args(argv)
     if a.runs < 1 or a.leaves < 1 or a.jobs < 1:
@@ -431,9 +521,12 @@ def main(argv=None) -> int:
     order = sorted(specs, key=lambda s: s.speed)
     total = len(specs)
     run_length = expected_run_length(a.leaves)
-    print(f"spray benchmark: {len(a.methods)} methods × {len(a.bands)} bands × {a.runs} runs × {a.leaves} leaves "
-          f"= {total} runs, {a.jobs} jobs; about {sum(estimated_sim_time(s, run_length) for s in specs):.0f} s of "
-          f"sim time (rough: {run_length:.1f} m per run)", flush=True)
+    print(
+        f"spray benchmark: {len(a.methods)} methods × {len(a.bands)} bands × {a.runs} runs × {a.leaves} leaves "
+        f"= {total} runs, {a.jobs} jobs; about {sum(estimated_sim_time(s, run_length) for s in specs):.0f} s of "
+        f"sim time (rough: {run_length:.1f} m per run)",
+        flush=True,
+    )
 
     rows, results, done_sim, t0 = [], [], 0.0, time.perf_counter()
     tally: dict = {}
@@ -456,23 +549,35 @@ def main(argv=None) -> int:
         left_sim = sum(estimated_sim_time(p, float(np.mean(lengths))) for p in pending)
         eta = elapsed / done_sim * left_sim
         e, n = tally[key]
-        print(f"[{len(results):>3}/{total}] {s.method:<15} {band_label(s.band)} run {s.run:>2} seed {s.seed:>10} "
-              f"v={s.speed:.3f} m/s: {eff}/{len(r['rows'])} effective, sim {r['sim_time']:.1f} s in "
-              f"{r['wall_time']:.1f} s ({r['cpu_time']:.1f} s CPU) | cell {e}/{n} ({100 * e / n:.0f} %) | "
-              f"{elapsed:.0f} s elapsed, "
-              f"~{eta:.0f} s left", flush=True)
+        print(
+            f"[{len(results):>3}/{total}] {s.method:<15} {band_label(s.band)} run {s.run:>2} seed {s.seed:>10} "
+            f"v={s.speed:.3f} m/s: {eff}/{len(r['rows'])} effective, sim {r['sim_time']:.1f} s in "
+            f"{r['wall_time']:.1f} s ({r['cpu_time']:.1f} s CPU) | cell {e}/{n} ({100 * e / n:.0f} %) | "
+            f"{elapsed:.0f} s elapsed, "
+            f"~{eta:.0f} s left",
+            flush=True,
+        )
 
     run_all([(s, configs[s.method]) for s in order], a.jobs, on_result)
     wall = time.perf_counter() - t0
 
     rows.sort(key=_sort_key)
     cells = summarize_cells(rows, a.methods, a.bands)
-    meta = {"runs": a.runs, "leaves": a.leaves, "seed": a.seed, "scenario": a.scenario, "jobs": a.jobs,
-            "total_runs": total, "wall_time": wall, "sim_time": done_sim,
-            "worker_wall_time": sum(r["wall_time"] for r in results),
-            "cpu_time": sum(r["cpu_time"] for r in results),
-            "command": "python -m spray_eval.benchmark " + " ".join(sys.argv[1:] if argv is None else argv),
-            "overrides": list(a.overrides), "settings": {m: c.values() for m, c in configs.items()}}
+    meta = {
+        "runs": a.runs,
+        "leaves": a.leaves,
+        "seed": a.seed,
+        "scenario": a.scenario,
+        "jobs": a.jobs,
+        "total_runs": total,
+        "wall_time": wall,
+        "sim_time": done_sim,
+        "worker_wall_time": sum(r["wall_time"] for r in results),
+        "cpu_time": sum(r["cpu_time"] for r in results),
+        "command": "python -m spray_eval.benchmark " + " ".join(sys.argv[1:] if argv is None else argv),
+        "overrides": list(a.overrides),
+        "settings": {m: c.values() for m, c in configs.items()},
+    }
     md = markdown(cells, meta)
     (out / "table.md").write_text(md)
     write_csv(rows, out / "leaves.csv")
@@ -482,16 +587,19 @@ def main(argv=None) -> int:
     print(md)
     if not a.no_plots:
         from . import bench_plots
+
         traces = [r for r in results if r.get("trace")]
         paths = [bench_plots.plot_rates(cells, PAPER, out / "effective_rate.png")]
         for r in traces:
             paths.append(bench_plots.plot_trace(r, out / f"trace_{r['spec']['method']}.png"))
             paths.append(bench_plots.plot_image_paths(r, out / f"image_path_{r['spec']['method']}.png"))
         print("plots: " + ", ".join(str(p) for p in paths))
-    print(f"wrote {out / 'table.md'}, {out / 'leaves.csv'}, {out / 'summary.json'}; {total} runs in {wall:.0f} s "
-          f"wall ({meta['worker_wall_time']:.0f} s wall / {meta['cpu_time']:.0f} s CPU in the runs, "
-          f"{done_sim:.0f} s sim, "
-          f"{os.cpu_count()} cores)")
+    print(
+        f"wrote {out / 'table.md'}, {out / 'leaves.csv'}, {out / 'summary.json'}; {total} runs in {wall:.0f} s "
+        f"wall ({meta['worker_wall_time']:.0f} s wall / {meta['cpu_time']:.0f} s CPU in the runs, "
+        f"{done_sim:.0f} s sim, "
+        f"{os.cpu_count()} cores)"
+    )
     return 0
 
 

@@ -92,8 +92,9 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
     tracker = configs.moment_extractor.tracker()
     localizer = configs.scene_localizer.localizer(scenario.scene.camera)
     spray_duration = configs.evaluator.spray_duration
-    evaluator = SprayEvaluator([(lf.leaf_id, lf.diameter, lf.desired_nozzle_height) for lf in sim.leaves],
-                               spray_duration)
+    evaluator = SprayEvaluator(
+        [(lf.leaf_id, lf.diameter, lf.desired_nozzle_height) for lf in sim.leaves], spray_duration
+    )
     watch = ConstraintWatch(pf.joint_band)
     driver = VelocityDriver(configs.velocity_driver.driver, robot_arm.arm)
     v_platform = np.zeros(3)
@@ -126,15 +127,19 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
             if driver.delay is not None and driver.delay.measured:  # as the planner node: the frame -> command
                 task.measured_latency = driver.effect_delay()[0]  # time (0 in lockstep) + the driver's delay
             d = task.step(t, obs, q, v_platform, (J @ qd)[:3])
-            watch.frame(d.state in ("TARGET", "SPRAY"), obs is not None and obs.status == STATUS_OK,
-                        robot_arm.arm.limit_margins(q)[:3])
+            watch.frame(
+                d.state in ("TARGET", "SPRAY"),
+                obs is not None and obs.status == STATUS_OK,
+                robot_arm.arm.limit_margins(q)[:3],
+            )
             if d.s_star is not None and obs is not None and obs.enclosing_diameter > 0:
                 image_path.append((round(t, 4), d.state, d.crop_id, *map(float, obs.s[:2]), *map(float, d.s_star[:2])))
             for state, reason, crop_id in d.events:
                 if crop_id >= 0 and crop_id not in crop_to_leaf and crop_id in task.crops:
                     p_world = sim.world_from_base() @ np.append(task.crops[crop_id].predicted(t, v_platform), 1)
-                    crop_to_leaf[crop_id] = min(sim.leaves, key=lambda lf: np.linalg.norm(
-                        lf.leaf.position[:2] - p_world[:2])).leaf_id
+                    crop_to_leaf[crop_id] = min(
+                        sim.leaves, key=lambda lf: np.linalg.norm(lf.leaf.position[:2] - p_world[:2])
+                    ).leaf_id
                 events.append((round(t, 4), state, crop_id, crop_to_leaf.get(crop_id, -1), reason))
                 if progress:
                     progress(f"t={t:6.2f} s  {state:<11} crop {crop_id:>3}  {reason}")
@@ -145,8 +150,9 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
             valve.command(bool(d.nozzle_open), effective)
         if "truth" in due:
             st = sim.spray()
-            evaluator.sample(t, sim.nozzle_open, st.leaf_id, st.relative_distance if st.valid else np.inf,
-                             st.relative_height_error)
+            evaluator.sample(
+                t, sim.nozzle_open, st.leaf_id, st.relative_distance if st.valid else np.inf, st.relative_height_error
+            )
     reasons = {}
     for crop_id, outcome, _ in task.outcomes:
         leaf = crop_to_leaf.get(crop_id)
@@ -154,11 +160,22 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
             reasons[leaf] = outcome
     results = evaluator.results(reasons)
     image_path = [(t, state, crop_to_leaf.get(c, -1), *rest) for t, state, c, *rest in image_path]
-    return LoopResult(summarize(results, spray_duration), [asdict(r) for r in results], events, sim.t,
-                      time.perf_counter() - t_wall, frames, image_path,
-                      {**replace(configs, simulator=simulator).values(), "overrides": list(configs.overrides)},
-                      {"fov_losses": watch.fov_losses, "joint_approaches": watch.joint_approaches,
-                       "min_joint_margin": watch.min_joint_margin, "hard_stop_hits": sim.arm.limit_hits})
+    return LoopResult(
+        summarize(results, spray_duration),
+        [asdict(r) for r in results],
+        events,
+        sim.t,
+        time.perf_counter() - t_wall,
+        frames,
+        image_path,
+        {**replace(configs, simulator=simulator).values(), "overrides": list(configs.overrides)},
+        {
+            "fov_losses": watch.fov_losses,
+            "joint_approaches": watch.joint_approaches,
+            "min_joint_margin": watch.min_joint_margin,
+            "hard_stop_hits": sim.arm.limit_hits,
+        },
+    )
 
 
 def scenario_overrides(leaves: int = 0, speed: float = 0.0, no_jolts: bool = False) -> dict:
@@ -181,9 +198,15 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=0, help="override the row's number of leaves")
     ap.add_argument("--speed", type=float, default=0.0, help="constant platform speed, m/s (0: the scenario's)")
     ap.add_argument("--no-jolts", action="store_true")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override the graph as the launcher does: a setting (method=baseline), a node parameter "
-                         "(planner.servo_gain=12, scene_localizer.segmentation.scale=1); repeatable")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override the graph as the launcher does: a setting (method=baseline), a node parameter "
+        "(planner.servo_gain=12, scene_localizer.segmentation.scale=1); repeatable",
+    )
     ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")
     ap.add_argument("--json", default="")
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -198,13 +221,17 @@ def main(argv=None) -> int:
     res = run(loop, configs, progress=print if a.verbose else None)
     for leaf in res.leaves:
         ok = leaf["samples"] > 0 and not leaf["reason"]
-        print(f"leaf {leaf['leaf_id']:>2}: {'effective  ' if ok else 'INEFFECTIVE'} sprayed {leaf['spray_time']:.2f} s,"
-              f" horizontal {leaf['max_horizontal']:.3f} d, height {leaf['max_height']:.3%} h  {leaf['reason']}")
+        print(
+            f"leaf {leaf['leaf_id']:>2}: {'effective  ' if ok else 'INEFFECTIVE'} sprayed {leaf['spray_time']:.2f} s,"
+            f" horizontal {leaf['max_horizontal']:.3f} d, height {leaf['max_height']:.3%} h  {leaf['reason']}"
+        )
     s = res.summary
     method = configs.planner.task.method
-    print(f"{method}: {s['effective']}/{s['leaves']} effective ({s['effective_rate']:.0%}); sim {res.sim_time:.1f} s"
-          f" in {res.wall_time:.1f} s wall ({res.sim_time / res.wall_time:.1f}x), {res.frames} frames"
-          + (f"; --set {' '.join(configs.overrides)}" if configs.overrides else ""))
+    print(
+        f"{method}: {s['effective']}/{s['leaves']} effective ({s['effective_rate']:.0%}); sim {res.sim_time:.1f} s"
+        f" in {res.wall_time:.1f} s wall ({res.sim_time / res.wall_time:.1f}x), {res.frames} frames"
+        + (f"; --set {' '.join(configs.overrides)}" if configs.overrides else "")
+    )
     if a.json:
         with open(a.json, "w") as f:
             json.dump(asdict(res), f, indent=1, default=float)

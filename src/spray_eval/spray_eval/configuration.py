@@ -75,11 +75,16 @@ def resolve(overrides: Iterable = (), graph_file: str | Path | None = None, run_
     path = find_graph(str(graph_file) if graph_file else DEFAULT_GRAPH)
     graph = build_graph(load_graph_file(path), source=path, run_dir=run_dir, overrides=overrides)
     if graph.settings["mode"] != "lockstep":
-        raise ConfigError(f"the closed loop runs the lockstep latency model; the graph's mode is "
-                          f"{graph.settings['mode']!r} (drop --set mode=...)")
+        raise ConfigError(
+            f"the closed loop runs the lockstep latency model; the graph's mode is "
+            f"{graph.settings['mode']!r} (drop --set mode=...)"
+        )
     configs = {}
     for name, cls in NODE_CONFIGS.items():
         values = node_parameter_values(graph, name)
         configs[name] = from_values(cls, values, where=f"node {name!r} of {path.name}", ignore=RCL_PARAMETERS)
-    return NodeConfigs(**configs, overrides=tuple(o if isinstance(o, str) else f"{o[0]}={o[1]}" for o in overrides),
-                       graph_file=str(path))
+    return NodeConfigs(
+        **configs,
+        overrides=tuple(o if isinstance(o, str) else f"{o[0]}={o[1]}" for o in overrides),
+        graph_file=str(path),
+    )

@@ -42,6 +42,7 @@ AUDIT_QOS = qos.AUDIT_QOS
 RESULTS_FILE = "results.json"
 SIMULATOR_STATUS = "simulator: simulator"  # the DiagnosticStatus name of the simulator's main status
 
+
 def write_json_atomic(path: Path, data: dict) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=1, default=float, allow_nan=False))
@@ -121,15 +122,17 @@ class EvaluatorNode(Node):
         self.ev.nozzle(bool(msg.data))
 
     def on_task_state(self, msg: SprayTaskState) -> None:
-        self.ev.task_state(stamp_to_sec(msg.header.stamp), msg.state, msg.reason, int(msg.crop_id),
-                           bool(msg.nozzle_open))
+        self.ev.task_state(
+            stamp_to_sec(msg.header.stamp), msg.state, msg.reason, int(msg.crop_id), bool(msg.nozzle_open)
+        )
 
     def on_features(self, msg: MomentFeatures) -> None:
         self.ev.features(stamp_to_sec(msg.header.stamp), msg.status == MomentFeatures.STATUS_OK)
 
     def on_crops(self, msg: CropArray) -> None:
-        self.ev.crops(stamp_to_sec(msg.header.stamp),
-                      [(c.id, (c.position.x, c.position.y, c.position.z)) for c in msg.crops])
+        self.ev.crops(
+            stamp_to_sec(msg.header.stamp), [(c.id, (c.position.x, c.position.y, c.position.z)) for c in msg.crops]
+        )
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -157,7 +160,8 @@ class EvaluatorNode(Node):
         self.get_logger().info(
             f"results ({why}): {s.get('effective', 0)}/{s.get('leaves', 0)} effective, "
             f"{s.get('sprayed', 0)} sprayed, nozzle open without target {res['nozzle_open_without_target']}, "
-            f"min joint margin {res['min_joint_margin']} rad -> {path}")
+            f"min joint margin {res['min_joint_margin']} rad -> {path}"
+        )
         return path
 
     def on_shutdown(self) -> None:

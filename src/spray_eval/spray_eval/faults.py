@@ -115,8 +115,9 @@ class FaultResult:
     @property
     def rest_after(self) -> float | None:
         """s from the stop to the arm at rest, or to the chain coming back while the arm was still braking."""
-        end = self.rest if self.resumed is None or (self.rest is not None and self.rest < self.resumed) \
-            else self.resumed
+        end = (
+            self.rest if self.resumed is None or (self.rest is not None and self.rest < self.resumed) else self.resumed
+        )
         return None if None in (end, self.decelerating) else end - self.decelerating
 
     @property
@@ -183,8 +184,9 @@ class Monitor(Node):
 
     def _on_command(self, msg: JointState) -> None:
         with self.lock:
-            self.commands.append((time.monotonic(), stamp_to_ns(msg.header.stamp) * 1e-9,
-                                  np.array(msg.velocity, float), self.clock))
+            self.commands.append(
+                (time.monotonic(), stamp_to_ns(msg.header.stamp) * 1e-9, np.array(msg.velocity, float), self.clock)
+            )
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock = max(self.clock, stamp_to_ns(msg.clock) * 1e-9)
@@ -210,8 +212,14 @@ class Launcher:
         argv = [sys.executable, str(_launch_script()), "--set", f"domain_id={domain}", "--set", f"log_dir={log_dir}"]
         for o in overrides:
             argv += ["--set", o]
-        self.proc = subprocess.Popen(argv, env=child_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            argv,
+            env=child_env(domain),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         self.lines: list[str] = []
         self.reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True)
         self.reader.start()
@@ -247,13 +255,28 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
     """Inject `fault` mid-spray (module docstring) and measure what the arm did."""
     work_dir.mkdir(parents=True, exist_ok=True)
     scenario = work_dir / "scenario.yaml"
-    scenario.write_text(yaml.safe_dump({"row": {"first_leaf_x": 0.7, "num_leaves": 3},
-                                        "platform": {"speed_profile": {"type": "constant", "speed": 0.15}}}))
+    scenario.write_text(
+        yaml.safe_dump(
+            {
+                "row": {"first_leaf_x": 0.7, "num_leaves": 3},
+                "platform": {"speed_profile": {"type": "constant", "speed": 0.15}},
+            }
+        )
+    )
     common = ["mode=lockstep", "record=false", "evaluator.enabled=false", f"compose={str(fault.compose).lower()}"]
-    robot = Launcher(common + [f"{n}.enabled=false" for n in CONTROL_OFF] + [
-        f"simulator.parameters.scenario_file={scenario}", f"simulator.parameters.seed={seed}",
-        "simulator.parameters.startup_wait_for_nodes=['']", "simulator.parameters.lockstep_timeout=0.5",
-        "simulator.parameters.startup_timeout=30.0"], domain, work_dir / "robot")
+    robot = Launcher(
+        common
+        + [f"{n}.enabled=false" for n in CONTROL_OFF]
+        + [
+            f"simulator.parameters.scenario_file={scenario}",
+            f"simulator.parameters.seed={seed}",
+            "simulator.parameters.startup_wait_for_nodes=['']",
+            "simulator.parameters.lockstep_timeout=0.5",
+            "simulator.parameters.startup_timeout=30.0",
+        ],
+        domain,
+        work_dir / "robot",
+    )
     control = Launcher(common + ["simulator.enabled=false"], domain, work_dir / "control")
     context = Context()
     rclpy.init(context=context, domain_id=domain)
@@ -272,8 +295,11 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
             return cond()
 
         if not spin_until(mon.nozzle_open, timeout):
-            raise RuntimeError("the nozzle never opened: no spray to inject the fault into\n"
-                               + "".join(control.lines[-30:]) + "".join(robot.lines[-30:]))
+            raise RuntimeError(
+                "the nozzle never opened: no spray to inject the fault into\n"
+                + "".join(control.lines[-30:])
+                + "".join(robot.lines[-30:])
+            )
         opened = mon.clock
         spin_until(lambda: mon.clock >= opened + SPRAY_DELAY, 10.0)
         injected_at, nozzle_at_fault = mon.clock, mon.nozzle_open()
@@ -296,8 +322,11 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
         ex.shutdown()
         mon.destroy_node()
         rclpy.shutdown(context=context)
-    result.launcher_report = [ln.rstrip() for ln in control.lines
-                              if "ERROR" in ln or "died" in ln or "stop" in ln.lower() and "[launch]" in ln][:6]
+    result.launcher_report = [
+        ln.rstrip()
+        for ln in control.lines
+        if "ERROR" in ln or "died" in ln or "stop" in ln.lower() and "[launch]" in ln
+    ][:6]
     return result
 
 
@@ -363,8 +392,7 @@ def _measure(result: FaultResult, mon: Monitor, injected_wall: float) -> None:
         result.last_valid = max(c[1] for c in last) + LATENCY
     if stops:
         result.decelerating, result.decel_cause = min(stops)
-    rests = [t for k, t in events if k == "arm_rest" and result.decelerating is not None
-             and t >= result.decelerating]
+    rests = [t for k, t in events if k == "arm_rest" and result.decelerating is not None and t >= result.decelerating]
     result.rest = min(rests) if rests else None
     if result.decelerating is not None and result.last_valid is not None:
         # a late command acts when it arrives (the simulator's clock then), not at its stamp's effective time
@@ -383,8 +411,10 @@ def format_table(results: list[FaultResult]) -> str:
     def ms(v):
         return "–" if v is None else f"{v * 1e3:.0f} ms".replace("-0 ms", "0 ms")
 
-    rows = ["| fault | decelerating after | at rest after (braking time) | nozzle closed after | launcher | verdict |",
-            "|---|---|---|---|---|---|"]
+    rows = [
+        "| fault | decelerating after | at rest after (braking time) | nozzle closed after | launcher | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in results:
         if r.fault.stops_arm:
             dec = f"{ms(r.decel_after)} ({r.decel_cause.replace('_', ' ')})"

@@ -67,8 +67,12 @@ def percentile_summary(values_s) -> dict:
     v = np.asarray(list(values_s), dtype=float)
     if v.size == 0:
         return {"n": 0, "median_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
-    return {"n": int(v.size), "median_ms": float(np.median(v) * 1e3), "p99_ms": float(np.percentile(v, 99) * 1e3),
-            "max_ms": float(v.max() * 1e3)}
+    return {
+        "n": int(v.size),
+        "median_ms": float(np.median(v) * 1e3),
+        "p99_ms": float(np.percentile(v, 99) * 1e3),
+        "max_ms": float(v.max() * 1e3),
+    }
 
 
 def stage_durations(frames: dict[int, dict[str, int]]) -> dict[str, list[float]]:
@@ -109,8 +113,9 @@ class LatencyReport:
 def latency_report(frames: dict[int, dict[str, int]], frame_period_s: float) -> LatencyReport:
     with_image = {s: f for s, f in frames.items() if "image" in f}
     unanswered = sum(1 for f in with_image.values() if "command" not in f)
-    missing = {st: sum(1 for f in with_image.values() if "command" in f and st not in f)
-               for st in ("features", "twist")}
+    missing = {
+        st: sum(1 for f in with_image.values() if "command" in f and st not in f) for st in ("features", "twist")
+    }
     durations = stage_durations(frames)
     return LatencyReport(
         intervals={name: percentile_summary(v) for name, v in durations.items()},
@@ -123,22 +128,28 @@ def latency_report(frames: dict[int, dict[str, int]], frame_period_s: float) -> 
 
 
 def format_report(label: str, r: LatencyReport) -> str:
-    lines = [f"{label}: {r.images} images received, {r.unanswered} without a joint command, "
-             f"{r.without_image} stamps seen downstream only, stage gaps {r.missing_stage}"]
+    lines = [
+        f"{label}: {r.images} images received, {r.unanswered} without a joint command, "
+        f"{r.without_image} stamps seen downstream only, stage gaps {r.missing_stage}"
+    ]
     for name, _, _ in INTERVALS:
         s = r.intervals[name]
-        lines.append(f"  {name:16s} median {s['median_ms']:7.2f} ms   p99 {s['p99_ms']:7.2f} ms   "
-                     f"max {s['max_ms']:7.2f} ms   (n={s['n']})")
+        lines.append(
+            f"  {name:16s} median {s['median_ms']:7.2f} ms   p99 {s['p99_ms']:7.2f} ms   "
+            f"max {s['max_ms']:7.2f} ms   (n={s['n']})"
+        )
     p = r.period
-    lines.append(f"  {'control period':16s} median {p['median_ms']:7.2f} ms   p99 {p['p99_ms']:7.2f} ms   "
-                 f"max {p['max_ms']:7.2f} ms   (n={p['n']})")
+    lines.append(
+        f"  {'control period':16s} median {p['median_ms']:7.2f} ms   p99 {p['p99_ms']:7.2f} ms   "
+        f"max {p['max_ms']:7.2f} ms   (n={p['n']})"
+    )
     return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------------------------------- CPU use
 def parse_proc_stat(text: str) -> tuple[int, int]:
     """(utime, stime) in clock ticks from the text of /proc/<pid>/stat (the command may hold spaces and ')')."""
-    rest = text[text.rfind(")") + 2:].split()
+    rest = text[text.rfind(")") + 2 :].split()
     # rest[0] is field 3 (state); utime and stime are fields 14 and 15
     return int(rest[11]), int(rest[12])
 

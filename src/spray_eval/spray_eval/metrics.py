@@ -103,10 +103,13 @@ class SprayEvaluator:
                 leaf.reason = task_reasons.get(leaf.leaf_id, "never sprayed")
             elif not any(sp.complete(self.spray_duration) for sp in leaf.spray_log):
                 leaf.reason = task_reasons.get(
-                    leaf.leaf_id, f"spray cut short (longest {leaf.longest_spray:.2f} s of {self.spray_duration:.2f})")
+                    leaf.leaf_id, f"spray cut short (longest {leaf.longest_spray:.2f} s of {self.spray_duration:.2f})"
+                )
             else:  # complete sprays, none on target: the best of them says why
-                best = min((sp for sp in leaf.spray_log if sp.complete(self.spray_duration)),
-                           key=lambda sp: (sp.max_horizontal / HORIZONTAL_TOLERANCE, sp.max_height))
+                best = min(
+                    (sp for sp in leaf.spray_log if sp.complete(self.spray_duration)),
+                    key=lambda sp: (sp.max_horizontal / HORIZONTAL_TOLERANCE, sp.max_height),
+                )
                 if best.max_horizontal > HORIZONTAL_TOLERANCE:
                     leaf.reason = f"spot off the centroid ({best.max_horizontal:.2f} d)"
                 else:

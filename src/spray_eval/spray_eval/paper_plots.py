@@ -8,8 +8,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-STYLE = {"potential_field": dict(color="tab:blue", ls="-", label="improved potential field"),
-         "baseline": dict(color="black", ls="-.", label="image-moment servo [6]")}
+STYLE = {
+    "potential_field": dict(color="tab:blue", ls="-", label="improved potential field"),
+    "baseline": dict(color="black", ls="-.", label="image-moment servo [6]"),
+}
 JOINT_COLORS = ("tab:blue", "tab:red", "black")
 
 
@@ -19,8 +21,11 @@ def plot_scenario(scenario, logs: dict, s_star, out_dir: Path, fov_region, q_lim
     umin, umax, vmin, vmax = fov_region
 
     ax = fig.add_subplot(2, 3, 1)
-    ax.add_patch(plt.Rectangle((umin, vmin), umax - umin, vmax - vmin, fill=False, ls="--", color="gray",
-                               label="field-of-view region M"))
+    ax.add_patch(
+        plt.Rectangle(
+            (umin, vmin), umax - umin, vmax - vmin, fill=False, ls="--", color="gray", label="field-of-view region M"
+        )
+    )
     for method, log in logs.items():
         s = np.array(log.s)
         ax.plot(s[:, 0], s[:, 1], marker=".", ms=3, **STYLE[method])
@@ -43,8 +48,12 @@ def plot_scenario(scenario, logs: dict, s_star, out_dir: Path, fov_region, q_lim
     for method, log in logs.items():
         err = np.array(log.s)[:, :3] - np.asarray(s_star)[:3]
         for i, name in enumerate(("xg", "yg", "s3")):
-            ax.plot(err[:, i], ls=STYLE[method]["ls"], color=JOINT_COLORS[i],
-                    label=f"{name} ({'PF' if method == 'potential_field' else '[6]'})")
+            ax.plot(
+                err[:, i],
+                ls=STYLE[method]["ls"],
+                color=JOINT_COLORS[i],
+                label=f"{name} ({'PF' if method == 'potential_field' else '[6]'})",
+            )
     ax.axhline(0, color="gray", lw=0.5)
     ax.set(xlabel="visual cycle", ylabel="feature error (px)", title="(C) feature errors")
     ax.legend(fontsize=7, ncol=2)
@@ -53,8 +62,12 @@ def plot_scenario(scenario, logs: dict, s_star, out_dir: Path, fov_region, q_lim
     for method, log in logs.items():
         v = np.array(log.camera_velocity_base)
         for i, name in enumerate("xyz"):
-            ax.plot(v[:, i], ls=STYLE[method]["ls"], color=JOINT_COLORS[i],
-                    label=f"v{name} ({'PF' if method == 'potential_field' else '[6]'})")
+            ax.plot(
+                v[:, i],
+                ls=STYLE[method]["ls"],
+                color=JOINT_COLORS[i],
+                label=f"v{name} ({'PF' if method == 'potential_field' else '[6]'})",
+            )
     ax.set(xlabel="visual cycle", ylabel="camera velocity (m/s)", title="(D) camera velocity (base_link)")
     ax.legend(fontsize=7, ncol=2)
 
@@ -66,8 +79,11 @@ def plot_scenario(scenario, logs: dict, s_star, out_dir: Path, fov_region, q_lim
             ax.plot(q[:, i], color=JOINT_COLORS[i], ls=STYLE[method]["ls"], label=f"q{i + 1}")
             ax.axhline(q_min[i], color=JOINT_COLORS[i], lw=0.8, ls=":")
             ax.axhline(q_max[i], color=JOINT_COLORS[i], lw=0.8, ls=":")
-        ax.set(xlabel="visual cycle", ylabel="joint angle (rad)",
-               title=f"({'E' if j == 0 else 'F'}) joints, {STYLE[method]['label']} (dotted: limits)")
+        ax.set(
+            xlabel="visual cycle",
+            ylabel="joint angle (rad)",
+            title=f"({'E' if j == 0 else 'F'}) joints, {STYLE[method]['label']} (dotted: limits)",
+        )
         ax.legend(fontsize=7)
 
     fig.tight_layout()

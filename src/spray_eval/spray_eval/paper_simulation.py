@@ -69,13 +69,28 @@ SCENARIOS = {
     # The leaf starts inside the border band (u ≈ 776 px), on the side the crop drifts to. With an up-to-date L̂
     # the baseline's image path is nearly straight and its correction outruns the crop's drift (about 20 px per
     # cycle), so here it does not leave the region either: see the README's results for what we searched.
-    "fig8": Scenario("fig8", "Fig 8", "field-of-view constraint", True, False, (0.12, 0.07, 0.0),
-                     notes="leaf starts in the border band on the side the crop drifts to"),
+    "fig8": Scenario(
+        "fig8",
+        "Fig 8",
+        "field-of-view constraint",
+        True,
+        False,
+        (0.12, 0.07, 0.0),
+        notes="leaf starts in the border band on the side the crop drifts to",
+    ),
     # A lane closer to the waist (the elbow works near its folded limit) and a start high above it: the direct
     # servo folds the elbow past its range on the way down; the joint-limit field bends the path and keeps it
     # inside, at the price of a slower approach. (Found by a random search over starts and lanes.)
-    "fig9": Scenario("fig9", "Fig 9", "joint-limit constraint", False, True, (-0.169, 0.084, 0.22),
-                     desired_start=(0.18, -0.263, -0.168), notes="camera starts high, lane near the elbow's limit"),
+    "fig9": Scenario(
+        "fig9",
+        "Fig 9",
+        "joint-limit constraint",
+        False,
+        True,
+        (-0.169, 0.084, 0.22),
+        desired_start=(0.18, -0.263, -0.168),
+        notes="camera starts high, lane near the elbow's limit",
+    ),
     # Everything, from a start inside both influence bands (the leaf at u ≈ 750 px, the waist 0.22 rad from its
     # limit), so that every term of eq. (14) acts.
     "fig10": Scenario("fig10", "Fig 10", "improved potential field (everything)", True, True, (0.12, 0.07, 0.05)),
@@ -108,13 +123,15 @@ class PaperSimulation:
         self.robot_arm = ArmOnRobot(self.arm, self.mount)
         self.v_target_base = -ROBOT_VELOCITY  # the crop moves toward the still robot
         self.params = pf_params or PotentialFieldParams(visual_period=PERIOD)
-        self.params = replace(self.params, use_fov=scenario.use_fov, use_joint_limits=scenario.use_joint_limits,
-                              dof=scenario.dof)
+        self.params = replace(
+            self.params, use_fov=scenario.use_fov, use_joint_limits=scenario.use_joint_limits, dof=scenario.dof
+        )
         self.dof = scenario.dof
         # Desired camera pose at t=0 and the leaf below it, placed so that s = s* there.
         to_arm = tf.invert(self.mount)
-        q_star = self.arm.inverse_kinematics(tf.apply(to_arm, np.array(scenario.desired_start)), yaw=0.0,
-                                             frame=CAMERA_FRAME)
+        q_star = self.arm.inverse_kinematics(
+            tf.apply(to_arm, np.array(scenario.desired_start)), yaw=0.0, frame=CAMERA_FRAME
+        )
         T_cam_star = self.camera_in_base(q_star)
         centroid_cam = CAMERA.back_project(S_STAR[None, :2], Z_STAR)[0]
         leaf_centre = tf.apply(T_cam_star, centroid_cam)
@@ -125,7 +142,10 @@ class PaperSimulation:
         self.leaf = Leaf(outline * (S_STAR[2] / s3), leaf_centre)
         self.q0 = self.arm.inverse_kinematics(
             tf.apply(to_arm, T_cam_star[:3, 3] + np.array(scenario.initial_offset)),
-            yaw=scenario.initial_yaw, frame=CAMERA_FRAME, check_limits=False)
+            yaw=scenario.initial_yaw,
+            frame=CAMERA_FRAME,
+            check_limits=False,
+        )
         self.s_star = S_STAR.copy()
         if scenario.features == 4:
             # The desired orientation is the leaf's as seen from the desired pose.
@@ -178,8 +198,15 @@ class PaperSimulation:
                 break
             log.s.append(s)
             depth = depth_from_size(s[2], S_STAR[2], Z_STAR)
-            out = servo.command(t, s, self.s_star, depth, self.target_velocity_in_camera(q), v_cam_prev,
-                                self.robot_arm.joint_interface(q, self.v_target_base, PERIOD, self.dof))
+            out = servo.command(
+                t,
+                s,
+                self.s_star,
+                depth,
+                self.target_velocity_in_camera(q),
+                v_cam_prev,
+                self.robot_arm.joint_interface(q, self.v_target_base, PERIOD, self.dof),
+            )
             if out.replanned:
                 log.plan_waypoints.append(out.plan.waypoints.tolist())
             J = self.arm.reduced_camera_jacobian(q, reference="camera")
@@ -212,8 +239,7 @@ def summarize(log: RunLog) -> dict:
     region = (200.0, 800.0)
     # The centroid's distance to the region's border; the true (exact) one, so that a lost target counts too.
     st = np.array(log.s_true)[:, :2]
-    border = np.minimum.reduce([st[:, 0] - region[0], region[1] - st[:, 0], st[:, 1] - region[0],
-                                region[1] - st[:, 1]])
+    border = np.minimum.reduce([st[:, 0] - region[0], region[1] - st[:, 0], st[:, 1] - region[0], region[1] - st[:, 1]])
     margins = np.minimum(q[:, :3] - Q_MIN[:3], Q_MAX[:3] - q[:, :3]).min(axis=0)
     return {
         "method": log.method,
@@ -221,8 +247,11 @@ def summarize(log: RunLog) -> dict:
         "lost_target_at_cycle": log.lost_at,
         "steady_error_px": steady_px.tolist(),
         # x, y: lateral error on the leaf plane; s3: the nozzle height error it implies (Z = Z* s3*/s3).
-        "steady_error_mm": [steady_px[0] * mm_per_px, steady_px[1] * mm_per_px,
-                            (Z_STAR * S_STAR[2] / (S_STAR[2] + steady_px[2]) - Z_STAR) * 1000.0],
+        "steady_error_mm": [
+            steady_px[0] * mm_per_px,
+            steady_px[1] * mm_per_px,
+            (Z_STAR * S_STAR[2] / (S_STAR[2] + steady_px[2]) - Z_STAR) * 1000.0,
+        ],
         "steady_camera_velocity": v_tail.mean(axis=0).tolist() if len(v_tail) else [np.nan] * 3,
         "min_distance_to_fov_border_px": float(border.min()),
         "min_joint_margin_rad": margins.tolist(),
@@ -237,22 +266,31 @@ def run_scenario(scenario: Scenario) -> tuple[dict, dict]:
 
 
 def format_table(results: dict) -> str:
-    head = ("| scenario | method | cycles to converge | steady error px (xg, yg, s3) | steady error mm (x, y, "
-            "height) | steady camera velocity m/s (x, y, z) | min dist. to FOV border px | min joint margin rad "
-            "(q1, q2, q3) |")
+    head = (
+        "| scenario | method | cycles to converge | steady error px (xg, yg, s3) | steady error mm (x, y, "
+        "height) | steady camera velocity m/s (x, y, z) | min dist. to FOV border px | min joint margin rad "
+        "(q1, q2, q3) |"
+    )
     lines = [head, "|" + "---|" * 8]
     for name, per_method in results.items():
         for method, r in per_method.items():
             conv = r["cycles_to_converge"]
-            conv = f"lost at {r['lost_target_at_cycle']}" if r["lost_target_at_cycle"] is not None else (
-                "never" if conv is None else str(conv))
+            conv = (
+                f"lost at {r['lost_target_at_cycle']}"
+                if r["lost_target_at_cycle"] is not None
+                else ("never" if conv is None else str(conv))
+            )
             lines.append(
                 f"| {SCENARIOS[name].figure} | {method} | {conv} | "
-                + ", ".join(f"{v:+.1f}" for v in r["steady_error_px"]) + " | "
-                + ", ".join(f"{v:+.1f}" for v in r["steady_error_mm"]) + " | "
-                + ", ".join(f"{v:+.3f}" for v in r["steady_camera_velocity"]) + " | "
+                + ", ".join(f"{v:+.1f}" for v in r["steady_error_px"])
+                + " | "
+                + ", ".join(f"{v:+.1f}" for v in r["steady_error_mm"])
+                + " | "
+                + ", ".join(f"{v:+.3f}" for v in r["steady_camera_velocity"])
+                + " | "
                 + f"{r['min_distance_to_fov_border_px']:+.0f} | "
-                + ", ".join(f"{v:+.2f}" for v in r["min_joint_margin_rad"]) + " |"
+                + ", ".join(f"{v:+.2f}" for v in r["min_joint_margin_rad"])
+                + " |"
             )
     return "\n".join(lines)
 
@@ -273,17 +311,21 @@ def main(argv=None) -> int:
     table = format_table(results)
     print()
     print(table)
-    print("\npaper (Fig 10): converges in about 13 cycles, steady errors about -3, -4, 1 px (-1.5, -2, 0.5 mm), "
-          "camera velocity -> (-0.02, -0.3, 0) m/s in its axes (X across the row, Y along it)")
+    print(
+        "\npaper (Fig 10): converges in about 13 cycles, steady errors about -3, -4, 1 px (-1.5, -2, 0.5 mm), "
+        "camera velocity -> (-0.02, -0.3, 0) m/s in its axes (X across the row, Y along it)"
+    )
     (out / "table.md").write_text(table + "\n")
-    (out / "results.json").write_text(json.dumps(
-        {"results": results, "scenarios": {n: asdict(SCENARIOS[n]) for n in results}}, indent=2))
+    (out / "results.json").write_text(
+        json.dumps({"results": results, "scenarios": {n: asdict(SCENARIOS[n]) for n in results}}, indent=2)
+    )
     if not args.no_plots:
         from .paper_plots import plot_scenario
 
         for name, logs in all_logs.items():
-            path = plot_scenario(SCENARIOS[name], logs, S_STAR, out, fov_region=(200, 800, 200, 800),
-                                 q_limits=(Q_MIN, Q_MAX))
+            path = plot_scenario(
+                SCENARIOS[name], logs, S_STAR, out, fov_region=(200, 800, 200, 800), q_limits=(Q_MIN, Q_MAX)
+            )
             print(f"wrote {path}")
     print(f"wrote {out / 'table.md'} and {out / 'results.json'}")
     return 0

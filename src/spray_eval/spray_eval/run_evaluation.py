@@ -81,11 +81,13 @@ def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
     if n == 0.0:
         raise ValueError("zero quaternion")
     x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # ------------------------------------------------------------------------------------------------ monitors
@@ -182,9 +184,15 @@ class JointRangeMonitor:
             self.min_margin[i], self.min_margin_t[i] = margin[i], round(float(t), 4)
 
     def report(self) -> dict:
-        return {n: {"min_margin": float(m) if self.samples else None, "at": self.min_margin_t[i],
-                    "q_min": float(self.q_min[i]), "q_max": float(self.q_max[i])}
-                for i, (n, m) in enumerate(zip(self.names, self.min_margin, strict=True))}
+        return {
+            n: {
+                "min_margin": float(m) if self.samples else None,
+                "at": self.min_margin_t[i],
+                "q_min": float(self.q_min[i]),
+                "q_max": float(self.q_max[i]),
+            }
+            for i, (n, m) in enumerate(zip(self.names, self.min_margin, strict=True))
+        }
 
 
 class CropLeafMap:
@@ -230,8 +238,13 @@ class TaskEntry:
 class RunEvaluation:
     """Everything the evaluator node learns during a run; `results()` is the results.json document."""
 
-    def __init__(self, spray_duration: float = 0.5, features_max_age: float = FEATURES_MAX_AGE,
-                 nozzle_reaction: float = NOZZLE_REACTION, nozzle_latency: float = NOZZLE_LATENCY):
+    def __init__(
+        self,
+        spray_duration: float = 0.5,
+        features_max_age: float = FEATURES_MAX_AGE,
+        nozzle_reaction: float = NOZZLE_REACTION,
+        nozzle_latency: float = NOZZLE_LATENCY,
+    ):
         self.spray_duration = float(spray_duration)
         self.nozzle_latency = float(nozzle_latency)
         self._decided_open = False  # the latest decision of the task: nozzle open
@@ -271,8 +284,9 @@ class RunEvaluation:
         self.leaves = {lf.leaf_id: lf for lf in leaves}
         if not self.leaves:
             return False
-        self.sprays = SprayEvaluator([(lf.leaf_id, lf.diameter, lf.desired_height) for lf in self.leaves.values()],
-                                     self.spray_duration)
+        self.sprays = SprayEvaluator(
+            [(lf.leaf_id, lf.diameter, lf.desired_height) for lf in self.leaves.values()], self.spray_duration
+        )
         self._drain()
         return True
 
@@ -348,8 +362,7 @@ class RunEvaluation:
             t, target, horizontal_rel, height_rel = self._pending.popleft()
             while self._nozzle_cmds and self._nozzle_cmds[0][0] <= t:
                 self._spray_nozzle = self._nozzle_cmds.popleft()[1]
-            self.sprays.sample(t, self._spray_nozzle, nearest_leaf(self.leaves, target), horizontal_rel,
-                               height_rel)
+            self.sprays.sample(t, self._spray_nozzle, nearest_leaf(self.leaves, target), horizontal_rel, height_rel)
 
     def joint_state(self, t: float, names, positions) -> None:
         self._now(t)
@@ -364,7 +377,11 @@ class RunEvaluation:
         self._nozzle_decision(effective, bool(nozzle_open))
         last = self.task_log[-1] if self.task_log else None
         if last is None or (last.state, last.reason, last.crop_id, last.nozzle_open) != (
-                state, reason, int(crop_id), bool(nozzle_open)):
+            state,
+            reason,
+            int(crop_id),
+            bool(nozzle_open),
+        ):
             self.task_log.append(TaskEntry(round(float(t), 4), state, reason, int(crop_id), bool(nozzle_open)))
 
     def base_pose(self, t: float, T) -> None:
@@ -401,11 +418,14 @@ class RunEvaluation:
                 continue  # the task sprayed it in full: the truth says what went wrong
             elif entries:
                 last = entries[-1]
-                nxt = next((e for e in self.task_log[index[leaf_id] + 1:] if e.crop_id not in (-1, last.crop_id)),
-                           None)
-                out[leaf_id] = (f"dropped in {last.state} ({last.reason}): the task went on to crop {nxt.crop_id} "
-                                f"({nxt.reason})" if nxt is not None else
-                                f"run ended in {last.state}: {last.reason}")
+                nxt = next(
+                    (e for e in self.task_log[index[leaf_id] + 1 :] if e.crop_id not in (-1, last.crop_id)), None
+                )
+                out[leaf_id] = (
+                    f"dropped in {last.state} ({last.reason}): the task went on to crop {nxt.crop_id} ({nxt.reason})"
+                    if nxt is not None
+                    else f"run ended in {last.state}: {last.reason}"
+                )
             elif self.sprays is not None and self.sprays.leaves[leaf_id].samples > 0:
                 continue  # sprayed, though the task log names no crop of it: the truth says what went wrong
             elif leaf_id in seen:
@@ -430,15 +450,25 @@ class RunEvaluation:
                 crops_of[lf].append(c)
             for r in rows:
                 info = self.leaves[r.leaf_id]
-                leaves.append({
-                    "id": r.leaf_id, "d": info.diameter, "h1": info.canopy_height, "h": info.desired_height,
-                    "position": list(info.position), "sprayed": r.samples > 0, "sprays": r.sprays,
-                    "effective": r.effective(self.spray_duration),
-                    "max_horizontal": _num(r.max_horizontal), "max_height": _num(r.max_height),
-                    "spray_time": r.spray_time, "longest_spray": r.longest_spray, "samples": r.samples,
-                    "reason": r.reason,
-                    "crop_ids": crops_of.get(r.leaf_id, []),
-                })
+                leaves.append(
+                    {
+                        "id": r.leaf_id,
+                        "d": info.diameter,
+                        "h1": info.canopy_height,
+                        "h": info.desired_height,
+                        "position": list(info.position),
+                        "sprayed": r.samples > 0,
+                        "sprays": r.sprays,
+                        "effective": r.effective(self.spray_duration),
+                        "max_horizontal": _num(r.max_horizontal),
+                        "max_height": _num(r.max_height),
+                        "spray_time": r.spray_time,
+                        "longest_spray": r.longest_spray,
+                        "samples": r.samples,
+                        "reason": r.reason,
+                        "crop_ids": crops_of.get(r.leaf_id, []),
+                    }
+                )
         nm = self.nozzle_monitor
         margins = self.joints.report()
         finite = [m["min_margin"] for m in margins.values() if m["min_margin"] is not None]
@@ -446,8 +476,11 @@ class RunEvaluation:
             "complete": self.finished is not None,
             "finished": self.finished,
             "first_stamp": self.first_t,  # times below are stamps (s); in realtime wall time
-            "tolerances": {"horizontal": HORIZONTAL_TOLERANCE, "height": HEIGHT_TOLERANCE,
-                           "spray_duration": self.spray_duration},
+            "tolerances": {
+                "horizontal": HORIZONTAL_TOLERANCE,
+                "height": HEIGHT_TOLERANCE,
+                "spray_duration": self.spray_duration,
+            },
             "leaves": leaves,
             "summary": {k: _num(v) for k, v in summary.items()},
             "joint_margins": margins,
@@ -464,9 +497,17 @@ class RunEvaluation:
             "input_errors": dict(self.errors),
             "simulator_status": self.simulator_status,
             "crop_to_leaf": {str(k): v for k, v in sorted(self.crop_map.crop_to_leaf.items())},
-            "task_log": [{"t": e.t, "state": e.state, "reason": e.reason, "crop_id": e.crop_id,
-                          "leaf_id": self.crop_map.leaf_of(e.crop_id) if e.crop_id >= 0 else None,
-                          "nozzle_open": e.nozzle_open} for e in self.task_log],
+            "task_log": [
+                {
+                    "t": e.t,
+                    "state": e.state,
+                    "reason": e.reason,
+                    "crop_id": e.crop_id,
+                    "leaf_id": self.crop_map.leaf_of(e.crop_id) if e.crop_id >= 0 else None,
+                    "nozzle_open": e.nozzle_open,
+                }
+                for e in self.task_log
+            ],
         }
 
 

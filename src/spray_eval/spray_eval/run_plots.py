@@ -25,8 +25,10 @@ def plot_errors(results: dict, path) -> Path:
     ids = [lf["id"] for lf in leaves]
     x = np.arange(len(ids))
     fig, axes = plt.subplots(2, 1, figsize=(max(6.0, 0.6 * len(ids) + 2), 6.5), sharex=True)
-    for ax, key, tol, label in ((axes[0], "max_horizontal", HORIZONTAL_TOLERANCE, "max |spot − centroid| / d"),
-                                (axes[1], "max_height", HEIGHT_TOLERANCE, "max |height − h| / h")):
+    for ax, key, tol, label in (
+        (axes[0], "max_horizontal", HORIZONTAL_TOLERANCE, "max |spot − centroid| / d"),
+        (axes[1], "max_height", HEIGHT_TOLERANCE, "max |height − h| / h"),
+    ):
         vals, colors = [], []
         for lf in leaves:
             v = lf.get(key)
@@ -95,8 +97,13 @@ def plot_nozzle_path(results: dict, track: dict, path) -> Path:
         ax.add_patch(plt.Circle((px, py), HORIZONTAL_TOLERANCE * lf["d"], fill=True, color=color, alpha=0.4))
         ax.text(px, py + lf["d"] / 2 + 0.005, str(lf["id"]), ha="center", fontsize=8)
         bx.plot([px - lf["d"] / 2, px + lf["d"] / 2], [lf["h"]] * 2, color=color, lw=2)
-        bx.fill_between([px - lf["d"] / 2, px + lf["d"] / 2], lf["h"] * (1 - HEIGHT_TOLERANCE),
-                        lf["h"] * (1 + HEIGHT_TOLERANCE), color=color, alpha=0.25)
+        bx.fill_between(
+            [px - lf["d"] / 2, px + lf["d"] / 2],
+            lf["h"] * (1 - HEIGHT_TOLERANCE),
+            lf["h"] * (1 + HEIGHT_TOLERANCE),
+            color=color,
+            alpha=0.25,
+        )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_ylabel("odom y (m)")
     ax.set_title("nozzle over the row (leaves: outline d, filled 0.1 d; green effective, red ineffective)")

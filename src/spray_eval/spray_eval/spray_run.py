@@ -57,9 +57,15 @@ def scenario_overrides(speed: float | None, items) -> dict:
 
 
 def launch_overrides(args, scenario_file: Path | None) -> list:
-    over = [("mode", args.mode), ("method", args.method), ("record", not args.no_record),
-            ("log_dir", str(args.out)), ("quiet", not args.verbose),
-            ("simulator.parameters.seed", int(args.seed)), ("simulator.parameters.num_leaves", int(args.leaves))]
+    over = [
+        ("mode", args.mode),
+        ("method", args.method),
+        ("record", not args.no_record),
+        ("log_dir", str(args.out)),
+        ("quiet", not args.verbose),
+        ("simulator.parameters.seed", int(args.seed)),
+        ("simulator.parameters.num_leaves", int(args.leaves)),
+    ]
     if args.domain is not None:
         over.append(("domain_id", int(args.domain)))
     if scenario_file is not None:
@@ -74,9 +80,11 @@ def leaf_line(lf: dict) -> str:
     if not lf.get("sprayed"):
         h = z = "  -  "
     verdict = "effective" if lf.get("effective") else "INEFFECTIVE"
-    return (f"leaf {lf['id']:>2}: {'sprayed    ' if lf.get('sprayed') else 'not sprayed'} "
-            f"{lf.get('spray_time', 0.0):.2f} s  horizontal {h} d  height {z} h  {verdict:<11}  "
-            f"{lf.get('reason', '')}").rstrip()
+    return (
+        f"leaf {lf['id']:>2}: {'sprayed    ' if lf.get('sprayed') else 'not sprayed'} "
+        f"{lf.get('spray_time', 0.0):.2f} s  horizontal {h} d  height {z} h  {verdict:<11}  "
+        f"{lf.get('reason', '')}"
+    ).rstrip()
 
 
 def report_lines(results: dict, wall_s: float) -> list[str]:
@@ -87,20 +95,25 @@ def report_lines(results: dict, wall_s: float) -> list[str]:
     lines.append(
         f"summary: {s.get('effective', 0)}/{s.get('leaves', 0)} effective ({(s.get('effective_rate') or 0):.0%}), "
         f"{s.get('sprayed', 0)} sprayed; worst horizontal {_f(s.get('worst_horizontal'))} d, "
-        f"worst height {_f(s.get('worst_height'))} h (tolerances 0.1 d, 0.05 h)")
+        f"worst height {_f(s.get('worst_height'))} h (tolerances 0.1 d, 0.05 h)"
+    )
     lines.append(
-        "joints: min margin to range " + ", ".join(f"{n} {_f(m['min_margin'])}" for n, m in margins.items())
+        "joints: min margin to range "
+        + ", ".join(f"{n} {_f(m['min_margin'])}" for n, m in margins.items())
         + f" rad; samples past the range {results.get('joint_samples_out_of_range', 0)}"
-        + f"; simulator joint-limit hits {_i(status.get('joint_limit_hits'))}")
+        + f"; simulator joint-limit hits {_i(status.get('joint_limit_hits'))}"
+    )
     lines.append(
         f"nozzle: {results.get('counts', {}).get('nozzle_openings', 0)} openings, open without a tracked target "
         f"{results.get('nozzle_open_without_target', 0)} times "
         f"({results.get('nozzle_open_without_target_samples', 0)} of {results.get('nozzle_open_checks', 0)} "
-        f"open samples)")
+        f"open samples)"
+    )
     lines.append(
         f"run: sim {_f(status.get('sim_time'), 1)} s in {wall_s:.1f} s wall, {_i(status.get('hand_frames'))} hand "
         f"frames, {_i(status.get('commands'))} commands, {_i(status.get('lockstep_timeouts'))} lockstep timeouts; "
-        f"{results.get('finished') or 'simulator did not report the end of the row'}")
+        f"{results.get('finished') or 'simulator did not report the end of the row'}"
+    )
     return lines
 
 
@@ -123,23 +136,40 @@ def write_plots(results: dict, run_dir: Path, bag_dir: Path | None) -> list[Path
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="spray_run", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    ap = argparse.ArgumentParser(
+        prog="spray_run",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+    )
     ap.add_argument("--leaves", type=int, default=DEFAULT_LEAVES, help="leaves in the row (default %(default)s)")
     ap.add_argument("--method", default=POTENTIAL_FIELD, choices=METHODS)
     ap.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     ap.add_argument("--seed", type=int, default=0, help="scenario seed (default %(default)s)")
-    ap.add_argument("--speed", type=float, default=None, help="constant platform speed, m/s (default: the "
-                    "scenario's ramp to 0.15 m/s)")
-    ap.add_argument("--scenario-set", action="append", default=[], metavar="KEY=VALUE",
-                    help="scenario override, e.g. row.first_leaf_x=0.6 or platform.jolts.enabled=false; repeatable")
+    ap.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        help="constant platform speed, m/s (default: the scenario's ramp to 0.15 m/s)",
+    )
+    ap.add_argument(
+        "--scenario-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override, e.g. row.first_leaf_x=0.6 or platform.jolts.enabled=false; repeatable",
+    )
     ap.add_argument("--no-record", action="store_true", help="no bag (no nozzle-path plot)")
     ap.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
     ap.add_argument("--graph", default=DEFAULT_GRAPH, help="graph file (default spray_launch's %(default)s)")
     ap.add_argument("--out", default="out/runs", help="where run directories are made (default %(default)s)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="launcher override (planner.servo_gain=6, method=baseline, ...); repeatable")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="launcher override (planner.servo_gain=6, method=baseline, ...); repeatable",
+    )
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("-v", "--verbose", action="store_true", help="show the launcher's and the nodes' output")
     args = ap.parse_args(argv)
@@ -157,8 +187,10 @@ def main(argv=None) -> int:
         scenario_file = None
         if scen:
             scenario_file = run_dir / "scenario.yaml"
-            scenario_file.write_text("# Scenario overrides of this run (merged over the simulator's default).\n"
-                                     + yaml.safe_dump(scen, sort_keys=False))
+            scenario_file.write_text(
+                "# Scenario overrides of this run (merged over the simulator's default).\n"
+                + yaml.safe_dump(scen, sort_keys=False)
+            )
         graph = build_graph(raw, source=path, run_dir=run_dir, overrides=launch_overrides(args, scenario_file))
         console = sys.stdout if args.verbose else open(run_dir / "launch.log", "w")  # noqa: SIM115
         sup = Supervisor(graph, run_dir, console=console)
@@ -167,9 +199,13 @@ def main(argv=None) -> int:
         print(f"spray_run: error: {exc}", file=sys.stderr)
         return 2
     s = graph.settings
-    print(f"spray_run: {args.leaves} leaves, {s['mode']}, {s['method']}, seed {args.seed}"
-          + (f", speed {args.speed} m/s" if args.speed else "") + f", record {s['record']}, "
-          f"ROS_DOMAIN_ID {s['domain_id']}; run directory {run_dir}", flush=True)
+    print(
+        f"spray_run: {args.leaves} leaves, {s['mode']}, {s['method']}, seed {args.seed}"
+        + (f", speed {args.speed} m/s" if args.speed else "")
+        + f", record {s['record']}, "
+        f"ROS_DOMAIN_ID {s['domain_id']}; run directory {run_dir}",
+        flush=True,
+    )
 
     def on_signal(signum, _frame):
         sup.request_stop(f"{signal.Signals(signum).name} received")
@@ -203,9 +239,11 @@ def main(argv=None) -> int:
     print(f"run directory: {run_dir}")
     sim_code = result.exit_codes.get("simulator")
     if result.code != 0 or sim_code != 0 or not results.get("complete"):
-        print(f"spray_run: FAILED: {result.reason}; simulator exit code {sim_code}; "
-              f"row {'completed' if results.get('complete') else 'not completed'} (logs in {run_dir / 'logs'})",
-              file=sys.stderr)
+        print(
+            f"spray_run: FAILED: {result.reason}; simulator exit code {sim_code}; "
+            f"row {'completed' if results.get('complete') else 'not completed'} (logs in {run_dir / 'logs'})",
+            file=sys.stderr,
+        )
         return 1
     return 0
 

@@ -44,8 +44,7 @@ AUTOGROUP = "/proc/self/autogroup"
 def set_death_signal(sig: int) -> None:
     """prctl(PR_SET_PDEATHSIG, sig); OSError when the kernel refuses (or this is not Linux)."""
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_PDEATHSIG, ctypes.c_ulong(sig), ctypes.c_ulong(0), ctypes.c_ulong(0),
-                  ctypes.c_ulong(0)) != 0:
+    if libc.prctl(PR_SET_PDEATHSIG, ctypes.c_ulong(sig), ctypes.c_ulong(0), ctypes.c_ulong(0), ctypes.c_ulong(0)) != 0:
         err = ctypes.get_errno()
         raise OSError(err, f"prctl(PR_SET_PDEATHSIG): {os.strerror(err)}")
 
@@ -72,8 +71,9 @@ def set_own_autogroup_nice(nice: int) -> bool:
     return True
 
 
-def apply_priority(priority: dict | None, setpriority=None, sched_setscheduler=None,
-                   autogroup_nice=None) -> tuple[bool, str]:
+def apply_priority(
+    priority: dict | None, setpriority=None, sched_setscheduler=None, autogroup_nice=None
+) -> tuple[bool, str]:
     """Apply `{"nice": n}` or `{"policy": "fifo"|"rr", "priority": p}` to this process (a nice to its own
     autogroup too: `set_own_autogroup_nice`). Returns (applied, report); never raises for a refused request
     (PermissionError, or another OSError such as EINVAL): the process then keeps its normal priority and the
@@ -92,8 +92,10 @@ def apply_priority(priority: dict | None, setpriority=None, sched_setscheduler=N
                 if autogroup_nice(int(priority["nice"])):
                     note = " (its autogroup's too)"
             except OSError as exc:
-                note = (f" (its autogroup's nice not set: {exc.strerror or exc}; it counts against its own "
-                        "session's processes only)")
+                note = (
+                    f" (its autogroup's nice not set: {exc.strerror or exc}; it counts against its own "
+                    "session's processes only)"
+                )
         else:
             policy = getattr(os, POLICIES[priority["policy"]])
             sched_setscheduler(0, policy, os.sched_param(int(priority["priority"])))
@@ -112,7 +114,7 @@ def _parse(argv: list[str]) -> tuple[dict, list[str]]:
     if "--" not in argv:
         raise ValueError("expected options, then -- and the program's argv")
     cut = argv.index("--")
-    opts, program = argv[:cut], argv[cut + 1:]
+    opts, program = argv[:cut], argv[cut + 1 :]
     if not program:
         raise ValueError("no program after --")
     out: dict = {"parent": None, "death_signal": None, "priority": None, "block": []}
@@ -159,8 +161,11 @@ def main(argv=None) -> int:
         except OSError as exc:  # not Linux: run anyway, say so
             print(f"{REPORT_PREFIX}no death signal ({exc}): this node outlives a killed launcher", flush=True)
     if opts["parent"] is not None and os.getppid() != opts["parent"]:
-        print(f"{REPORT_PREFIX}the launcher (pid {opts['parent']}) is gone: not starting {program[0]}",
-              file=sys.stderr, flush=True)
+        print(
+            f"{REPORT_PREFIX}the launcher (pid {opts['parent']}) is gone: not starting {program[0]}",
+            file=sys.stderr,
+            flush=True,
+        )
         return EXIT_PARENT_GONE
     if opts["block"]:
         signal.pthread_sigmask(signal.SIG_BLOCK, set(opts["block"]))

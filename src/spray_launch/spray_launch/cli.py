@@ -29,8 +29,10 @@ def find_graph(ref: str) -> Path:
         return p
     names = [ref] if ref.endswith(".yaml") else [ref + ".yaml", ref]
     dirs = [Path(__file__).resolve().parents[1] / "config"]
-    dirs += [Path(x) / "share" / "spray_launch" / "config"
-             for x in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep))]
+    dirs += [
+        Path(x) / "share" / "spray_launch" / "config"
+        for x in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep))
+    ]
     for d in dirs:
         for n in names:
             if (d / n).is_file():
@@ -39,12 +41,19 @@ def find_graph(ref: str) -> Path:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="launch", description="Start, supervise and stop the spray graph.",
-                                 epilog=__doc__.split("\n\n")[1])
+    ap = argparse.ArgumentParser(
+        prog="launch", description="Start, supervise and stop the spray graph.", epilog=__doc__.split("\n\n")[1]
+    )
     ap.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML file (default: %(default)s)")
-    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a setting (method=baseline), a node field (planner.required=false) or a "
-                         "parameter (simulator.seed=3, the short form of simulator.parameters.seed=3); repeatable")
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a setting (method=baseline), a node field (planner.required=false) or a "
+        "parameter (simulator.seed=3, the short form of simulator.parameters.seed=3); repeatable",
+    )
     ap.add_argument("--quiet", action="store_true", help="no console copy of the nodes' output")
     ap.add_argument("--check", action="store_true", help="validate and print the command lines, start nothing")
     args = ap.parse_args(argv)
@@ -62,9 +71,11 @@ def main(argv=None) -> int:
         print(f"launch: error: {exc}", file=sys.stderr)
         return 2
     s = graph.settings
-    sup.say(f"graph {path}: {len(graph.nodes)} nodes, mode {s['mode']} (use_sim_time {graph.use_sim_time}), "
-            f"method {s['method']}, ROS_DOMAIN_ID {s['domain_id']}, record {s['record']}"
-            + (f", disabled: {', '.join(graph.disabled)}" if graph.disabled else ""))
+    sup.say(
+        f"graph {path}: {len(graph.nodes)} nodes, mode {s['mode']} (use_sim_time {graph.use_sim_time}), "
+        f"method {s['method']}, ROS_DOMAIN_ID {s['domain_id']}, record {s['record']}"
+        + (f", disabled: {', '.join(graph.disabled)}" if graph.disabled else "")
+    )
     if args.check:
         for c in sup.children:
             members = f" [{', '.join(c.members)}]" if c.members else ""

@@ -50,11 +50,18 @@ def load_spec(path) -> dict:
     if not isinstance(comps, list) or not comps:
         raise ContainerError(f"{path}: 'components' must be a non-empty list")
     for i, c in enumerate(comps):
-        ok = (isinstance(c, dict) and isinstance(c.get("name"), str) and isinstance(c.get("component"), str)
-              and isinstance(c.get("ros_args"), list) and all(isinstance(a, str) for a in c["ros_args"]))
+        ok = (
+            isinstance(c, dict)
+            and isinstance(c.get("name"), str)
+            and isinstance(c.get("component"), str)
+            and isinstance(c.get("ros_args"), list)
+            and all(isinstance(a, str) for a in c["ros_args"])
+        )
         if not ok:
-            raise ContainerError(f"{path}: components[{i}] needs 'name', 'component' (module:Class) and "
-                                 f"'ros_args' (a list of strings), got {c!r}")
+            raise ContainerError(
+                f"{path}: components[{i}] needs 'name', 'component' (module:Class) and "
+                f"'ros_args' (a list of strings), got {c!r}"
+            )
     return spec
 
 
@@ -75,9 +82,10 @@ def load_component(ref: str):
 
 def node_factories(spec: dict) -> list:
     """One factory per component (classes imported now, nodes built by spin_nodes once rclpy is initialised)."""
-    return [functools.partial(load_component(c["component"]), cli_args=list(c["ros_args"]),
-                              use_global_arguments=False)
-            for c in spec["components"]]
+    return [
+        functools.partial(load_component(c["component"]), cli_args=list(c["ros_args"]), use_global_arguments=False)
+        for c in spec["components"]
+    ]
 
 
 def main(argv=None) -> int:

@@ -113,9 +113,29 @@ SETTINGS_DEFAULTS: dict = {
     "container_executor": "single_threaded",  # a container's executor: single_threaded | events (rclpy's)
 }
 
-NODE_KEYS = ("name", "package", "executable", "module", "program", "params_files", "parameters", "remappings",
-             "args", "ros_args", "env", "required", "exit_ends_run", "enabled", "quiet", "outputs", "pass_ros_args",
-             "component", "container", "shutdown_timeout", "priority")
+NODE_KEYS = (
+    "name",
+    "package",
+    "executable",
+    "module",
+    "program",
+    "params_files",
+    "parameters",
+    "remappings",
+    "args",
+    "ros_args",
+    "env",
+    "required",
+    "exit_ends_run",
+    "enabled",
+    "quiet",
+    "outputs",
+    "pass_ros_args",
+    "component",
+    "container",
+    "shutdown_timeout",
+    "priority",
+)
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 _VAR_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_.]*)\}")
@@ -214,14 +234,18 @@ def apply_overrides(raw: dict, overrides) -> dict:
         matches = [n for n in nodes if isinstance(n, dict) and n.get("name") == head]
         if not matches:
             names = [n.get("name") for n in nodes if isinstance(n, dict)]
-            raise LaunchError(f"--set {key}: {head!r} is neither a setting ({', '.join(SETTINGS_DEFAULTS)}) "
-                              f"nor a node of the graph ({', '.join(map(str, names))})")
+            raise LaunchError(
+                f"--set {key}: {head!r} is neither a setting ({', '.join(SETTINGS_DEFAULTS)}) "
+                f"nor a node of the graph ({', '.join(map(str, names))})"
+            )
         node = matches[0]
         fname, _, sub = rest.partition(".")
         if not fname or fname == "name":
-            raise LaunchError(f"--set {key}: {fname!r} is not a node field; use one of "
-                              f"{', '.join(k for k in NODE_KEYS if k != 'name')} "
-                              f"or a parameter ({head}.<parameter>=value)")
+            raise LaunchError(
+                f"--set {key}: {fname!r} is not a node field; use one of "
+                f"{', '.join(k for k in NODE_KEYS if k != 'name')} "
+                f"or a parameter ({head}.<parameter>=value)"
+            )
         if fname not in NODE_KEYS:  # the shorthand: <node>.<parameter>=value
             fname, sub = "parameters", rest
         if sub:
@@ -263,11 +287,14 @@ def validate_settings(given: dict | None, source: str) -> dict:
     if s["method"] not in METHODS:
         raise LaunchError(f"{source}: settings.method must be one of {list(METHODS)}, got {s['method']!r}")
     if s["container_executor"] not in CONTAINER_EXECUTORS:
-        raise LaunchError(f"{source}: settings.container_executor must be one of {list(CONTAINER_EXECUTORS)}, "
-                          f"got {s['container_executor']!r}")
+        raise LaunchError(
+            f"{source}: settings.container_executor must be one of {list(CONTAINER_EXECUTORS)}, "
+            f"got {s['container_executor']!r}"
+        )
     if s["stop_arm"] not in STOP_ARM_POLICIES:
-        raise LaunchError(f"{source}: settings.stop_arm must be one of {list(STOP_ARM_POLICIES)}, "
-                          f"got {s['stop_arm']!r}")
+        raise LaunchError(
+            f"{source}: settings.stop_arm must be one of {list(STOP_ARM_POLICIES)}, got {s['stop_arm']!r}"
+        )
     if s["domain_id"] is None:
         env_id = os.environ.get("ROS_DOMAIN_ID", "").strip()
         s["domain_id"] = int(env_id) if env_id.isdigit() else 0
@@ -329,12 +356,13 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
     names = {n.name for n in nodes} | set(disabled)
     for n in nodes:
         if n.container in names:
-            raise LaunchError(f"{where}: node {n.name!r}: its container {n.container!r} has the name of a node "
-                              "(the container is a process of its own: give it another name)")
+            raise LaunchError(
+                f"{where}: node {n.name!r}: its container {n.container!r} has the name of a node "
+                "(the container is a process of its own: give it another name)"
+            )
         if not settings["compose"]:
             n.container = None
-    return Graph(settings=settings, nodes=nodes, source=Path(source) if source is not None else None,
-                 disabled=disabled)
+    return Graph(settings=settings, nodes=nodes, source=Path(source) if source is not None else None, disabled=disabled)
 
 
 def _lookup(name: str, variables: dict, label: str):
@@ -359,8 +387,9 @@ def substitute(value, variables: dict, label: str = "graph"):
         def text(m):
             v = _lookup(m.group(1), variables, label)
             if isinstance(v, (dict, list)):
-                raise LaunchError(f"{label}: ${{{m.group(1)}}} is a {type(v).__name__}, it cannot be part of "
-                                  f"the string {value!r}")
+                raise LaunchError(
+                    f"{label}: ${{{m.group(1)}}} is a {type(v).__name__}, it cannot be part of the string {value!r}"
+                )
             return str(v).lower() if isinstance(v, bool) else str(v)
 
         return _VAR_RE.sub(text, value)
@@ -405,8 +434,9 @@ def _node_spec(n: dict, variables: dict, label: str) -> NodeSpec:
         raise LaunchError(f"{label}: 'name' must be a ROS node name (letters, digits, _), got {name!r}")
     kinds = [k for k in ("executable", "module", "program") if n.get(k)]
     if len(kinds) != 1:
-        raise LaunchError(f"{label}: give exactly one of 'executable' (with 'package'), 'module' or 'program'"
-                          f" (got {kinds or 'none'})")
+        raise LaunchError(
+            f"{label}: give exactly one of 'executable' (with 'package'), 'module' or 'program' (got {kinds or 'none'})"
+        )
     if "executable" in kinds and not n.get("package"):
         raise LaunchError(f"{label}: 'executable' needs 'package' (ros2_ws/install/<package>/lib/<package>/...)")
     params = substitute(n.get("parameters") or {}, variables, label)
@@ -474,11 +504,13 @@ def _priority(value, label: str) -> dict | None:
         return {"nice": value["nice"]}
     if isinstance(value, dict) and set(value) == {"policy", "priority"}:
         if value["policy"] not in PRIORITY_POLICIES:
-            raise LaunchError(f"{label}: priority.policy must be one of {list(PRIORITY_POLICIES)}, "
-                              f"got {value['policy']!r}")
+            raise LaunchError(
+                f"{label}: priority.policy must be one of {list(PRIORITY_POLICIES)}, got {value['policy']!r}"
+            )
         if not _int(value["priority"]) or not 1 <= value["priority"] <= 99:
-            raise LaunchError(f"{label}: priority.priority (real time) must be an integer in 1..99, "
-                              f"got {value['priority']!r}")
+            raise LaunchError(
+                f"{label}: priority.priority (real time) must be an integer in 1..99, got {value['priority']!r}"
+            )
         return {"policy": value["policy"], "priority": value["priority"]}
     raise LaunchError(f"{label}: priority must be {{nice: N}} or {{policy: fifo|rr, priority: P}}, got {value!r}")
 
@@ -516,11 +548,16 @@ def _composition(n: dict, variables: dict, label: str) -> dict:
 def _check_composable(spec: NodeSpec, label: str) -> None:
     if spec.container is None:
         return
-    for key, bad in (("args", bool(spec.args)), ("exit_ends_run", spec.exit_ends_run),
-                     ("pass_ros_args: false", not spec.pass_ros_args)):
+    for key, bad in (
+        ("args", bool(spec.args)),
+        ("exit_ends_run", spec.exit_ends_run),
+        ("pass_ros_args: false", not spec.pass_ros_args),
+    ):
         if bad:
-            raise LaunchError(f"{label}: a node in a container cannot set {key} (it is no program of its own; "
-                              "--set compose=false runs it alone)")
+            raise LaunchError(
+                f"{label}: a node in a container cannot set {key} (it is no program of its own; "
+                "--set compose=false runs it alone)"
+            )
 
 
 def _check_param_values(params: dict, label: str, prefix: str = "") -> None:
@@ -592,9 +629,11 @@ def find_executable(package: str, executable: str, settings: dict, ament_prefix_
     """colcon's `<prefix>/lib/<package>/<executable>`; LaunchError naming package, script and what was found."""
     prefixes = package_prefixes(package, settings, ament_prefix_path)
     if not prefixes:
-        raise LaunchError(f"package {package!r} is not installed (no ament index entry in the install dir or "
-                          f"AMENT_PREFIX_PATH), so its executable {executable!r} cannot run; "
-                          f"is it written and built (make setup)?")
+        raise LaunchError(
+            f"package {package!r} is not installed (no ament index entry in the install dir or "
+            f"AMENT_PREFIX_PATH), so its executable {executable!r} cannot run; "
+            f"is it written and built (make setup)?"
+        )
     found = []
     for prefix in prefixes:
         cand = prefix / "lib" / package / executable
@@ -602,17 +641,19 @@ def find_executable(package: str, executable: str, settings: dict, ament_prefix_
             return cand
         if cand.parent.is_dir():
             found += sorted(x.name for x in cand.parent.iterdir() if x.is_file())
-    raise LaunchError(f"package {package!r} has no executable {executable!r} "
-                      f"(looked for {', '.join(str(p / 'lib' / package / executable) for p in prefixes)}; "
-                      f"it has: {', '.join(dict.fromkeys(found)) or 'none'}); is the console script written and "
-                      f"the workspace rebuilt (make setup)?")
+    raise LaunchError(
+        f"package {package!r} has no executable {executable!r} "
+        f"(looked for {', '.join(str(p / 'lib' / package / executable) for p in prefixes)}; "
+        f"it has: {', '.join(dict.fromkeys(found)) or 'none'}); is the console script written and "
+        f"the workspace rebuilt (make setup)?"
+    )
 
 
 def resolve_params_file(ref: str, settings: dict, graph_dir: Path, ament_prefix_path: str | None = None) -> Path:
     """`pkg://<package>/<path>` in the package's share folder, an absolute path, or a path relative to the
     graph file's folder. LaunchError when it does not exist."""
     if ref.startswith("pkg://"):
-        package, _, rel = ref[len("pkg://"):].partition("/")
+        package, _, rel = ref[len("pkg://") :].partition("/")
         if not package or not rel:
             raise LaunchError(f"params file {ref!r}: expected pkg://<package>/<path>")
         tried = []
@@ -697,8 +738,9 @@ def node_parameter_values(graph: Graph, node_name: str, ament_prefix_path: str |
     try:
         spec = graph.node(node_name)
     except KeyError:
-        raise LaunchError(f"the graph has no (enabled) node {node_name!r}: "
-                          f"{', '.join(n.name for n in graph.nodes)}") from None
+        raise LaunchError(
+            f"the graph has no (enabled) node {node_name!r}: {', '.join(n.name for n in graph.nodes)}"
+        ) from None
     if not spec.pass_ros_args:
         raise LaunchError(f"node {node_name!r} gets no ROS arguments (pass_ros_args: false), so no parameters")
     graph_dir = graph.source.resolve().parent if graph.source is not None else Path.cwd()
@@ -775,16 +817,24 @@ def component_ros_args(node: ResolvedNode, generated_params: Path | None) -> lis
     """The ROS arguments a composed node gets as its own (`Node(cli_args=...)`): the very `--ros-args ...` part of
     the command line it would have alone, so both ways give it the same name, parameters and remappings."""
     argv = command_line(node, generated_params)
-    return argv[argv.index("--ros-args"):]
+    return argv[argv.index("--ros-args") :]
 
 
 def container_document(process: Process, generated_params: dict, executor: str = "single_threaded") -> dict:
     """The container's spec file: its name, executor and, per member, the node name, component class and ROS
     arguments. `generated_params`: node name -> its generated params file."""
-    return {"container": process.name, "executor": executor,
-            "components": [{"name": m.spec.name, "component": m.spec.component,
-                            "ros_args": component_ros_args(m, generated_params.get(m.spec.name))}
-                           for m in process.members]}
+    return {
+        "container": process.name,
+        "executor": executor,
+        "components": [
+            {
+                "name": m.spec.name,
+                "component": m.spec.component,
+                "ros_args": component_ros_args(m, generated_params.get(m.spec.name)),
+            }
+            for m in process.members
+        ],
+    }
 
 
 def merged_env(process: Process) -> dict:
@@ -793,7 +843,9 @@ def merged_env(process: Process) -> dict:
     for m in process.members:
         for k, v in m.spec.env.items():
             if k in env and env[k] != v:
-                raise LaunchError(f"container {process.name!r}: nodes {owner[k]!r} and {m.spec.name!r} set "
-                                  f"{k} differently ({env[k]!r}, {v!r}); one process has one environment")
+                raise LaunchError(
+                    f"container {process.name!r}: nodes {owner[k]!r} and {m.spec.name!r} set "
+                    f"{k} differently ({env[k]!r}, {v!r}); one process has one environment"
+                )
             env[k], owner[k] = v, m.spec.name
     return env

@@ -38,15 +38,16 @@ class TrackerConfig:
     """The target tracker's settings (the moment extractor's `tracking.*` parameters)."""
 
     # from the predicted target centroid (jolts included)
-    gate_px: float = setting(80.0, "max centroid jump of the tracked blob between frames", unit="px",
-                             range=(1.0, 2000.0))
-    max_area_ratio: float = setting(2.0, "max area change factor of the same blob between frames",
-                                    range=(1.01, 100.0))
+    gate_px: float = setting(
+        80.0, "max centroid jump of the tracked blob between frames", unit="px", range=(1.0, 2000.0)
+    )
+    max_area_ratio: float = setting(2.0, "max area change factor of the same blob between frames", range=(1.01, 100.0))
     max_missed: int = setting(3, "frames without a matching blob before the target is re-acquired", range=(0, 1000))
     use_roi: bool = setting(False, "segment only around the last target (the full frame when it is lost)")
     # 0 disables the ROI
-    roi_margin_px: float = setting(60.0, "ROI margin around the last target's bounding box", unit="px",
-                                   range=(1.0, 2000.0))
+    roi_margin_px: float = setting(
+        60.0, "ROI margin around the last target's bounding box", unit="px", range=(1.0, 2000.0)
+    )
     k: float = SIZE_GAIN_K
 
 
@@ -130,12 +131,7 @@ class TargetTracker:
         h, w = image.shape[:2]
         used_roi = False
         seg = None
-        if (
-            self.use_roi
-            and self._state is not None
-            and self._state.missed == 0
-            and self.config.roi_margin_px > 0
-        ):
+        if self.use_roi and self._state is not None and self._state.missed == 0 and self.config.roi_margin_px > 0:
             x, y, bw, bh = self._state.bbox_full
             m = self.config.roi_margin_px + float(np.linalg.norm(self._state.velocity))
             roi = (int(x - m), int(y - m), int(bw + 2 * m), int(bh + 2 * m))
@@ -223,5 +219,6 @@ class TargetTracker:
         status = STATUS_TOUCHES_BORDER if blob.touches_border else STATUS_OK
         sub, bx, by = seg.blob_mask(blob)
         d_px = enclosing_diameter_from_mask(sub, c, offset=np.array([bx, by]) * s + np.asarray(seg.offset), scale=s)
-        return TargetResult(status, self._state.blob_id, features, moments, blob, len(seg.blobs),
-                            enclosing_diameter=d_px)
+        return TargetResult(
+            status, self._state.blob_id, features, moments, blob, len(seg.blobs), enclosing_diameter=d_px
+        )

@@ -32,8 +32,9 @@ class MomentExtractorConfig:
 class SceneLocalizerConfig:
     # half resolution: about 2x faster, crop positions still well under 10 mm
     segmentation: SegmentationConfig = group(SegmentationConfig, defaults={"scale": 2, "min_area": 80.0})
-    canopy_height: float = setting(0.125, "height of the canopy plane above the ground (base_link z)", unit="m",
-                                   range=(-1.0, 3.0))
+    canopy_height: float = setting(
+        0.125, "height of the canopy plane above the ground (base_link z)", unit="m", range=(-1.0, 3.0)
+    )
     # the one place the simulator and the planner read the robot's mounting from too
     robot_geometry: str = setting("", "robot.yaml with the scene camera's mounting ('': spray_core's)")
     localization: CropTrackerConfig = group(CropTrackerConfig, prefix="")  # tracking.*, velocity.*, parallax.*
@@ -43,5 +44,4 @@ class SceneLocalizerConfig:
         return RobotGeometry.load(self.robot_geometry or None).base_from_scene_camera
 
     def localizer(self, camera: PinholeCamera) -> CropLocalizer:
-        return CropLocalizer(camera, self.base_from_camera(), self.canopy_height, self.segmentation,
-                             self.localization)
+        return CropLocalizer(camera, self.base_from_camera(), self.canopy_height, self.segmentation, self.localization)

@@ -118,9 +118,7 @@ def detect_crops(
         centre = np.array(m.centroid)
         diameter = 2.0 * float(np.max(np.linalg.norm(pts[:, :2] - centre, axis=1)))
         c_img = np.asarray(blob.centroid)
-        c_ray = intersect_plane(
-            camera, base_from_camera, np.array([c_img, c_img + [1.0, 0.0]]), canopy_height
-        )
+        c_ray = intersect_plane(camera, base_from_camera, np.array([c_img, c_img + [1.0, 0.0]]), canopy_height)
         footprint = float(np.linalg.norm(c_ray[1] - c_ray[0])) if np.all(np.isfinite(c_ray)) else float("nan")
         out.append(
             CropDetection(

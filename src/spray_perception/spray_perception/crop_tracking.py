@@ -21,10 +21,8 @@ from .crop_detection import CropDetection
 class CropTrackingConfig:
     """Tracking of the crops across frames (the scene localizer's `tracking.*` parameters)."""
 
-    gate_m: float = setting(0.08, "max distance of a detection from a track's prediction", unit="m",
-                            range=(0.001, 1.0))
-    coast_time: float = setting(1.0, "time a track is kept (predicted) without detections", unit="s",
-                                range=(0.0, 30.0))
+    gate_m: float = setting(0.08, "max distance of a detection from a track's prediction", unit="m", range=(0.001, 1.0))
+    coast_time: float = setting(1.0, "time a track is kept (predicted) without detections", unit="s", range=(0.0, 30.0))
     confirm_observations: int = setting(2, "observations before a track is published", range=(1, 100))
     # 1: raw detections (the prediction lags after a speed step)
     position_gain: float = setting(1.0, "weight of a detection against the prediction", range=(0.01, 1.0))

@@ -49,12 +49,14 @@ class GroundOdometry:
         c = self.config
         if not (c.resolution > 0 and c.x_range[1] > c.x_range[0] and c.y_range[1] > c.y_range[0]):
             raise InvalidInputError(f"bad ground strip {c.x_range} x {c.y_range} at {c.resolution} m/px")
-        self.size = (int(round((c.y_range[1] - c.y_range[0]) / c.resolution)),
-                     int(round((c.x_range[1] - c.x_range[0]) / c.resolution)))  # (width, height) of the view
+        self.size = (
+            int(round((c.y_range[1] - c.y_range[0]) / c.resolution)),
+            int(round((c.x_range[1] - c.x_range[0]) / c.resolution)),
+        )  # (width, height) of the view
         # Bird's-eye pixel (i right = base -y, j down = base -x) -> ground point (x, y, 1).
-        self._ground_from_view = np.array([[0.0, -c.resolution, c.x_range[1]],
-                                           [-c.resolution, 0.0, c.y_range[1]],
-                                           [0.0, 0.0, 1.0]])
+        self._ground_from_view = np.array(
+            [[0.0, -c.resolution, c.x_range[1]], [-c.resolution, 0.0, c.y_range[1]], [0.0, 0.0, 1.0]]
+        )
         self.set_camera(camera, base_from_camera)
         self._window = cv2.createHanningWindow(self.size, cv2.CV_64F)
         self.reset()
@@ -79,8 +81,13 @@ class GroundOdometry:
             gray = image if image.ndim == 2 else image[:, :, 0]
         else:
             gray = cv2.cvtColor(np.ascontiguousarray(image[:, :, :3]), cv2.COLOR_RGB2GRAY)
-        view = cv2.warpPerspective(gray, self._image_from_view, self.size,
-                                   flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        view = cv2.warpPerspective(
+            gray,
+            self._image_from_view,
+            self.size,
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
         return view.astype(np.float64)
 
     def process(self, image: np.ndarray, stamp: float) -> np.ndarray | None:

@@ -20,9 +20,7 @@ class CameraIntake:
         self.image_topic = image_topic
         self.info_topic = info_topic
         self.diag_image = DiagnosticsReporter(node, f"{camera_name} image")
-        self.diag_info = DiagnosticsReporter(
-            node, f"{camera_name} camera_info", publisher=self.diag_image.publisher
-        )
+        self.diag_info = DiagnosticsReporter(node, f"{camera_name} camera_info", publisher=self.diag_image.publisher)
         self.camera: PinholeCamera | None = None
         self._last_info_key = None
         self.rejected_images = 0
@@ -42,8 +40,12 @@ class CameraIntake:
                 image = parse_image_cdr(data)
             except ImageFormatError as exc:
                 self.rejected_images += 1
-                self.diag_image.error(f"image rejected: {exc}", topic=self.image_topic,
-                                      rejected=self.rejected_images, data_bytes=len(data))
+                self.diag_image.error(
+                    f"image rejected: {exc}",
+                    topic=self.image_topic,
+                    rejected=self.rejected_images,
+                    data_bytes=len(data),
+                )
                 return
             callback(image)
 
@@ -57,9 +59,7 @@ class CameraIntake:
             camera = camera_info_to_camera(msg)
         except (InvalidInputError, ValueError) as exc:
             self.rejected_infos += 1
-            self.diag_info.error(
-                f"camera_info rejected: {exc}", topic=self.info_topic, rejected=self.rejected_infos
-            )
+            self.diag_info.error(f"camera_info rejected: {exc}", topic=self.info_topic, rejected=self.rejected_infos)
             return
         self.camera = camera
         self._last_info_key = key

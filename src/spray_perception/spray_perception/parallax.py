@@ -25,8 +25,9 @@ from .crop_tracking import CropTrack
 class ParallaxConfig:
     """The crops' heights from motion parallax (the scene localizer's `parallax.*` parameters)."""
 
-    min_travel: float = setting(0.06, "platform travel over a track before its height is estimated from "
-                                "parallax", unit="m", range=(0.001, 10.0))
+    min_travel: float = setting(
+        0.06, "platform travel over a track before its height is estimated from parallax", unit="m", range=(0.001, 10.0)
+    )
     travel: float = 0.4  # m: the height fit uses the observations of the last this much travel
     height_range: tuple = (-0.02, 0.45)  # m: parallax heights are clipped to this (a mismatch is no leaf height)
 
@@ -67,5 +68,9 @@ class MotionParallax:
             return tr
         C = self.camera_centre
         pos = C + (tr.position - C) / tr.scale  # tr.position is on the plane z0: this lands at z = h
-        return replace(tr, position=pos, diameters=deque(d / tr.scale for d in tr.diameters),
-                       position_stddev=tr.position_stddev / tr.scale)
+        return replace(
+            tr,
+            position=pos,
+            diameters=deque(d / tr.scale for d in tr.diameters),
+            position_stddev=tr.position_stddev / tr.scale,
+        )

@@ -29,8 +29,9 @@ class VelocityFitConfig:
     min_span: float = setting(0.1, "time the fit's observations must span", unit="s", range=(0.0, 10.0))
     outlier_floor: float = setting(0.002, "residual floor of the outlier rejection", unit="m", range=(0.0, 1.0))
     # else from the crop tracks alone
-    from_ground: bool = setting(True, "platform velocity and travel from the soil's image motion (false: from "
-                                "the crop tracks)")
+    from_ground: bool = setting(
+        True, "platform velocity and travel from the soil's image motion (false: from the crop tracks)"
+    )
 
 
 @dataclass
@@ -106,9 +107,7 @@ class PlatformVelocity:
         return self.estimate
 
 
-def fit_platform_velocity(
-    tracks: list[CropTrack], t_now: float, config: VelocityFitConfig
-) -> VelocityEstimate | None:
+def fit_platform_velocity(tracks: list[CropTrack], t_now: float, config: VelocityFitConfig) -> VelocityEstimate | None:
     """Common-slope least squares over the windowed track histories (see module doc); None when
     unobservable."""
     ts, xs, ys, groups = [], [], [], []

@@ -44,15 +44,11 @@ class SceneLocalizerNode(Node):
         self.base_from_camera = self.config.base_from_camera()
         self.localizer = None  # made with the first camera_info
         self.pub_crops = self.create_publisher(CropArray, topics.CROPS, qos.COMMAND_QOS)
-        self.pub_vel = self.create_publisher(
-            TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, qos.COMMAND_QOS
-        )
+        self.pub_vel = self.create_publisher(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, qos.COMMAND_QOS)
         self.create_subscription(CameraInfo, topics.SCENE_INFO, self.intake.on_info, qos.SENSOR_QOS)
         self.intake.subscribe_images(self.on_image, qos.SENSOR_QOS)
         self.frames = 0
-        self.get_logger().info(
-            f"scene localizer: {topics.SCENE_IMAGE} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}"
-        )
+        self.get_logger().info(f"scene localizer: {topics.SCENE_IMAGE} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}")
 
     def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()
@@ -98,9 +94,7 @@ class SceneLocalizerNode(Node):
         tw.header.frame_id = topics.BASE_LINK
         tw.twist.twist.linear.x = float(v.velocity[0])
         tw.twist.twist.linear.y = float(v.velocity[1])
-        cov = np.diag(
-            [0.0, 0.0, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE]
-        )
+        cov = np.diag([0.0, 0.0, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE, UNOBSERVED_VARIANCE])
         cov[:2, :2] = v.covariance
         tw.twist.covariance = [float(x) for x in cov.reshape(-1)]
         self.pub_vel.publish(tw)

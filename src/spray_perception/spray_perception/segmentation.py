@@ -27,10 +27,12 @@ class SegmentationConfig:
     """The segmentation's settings (the perception nodes' `segmentation.*` parameters)."""
 
     # soil noise stays below, leaves are far above
-    min_threshold: float = setting(30.0, "absolute floor of the ExG/2 threshold (0..255): soil never reaches it, "
-                                   "leaves do", range=(0.0, 255.0))
-    min_contrast: float = setting(25.0, "min ExG/2 difference of the two Otsu classes for the image to hold any "
-                                  "leaf", range=(0.0, 255.0))
+    min_threshold: float = setting(
+        30.0, "absolute floor of the ExG/2 threshold (0..255): soil never reaches it, leaves do", range=(0.0, 255.0)
+    )
+    min_contrast: float = setting(
+        25.0, "min ExG/2 difference of the two Otsu classes for the image to hold any leaf", range=(0.0, 255.0)
+    )
     # removes speckle
     open_kernel: int = setting(3, "opening kernel (0/1: off)", unit="px", range=(0, 31))
     # closes texture gaps along the edge
@@ -44,8 +46,12 @@ class SegmentationConfig:
     max_area_fraction: float = setting(1.0, "largest blob kept, fraction of the image", range=(0.001, 1.0))
     # coordinates are always reported at full resolution
     scale: int = setting(1, "segment at 1/scale resolution (1: full)", range=(1, 8))
-    border_margin: int = setting(0, "a blob whose pixels come within this many px of the image edge touches the "
-                                 "border", unit="px", range=(0, 100))
+    border_margin: int = setting(
+        0,
+        "a blob whose pixels come within this many px of the image edge touches the border",
+        unit="px",
+        range=(0, 100),
+    )
 
     def __post_init__(self):
         if self.scale < 1 or int(self.scale) != self.scale:
@@ -276,9 +282,7 @@ def _components(
         fy1 = oy + (y + h) * s
         touches = fx0 <= m or fy0 <= m or fx1 >= full_w - m or fy1 >= full_h - m
         c = (np.asarray(centroids[lbl]) + 0.5) * s - 0.5 + np.array([ox, oy], dtype=float)
-        blobs.append(
-            Blob(lbl, area_full, (x, y, w, h), (float(c[0]), float(c[1])), bool(touches), bool(touches_roi))
-        )
+        blobs.append(Blob(lbl, area_full, (x, y, w, h), (float(c[0]), float(c[1])), bool(touches), bool(touches_roi)))
     if len(blobs) < n - 1:
         keep_lut = np.where(keep, np.arange(n), 0).astype(np.int32)
         labels = keep_lut[labels]
@@ -286,9 +290,7 @@ def _components(
     return mask, labels, blobs
 
 
-def refine_blob_mask(
-    image: np.ndarray, seg: Segmentation, blob: Blob, config: SegmentationConfig | None = None
-):
+def refine_blob_mask(image: np.ndarray, seg: Segmentation, blob: Blob, config: SegmentationConfig | None = None):
     """Full-resolution mask of a blob found at reduced resolution: the blob's bounding box (plus a margin) is
     thresholded again at full resolution with the same threshold and morphology, and the component that holds
     the coarse blob's centroid (else the largest) is kept. Returns (mask uint8 0/1, x0, y0) in full-image

@@ -41,9 +41,7 @@ def leaf_texture(height: int, width: int, rng: np.random.Generator, rgb=LEAF_RGB
     return np.asarray(rgb, np.float32)[None, None, :] * shade[:, :, None]
 
 
-def coverage(
-    camera: PinholeCamera, world_from_camera: np.ndarray, polygon_world: np.ndarray, ss: int = SUPERSAMPLE
-):
+def coverage(camera: PinholeCamera, world_from_camera: np.ndarray, polygon_world: np.ndarray, ss: int = SUPERSAMPLE):
     """Fraction (0..1, float32) of each pixel's square covered by the projected polygon, like a real sensor
     integrates light over the pixel area (supersampled ss x ss; the residual edge bias is about 0.5/ss px).
 

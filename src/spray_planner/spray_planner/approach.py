@@ -87,8 +87,11 @@ class Approach:
         nozzle = self.robot_arm.nozzle_in_base(q)[:3, 3] + self.in_flight(t)
         err = aim - nozzle
         dist = float(np.linalg.norm(err))
-        rel = min(cfg.preposition_speed + float(np.linalg.norm(v_crop)), np.sqrt(2.0 * cfg.rendezvous_accel * dist),
-                  cfg.rendezvous_gain * dist)
+        rel = min(
+            cfg.preposition_speed + float(np.linalg.norm(v_crop)),
+            np.sqrt(2.0 * cfg.rendezvous_accel * dist),
+            cfg.rendezvous_gain * dist,
+        )
         v = v_crop + (rel * err / dist if dist > 1e-9 else 0.0)
         window = self.crops.window(crop)
         if window is not None:

@@ -47,8 +47,9 @@ class ArmOnRobot:
 
     def ik(self, position_base, yaw: float, frame: str = NOZZLE_FRAME, check_limits: bool = True):
         """Joints placing `frame` at a base_link position with tool yaw `yaw` (arm frame); ValueError if not."""
-        return self.arm.inverse_kinematics(tf.apply(self.arm_from_base, position_base), yaw=yaw, frame=frame,
-                                           check_limits=check_limits)
+        return self.arm.inverse_kinematics(
+            tf.apply(self.arm_from_base, position_base), yaw=yaw, frame=frame, check_limits=check_limits
+        )
 
     def reachable(self, position_base, yaw: float, margin: float, frame: str = NOZZLE_FRAME) -> bool:
         try:
@@ -70,8 +71,7 @@ class ArmOnRobot:
     def reachable_window(self, y: float, z: float, yaw: float, margin: float):
         """(x_min, x_max) of the longest stretch of the line (x, y, z) of base_link the nozzle reaches with every
         constrained joint at least `margin` inside its range (None if none). Cached on a millimetre grid."""
-        return self._window(int(round(y * 1e3)), int(round(z * 1e3)), int(round(yaw * 1e3)),
-                            int(round(margin * 1e3)))
+        return self._window(int(round(y * 1e3)), int(round(z * 1e3)), int(round(yaw * 1e3)), int(round(margin * 1e3)))
 
     def joint_interface(self, q_now, v_target_base, period: float, dof: int) -> ArmInterface:
         """Planned displacements (relative to the crop, in the camera frame at the plan's start) -> q1..q3.

@@ -20,26 +20,39 @@ class PlannerConfig:
     task: TaskConfig = group(TaskConfig, prefix="")
     # dof 3: (vx, vy, vz) with the heading held (the arm keeps its tool level); a 60 px band (the paper's 100 px is
     # for a 1000 px image)
-    potential_field: PotentialFieldParams = group(PotentialFieldParams, prefix="", defaults={"fov_band": 60.0,
-                                                                                             "dof": 3})
-    fov_margin: float = setting(60.0, "field-of-view region: this far inside the image border", unit="px",
-                                range=(0.0, 200.0))
+    potential_field: PotentialFieldParams = group(
+        PotentialFieldParams, prefix="", defaults={"fov_band": 60.0, "dof": 3}
+    )
+    fov_margin: float = setting(
+        60.0, "field-of-view region: this far inside the image border", unit="px", range=(0.0, 200.0)
+    )
     # computed after the twist is sent; the servo itself computes a plan only as far as it reads it
-    plan_preview_steps: int = setting(15, "steps of each new plan published on /planner/path and "
-                                      "/planner/image_waypoints", range=(1, 200))
+    plan_preview_steps: int = setting(
+        15, "steps of each new plan published on /planner/path and /planner/image_waypoints", range=(1, 200)
+    )
     # a preview step costs about 1 ms (the joint-limit field needs the arm's IK): at a replan every frame (realtime)
     # the 15-step preview held the control chain's executor up for 13-46 ms per frame
-    plan_preview_period: float = setting(0.2, "a new plan is published at most this often, and only while "
-                                         "/planner/path or /planner/image_waypoints has a subscriber", unit="s",
-                                         range=(0.0, 10.0))
+    plan_preview_period: float = setting(
+        0.2,
+        "a new plan is published at most this often, and only while "
+        "/planner/path or /planner/image_waypoints has a subscriber",
+        unit="s",
+        range=(0.0, 10.0),
+    )
     # the evaluator allows the nozzle open only with features at most 0.1 s old; the watchdog runs every 0.02 s
-    features_timeout: float = setting(2.0 / 30.0, "no valid features for this long closes the nozzle", unit="s",
-                                      range=(0.01, 5.0))
+    features_timeout: float = setting(
+        2.0 / 30.0, "no valid features for this long closes the nozzle", unit="s", range=(0.01, 5.0)
+    )
     # a frame the arm has left (a stall, a queue)
-    max_features_age: float = setting(2.0 / 30.0, "features answering an older frame are not planned on", unit="s",
-                                      range=(0.001, 10.0))
-    future_stamp_tolerance: float = setting(0.05, "how far a stamp may lie ahead of the node clock before the "
-                                            "message is rejected", unit="s", range=(0.0, 10.0))
+    max_features_age: float = setting(
+        2.0 / 30.0, "features answering an older frame are not planned on", unit="s", range=(0.001, 10.0)
+    )
+    future_stamp_tolerance: float = setting(
+        0.05,
+        "how far a stamp may lie ahead of the node clock before the message is rejected",
+        unit="s",
+        range=(0.0, 10.0),
+    )
     robot_geometry: str = setting("", "robot.yaml to use ('': spray_core's)")
 
     def field_params(self, camera: PinholeCamera) -> PotentialFieldParams:

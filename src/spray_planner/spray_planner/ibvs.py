@@ -63,8 +63,9 @@ def ibvs_velocity(
     return v
 
 
-def baseline_velocity(camera: PinholeCamera, s: np.ndarray, s_star: np.ndarray, depth: float, gain: float,
-                      dof: int = 3):
+def baseline_velocity(
+    camera: PinholeCamera, s: np.ndarray, s_star: np.ndarray, depth: float, gain: float, dof: int = 3
+):
     """Reference [6]: v = −λ L̂⁺ (s − s*)."""
     s, s_star = _check(s, s_star, depth, gain)
     return -gain * np.linalg.pinv(reduced_interaction(camera, s, depth, dof)) @ feature_error(s, s_star)
@@ -85,7 +86,8 @@ def adaptive_gain(error_norm: float, gain_zero: float, gain_infinity: float, slo
     High near the goal, where a fixed gain is too slow to hold a moving target, low far away, where it would ask
     for speeds the arm does not have."""
     if not (gain_zero > gain_infinity > 0 and slope_zero > 0):
-        raise InvalidInputError(f"adaptive gain needs λ0 > λ∞ > 0 and λ'0 > 0, got {gain_zero}, {gain_infinity}, "
-                                f"{slope_zero}")
+        raise InvalidInputError(
+            f"adaptive gain needs λ0 > λ∞ > 0 and λ'0 > 0, got {gain_zero}, {gain_infinity}, {slope_zero}"
+        )
     a = gain_zero - gain_infinity
     return a * float(np.exp(-slope_zero * error_norm / a)) + gain_infinity

@@ -51,6 +51,7 @@ from .spray_task import FeatureObservation, SprayTask
 NODE_NAME = "planner"
 IMAGE_WAYPOINTS = "/planner/image_waypoints"  # geometry_msgs/PolygonStamped: (u, v, s3) px per planned step
 
+
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
@@ -85,8 +86,9 @@ class PlannerNode(Node):
         self._next_plan_preview = -float("inf")
         self.create_subscription(MomentFeatures, topics.FEATURES, self.on_features, qos.LATEST_QOS)
         self.create_subscription(CropArray, topics.CROPS, self.on_crops, qos.COMMAND_QOS)
-        self.create_subscription(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, self.on_velocity,
-                                 qos.COMMAND_QOS)
+        self.create_subscription(
+            TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, self.on_velocity, qos.COMMAND_QOS
+        )
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_joints, qos.SENSOR_QOS)
         self.create_subscription(CameraInfo, topics.HAND_INFO, self.on_camera_info, qos.SENSOR_QOS)
         self.create_subscription(DiagnosticStatus, topics.DRIVER_STATUS, self.on_driver_status, qos.COMMAND_QOS)
@@ -103,8 +105,10 @@ class PlannerNode(Node):
         if stamp_s <= now + self.p.future_stamp_tolerance:
             return False
         self.rejected_inputs += 1
-        self.diag.error(f"{what} rejected: stamp {stamp_s:.3f} s lies in the future (clock {now:.3f} s)",
-                        rejected=self.rejected_inputs)
+        self.diag.error(
+            f"{what} rejected: stamp {stamp_s:.3f} s lies in the future (clock {now:.3f} s)",
+            rejected=self.rejected_inputs,
+        )
         return True
 
     def on_camera_info(self, msg: CameraInfo) -> None:
@@ -162,7 +166,8 @@ class PlannerNode(Node):
             return
         self.task.update_crops(
             [(c.id, (c.position.x, c.position.y, c.position.z), c.diameter) for c in msg.crops],
-            stamp_to_sec(msg.header.stamp))
+            stamp_to_sec(msg.header.stamp),
+        )
 
     def _ensure_task(self) -> bool:
         if self.task is not None:
@@ -170,8 +175,9 @@ class PlannerNode(Node):
         if self.camera is None or self.q is None:
             return False
         pf = self.config.field_params(self.camera)
-        self.task = SprayTask(self.task_config, self.robot_arm, self.camera, pf,
-                              tool_yaw=self.robot_arm.tool_yaw_in_arm(self.q))
+        self.task = SprayTask(
+            self.task_config, self.robot_arm, self.camera, pf, tool_yaw=self.robot_arm.tool_yaw_in_arm(self.q)
+        )
         pending = getattr(self, "_pending_crops", None)
         if pending is not None:
             self.on_crops(pending)
@@ -187,8 +193,11 @@ class PlannerNode(Node):
         age = self._now_s() - t
         if age > self.p.max_features_age:  # a frame the arm has left (a stall, a queue): not planned on
             self.late_features += 1
-            self.diag.warn(f"features late: they answer a frame {age * 1e3:.0f} ms old (bound "
-                           f"{self.p.max_features_age * 1e3:.0f} ms); not planned on", late=self.late_features)
+            self.diag.warn(
+                f"features late: they answer a frame {age * 1e3:.0f} ms old (bound "
+                f"{self.p.max_features_age * 1e3:.0f} ms); not planned on",
+                late=self.late_features,
+            )
             return
         self.last_features_time = self.get_clock().now()
         if not self._ensure_task():
@@ -196,8 +205,9 @@ class PlannerNode(Node):
             self._publish(stamp, np.zeros(3), False)
             return
         # checked by the task (FeatureObservation.check): a bad field is reported below and never planned on
-        obs = FeatureObservation(t, int(msg.status), np.array([msg.xg, msg.yg, msg.size]),
-                                 float(msg.enclosing_diameter))
+        obs = FeatureObservation(
+            t, int(msg.status), np.array([msg.xg, msg.yg, msg.size]), float(msg.enclosing_diameter)
+        )
         J = self.robot_arm.arm.reduced_camera_jacobian(self.q, reference="camera")
         v_cam = (J @ self.qd)[:3]
         errors = self.task.input_errors
@@ -218,8 +228,14 @@ class PlannerNode(Node):
         self._publish_state(stamp, d)
         if d.replanned and d.plan is not None and self._wants_plan(t):
             self._publish_plan(stamp, d.plan)
-        self.diag.ok("planning", state=d.state, crop=d.crop_id, ms=(time.perf_counter() - t0) * 1e3,
-                     latency_ms=self.task.latency * 1e3, late_features=self.late_features)
+        self.diag.ok(
+            "planning",
+            state=d.state,
+            crop=d.crop_id,
+            ms=(time.perf_counter() - t0) * 1e3,
+            latency_ms=self.task.latency * 1e3,
+            late_features=self.late_features,
+        )
 
     def _publish(self, stamp, twist, nozzle_open: bool) -> None:
         v = np.zeros(6)
@@ -284,8 +300,9 @@ class PlannerNode(Node):
 
     def on_shutdown(self) -> None:
         self.pub_nozzle.publish(Bool(data=False))
-        self.pub_twist.publish(array_to_twist_stamped(np.zeros(6), self.get_clock().now().to_msg(),
-                                                      topics.HAND_CAMERA_OPTICAL))
+        self.pub_twist.publish(
+            array_to_twist_stamped(np.zeros(6), self.get_clock().now().to_msg(), topics.HAND_CAMERA_OPTICAL)
+        )
 
 
 def main(args=None) -> int:

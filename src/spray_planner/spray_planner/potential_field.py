@@ -169,8 +169,19 @@ class PotentialFieldParams:
     use_joint_limits: bool = True
 
     def __post_init__(self):
-        require_finite("potential field parameters", [self.visual_period, self.alpha1, self.alpha2, self.beta,
-                                                      self.gamma, self.fov_band, self.joint_band, self.step_max])
+        require_finite(
+            "potential field parameters",
+            [
+                self.visual_period,
+                self.alpha1,
+                self.alpha2,
+                self.beta,
+                self.gamma,
+                self.fov_band,
+                self.joint_band,
+                self.step_max,
+            ],
+        )
         if self.visual_period <= 0 or self.step_max <= 0 or not (0 < self.alpha1 <= 1):
             raise InvalidInputError("visual_period and step_max must be positive and alpha1 in (0, 1]")
 

@@ -48,16 +48,23 @@ class ServoOutput:
 
 
 class VisualServo:
-    def __init__(self, camera: PinholeCamera, method: str, gain: float, params: PotentialFieldParams,
-                 replan_threshold_px: float = 25.0):
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        method: str,
+        gain: float,
+        params: PotentialFieldParams,
+        replan_threshold_px: float = 25.0,
+    ):
         if method not in METHODS:
             raise InvalidInputError(f"method must be one of {METHODS}, got {method!r}")
         if gain <= 0 or not np.isfinite(gain):
             raise InvalidInputError(f"servo gain must be positive, got {gain}")
         if method in FIELD_TERMS:
             fov, joints = FIELD_TERMS[method]
-            params = replace(params, use_fov=params.use_fov and fov,
-                             use_joint_limits=params.use_joint_limits and joints)
+            params = replace(
+                params, use_fov=params.use_fov and fov, use_joint_limits=params.use_joint_limits and joints
+            )
         self.camera, self.method, self.gain, self.params = camera, method, gain, params
         self.replan_threshold_px = replan_threshold_px
         self.plan: Plan | None = None
@@ -72,8 +79,16 @@ class VisualServo:
     def _step_index(self, t: float) -> int:
         return int(round((t - self.plan_time) / self.params.visual_period))
 
-    def command(self, t: float, s: np.ndarray, s_star: np.ndarray, depth: float, v_target: np.ndarray,
-                v_camera: np.ndarray, arm: ArmInterface | None = None) -> ServoOutput:
+    def command(
+        self,
+        t: float,
+        s: np.ndarray,
+        s_star: np.ndarray,
+        depth: float,
+        v_target: np.ndarray,
+        v_camera: np.ndarray,
+        arm: ArmInterface | None = None,
+    ) -> ServoOutput:
         """The twist for the features `s` measured at time `t` (s).
 
         `v_target`: the crop's velocity relative to the arm base, in the camera frame (servoed DOF);
@@ -81,23 +96,27 @@ class VisualServo:
         """
         dof = self.params.dof
         if self.method == BASELINE:
-            return ServoOutput(baseline_velocity(self.camera, s, s_star, depth, self.gain, dof=dof), s_star,
-                               False, None)
+            return ServoOutput(
+                baseline_velocity(self.camera, s, s_star, depth, self.gain, dof=dof), s_star, False, None
+            )
         if self.method in (BASELINE_FEEDFORWARD, ADAPTIVE_IBVS):  # straight to s*, with the crop's velocity
             gain = self.gain
             if self.method == ADAPTIVE_IBVS:
                 error = np.max(np.abs(feature_error(s, s_star)[:3])) / self.camera.fx  # normalized image units
-                gain = adaptive_gain(error, self.gain, ADAPTIVE_INFINITY_RATIO * self.gain,
-                                     ADAPTIVE_SLOPE_RATIO * self.gain)
+                gain = adaptive_gain(
+                    error, self.gain, ADAPTIVE_INFINITY_RATIO * self.gain, ADAPTIVE_SLOPE_RATIO * self.gain
+                )
             v_t = np.zeros(dof)
             v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
-            return ServoOutput(ibvs_velocity(self.camera, s, s_star, depth, gain, v_t, dof=dof), s_star, False,
-                               None)
+            return ServoOutput(ibvs_velocity(self.camera, s, s_star, depth, gain, v_t, dof=dof), s_star, False, None)
         replanned = False
         k = self._step_index(t) if self.plan is not None else 0
         goal_moved = self.plan is not None and np.max(np.abs(feature_error(self._plan_goal, s_star)[:3])) > 2.0
-        if (self.plan is None or goal_moved
-                or np.max(np.abs(feature_error(s, self.plan.waypoint(k))[:3])) > self.replan_threshold_px):
+        if (
+            self.plan is None
+            or goal_moved
+            or np.max(np.abs(feature_error(s, self.plan.waypoint(k))[:3])) > self.replan_threshold_px
+        ):
             v_t = np.zeros(dof)
             v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
             v_c = np.zeros(dof)
@@ -109,6 +128,7 @@ class VisualServo:
         wp = self.plan.waypoint(k)
         v_t = np.zeros(dof)
         v_t[: min(dof, len(v_target))] = np.asarray(v_target)[:dof]
-        twist = ibvs_velocity(self.camera, s, wp, depth, self.gain, v_t,
-                              self.plan.waypoint_rate(k, self.params.visual_period), dof=dof)
+        twist = ibvs_velocity(
+            self.camera, s, wp, depth, self.gain, v_t, self.plan.waypoint_rate(k, self.params.visual_period), dof=dof
+        )
         return ServoOutput(twist, wp, replanned, self.plan)

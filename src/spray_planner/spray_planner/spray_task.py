@@ -53,8 +53,14 @@ class TaskState(enum.StrEnum):
     ABORT = "ABORT"
 
 
-IDLE, PREPOSITION, TARGET, SPRAY, RELEASE, ABORT = (TaskState.IDLE, TaskState.PREPOSITION, TaskState.TARGET,
-                                                    TaskState.SPRAY, TaskState.RELEASE, TaskState.ABORT)
+IDLE, PREPOSITION, TARGET, SPRAY, RELEASE, ABORT = (
+    TaskState.IDLE,
+    TaskState.PREPOSITION,
+    TaskState.TARGET,
+    TaskState.SPRAY,
+    TaskState.RELEASE,
+    TaskState.ABORT,
+)
 ACTIVE = (PREPOSITION, TARGET, SPRAY)  # the states with a crop
 
 
@@ -77,12 +83,14 @@ class FeatureObservation:
             return
         s = np.asarray(self.s, dtype=float)
         if s.shape != (3,) or not np.all(np.isfinite(s)) or not np.isfinite(self.enclosing_diameter):
-            raise InvalidInputError(f"features must be finite: s = {s.tolist()}, enclosing diameter "
-                                    f"{self.enclosing_diameter}")
+            raise InvalidInputError(
+                f"features must be finite: s = {s.tolist()}, enclosing diameter {self.enclosing_diameter}"
+            )
         diag = float(np.hypot(camera.width, camera.height))
         if not (0.0 <= s[0] <= camera.width and 0.0 <= s[1] <= camera.height):
-            raise InvalidInputError(f"centroid ({s[0]:.4g}, {s[1]:.4g}) px lies outside the "
-                                    f"{camera.width}x{camera.height} image")
+            raise InvalidInputError(
+                f"centroid ({s[0]:.4g}, {s[1]:.4g}) px lies outside the {camera.width}x{camera.height} image"
+            )
         for name, value in (("size s3", s[2]), ("enclosing diameter", self.enclosing_diameter)):
             if not 1.0 <= value <= 2.0 * diag:
                 raise InvalidInputError(f"{name} {value:.4g} px is not in [1, {2.0 * diag:.0f}] px")
@@ -126,8 +134,14 @@ class _Servoing:
 
 
 class SprayTask:
-    def __init__(self, config: TaskConfig, robot_arm: ArmOnRobot, camera: PinholeCamera,
-                 pf_params: PotentialFieldParams, tool_yaw: float):
+    def __init__(
+        self,
+        config: TaskConfig,
+        robot_arm: ArmOnRobot,
+        camera: PinholeCamera,
+        pf_params: PotentialFieldParams,
+        tool_yaw: float,
+    ):
         self.cfg = config
         self.robot_arm = robot_arm
         self.camera = camera
@@ -143,8 +157,14 @@ class SprayTask:
         self._spray_start = None
         self.input_errors = 0  # feature observations rejected by FeatureObservation.check
         self.last_input_error = ""
-        self._handlers = {IDLE: self._next_crop, RELEASE: self._next_crop, ABORT: self._next_crop,
-                          PREPOSITION: self._preposition, TARGET: self._target, SPRAY: self._spray}
+        self._handlers = {
+            IDLE: self._next_crop,
+            RELEASE: self._next_crop,
+            ABORT: self._next_crop,
+            PREPOSITION: self._preposition,
+            TARGET: self._target,
+            SPRAY: self._spray,
+        }
 
     @property
     def crops(self) -> dict[int, CropMemory]:
@@ -216,12 +236,14 @@ class SprayTask:
     def _frame(self, t: float, features: FeatureObservation | None, q, v_platform, v_camera) -> _Frame:
         # A blob cut by the image border has biased moments: good enough to acquire the leaf, never to spray on,
         # to call converged or to servo on.
-        sized = features is not None and t - features.stamp <= self.cfg.feature_max_age \
-            and features.enclosing_diameter > 0
+        sized = (
+            features is not None and t - features.stamp <= self.cfg.feature_max_age and features.enclosing_diameter > 0
+        )
         valid = sized and features.status == STATUS_OK
         usable = valid or (sized and features.status == STATUS_TOUCHES_BORDER)
-        return _Frame(t, features, np.asarray(q, dtype=float), np.asarray(v_platform, dtype=float), v_camera,
-                      valid, usable)
+        return _Frame(
+            t, features, np.asarray(q, dtype=float), np.asarray(v_platform, dtype=float), v_camera, valid, usable
+        )
 
     # ------------------------------------------------------------------------------------------ transitions
     def _enter(self, state: TaskState, reason: str, t: float, events: list) -> None:
@@ -244,14 +266,26 @@ class SprayTask:
             return True
         return False
 
-    def _decide(self, f: _Frame, crop_id: int, twist=None, servoing: _Servoing | None = None,
-                nozzle_open: bool = False) -> Decision:
+    def _decide(
+        self, f: _Frame, crop_id: int, twist=None, servoing: _Servoing | None = None, nozzle_open: bool = False
+    ) -> Decision:
         if servoing is None:
-            return Decision(self.state, self.reason, crop_id, False, np.zeros(3) if twist is None else twist,
-                            events=f.events)
+            return Decision(
+                self.state, self.reason, crop_id, False, np.zeros(3) if twist is None else twist, events=f.events
+            )
         out = servoing.out
-        return Decision(self.state, self.reason, crop_id, nozzle_open, out.twist, servoing.s_star, out.waypoint,
-                        out.plan, out.replanned, f.events)
+        return Decision(
+            self.state,
+            self.reason,
+            crop_id,
+            nozzle_open,
+            out.twist,
+            servoing.s_star,
+            out.waypoint,
+            out.plan,
+            out.replanned,
+            f.events,
+        )
 
     # ---------------------------------------------------------------------------------------------- states
     def _next_crop(self, f: _Frame, crop: CropMemory | None = None) -> Decision:
@@ -262,8 +296,9 @@ class SprayTask:
             if self.state != IDLE:
                 self._enter(IDLE, "no crop ahead within reach", f.t, f.events)
             return self._decide(f, -1)
-        self._enter(PREPOSITION, f"next crop {nxt.crop_id} at x={nxt.predicted(f.t, f.v_platform)[0]:.3f} m",
-                    f.t, f.events)
+        self._enter(
+            PREPOSITION, f"next crop {nxt.crop_id} at x={nxt.predicted(f.t, f.v_platform)[0]:.3f} m", f.t, f.events
+        )
         return self._acquire(f, nxt)
 
     def _preposition(self, f: _Frame, crop: CropMemory | None) -> Decision:
@@ -272,8 +307,12 @@ class SprayTask:
             return self._next_crop(f)
         deadline = self.cfg.acquire_deadline
         if deadline > 0 and self.memory.time_left(crop, f.t, f.v_platform) < deadline:
-            self._enter(ABORT, f"skipped: not in view with {deadline:.2f} s left in the window, cannot be finished",
-                        f.t, f.events)
+            self._enter(
+                ABORT,
+                f"skipped: not in view with {deadline:.2f} s left in the window, cannot be finished",
+                f.t,
+                f.events,
+            )
             self._finish("skipped: cannot be finished in the window", f.t)
             return self._next_crop(f)
         return self._acquire(f, crop)
@@ -306,8 +345,7 @@ class SprayTask:
         time_left = self.memory.time_left(crop, f.t, f.v_platform, f.q)
         why = self.target.ready(f.features.s, servoing.s_star, time_left)
         if why is not None and time_left < self.cfg.spray_duration + 0.05:
-            self._enter(ABORT, "converged too late: the crop would leave the workspace during the spray", f.t,
-                        f.events)
+            self._enter(ABORT, "converged too late: the crop would leave the workspace during the spray", f.t, f.events)
             self._finish("aborted: late", f.t)
             return self._decide(f, crop.crop_id, servoing.v_t)
         if why is not None:

@@ -35,9 +35,13 @@ def desired_features(camera: PinholeCamera, diameter: float, shape_ratio: float)
     if not diameter > 0 or not shape_ratio > 0:
         raise InvalidInputError(f"diameter and shape ratio must be positive ({diameter}, {shape_ratio})")
     z = HEIGHT_FACTOR * diameter
-    return np.array([camera.cx + camera.fx * NOZZLE_IN_CAMERA[0] / z,
-                     camera.cy + camera.fy * NOZZLE_IN_CAMERA[1] / z,
-                     shape_ratio * camera.fx / HEIGHT_FACTOR])
+    return np.array(
+        [
+            camera.cx + camera.fx * NOZZLE_IN_CAMERA[0] / z,
+            camera.cy + camera.fy * NOZZLE_IN_CAMERA[1] / z,
+            shape_ratio * camera.fx / HEIGHT_FACTOR,
+        ]
+    )
 
 
 class Targeting:
@@ -77,8 +81,9 @@ class Targeting:
         w = self.cfg.hand_diameter_weight
         if w > 0 and z_above > 0:
             d_hand = enclosing_diameter * z_above / self.camera.fx
-            self.hand_diameter = d_hand if n == 0 or self.hand_diameter is None else \
-                (n * self.hand_diameter + d_hand) / (n + 1)
+            self.hand_diameter = (
+                d_hand if n == 0 or self.hand_diameter is None else (n * self.hand_diameter + d_hand) / (n + 1)
+            )
             self.diameter = (1.0 - w) * crop_diameter + w * self.hand_diameter
         self.frames += 1
 
@@ -116,9 +121,12 @@ class Targeting:
         has stopped changing, within the spray's tolerances (no rule opens the nozzle where the spray could not be
         effective)."""
         cfg = self.cfg
-        recent = self.errors[-cfg.settle_frames:]
+        recent = self.errors[-cfg.settle_frames :]
         settle_px = cfg.settle_max_px or SPRAY_TOLERANCE * self.camera.fx / HEIGHT_FACTOR
-        return bool(len(recent) == cfg.settle_frames and np.all(np.isfinite(recent))
-                    and np.max(np.abs(np.diff(recent, axis=0))) < cfg.settle_rate_px
-                    and np.max(np.abs(recent[-1])) < settle_px
-                    and abs(err[2]) < HEIGHT_TOLERANCE * s_star[2])
+        return bool(
+            len(recent) == cfg.settle_frames
+            and np.all(np.isfinite(recent))
+            and np.max(np.abs(np.diff(recent, axis=0))) < cfg.settle_rate_px
+            and np.max(np.abs(recent[-1])) < settle_px
+            and abs(err[2]) < HEIGHT_TOLERANCE * s_star[2]
+        )

@@ -35,10 +35,12 @@ class ArmDynamicsConfig:
     """The simulated arm's settings (the simulator's parameters; the limits and velocity noise are not)."""
 
     motor_time_constant: float = setting(0.03, "first-order motor lag", unit="s", range=(0.0, 1.0))
-    command_timeout: float = setting(0.05, "sim time without a new command taking effect -> the arm stops", unit="s",
-                                     range=(0.001, 10.0))
-    encoder_noise: float = setting(0.0005, "std of the published joint positions (0: off)", unit="rad",
-                                   range=(0.0, 0.1))
+    command_timeout: float = setting(
+        0.05, "sim time without a new command taking effect -> the arm stops", unit="s", range=(0.001, 10.0)
+    )
+    encoder_noise: float = setting(
+        0.0005, "std of the published joint positions (0: off)", unit="rad", range=(0.0, 0.1)
+    )
     velocity_noise: float = 0.0  # rad/s, std of the published velocities
     qd_max: tuple = tuple(QD_MAX)
     qdd_max: tuple = tuple(QDD_MAX)
@@ -47,8 +49,10 @@ class ArmDynamicsConfig:
 
     def __post_init__(self):
         if not self.motor_time_constant >= 0.0 or not self.command_timeout > 0.0:
-            raise InvalidInputError(f"need motor_time_constant >= 0 and command_timeout > 0, got "
-                                    f"{self.motor_time_constant}, {self.command_timeout}")
+            raise InvalidInputError(
+                f"need motor_time_constant >= 0 and command_timeout > 0, got "
+                f"{self.motor_time_constant}, {self.command_timeout}"
+            )
         if not (self.encoder_noise >= 0.0 and self.velocity_noise >= 0.0):
             raise InvalidInputError("noise levels must be >= 0")
 
@@ -119,8 +123,9 @@ class ArmDynamics:
         self._timed_out = True
         self._moving = False
 
-    def push_command(self, t_effective_ns: int, velocity, stamp_ns: int | None = None,
-                     sent_ns: int | None = None) -> None:
+    def push_command(
+        self, t_effective_ns: int, velocity, stamp_ns: int | None = None, sent_ns: int | None = None
+    ) -> None:
         """Queue a command acting at t_effective_ns, answering the frame stamped stamp_ns, sent by the controller
         at sent_ns (None: judged at its effect; see the module docstring)."""
         self.queue.push(t_effective_ns, velocity, stamp_ns, sent_ns)
@@ -141,15 +146,21 @@ class ArmDynamics:
         """Every joint keeps its direction and slows down (or holds) against the last command received (after a
         watchdog stop: the one before it, which a decelerating controller goes on from) or against its own motion
         (a command below the speed the joint still coasts at slows it down too)."""
+
         def slower(ref):
             return (np.abs(v) <= np.abs(ref) + 1e-9) & (v * ref >= 0.0)
+
         return bool(np.all(slower(self.last_received) | slower(self.qd)))
 
     def _update_command(self) -> None:
         for t, v, stamp, sent in self.queue.pop_due(self.t_ns):
             judged = t if sent is None else sent
-            if (self.stale_after_ns is not None and stamp is not None and judged - stamp > self.stale_after_ns
-                    and not self._is_braking(v)):
+            if (
+                self.stale_after_ns is not None
+                and stamp is not None
+                and judged - stamp > self.stale_after_ns
+                and not self._is_braking(v)
+            ):
                 self.stale_commands += 1
                 if len(self.stale_ages) < 100:
                     self.stale_ages.append((judged - stamp) * 1e-9)

@@ -31,8 +31,9 @@ def joint_velocities(names: Sequence[str], velocities: Sequence[float], joints=A
     each joint once and every velocity is finite."""
     names, vel = list(names), list(velocities)
     if len(vel) != len(joints) or len(names) != len(joints):
-        raise InvalidInputError(f"need {len(joints)} names and velocities {list(joints)}, "
-                                f"got {len(names)} names and {len(vel)} velocities")
+        raise InvalidInputError(
+            f"need {len(joints)} names and velocities {list(joints)}, got {len(names)} names and {len(vel)} velocities"
+        )
     if sorted(names) != sorted(joints):
         raise InvalidInputError(f"joint names {names} are not {list(joints)}")
     v = np.array([vel[names.index(j)] for j in joints], float)
@@ -44,7 +45,7 @@ def joint_velocities(names: Sequence[str], velocities: Sequence[float], joints=A
 def _keep(samples: list, value: float) -> None:
     samples.append(value)
     if len(samples) > KEEP:
-        del samples[:KEEP // 2]
+        del samples[: KEEP // 2]
 
 
 def percentile_ms(samples_s: Sequence[float], percentile: float) -> float:
@@ -56,8 +57,13 @@ class CommandTiming:
     """Stamps <-> sim time and when commands act (see the module doc). `latency_model(stamp_sim_ns)`: when a
     lockstep command answering that frame acts (`Simulation.command_effective_ns`); `wall_clock`: ns (injectable)."""
 
-    def __init__(self, lockstep: bool, future_stamp_tolerance: float, latency_model: Callable[[int], int],
-                 wall_clock: Callable[[], int] = time.time_ns):
+    def __init__(
+        self,
+        lockstep: bool,
+        future_stamp_tolerance: float,
+        latency_model: Callable[[int], int],
+        wall_clock: Callable[[], int] = time.time_ns,
+    ):
         self.lockstep = bool(lockstep)
         self.future_tolerance_ns = int(round(future_stamp_tolerance * 1e9))
         self.latency_model = latency_model
@@ -94,8 +100,10 @@ class CommandTiming:
         stamp_sim = self.sim_ns(stamp_ns)
         bound = self.stamp_bound_ns(sim_t_ns)
         if stamp_sim > bound:
-            raise InvalidInputError(f"stamp {stamp_ns * 1e-9:.3f} s lies in the future (latest valid "
-                                    f"{self.stamp_ns(max(bound, 0)) * 1e-9:.3f} s): it answers no frame published")
+            raise InvalidInputError(
+                f"stamp {stamp_ns * 1e-9:.3f} s lies in the future (latest valid "
+                f"{self.stamp_ns(max(bound, 0)) * 1e-9:.3f} s): it answers no frame published"
+            )
         return stamp_sim
 
     def check_ack_stamp(self, stamp_ns: int, sim_t_ns: int) -> None:
@@ -115,8 +123,9 @@ class CommandTiming:
         sim.push_command(stamp_sim, velocity, effective_ns=effective, sent_ns=sent_sim)
         return late
 
-    def realtime_command(self, stamp_ns: int, received_wall_ns: int, sent_wall_ns: int | None,
-                         sim_t_ns: int) -> tuple[int, int | None, bool]:
+    def realtime_command(
+        self, stamp_ns: int, received_wall_ns: int, sent_wall_ns: int | None, sim_t_ns: int
+    ) -> tuple[int, int | None, bool]:
         """(effective sim ns, sent sim ns or None, late) of an accepted realtime joint command: it acts when it
         arrives, judged by when it was sent (no later than its reception); how long the simulator took to receive
         it is its own delay, kept apart from the command's age."""

@@ -61,8 +61,9 @@ def header_message_class(type_name: str):
     return cls
 
 
-def ack_topics(frame_topics, scene_topics, recorder_topic: str = "",
-               scene_frames: bool = True) -> tuple[list[str], list[str], str]:
+def ack_topics(
+    frame_topics, scene_topics, recorder_topic: str = "", scene_frames: bool = True
+) -> tuple[list[str], list[str], str]:
     """(hand frame ack topics, scene frame ack topics, recorder topic) of the lockstep parameters; '' entries go
     (a YAML [] arrives as an unset value, None: rclpy cannot type an empty list), and without a hand frame ack
     topic the run free-runs: nothing is acknowledged. `recorder_topic` (the recorder's progress, when waited
@@ -92,9 +93,17 @@ class AckGate:
     `cond` guards the table and is notified by every ack (the node shares it with its own state); `clock`
     (steady seconds) and `cond` are injectable, so a test drives a wait without sleeping."""
 
-    def __init__(self, frame_topics: Iterable[str], scene_topics: Iterable[str] = (), *, control_topic: str,
-                 recorder_topic: str = "", cond: threading.Condition | None = None,
-                 clock: Callable[[], float] = time.monotonic, poll_s: float = POLL_S):
+    def __init__(
+        self,
+        frame_topics: Iterable[str],
+        scene_topics: Iterable[str] = (),
+        *,
+        control_topic: str,
+        recorder_topic: str = "",
+        cond: threading.Condition | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        poll_s: float = POLL_S,
+    ):
         self.frame_topics = list(frame_topics)  # owe an ack of each hand frame ([]: free-run)
         self.scene_topics = list(scene_topics)  # owe an ack of the newest published scene frame
         self.control_topic = control_topic
@@ -127,13 +136,15 @@ class AckGate:
     def missing(self, stamp_ns: int) -> list[str]:
         """The topics that still owe the hand frame stamped stamp_ns (and the required scene frame)."""
         with self.cond:
-            return ([t for t in self.frame_topics if self.latest[t] < stamp_ns]
-                    + [t for t in self.scene_topics if self.latest[t] < self.scene_required])
+            return [t for t in self.frame_topics if self.latest[t] < stamp_ns] + [
+                t for t in self.scene_topics if self.latest[t] < self.scene_required
+            ]
 
     def answered(self, stamp_ns: int) -> bool:
         with self.cond:
-            return (all(self.latest[t] >= stamp_ns for t in self.frame_topics)
-                    and all(self.latest[t] >= self.scene_required for t in self.scene_topics))
+            return all(self.latest[t] >= stamp_ns for t in self.frame_topics) and all(
+                self.latest[t] >= self.scene_required for t in self.scene_topics
+            )
 
     def wait(self, stamp_ns: int, timeout_s: float, running: Callable[[], bool] = lambda: True) -> bool:
         """Block until every ack topic answered stamp_ns: True; False after timeout_s (by `clock`) or when
@@ -167,9 +178,14 @@ class AckGate:
         return Timeout(missing, self.control_topic in frame, dropped)
 
 
-def run_pipelined(running: Callable[[], bool], finished: Callable[[], str | None],
-                  compute: Callable[[], tuple[int, int | None]], wait_for: Callable[[int], None],
-                  publish: Callable[[int, int | None], None], after: Callable[[], None]) -> str | None:
+def run_pipelined(
+    running: Callable[[], bool],
+    finished: Callable[[], str | None],
+    compute: Callable[[], tuple[int, int | None]],
+    wait_for: Callable[[int], None],
+    publish: Callable[[int, int | None], None],
+    after: Callable[[], None],
+) -> str | None:
     """The lockstep loop. A command answering the frame stamped t acts at t + frame period + latency, i.e. after
     the next frame, so the next frame (and the joint states, truth and clock before it) is computed (`compute()`
     -> (sim time, stamp of its hand frame or None)) while the graph still answers the last one published; it is
@@ -195,6 +211,7 @@ def run_pipelined(running: Callable[[], bool], finished: Callable[[], str | None
 
 # --------------------------------------------------------------------------------------------------- start-up
 
+
 class StartupGraph(Protocol):
     """What the start-up decision reads from the ROS graph (the node answers from rclpy)."""
 
@@ -219,18 +236,31 @@ class StartupNeeds:
     links: tuple[str, ...] = ()  # topics that need a publisher and a subscriber
 
 
-def startup_needs(acks, publish_scene_camera: bool, truth_topics, wait_for_recorder: bool = False,
-                  recorder_node: str = "", nodes=(), links=()) -> StartupNeeds:
+def startup_needs(
+    acks,
+    publish_scene_camera: bool,
+    truth_topics,
+    wait_for_recorder: bool = False,
+    recorder_node: str = "",
+    nodes=(),
+    links=(),
+) -> StartupNeeds:
     """The start-up handshake of the parameters: the ack topics (joint commands read directly), the topics a
     recording must hold from the first frame, the nodes (`startup_wait_for_nodes`) to have subscribed to one of
     the simulator's topics (`truth_topics` and the recorded ones), the links (`startup_wait_for_topics`)."""
     recorded = [topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES]
     if publish_scene_camera:
         recorded += [topics.SCENE_IMAGE, topics.SCENE_INFO]
-    return StartupNeeds(acks=tuple(acks), control_topic=topics.JOINT_VELOCITY_CMD, recorded=tuple(recorded),
-                        wait_for_recorder=bool(wait_for_recorder), recorder_node=recorder_node,
-                        observers=tuple(n for n in (nodes or []) if n), watched=tuple(recorded + list(truth_topics)),
-                        links=tuple(t for t in (links or []) if t))
+    return StartupNeeds(
+        acks=tuple(acks),
+        control_topic=topics.JOINT_VELOCITY_CMD,
+        recorded=tuple(recorded),
+        wait_for_recorder=bool(wait_for_recorder),
+        recorder_node=recorder_node,
+        observers=tuple(n for n in (nodes or []) if n),
+        watched=tuple(recorded + list(truth_topics)),
+        links=tuple(t for t in (links or []) if t),
+    )
 
 
 def startup_ready(needs: StartupNeeds, graph: StartupGraph, bad_acks: Iterable[str] = ()) -> bool:
@@ -251,9 +281,16 @@ def startup_ready(needs: StartupNeeds, graph: StartupGraph, bad_acks: Iterable[s
     return ready and graph.image_subscribed()
 
 
-def wait_until(ready: Callable[[], bool], timeout_s: float, running: Callable[[], bool] = lambda: True, *,
-               clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
-               poll_s: float = POLL_S, settle_s: float = 0.2) -> bool:
+def wait_until(
+    ready: Callable[[], bool],
+    timeout_s: float,
+    running: Callable[[], bool] = lambda: True,
+    *,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+    poll_s: float = POLL_S,
+    settle_s: float = 0.2,
+) -> bool:
     """Poll `ready()` every poll_s until it holds (then sleep settle_s, to let the matching finish both ways, and
     return True), for at most timeout_s or while `running()`; False when it never held."""
     deadline = clock() + timeout_s

@@ -110,8 +110,7 @@ class RenderLead:
             self.lead_ns = int(min(15.0, max(2.0, lead_ms)) * 1e6)
 
 
-def next_action(now_ns: int, next_event_ns: int, hand_ns: int, lead_ns: int,
-                ahead_due: bool) -> tuple[str, float]:
+def next_action(now_ns: int, next_event_ns: int, hand_ns: int, lead_ns: int, ahead_due: bool) -> tuple[str, float]:
     """What the realtime loop does at sim time now_ns: ("ahead", 0) render the hand frame due at hand_ns now;
     ("sleep", s) until the next event or until the hand frame is to be rendered (at most 50 ms, to see a stop);
     ("advance", 0) to the event due. `ahead_due`: the next hand frame is rendered ahead and not yet."""

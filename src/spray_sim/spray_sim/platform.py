@@ -138,8 +138,16 @@ def make_jolts(cfg: dict, profile: SpeedProfile, rng: np.random.Generator, max_d
         signs = rng.choice([-1.0, 1.0], size=2)
         if not np.isfinite(t0):
             break
-        jolts.append(Jolt(t0, dur, amp[0] * float(cfg["max_dz"]), signs[0] * amp[1] * float(cfg["max_pitch"]),
-                          signs[1] * amp[2] * float(cfg["max_roll"]), s))
+        jolts.append(
+            Jolt(
+                t0,
+                dur,
+                amp[0] * float(cfg["max_dz"]),
+                signs[0] * amp[1] * float(cfg["max_pitch"]),
+                signs[1] * amp[2] * float(cfg["max_roll"]),
+                s,
+            )
+        )
     return jolts
 
 
@@ -162,7 +170,7 @@ class PlatformMotion:
     def _active(self, t: float):
         i = int(np.searchsorted(self._starts, t, side="right"))
         # jolts last <= a few tenths of a second: look back over the recent starts only
-        for j in self.jolts[max(0, i - 8):i]:
+        for j in self.jolts[max(0, i - 8) : i]:
             if j.t0 < t < j.t0 + j.duration:
                 yield j
 

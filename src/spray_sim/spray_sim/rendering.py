@@ -73,13 +73,29 @@ def make_soil_texture(cfg: dict, rng: np.random.Generator) -> np.ndarray:
                 x, y = cx + dx, cy + dy
                 if -hi <= x <= size + hi and -hi <= y <= size + hi:
                     c = (int(x), int(y))
-                    cv2.ellipse(img, c, (int(a * 1.15), int(b * 1.15)), ang, 0, 360,
-                                tuple(float(v) for v in base * 0.55), -1, cv2.LINE_AA)  # shadow
-                    cv2.ellipse(img, c, (int(a), int(b)), ang, 0, 360, tuple(float(v) for v in col), -1,
-                                cv2.LINE_AA)
-                    cv2.ellipse(img, (int(x - 0.25 * a), int(y - 0.25 * b)), (max(int(a * 0.45), 1),
-                                max(int(b * 0.4), 1)), ang, 0, 360,
-                                tuple(float(min(v * 1.2, 255)) for v in col), -1, cv2.LINE_AA)
+                    cv2.ellipse(
+                        img,
+                        c,
+                        (int(a * 1.15), int(b * 1.15)),
+                        ang,
+                        0,
+                        360,
+                        tuple(float(v) for v in base * 0.55),
+                        -1,
+                        cv2.LINE_AA,
+                    )  # shadow
+                    cv2.ellipse(img, c, (int(a), int(b)), ang, 0, 360, tuple(float(v) for v in col), -1, cv2.LINE_AA)
+                    cv2.ellipse(
+                        img,
+                        (int(x - 0.25 * a), int(y - 0.25 * b)),
+                        (max(int(a * 0.45), 1), max(int(b * 0.4), 1)),
+                        ang,
+                        0,
+                        360,
+                        tuple(float(min(v * 1.2, 255)) for v in col),
+                        -1,
+                        cv2.LINE_AA,
+                    )
     return img
 
 
@@ -147,8 +163,8 @@ class NoiseTable:
         if self.sigma <= 0:
             return img
         dy, dx = (int(v) for v in self.rng.integers(0, _NOISE_PAD, 2))
-        cv2.add(img, self.pos[dy:dy + self.h, dx:dx + self.w], dst=img)
-        cv2.subtract(img, self.neg[dy:dy + self.h, dx:dx + self.w], dst=img)
+        cv2.add(img, self.pos[dy : dy + self.h, dx : dx + self.w], dst=img)
+        cv2.subtract(img, self.neg[dy : dy + self.h, dx : dx + self.w], dst=img)
         return img
 
 
@@ -175,11 +191,19 @@ def motion_blur_kernel(displacement) -> np.ndarray | None:
 class CameraRenderer:
     """Renders one camera's view of the ground and the leaves (RGB uint8)."""
 
-    def __init__(self, camera: PinholeCamera, soil: np.ndarray, soil_resolution: float,
-                 leaves: list[CropLeaf], leaf_textures: list[tuple[np.ndarray, np.ndarray]],
-                 noise_sigma: float = 0.0, rng: np.random.Generator | None = None,
-                 ground_interpolation: str = "nearest", psf_sigma: float = 0.7,
-                 ground_scale: int = 1):
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        soil: np.ndarray,
+        soil_resolution: float,
+        leaves: list[CropLeaf],
+        leaf_textures: list[tuple[np.ndarray, np.ndarray]],
+        noise_sigma: float = 0.0,
+        rng: np.random.Generator | None = None,
+        ground_interpolation: str = "nearest",
+        psf_sigma: float = 0.7,
+        ground_scale: int = 1,
+    ):
         if ground_interpolation not in _INTERPOLATION:
             raise InvalidInputError(f"ground_interpolation must be one of {sorted(_INTERPOLATION)}")
         self.ground_flags = _INTERPOLATION[ground_interpolation]
@@ -201,8 +225,9 @@ class CameraRenderer:
         self.rng = rng or np.random.default_rng(0)
         self.noise = NoiseTable(camera.height, camera.width, noise_sigma, self.rng)
         self._tex_from_plane = np.diag([1.0 / self.soil_res, 1.0 / self.soil_res, 1.0])
-        corners = np.array([[0, 0], [camera.width - 1, 0], [0, camera.height - 1],
-                            [camera.width - 1, camera.height - 1]], float)
+        corners = np.array(
+            [[0, 0], [camera.width - 1, 0], [0, camera.height - 1], [camera.width - 1, camera.height - 1]], float
+        )
         self._corner_rays = camera.ray(corners)
         self._centre = np.array([camera.cx, camera.cy])
         self._visible_key: bytes | None = None
@@ -220,11 +245,15 @@ class CameraRenderer:
         H = H @ np.linalg.inv(self._tex_from_plane)
         size = (self.camera.width, self.camera.height)
         if self.ground_scale == 1:
-            return cv2.warpPerspective(self.soil, H, size, flags=self.ground_flags,
-                                       borderMode=cv2.BORDER_WRAP)
+            return cv2.warpPerspective(self.soil, H, size, flags=self.ground_flags, borderMode=cv2.BORDER_WRAP)
         # half resolution, then a bilinear upscale: a quarter of the warp, and the upscale is the lens blur
-        half = cv2.warpPerspective(self.soil, self._half @ H, ((size[0] + 1) // 2, (size[1] + 1) // 2),
-                                   flags=self.ground_flags, borderMode=cv2.BORDER_WRAP)
+        half = cv2.warpPerspective(
+            self.soil,
+            self._half @ H,
+            ((size[0] + 1) // 2, (size[1] + 1) // 2),
+            flags=self.ground_flags,
+            borderMode=cv2.BORDER_WRAP,
+        )
         return cv2.resize(half, size, interpolation=cv2.INTER_LINEAR)
 
     def visible_leaves(self, world_from_camera: np.ndarray) -> list[tuple[int, np.ndarray, float]]:
@@ -268,8 +297,9 @@ class CameraRenderer:
             tex, tex_from_leaf = self.textures[i]
             H = plane_homography(self.camera, world_from_camera, self.leaves[i].leaf.pose)
             H = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ H @ np.linalg.inv(tex_from_leaf)
-            patch = cv2.warpPerspective(tex, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
-                                        borderMode=cv2.BORDER_REPLICATE)
+            patch = cv2.warpPerspective(
+                tex, H, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            )
             mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
             fill_polygons(mask, [poly - np.array([x0, y0])], 255)
             roi = img[y0:y1, x0:x1]
@@ -290,8 +320,9 @@ class CameraRenderer:
         return self.camera.project(q)[0] - self._centre
 
     # ---------------------------------------------------------------------------------------------- frame
-    def render(self, world_from_camera: np.ndarray, world_from_camera_start: np.ndarray | None = None,
-               noise: bool = True) -> np.ndarray:
+    def render(
+        self, world_from_camera: np.ndarray, world_from_camera_start: np.ndarray | None = None, noise: bool = True
+    ) -> np.ndarray:
         """The image of the camera at `world_from_camera` (the pose at the end of the exposure). With the pose
         at the start of the exposure, the image is blurred along the motion."""
         img = self.render_ground(world_from_camera)

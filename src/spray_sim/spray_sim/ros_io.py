@@ -119,9 +119,13 @@ class CommandReader:
 
     def __init__(self, sim_node: Node):
         ns = sim_node.get_namespace()
-        self.node = rclpy.create_node(f"{sim_node.get_name()}_commands", namespace=ns if ns != "/" else None,
-                                      context=sim_node.context, use_global_arguments=False,
-                                      start_parameter_services=False)
+        self.node = rclpy.create_node(
+            f"{sim_node.get_name()}_commands",
+            namespace=ns if ns != "/" else None,
+            context=sim_node.context,
+            use_global_arguments=False,
+            start_parameter_services=False,
+        )
 
     def take_all(self) -> int:
         """Hand every message waiting on the subscriptions to its callback (msg, info); returns how many."""
@@ -181,10 +185,12 @@ class RawAckSubscriptions:
                 continue
             infos = node.get_publishers_info_by_topic(topic)
             best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos)
-            profile = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
-                                 else ReliabilityPolicy.RELIABLE)
+            profile = QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+            )
             self.subs[topic] = node.create_subscription(
-                cls, topic, lambda data, t=topic: self._receive(t, data), profile, raw=True)
+                cls, topic, lambda data, t=topic: self._receive(t, data), profile, raw=True
+            )
             node.get_logger().info(f"lockstep: acks from {topic} ({types[0]}, raw CDR header stamp)")
 
     def _receive(self, topic: str, data: bytes) -> None:

@@ -34,8 +34,17 @@ def _find_default() -> Path:
 
 
 # Keys a scenario may give that the default file leaves out (documented there in comments).
-OPTIONAL_KEYS = frozenset({"row.row_y", "arm.mount_xyz", "arm.mount_rpy", "arm.initial_q",
-                           "cameras.scene.mount_xyz", "cameras.scene.mount_pitch", "platform.speed_profile.speed"})
+OPTIONAL_KEYS = frozenset(
+    {
+        "row.row_y",
+        "arm.mount_xyz",
+        "arm.mount_rpy",
+        "arm.initial_q",
+        "cameras.scene.mount_xyz",
+        "cameras.scene.mount_pitch",
+        "platform.speed_profile.speed",
+    }
+)
 
 
 def merge_scenario(base: dict, override: dict, where: str = "", strict: bool = False) -> dict:
@@ -47,8 +56,16 @@ def merge_scenario(base: dict, override: dict, where: str = "", strict: bool = F
     for key, value in (override or {}).items():
         path = f"{where}{key}"
         if strict and key not in out and path not in OPTIONAL_KEYS:
-            known = sorted([*out, *(k.removeprefix(where) for k in OPTIONAL_KEYS
-                                    if k.startswith(where) and "." not in k.removeprefix(where))])
+            known = sorted(
+                [
+                    *out,
+                    *(
+                        k.removeprefix(where)
+                        for k in OPTIONAL_KEYS
+                        if k.startswith(where) and "." not in k.removeprefix(where)
+                    ),
+                ]
+            )
             raise InvalidInputError(f"unknown scenario key {path!r} (known here: {', '.join(known)})")
         if isinstance(value, dict) and isinstance(out.get(key), dict):
             out[key] = merge_scenario(out[key], value, path + ".", strict)
@@ -113,8 +130,14 @@ class Scenario:
 
 def _camera(cfg: dict, name: str) -> PinholeCamera:
     try:
-        return PinholeCamera(int(cfg["width"]), int(cfg["height"]), float(cfg["fx"]), float(cfg["fy"]),
-                             float(cfg["cx"]), float(cfg["cy"]))
+        return PinholeCamera(
+            int(cfg["width"]),
+            int(cfg["height"]),
+            float(cfg["fx"]),
+            float(cfg["fy"]),
+            float(cfg["cx"]),
+            float(cfg["cy"]),
+        )
     except KeyError as exc:
         raise InvalidInputError(f"camera {name!r} lacks intrinsic {exc}") from exc
 
@@ -135,8 +158,17 @@ def _camera_config(cfg: dict, name: str, base_from_camera=None) -> CameraConfig:
     scale = int(cfg.get("ground_scale", 1))
     if scale not in (1, 2):
         raise InvalidInputError(f"camera {name!r}: ground_scale must be 1 or 2, got {scale}")
-    return CameraConfig(_camera(cfg, name), rate, float(cfg["noise_sigma"]), float(cfg["exposure"]),
-                        float(cfg["exposure_delay"]), base_from_camera, interp, psf, scale)
+    return CameraConfig(
+        _camera(cfg, name),
+        rate,
+        float(cfg["noise_sigma"]),
+        float(cfg["exposure"]),
+        float(cfg["exposure_delay"]),
+        base_from_camera,
+        interp,
+        psf,
+        scale,
+    )
 
 
 def _initial_q(arm: dict, base_from_arm: np.ndarray, row_y: float) -> np.ndarray:
@@ -155,7 +187,8 @@ def _initial_q(arm: dict, base_from_arm: np.ndarray, row_y: float) -> np.ndarray
         return ArmModel().inverse_kinematics(p, yaw=-tf.yaw_of(base_from_arm[:3, :3]))
     except ValueError as exc:
         raise InvalidInputError(
-            f"the arm's ready pose (nozzle at {target} in base_link) is unreachable: {exc}") from exc
+            f"the arm's ready pose (nozzle at {target} in base_link) is unreachable: {exc}"
+        ) from exc
 
 
 def scenario_from_dict(data: dict, seed: int = 0) -> Scenario:

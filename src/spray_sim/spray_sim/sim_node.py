@@ -69,13 +69,18 @@ class SimulatorNode(Node):
         cv2.setNumThreads(int(p.opencv_threads))
         self.sim = Simulation(self.config.scenario(), self.config.sim)
         self.lockstep = p.mode == "lockstep"
-        frame_acks, scene_acks, recorder = ack_topics(
-            p.lockstep_ack_topics, p.lockstep_scene_ack_topics,
-            p.recorder_progress_topic if p.lockstep_wait_for_recorder else "",
-            p.publish_scene_camera) if self.lockstep else ([], [], "")
+        frame_acks, scene_acks, recorder = (
+            ack_topics(
+                p.lockstep_ack_topics,
+                p.lockstep_scene_ack_topics,
+                p.recorder_progress_topic if p.lockstep_wait_for_recorder else "",
+                p.publish_scene_camera,
+            )
+            if self.lockstep
+            else ([], [], "")
+        )
         self._cond = threading.Condition()  # the simulation, the valve, the timing and the ack table
-        self.gate = AckGate(frame_acks, scene_acks, control_topic=JOINT_CMD, recorder_topic=recorder,
-                            cond=self._cond)
+        self.gate = AckGate(frame_acks, scene_acks, control_topic=JOINT_CMD, recorder_topic=recorder, cond=self._cond)
         self.timing = CommandTiming(self.lockstep, p.future_stamp_tolerance, self.sim.command_effective_ns)
         self.valve = NozzleValve(p.nozzle_timeout)  # the nozzle, with its own deadman
         self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
@@ -85,9 +90,18 @@ class SimulatorNode(Node):
         self._after_hand = None  # (events, stamp) of the hand frame whose truth and scene image are still to send
         self._ahead = None  # realtime: (t_ns, messages) of the next hand frame, rendered just before its instant
         self.stop_flag = None  # run's StopFlag: the loops end when it is set, and the final status still goes out
-        self.stats = {"frames": 0, "scene_frames": 0, "lockstep_timeouts": 0, "lockstep_halts": 0, "commands": 0,
-                      "rejected_commands": 0, "late_commands": 0, "ack_wait_s": 0.0,
-                      "compute_s": 0.0, "publish_s": 0.0}
+        self.stats = {
+            "frames": 0,
+            "scene_frames": 0,
+            "lockstep_timeouts": 0,
+            "lockstep_halts": 0,
+            "commands": 0,
+            "rejected_commands": 0,
+            "late_commands": 0,
+            "ack_wait_s": 0.0,
+            "compute_s": 0.0,
+            "publish_s": 0.0,
+        }
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS) if self.lockstep else None
         self.pub_hand = self.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS)
@@ -119,8 +133,7 @@ class SimulatorNode(Node):
         owner = self if self.lockstep else self._command_reader.node
         owner.create_subscription(Bool, topics.NOZZLE, self._on_nozzle, qos.COMMAND_QOS)
         owner.create_subscription(JointState, JOINT_CMD, self._on_command, qos.COMMAND_QOS)
-        self.raw_acks = RawAckSubscriptions(self, lambda: self.gate.topics, JOINT_CMD, self._on_raw_ack,
-                                            self.ack_diag)
+        self.raw_acks = RawAckSubscriptions(self, lambda: self.gate.topics, JOINT_CMD, self._on_raw_ack, self.ack_diag)
         if self.raw_acks.wanted():
             self.raw_acks.resolve()
             self.create_timer(0.2, self.raw_acks.resolve)
@@ -179,9 +192,15 @@ class SimulatorNode(Node):
         if not self.gate.frame_topics:
             return
         p = self.p
-        needs = startup_needs(self.gate.topics, p.publish_scene_camera,
-                              [pub.topic_name for pub in self.pub_truth.values()], p.startup_wait_for_recorder,
-                              p.recorder_node, p.startup_wait_for_nodes, p.startup_wait_for_topics)
+        needs = startup_needs(
+            self.gate.topics,
+            p.publish_scene_camera,
+            [pub.topic_name for pub in self.pub_truth.values()],
+            p.startup_wait_for_recorder,
+            p.recorder_node,
+            p.startup_wait_for_nodes,
+            p.startup_wait_for_topics,
+        )
         graph = NodeGraph(self, self.raw_acks, self.pub_hand)
         if not wait_until(lambda: startup_ready(needs, graph, self.raw_acks.bad), p.startup_timeout, self.running):
             self.ack_diag.warn("startup: ack publishers or image subscribers still missing; starting anyway")
@@ -194,12 +213,15 @@ class SimulatorNode(Node):
             return
         self.stats["lockstep_timeouts"] += 1
         timeout = self.gate.timed_out(stamp_ns)
-        self.ack_diag.warn(f"lockstep timeout: no ack from {timeout.missing}",
-                           lockstep_timeouts=self.stats["lockstep_timeouts"])
+        self.ack_diag.warn(
+            f"lockstep timeout: no ack from {timeout.missing}", lockstep_timeouts=self.stats["lockstep_timeouts"]
+        )
         if timeout.recorder_dropped:
-            self.ack_diag.warn(f"the recorder's progress ({timeout.recorder_dropped}) did not come within the "
-                               f"lockstep timeout {RECORDER_MISSES} frames in a row: the run goes on without "
-                               "waiting for it (the bag may miss frames)")
+            self.ack_diag.warn(
+                f"the recorder's progress ({timeout.recorder_dropped}) did not come within the "
+                f"lockstep timeout {RECORDER_MISSES} frames in a row: the run goes on without "
+                "waiting for it (the bag may miss frames)"
+            )
         if timeout.control:
             # The control chain did not answer the frame: it is stalled or dead. The arm must not go on at its
             # last velocity (with the nozzle open) for each second-long wait: stop it and close the nozzle now.
@@ -209,8 +231,11 @@ class SimulatorNode(Node):
                 self.valve.close_now(t_ns)
                 self.sim.nozzle_open = False
             self.stats["lockstep_halts"] += 1
-            self.ack_diag.error("lockstep timeout: no joint command for the frame: arm stopped, nozzle closed",
-                                lockstep_halts=self.stats["lockstep_halts"], sim_time=t_ns * 1e-9)
+            self.ack_diag.error(
+                "lockstep timeout: no joint command for the frame: arm stopped, nozzle closed",
+                lockstep_halts=self.stats["lockstep_halts"],
+                sim_time=t_ns * 1e-9,
+            )
 
     # ------------------------------------------------------------------------------------ publishing
     def _render_hand_ahead(self, t_ns: int) -> None:
@@ -243,8 +268,9 @@ class SimulatorNode(Node):
     def _status(self, level: str, message: str, wall_elapsed: float) -> None:
         with self._cond:
             ages, delays = list(self.timing.command_ages), list(self.timing.receive_delays)
-        values = tm.status_values(self.p.mode, self.sim, self.stats, self.valve, self.pacer.stats, ages, delays,
-                                  wall_elapsed)
+        values = tm.status_values(
+            self.p.mode, self.sim, self.stats, self.valve, self.pacer.stats, ages, delays, wall_elapsed
+        )
         getattr(self.diag, level)(message, **values)
 
     def _periodic_status(self, wall0: float) -> None:
@@ -310,9 +336,12 @@ class SimulatorNode(Node):
         return t_ns, events, self.valve.deadman_closures > closures
 
     def _deadman_closed(self, t_ns: int) -> None:
-        self.cmd_diag.error("nozzle closed by its deadman: no nozzle command for "
-                            f"{self.p.nozzle_timeout:.3f} s{' of sim time' if self.lockstep else ''}",
-                            sim_time=t_ns * 1e-9, deadman_closures=self.valve.deadman_closures)
+        self.cmd_diag.error(
+            "nozzle closed by its deadman: no nozzle command for "
+            f"{self.p.nozzle_timeout:.3f} s{' of sim time' if self.lockstep else ''}",
+            sim_time=t_ns * 1e-9,
+            deadman_closures=self.valve.deadman_closures,
+        )
 
     def run(self, stop=None) -> str:
         """The simulation loop (call from the main thread while an executor spins the node elsewhere) until the
@@ -344,6 +373,7 @@ class SimulatorNode(Node):
 
     def _run_lockstep(self, wall0: float) -> str | None:
         """Lockstep: the next frame is computed while the graph answers the last one (`lockstep.run_pipelined`)."""
+
         def compute():
             t0 = time.monotonic()
             out = self._compute()
@@ -391,8 +421,13 @@ class SimulatorNode(Node):
         while self.running() and not reason:
             self._command_reader.take_all()  # first: what arrived acts at its arrival time, the hand frame sees it
             hand_ns = sim.next_time("hand")
-            action, sleep_s = next_action(self.timing.now_sim_ns(sim.t_ns), sim.next_event_ns(), hand_ns,
-                                          self.render_lead.lead_ns, self._ahead is None and sim.config.render_hand)
+            action, sleep_s = next_action(
+                self.timing.now_sim_ns(sim.t_ns),
+                sim.next_event_ns(),
+                hand_ns,
+                self.render_lead.lead_ns,
+                self._ahead is None and sim.config.render_hand,
+            )
             if action == "ahead":
                 self._render_hand_ahead(hand_ns)
                 continue
@@ -406,15 +441,20 @@ class SimulatorNode(Node):
             if closed:
                 self._deadman_closed(t_ns)
             if dropped and ("hand" in dropped or "scene" in dropped):
-                self.pacing_diag.warn("camera frames dropped: the simulator is behind the wall clock",
-                                      hand_dropped=self.pacer.stats.dropped["hand"],
-                                      scene_dropped=self.pacer.stats.dropped["scene"],
-                                      behind_ms=(self.timing.now_sim_ns(sim.t_ns) - t_ns) * 1e-6)
+                self.pacing_diag.warn(
+                    "camera frames dropped: the simulator is behind the wall clock",
+                    hand_dropped=self.pacer.stats.dropped["hand"],
+                    scene_dropped=self.pacer.stats.dropped["scene"],
+                    behind_ms=(self.timing.now_sim_ns(sim.t_ns) - t_ns) * 1e-6,
+                )
             for stall in self.pacer.pop_finished_stalls():
                 self.pacing_diag.error(
                     f"simulator stalled: {stall.behind_ns * 1e-6:.0f} ms behind the wall clock at sim time "
                     f"{stall.start_ns * 1e-9:.3f} s ({stall.hand_dropped} hand, {stall.scene_dropped} scene frames "
-                    "dropped)", stalls=self.pacer.stats.stalls, behind_ms=stall.behind_ns * 1e-6)
+                    "dropped)",
+                    stalls=self.pacer.stats.stalls,
+                    behind_ms=stall.behind_ns * 1e-6,
+                )
             self._build_event(t_ns, kept, self._stamp(t_ns))
             self.stats["compute_s"] += time.monotonic() - t0
             t0 = time.monotonic()

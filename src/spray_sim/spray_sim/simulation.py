@@ -36,21 +36,23 @@ EVENTS = ("joint_state", "hand", "scene", "truth")
 class SimConfig:
     """The simulation core's settings (the simulator node's parameters, but for `render_hand`)."""
 
-    physics_dt: float = setting(0.002, "arm integration step (split at command times)", unit="s",
-                                range=(1e-5, 0.01))
+    physics_dt: float = setting(0.002, "arm integration step (split at command times)", unit="s", range=(1e-5, 0.01))
     joint_state_rate: float = setting(125.0, "rate of /joint_states", unit="Hz", range=(100.0, 2000.0))
     # hand-camera features come with each frame
-    truth_rate: float = setting(30.0, "rate of the platform, nozzle and spray truth", unit="Hz",
-                                range=(0.1, 2000.0))
-    command_latency: float = setting(0.010, "a command stamped t acts at t + hand frame period + this (lockstep)",
-                                     unit="s", range=(0.0, 1.0))
-    end_margin: float = setting(0.3, "done when base_link passed the last leaf by this", unit="m",
-                                range=(0.0, 100.0))
+    truth_rate: float = setting(30.0, "rate of the platform, nozzle and spray truth", unit="Hz", range=(0.1, 2000.0))
+    command_latency: float = setting(
+        0.010, "a command stamped t acts at t + hand frame period + this (lockstep)", unit="s", range=(0.0, 1.0)
+    )
+    end_margin: float = setting(0.3, "done when base_link passed the last leaf by this", unit="m", range=(0.0, 100.0))
     max_sim_time: float = setting(0.0, "sim time at which the run ends (0: no limit)", unit="s", range=(0.0, 1e6))
     # ArmDynamics.stale_commands; two hand frame periods
-    stale_command_age: float = setting(2.0 / 30.0, "a command sent (realtime; acting, lockstep) later than this "
-                                       "after the frame it answers is counted as stale (unless it only brakes)",
-                                       unit="s", range=(0.001, 10.0))
+    stale_command_age: float = setting(
+        2.0 / 30.0,
+        "a command sent (realtime; acting, lockstep) later than this "
+        "after the frame it answers is counted as stale (unless it only brakes)",
+        unit="s",
+        range=(0.001, 10.0),
+    )
     render_hand: bool = True  # build the hand camera renderer (render("hand") raises without it)
     # off: the scene camera's renderer is not even set up
     publish_scene_camera: bool = setting(True, "render (and publish) the scene camera")
@@ -77,8 +79,7 @@ class LeafFeatureTruth:
 
 
 class Simulation:
-    def __init__(self, scenario: Scenario, config: SimConfig | None = None,
-                 arm_model: ArmModel | None = None):
+    def __init__(self, scenario: Scenario, config: SimConfig | None = None, arm_model: ArmModel | None = None):
         self.scenario = scenario
         self.config = config or SimConfig()
         self.model = arm_model or ArmModel()
@@ -91,8 +92,12 @@ class Simulation:
         self.nozzle_open = False
         self._next = dict.fromkeys(EVENTS, 0)
         self._count = dict.fromkeys(EVENTS, 0)
-        self._rates = {"joint_state": self.config.joint_state_rate, "hand": scenario.hand.rate,
-                       "scene": scenario.scene.rate, "truth": self.config.truth_rate}
+        self._rates = {
+            "joint_state": self.config.joint_state_rate,
+            "hand": scenario.hand.rate,
+            "scene": scenario.scene.rate,
+            "truth": self.config.truth_rate,
+        }
         self.hand_period_ns = scenario.hand.period_ns
         self.render_ms = {"hand": [], "scene": []}
 
@@ -106,15 +111,33 @@ class Simulation:
         self.hand_renderer = self.scene_renderer = None
         if self.config.render_hand:
             self.hand_renderer = CameraRenderer(
-                hand.camera, soil, res, self.leaves, textures, hand.noise_sigma, scenario.rng("hand_noise"),
-                hand.ground_interpolation, hand.psf_sigma, hand.ground_scale)
+                hand.camera,
+                soil,
+                res,
+                self.leaves,
+                textures,
+                hand.noise_sigma,
+                scenario.rng("hand_noise"),
+                hand.ground_interpolation,
+                hand.psf_sigma,
+                hand.ground_scale,
+            )
         if self.config.publish_scene_camera:
             # The scene camera sees the ground from further away: a 2x coarser tile avoids aliasing.
             half = (soil.shape[1] // 2, soil.shape[0] // 2)
             soil_half = cv2.resize(soil, half, interpolation=cv2.INTER_AREA)
             self.scene_renderer = CameraRenderer(
-                scene.camera, soil_half, 2 * res, self.leaves, textures, scene.noise_sigma,
-                scenario.rng("scene_noise"), scene.ground_interpolation, scene.psf_sigma, scene.ground_scale)
+                scene.camera,
+                soil_half,
+                2 * res,
+                self.leaves,
+                textures,
+                scene.noise_sigma,
+                scenario.rng("scene_noise"),
+                scene.ground_interpolation,
+                scene.psf_sigma,
+                scene.ground_scale,
+            )
 
     # --------------------------------------------------------------------------------------------- poses
     @property
@@ -164,8 +187,7 @@ class Simulation:
             self._next[e] = int(round(self._count[e] * 1e9 / self._rates[e]))
         return t_next, due
 
-    def push_command(self, stamp_ns: int, velocity, effective_ns: int | None = None,
-                     sent_ns: int | None = None) -> int:
+    def push_command(self, stamp_ns: int, velocity, effective_ns: int | None = None, sent_ns: int | None = None) -> int:
         """Queue a joint velocity command (4 values, ACTIVE_JOINTS order) answering the frame stamped stamp_ns;
         returns its effective time (ns): the lockstep latency model's, or `effective_ns` (realtime: arrival).
         `sent_ns`: when the controller sent it (realtime), by which its age is judged (ArmDynamics)."""
@@ -252,7 +274,8 @@ class Simulation:
         world_from_cam, _ = self._camera_poses("hand")
         out = []
         renderer = self.hand_renderer or CameraRenderer(  # geometry only: no textures needed
-            cam, np.zeros((64, 64, 3), np.uint8), 1.0, self.leaves, [None] * len(self.leaves))
+            cam, np.zeros((64, 64, 3), np.uint8), 1.0, self.leaves, [None] * len(self.leaves)
+        )
         for i, poly, depth in renderer.visible_leaves(world_from_cam):
             inside = cam.contains(poly)
             if not np.any(inside):

@@ -19,8 +19,11 @@ from spray_core.ros.conversions import array_to_image, camera_to_camera_info
 
 from .commands import percentile_ms
 
-ARM_EVENT_TEXTS = {"watchdog": "arm stopped by its watchdog (no command for command_timeout)",
-                   "halt": "arm halted by the simulator (lockstep timeout)", "rest": "arm at rest"}
+ARM_EVENT_TEXTS = {
+    "watchdog": "arm stopped by its watchdog (no command for command_timeout)",
+    "halt": "arm halted by the simulator (lockstep timeout)",
+    "rest": "arm at rest",
+}
 
 
 def quaternion(R: np.ndarray):
@@ -125,8 +128,7 @@ def leaf_markers(leaves, stamp) -> MarkerArray:
         m.scale.x = m.scale.y = float(lf.diameter)
         m.scale.z = 0.001
         m.color.g, m.color.a = 0.8, 1.0
-        m.text = (f"id={lf.leaf_id} d={lf.diameter:.5f} h1={lf.canopy_height:.5f} "
-                  f"h={lf.desired_nozzle_height:.5f}")
+        m.text = f"id={lf.leaf_id} d={lf.diameter:.5f} h1={lf.canopy_height:.5f} h={lf.desired_nozzle_height:.5f}"
         arr.markers.append(m)
         o = Marker(ns="leaf_outlines", id=lf.leaf_id, type=Marker.LINE_STRIP, action=Marker.ADD)
         o.header = m.header
@@ -147,14 +149,19 @@ class EventLog:
         self.sent = {"arm": 0, "valve": 0}
 
     def new_events(self, arm_events, valve_changes) -> list[tuple[int, str, str, dict]]:
-        arm_new, valve_new = arm_events[self.sent["arm"]:], valve_changes[self.sent["valve"]:]
+        arm_new, valve_new = arm_events[self.sent["arm"] :], valve_changes[self.sent["valve"] :]
         self.sent = {"arm": len(arm_events), "valve": len(valve_changes)}
         items = [(t, f"arm_{kind}", ARM_EVENT_TEXTS[kind], {}) for kind, t in arm_new]
         # a closing says when the last command that kept the valve open took effect (the fault figures' start)
-        items += [(t, "nozzle_open" if is_open else "nozzle_closed",
-                   f"nozzle {'opened' if is_open else 'closed'} ({why})",
-                   {"cause": why, "last_command_s": "" if last is None else f"{last * 1e-9:.6f}"})
-                  for t, is_open, why, last in valve_new]
+        items += [
+            (
+                t,
+                "nozzle_open" if is_open else "nozzle_closed",
+                f"nozzle {'opened' if is_open else 'closed'} ({why})",
+                {"cause": why, "last_command_s": "" if last is None else f"{last * 1e-9:.6f}"},
+            )
+            for t, is_open, why, last in valve_new
+        ]
         return sorted(items, key=lambda item: item[0])
 
 
@@ -163,8 +170,9 @@ def event_message(t_ns: int, stamp, kind: str, text: str, values: dict, hardware
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     msg.header.frame_id = kind
-    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=f"simulator: {kind}", message=text,
-                              hardware_id=hardware_id)
+    status = DiagnosticStatus(
+        level=DiagnosticStatus.OK, name=f"simulator: {kind}", message=text, hardware_id=hardware_id
+    )
     status.values = [KeyValue(key="sim_time", value=f"{t_ns * 1e-9:.6f}")]
     status.values += [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
     msg.status = [status]
@@ -183,29 +191,40 @@ def running_status(pacing, seen: dict) -> tuple[str, str, dict]:
     return level, message, {"stalls": pacing.stalls, "dropped": dropped}
 
 
-def status_values(mode: str, sim, stats: dict, valve, pacing, command_ages, receive_delays,
-                  wall_elapsed: float) -> dict:
+def status_values(
+    mode: str, sim, stats: dict, valve, pacing, command_ages, receive_delays, wall_elapsed: float
+) -> dict:
     """The values of the simulator's /diagnostics status (`stats`: the node's counters; `pacing`:
     `pacing.PacingStats`; ages and delays in s, realtime)."""
     rtf = sim.t / wall_elapsed if wall_elapsed > 0 else float("nan")
     return dict(
-        mode=mode, sim_time=sim.t, real_time_factor=rtf, hand_frames=stats["frames"],
-        scene_frames=stats["scene_frames"], lockstep_timeouts=stats["lockstep_timeouts"],
-        commands=stats["commands"], rejected_commands=stats["rejected_commands"],
-        late_commands=stats["late_commands"], arm_watchdog_stops=sim.arm.timeouts,
+        mode=mode,
+        sim_time=sim.t,
+        real_time_factor=rtf,
+        hand_frames=stats["frames"],
+        scene_frames=stats["scene_frames"],
+        lockstep_timeouts=stats["lockstep_timeouts"],
+        commands=stats["commands"],
+        rejected_commands=stats["rejected_commands"],
+        late_commands=stats["late_commands"],
+        arm_watchdog_stops=sim.arm.timeouts,
         nozzle_deadman_closures=valve.deadman_closures,
-        joint_limit_hits=sim.arm.limit_hits, render_ms_hand=sim.render_cost_ms("hand"),
+        joint_limit_hits=sim.arm.limit_hits,
+        render_ms_hand=sim.render_cost_ms("hand"),
         render_ms_scene=sim.render_cost_ms("scene"),
         platform_x=float(sim.platform.profile.distance(sim.t)),
-        lockstep_halts=stats["lockstep_halts"], stale_commands=sim.arm.stale_commands,
+        lockstep_halts=stats["lockstep_halts"],
+        stale_commands=sim.arm.stale_commands,
         stale_command_age_ms_max=max(sim.arm.stale_ages, default=0.0) * 1e3,
         stale_command_ages_ms=" ".join(f"{a * 1e3:.0f}" for a in sim.arm.stale_ages[:20]),
         hand_frames_dropped=pacing.dropped["hand"],
         scene_frames_dropped=pacing.dropped["scene"],
-        joint_states_dropped=pacing.dropped["joint_state"], stalls=pacing.stalls,
+        joint_states_dropped=pacing.dropped["joint_state"],
+        stalls=pacing.stalls,
         longest_stall_ms=pacing.longest_stall_ns * 1e-6,
         max_behind_ms=pacing.max_behind_ns * 1e-6,
-        command_age_ms_median=percentile_ms(command_ages, 50), command_age_ms_p99=percentile_ms(command_ages, 99),
+        command_age_ms_median=percentile_ms(command_ages, 50),
+        command_age_ms_p99=percentile_ms(command_ages, 99),
         # sent -> received by this process (its own scheduling delay; no part of the control stack's latency)
         command_receive_delay_ms_p99=percentile_ms(receive_delays, 99),
         command_receive_delay_ms_max=percentile_ms(receive_delays, 100),

@@ -131,5 +131,4 @@ def spray_truth(leaves: list[CropLeaf], world_from_nozzle: np.ndarray) -> SprayT
         valid = True
     except InvalidInputError:
         spot, dist, valid = np.full(3, np.nan), float("nan"), False
-    return SprayTruth(leaf.leaf_id, spot, dist, leaf.diameter, p.copy(), float(p[2]),
-                      leaf.desired_nozzle_height, valid)
+    return SprayTruth(leaf.leaf_id, spot, dist, leaf.diameter, p.copy(), float(p[2]), leaf.desired_nozzle_height, valid)

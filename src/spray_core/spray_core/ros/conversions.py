@@ -34,6 +34,7 @@ class ImageFormatError(ValueError):
 
 # Time ----------------------------------------------------------------------------------------------
 
+
 def stamp_to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -63,12 +64,11 @@ def _as_stamp(stamp) -> Time:
         return stamp.to_msg()
     if isinstance(stamp, (int, np.integer)):
         return ns_to_stamp(int(stamp))
-    raise InvalidInputError(
-        f"stamp must be builtin_interfaces/Time, rclpy Time or int ns, got {type(stamp).__name__}"
-    )
+    raise InvalidInputError(f"stamp must be builtin_interfaces/Time, rclpy Time or int ns, got {type(stamp).__name__}")
 
 
 # Images --------------------------------------------------------------------------------------------
+
 
 def image_to_array(msg: Image, copy: bool = False) -> np.ndarray:
     """sensor_msgs/Image -> (H, W, 3) RGB uint8 (rgb8, bgr8) or (H, W) uint8 (mono8).
@@ -80,9 +80,7 @@ def image_to_array(msg: Image, copy: bool = False) -> np.ndarray:
     """
     encoding = msg.encoding
     if encoding not in CHANNELS:
-        raise ImageFormatError(
-            f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})"
-        )
+        raise ImageFormatError(f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
     channels = CHANNELS[encoding]
     width, height, step = int(msg.width), int(msg.height), int(msg.step)
     if width <= 0 or height <= 0:
@@ -90,8 +88,7 @@ def image_to_array(msg: Image, copy: bool = False) -> np.ndarray:
     row_bytes = width * channels
     if step < row_bytes:
         raise ImageFormatError(
-            f"image step {step} is smaller than width*channels = {width}*{channels} = {row_bytes}"
-            f" ({encoding})"
+            f"image step {step} is smaller than width*channels = {width}*{channels} = {row_bytes} ({encoding})"
         )
     data = msg.data
     try:
@@ -100,9 +97,7 @@ def image_to_array(msg: Image, copy: bool = False) -> np.ndarray:
         buf = np.asarray(data, dtype=np.uint8).reshape(-1)
     expected = step * height
     if buf.size == 0:
-        raise ImageFormatError(
-            f"image data is empty, expected {expected} bytes for {width}x{height} {encoding}"
-        )
+        raise ImageFormatError(f"image data is empty, expected {expected} bytes for {width}x{height} {encoding}")
     if buf.size < expected:
         raise ImageFormatError(
             f"image data is truncated: {buf.size} bytes, expected step*height = {step}*{height} = {expected}"
@@ -160,7 +155,7 @@ def parse_image_cdr(data) -> RawImage:
         n = take("I", 4)
         if n < 1 or pos + n > len(buf):
             raise ImageFormatError(f"serialized image: a string of {n} bytes does not fit ({len(buf)} bytes)")
-        text = bytes(buf[pos:pos + n - 1]).decode("utf-8", "replace")
+        text = bytes(buf[pos : pos + n - 1]).decode("utf-8", "replace")
         pos += n
         return text
 
@@ -178,7 +173,7 @@ def parse_image_cdr(data) -> RawImage:
         raise ImageFormatError(f"serialized image data truncated: {len(buf) - pos} of {n} bytes")
     header = Header(frame_id=frame_id)
     header.stamp.sec, header.stamp.nanosec = sec, nsec
-    return RawImage(header, height, width, encoding, is_bigendian, step, buf[pos:pos + n])
+    return RawImage(header, height, width, encoding, is_bigendian, step, buf[pos : pos + n])
 
 
 def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "") -> Image:
@@ -189,9 +184,7 @@ def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "
     encoding. `stamp`: builtin_interfaces/Time, rclpy Time or int nanoseconds.
     """
     if encoding not in CHANNELS:
-        raise ImageFormatError(
-            f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})"
-        )
+        raise ImageFormatError(f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
     a = np.asarray(array_)
     if a.dtype != np.uint8:
         raise ImageFormatError(f"image array must be uint8, got {a.dtype}")
@@ -224,6 +217,7 @@ def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "
 
 
 # Cameras -------------------------------------------------------------------------------------------
+
 
 def camera_info_to_camera(msg: CameraInfo, allow_distortion: bool = False) -> PinholeCamera:
     """sensor_msgs/CameraInfo -> PinholeCamera (spray_core.camera).
@@ -268,6 +262,7 @@ def camera_to_camera_info(camera: PinholeCamera, stamp=None, frame_id: str = "")
 
 
 # Twists --------------------------------------------------------------------------------------------
+
 
 def twist_stamped_to_array(msg: TwistStamped) -> np.ndarray:
     """geometry_msgs/TwistStamped -> [vx, vy, vz, wx, wy, wz] (m/s, rad/s). Raises on non-finite values."""
@@ -322,6 +317,8 @@ class JointStateReader:
         position = np.asarray(msg.position, dtype=float)[self._index]
         velocity = np.asarray(msg.velocity, dtype=float)[self._index] if len(msg.velocity) == len(names) else None
         if not np.all(np.isfinite(position)) or (velocity is not None and not np.all(np.isfinite(velocity))):
-            raise InvalidInputError(f"joint state has non-finite values: positions {position.tolist()}, "
-                                    f"velocities {None if velocity is None else velocity.tolist()}")
+            raise InvalidInputError(
+                f"joint state has non-finite values: positions {position.tolist()}, "
+                f"velocities {None if velocity is None else velocity.tolist()}"
+            )
         return position, velocity

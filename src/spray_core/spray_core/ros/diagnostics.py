@@ -70,9 +70,7 @@ class DiagnosticsReporter:
         self.hardware_id = hardware_id or node.get_fully_qualified_name()
         self.min_interval = float(min_interval)
         self._clock = clock
-        self._publisher = publisher or node.create_publisher(
-            DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS
-        )
+        self._publisher = publisher or node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS)
         self.forget_after = float(forget_after)
         self.max_keys = max(1, int(max_keys))
         self._keys: dict[tuple[int, str], _KeyState] = {}  # insertion order = least recently reported first
@@ -108,8 +106,9 @@ class DiagnosticsReporter:
         self._keys[key] = state  # most recently reported last
         state.seen = now
         due = now - state.published >= self.min_interval
-        level_change = (self._shown_level is not None and key[0] != self._shown_level
-                        and now - state.forced >= self.min_interval)
+        level_change = (
+            self._shown_level is not None and key[0] != self._shown_level and now - state.forced >= self.min_interval
+        )
         if not (due or level_change):
             state.suppressed += 1
             self.suppressed_total += 1

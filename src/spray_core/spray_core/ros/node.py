@@ -68,6 +68,7 @@ class StopFlag:
 
     def on_stop(self, callback) -> threading.Thread:
         """Run `callback()` in a daemon thread as soon as the flag is set (not from the signal handler)."""
+
         def run():
             self._event.wait()
             callback()
@@ -131,7 +132,8 @@ def make_executor(kind: str = "single_threaded"):
         except ImportError:  # rclpy before Jazzy's 7.1.4 (2025-04) has none: run, but say so
             rclpy.logging.get_logger("spray_core").warning(
                 "this rclpy has no EventsExecutor (rclpy.experimental, Jazzy >= 7.1.4): using the "
-                "SingleThreadedExecutor")
+                "SingleThreadedExecutor"
+            )
             return SingleThreadedExecutor()
         return EventsExecutor()
     raise ValueError(f"unknown executor {kind!r}: one of {', '.join(EXECUTORS)}")

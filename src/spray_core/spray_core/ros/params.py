@@ -104,9 +104,7 @@ def _to_spec(item, name: str | None = None) -> ParamSpec:
             return ParamSpec(spec_name, default, description, range=constraint, read_only=read_only)
         if isinstance(constraint, (list, set, frozenset, tuple)):
             return ParamSpec(spec_name, default, description, choices=tuple(constraint), read_only=read_only)
-        raise ParameterError(
-            f"parameter {spec_name!r}: constraint must be a (min, max) tuple or a list of choices"
-        )
+        raise ParameterError(f"parameter {spec_name!r}: constraint must be a (min, max) tuple or a list of choices")
     raise ParameterError(f"cannot read a parameter spec from {item!r}")
 
 
@@ -122,8 +120,9 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     if spec.range is not None:
         lo, hi = spec.range
         if isinstance(spec.default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
-                                                         step=float(spec.step))]
+            d.floating_point_range = [
+                FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(spec.step))
+            ]
         else:
             d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=int(spec.step))]
     if spec.choices is not None:
@@ -167,6 +166,7 @@ def declare_parameters(node, specs) -> Params:
             choices[spec.name] = spec.choices
         values[spec.name] = param.value
     if choices:
+
         def _check_choices(parameters):
             for p in parameters:
                 if p.name in choices and p.value not in choices[p.name]:
@@ -208,8 +208,10 @@ def declare_config(node, cls):
     graph without ROS. Raises ParameterError naming the parameter for a wrong type, range or choice.
     """
     settings = describe(cls)
-    specs = [ParamSpec(s.name, list(s.default) if s.type is tuple else s.default, s.text, range=s.range,
-                       choices=s.choices) for s in settings]
+    specs = [
+        ParamSpec(s.name, list(s.default) if s.type is tuple else s.default, s.text, range=s.range, choices=s.choices)
+        for s in settings
+    ]
     values = declare_parameters(node, specs)
     for s in settings:
         if s.type is tuple and not values[s.name]:

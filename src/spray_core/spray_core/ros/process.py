@@ -87,8 +87,10 @@ class ShmClean:
     output: str
 
     def text(self) -> str:
-        return (f"removed {self.segments_cleaned} shared-memory segment(s) and {self.ports_cleaned} port(s) of dead "
-                f"processes ({self.segments_in_use} segment(s), {self.ports_in_use} port(s) in use left)")
+        return (
+            f"removed {self.segments_cleaned} shared-memory segment(s) and {self.ports_cleaned} port(s) of dead "
+            f"processes ({self.segments_in_use} segment(s), {self.ports_in_use} port(s) in use left)"
+        )
 
 
 def find_fastdds() -> list[str] | None:
@@ -107,6 +109,7 @@ def clean_shared_memory(command: list[str] | None = None, timeout: float = 30.0,
     and ports in /dev/shm whose lock is no longer held, i.e. those of dead processes (a SIGKILLed node leaves its
     own behind); a live process holds its lock, so its segment stays. Returns what was done, or None (said
     through `log`, default stderr) when the tool is missing or fails: the caller goes on either way."""
+
     def say(text):
         (log or (lambda t: print(t, file=sys.stderr, flush=True)))(text)
 
@@ -115,15 +118,19 @@ def clean_shared_memory(command: list[str] | None = None, timeout: float = 30.0,
         say("fastdds not found: the shared memory of dead processes is not cleaned (/dev/shm/fastrtps_*)")
         return None
     try:
-        r = subprocess.run([*cmd, "shm", "clean"], capture_output=True, text=True, timeout=timeout,
-                           stdin=subprocess.DEVNULL)
+        r = subprocess.run(
+            [*cmd, "shm", "clean"], capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL
+        )
     except (OSError, subprocess.TimeoutExpired) as exc:
         say(f"fastdds shm clean failed ({exc}): the shared memory of dead processes is not cleaned")
         return None
     numbers = {}
-    for key, pattern in (("ports_in_use", r"(\d+) ports in use"), ("segments_in_use", r"(\d+) segments in use"),
-                         ("ports_cleaned", r"(\d+) zombie ports cleaned"),
-                         ("segments_cleaned", r"(\d+) zombie segments cleaned")):
+    for key, pattern in (
+        ("ports_in_use", r"(\d+) ports in use"),
+        ("segments_in_use", r"(\d+) segments in use"),
+        ("ports_cleaned", r"(\d+) zombie ports cleaned"),
+        ("segments_cleaned", r"(\d+) zombie segments cleaned"),
+    ):
         m = re.search(pattern, r.stdout)
         numbers[key] = int(m.group(1)) if m else 0
     if r.returncode != 0 or "shm.clean" not in r.stdout:
