@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from spray_core.methods import ABLATION, BASELINE_FEEDFORWARD, METHOD_LABELS, METHODS
+from spray_launch.cli import add_override_argument
 
 from . import benchmark as bm
 from .stats import paired_difference, wilson_interval
@@ -256,14 +257,7 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override the graph as the launcher does (the method and gain come from the ablation)",
-    )
+    add_override_argument(ap, "override the graph as the launcher does (the method and gain come from the ablation)")
     ap.add_argument("--graph", default="")
     ap.add_argument("--out", default="out/ablation")
     a = ap.parse_args(argv)

@@ -39,6 +39,7 @@ import numpy as np
 
 from spray_core.methods import BASELINE, METHODS, POTENTIAL_FIELD
 from spray_core.ros.process import child_env, stop_process
+from spray_launch.cli import add_override_argument
 
 # m: the scenario's default. At 0.7 m the first leaf was a race the realtime graph lost to its own start (the first
 # frames and plans of fresh processes are slow; lockstep waits for them): "never localized" in most runs
@@ -285,12 +286,8 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=4)
     ap.add_argument("--domain", type=int, default=93)
     ap.add_argument("--out", default="out/bench_realtime")
-    ap.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="launcher override for the graph and the closed loop alike (planner.servo_gain=12)",
+    add_override_argument(
+        ap, "launcher override for the graph and the closed loop alike (planner.servo_gain=12)", dest="set"
     )
     args = ap.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]

@@ -46,6 +46,7 @@ import numpy as np
 
 from spray_core.methods import METHOD_LABELS, PAPER_METHODS
 from spray_core.methods import METHODS as KNOWN_METHODS
+from spray_launch.cli import add_override_argument
 
 METHODS = PAPER_METHODS  # the default: the paper's two, in its order (--methods takes any of KNOWN_METHODS)
 DEFAULT_BANDS = ((0.10, 0.15), (0.25, 0.30), (0.40, 0.50), (0.70, 0.80))
@@ -492,13 +493,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/bench", help="output folder (default out/bench)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--no-plots", action="store_true")
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override the graph as the launcher does, e.g. planner.servo_gain=12 (the method comes "
+    add_override_argument(
+        ap,
+        "override the graph as the launcher does, e.g. planner.servo_gain=12 (the method comes "
         "from --methods); repeatable",
     )
     ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")

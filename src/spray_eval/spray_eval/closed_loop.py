@@ -32,6 +32,7 @@ from spray_core.arm_model import ArmModel
 from spray_core.features import STATUS_OK
 from spray_core.methods import METHODS
 from spray_core.robot import RobotGeometry
+from spray_launch.cli import add_override_argument
 from spray_planner.arm_bridge import ArmOnRobot
 from spray_planner.spray_task import FeatureObservation, SprayTask
 from spray_sim.config import SimulatorConfig
@@ -198,13 +199,9 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=0, help="override the row's number of leaves")
     ap.add_argument("--speed", type=float, default=0.0, help="constant platform speed, m/s (0: the scenario's)")
     ap.add_argument("--no-jolts", action="store_true")
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override the graph as the launcher does: a setting (method=baseline), a node parameter "
+    add_override_argument(
+        ap,
+        "override the graph as the launcher does: a setting (method=baseline), a node parameter "
         "(planner.servo_gain=12, scene_localizer.segmentation.scale=1); repeatable",
     )
     ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")

@@ -28,7 +28,7 @@ from pathlib import Path
 import yaml
 
 from spray_core.methods import METHODS, POTENTIAL_FIELD
-from spray_launch.cli import DEFAULT_GRAPH, find_graph
+from spray_launch.cli import DEFAULT_GRAPH, add_override_argument, find_graph
 from spray_launch.graph import LaunchError, build_graph, load_graph_file, parse_override, resolve_programs
 from spray_launch.supervisor import Supervisor, make_run_dir
 
@@ -163,13 +163,7 @@ def main(argv=None) -> int:
     ap.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: the environment's)")
     ap.add_argument("--graph", default=DEFAULT_GRAPH, help="graph file (default spray_launch's %(default)s)")
     ap.add_argument("--out", default="out/runs", help="where run directories are made (default %(default)s)")
-    ap.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="launcher override (planner.servo_gain=6, method=baseline, ...); repeatable",
-    )
+    add_override_argument(ap, "launcher override (planner.servo_gain=6, method=baseline, ...); repeatable", dest="set")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("-v", "--verbose", action="store_true", help="show the launcher's and the nodes' output")
     args = ap.parse_args(argv)

@@ -22,6 +22,12 @@ from .supervisor import Supervisor, make_run_dir
 DEFAULT_GRAPH = "spray_run.yaml"
 
 
+def add_override_argument(parser, help: str, dest: str = "overrides") -> None:
+    """The launcher's repeatable `--set KEY=VALUE` (a setting, a node field or a node parameter), as every entry
+    point that builds the graph takes it."""
+    parser.add_argument("--set", dest=dest, action="append", default=[], metavar="KEY=VALUE", help=help)
+
+
 def find_graph(ref: str) -> Path:
     """A path, or the name of a graph file of this package's config folder (with or without .yaml)."""
     p = Path(ref).expanduser()
@@ -45,13 +51,9 @@ def main(argv=None) -> int:
         prog="launch", description="Start, supervise and stop the spray graph.", epilog=__doc__.split("\n\n")[1]
     )
     ap.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML file (default: %(default)s)")
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a setting (method=baseline), a node field (planner.required=false) or a "
+    add_override_argument(
+        ap,
+        "override a setting (method=baseline), a node field (planner.required=false) or a "
         "parameter (simulator.seed=3, the short form of simulator.parameters.seed=3); repeatable",
     )
     ap.add_argument("--quiet", action="store_true", help="no console copy of the nodes' output")
