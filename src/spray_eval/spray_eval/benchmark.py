@@ -12,8 +12,9 @@ the default scenario (obstacles jolting the platform, noise, latency), at the pa
 - Speed: drawn uniformly in the band from the same seed (`run_speed`), and held constant for the run after the
   default scenario's 1 s start ramp from rest (`START_RAMP`); the platform's speed profile of a `--scenario`
   file is replaced by this one, everything else of the file (row, leaves, jolts, noise, latency) is kept.
-- Effectiveness is `metrics.py`'s (spot within 0.1 d of the centroid and nozzle height within 5 % of h for the
-  whole 0.5 s spray); a leaf never sprayed counts as ineffective. Time to converge per leaf: from the task's
+- Effectiveness is `metrics.py`'s: one continuous spray of the whole 0.5 s with the spot within 0.1 d of the
+  centroid and the nozzle height within 5 % of h all through it (sprays are not added up); a leaf never sprayed
+  counts as ineffective. Time to converge per leaf: from the task's
   last TARGET entry to its SPRAY entry (the servo's convergence, as `TaskConfig.target_timeout` counts it).
 
 - Configuration: every value but the scenario's is the shipped graph's (`configuration.resolve`, the one the
