@@ -7,12 +7,12 @@ leaves). Run: scripts/run.sh python scripts/kinematic_ceiling.py [--runs 10 --le
 import argparse
 
 import numpy as np
-from spray_eval.benchmark import DEFAULT_BANDS, START_RAMP, _leaf_geometry, make_specs
-from spray_eval.kinematic_ceiling import ArmAlongRow, greedy_sprays
 
 from spray_core.arm_model import QD_MAX, QDD_MAX, ArmModel
 from spray_core.robot import RobotGeometry
 from spray_eval import configuration
+from spray_eval.benchmark import DEFAULT_BANDS, START_RAMP, _leaf_geometry, make_specs
+from spray_eval.kinematic_ceiling import ArmAlongRow, greedy_sprays
 from spray_planner.arm_bridge import ArmOnRobot
 from spray_planner.targeting import HEIGHT_FACTOR
 

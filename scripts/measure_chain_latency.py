@@ -48,12 +48,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from spray_eval.latency import cpu_seconds
 
 from spray_bag.player import BagPlayer, PlayOptions
 from spray_bag.reader import Bag
 from spray_core.ros import topics
 from spray_core.ros.process import child_env, stop_process
+from spray_eval.latency import cpu_seconds
 from spray_interfaces.msg import MomentFeatures
 from spray_sim.lockstep import cdr_header_stamp_ns
 

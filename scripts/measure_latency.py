@@ -48,6 +48,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image, JointState
+
+from spray_core.ros import topics
+from spray_core.ros.process import child_env
 from spray_eval.latency import (
     INTERVALS,
     StageRecorder,
@@ -56,9 +59,6 @@ from spray_eval.latency import (
     format_report,
     latency_report,
 )
-
-from spray_core.ros import topics
-from spray_core.ros.process import child_env
 from spray_interfaces.msg import MomentFeatures, SprayTaskState
 from spray_sim.lockstep import cdr_header_stamp_ns
 

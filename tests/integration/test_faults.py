@@ -9,6 +9,7 @@ The table of docs/RESULTS.md §6: scripts/run.sh python -m spray_eval.faults
 """
 
 import pytest
+
 from spray_eval.faults import FAULTS, format_table, run_fault
 
 

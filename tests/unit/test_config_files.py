@@ -3,9 +3,9 @@ typed configuration declares (nothing missing, nothing unknown), and every value
 node applies (type, range, choices)."""
 
 import pytest
-from spray_eval.configuration import NODE_CONFIGS, RCL_PARAMETERS
 
 from spray_core.config import describe, from_values
+from spray_eval.configuration import NODE_CONFIGS, RCL_PARAMETERS
 from spray_launch.cli import DEFAULT_GRAPH, find_graph
 from spray_launch.graph import build_graph, load_graph_file, resolve_params_file
 

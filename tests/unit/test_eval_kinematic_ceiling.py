@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from spray_eval.kinematic_ceiling import ArmAlongRow, greedy_sprays, rest_to_rest_time
 
 

@@ -10,6 +10,9 @@ import math
 
 import numpy as np
 import pytest
+
+from spray_core import transforms as tf
+from spray_core.arm_model import ACTIVE_JOINTS, Q_MAX, Q_MIN
 from spray_eval.metrics import SprayEvaluator
 from spray_eval.run_evaluation import (
     CropLeafMap,
@@ -21,9 +24,6 @@ from spray_eval.run_evaluation import (
     parse_leaf_text,
     quaternion_matrix,
 )
-
-from spray_core import transforms as tf
-from spray_core.arm_model import ACTIVE_JOINTS, Q_MAX, Q_MIN
 
 DT = 1.0 / 30.0
 LEAVES = [

@@ -3,6 +3,7 @@
 import math
 
 import pytest
+
 from spray_eval.stats import PairedDifference, paired_difference, wilson_interval
 
 
