@@ -35,7 +35,7 @@ INSTALL = ROOT / "ros2_ws" / "install"
 def script(package: str, name: str) -> str:
     p = INSTALL / package / "lib" / package / name
     if not p.is_file():
-        pytest.skip(f"{p} is not built (make setup)")
+        pytest.fail(f"{p} is not built (make setup)")  # the suite runs on the built workspace: no silent skip
     return str(p)
 
 

@@ -273,8 +273,9 @@ def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
     Every answered frame gets a command with its stamp before the simulator moves on (no late commands, no
     lockstep timeouts while answered), the pause does not trip the watchdog, and after the planner stops the
     driver goes STALE and brings the commands to zero."""
-    pytest.importorskip("spray_sim.sim_node", reason="spray_sim is not installed")
     from sensor_msgs.msg import Image
+
+    import spray_sim.sim_node  # noqa: F401 - installed with the workspace (a missing one fails)
 
     domain, pause_at, stop_at = ros_domain, 20, 45
     h = Harness(domain, joint_states=False)  # the simulator publishes /joint_states; twists answer frames here

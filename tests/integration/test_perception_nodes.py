@@ -1,8 +1,8 @@
 """The perception nodes as processes: (a) every kind of bad image / camera_info is rejected with a
 /diagnostics status and the node keeps answering good frames; (b) lockstep with the simulator, accuracy
-against /sim/truth/... (skipped while the simulator node is not installed).
+against /sim/truth/... (a missing install fails the test: the suite runs on the built workspace).
 
-Each test runs its nodes with its own ROS_DOMAIN_ID (30-39) and localhost discovery.
+Each test runs its nodes with a ROS_DOMAIN_ID of its own (the conftest's `ros_domain` fixture) and localhost discovery.
 """
 
 from __future__ import annotations
@@ -23,13 +23,12 @@ from geometry_msgs.msg import TwistWithCovarianceStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 
+import spray_interfaces.msg as spray_msgs  # noqa: E402
+from spray_core.robot import RobotGeometry  # noqa: E402
 from spray_core.ros import qos, topics  # noqa: E402
 from spray_core.ros.conversions import array_to_image, camera_to_camera_info, ns_to_stamp  # noqa: E402
 from spray_core.ros.process import child_env, stop_process  # noqa: E402
 from spray_core.scene import Leaf, leaf_outline  # noqa: E402
-
-spray_msgs = pytest.importorskip("spray_interfaces.msg", reason="spray_interfaces is not built")
-from spray_core.robot import RobotGeometry  # noqa: E402
 from spray_perception import synthetic as syn  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -163,7 +162,7 @@ def _bad_infos(good: CameraInfo):
 def _start_node(tmp_path, script: str, domain: int) -> Proc:
     exe = _script("spray_perception", script)
     if exe is None:
-        pytest.skip(f"{script} console script not installed in {INSTALL} (run `make setup`)")
+        pytest.fail(f"{script} console script not installed in {INSTALL} (run `make setup`)")
     return Proc([str(exe), "--ros-args", "--params-file", str(PARAMS)], domain, tmp_path / f"{script}.log")
 
 
@@ -372,10 +371,10 @@ def _ns(stamp) -> int:
 def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
     sim_exe = _script("spray_sim", "simulator")
     if sim_exe is None:
-        pytest.skip(f"the simulator node is not installed ({INSTALL}/spray_sim/lib/spray_sim/simulator missing)")
+        pytest.fail(f"the simulator node is not installed ({INSTALL}/spray_sim/lib/spray_sim/simulator missing)")
     for script in ("moment_extractor", "scene_localizer"):
         if _script("spray_perception", script) is None:
-            pytest.skip(f"{script} console script not installed (run `make setup`)")
+            pytest.fail(f"{script} console script not installed (run `make setup`)")
     from geometry_msgs.msg import PoseStamped, TwistStamped
     from visualization_msgs.msg import MarkerArray
 

@@ -123,7 +123,7 @@ def test_spray_interfaces_definition_found_through_ament_prefix_path():
     try:
         text = DefinitionCache().full_text("spray_interfaces/msg/MomentFeatures")
     except UnknownTypeError:
-        pytest.skip("spray_interfaces not built")
+        pytest.fail("spray_interfaces not built (make setup)")
     assert "MSG: std_msgs/Header" in text and "float64 xg" in text
 
 
