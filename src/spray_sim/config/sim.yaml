@@ -34,5 +34,4 @@ simulator:
     motion_blur: true              # along the camera motion during the exposure
     publish_scene_camera: true     # false: the scene camera is not even rendered
     opencv_threads: 2              # cv2 threads for rendering (2 measured faster than 1 in lockstep)
-    publish_thread: false          # true: publish from a second thread (no measurable gain: rclpy holds the GIL)
     status_period: 1.0             # wall s

@@ -82,7 +82,6 @@ class SimulatorConfig:
         range=(0.001, 10.0),
     )
     opencv_threads: int = setting(2, "cv2.setNumThreads for rendering (0: OpenCV's default)", range=(0, 16))
-    publish_thread: bool = setting(False, "publish from a second thread (overlaps cv2 rendering with sending)")
     status_period: float = setting(1.0, "wall time between /diagnostics status reports", unit="s", range=(0.05, 60.0))
 
     def scenario(self, overrides: dict | None = None) -> Scenario:

@@ -18,27 +18,17 @@ from .truth_messages import camera_messages
 
 
 class Outbox:
-    """(publisher, message) pairs computed ahead (`emit`), published in order by `flush`: from the caller, or with
-    `threaded` by a thread of its own, so the next frame is computed while these are serialized and sent (its
-    queue is bounded: free-run cannot run away)."""
+    """(publisher, message) pairs computed ahead (`emit`), published in order by `flush` when the lockstep gate
+    opens. (Publishing from a thread of its own was tried and removed: no measurable gain, rclpy holds the GIL.)"""
 
-    def __init__(self, logger, threaded: bool):
-        self._logger = logger
+    def __init__(self):
         self._out: list = []
-        self._queue: queue.Queue = queue.Queue(maxsize=4)
-        self._thread = None
-        if threaded:
-            self._thread = threading.Thread(target=self._work, daemon=True)
-            self._thread.start()
 
     def emit(self, publisher, msg) -> None:
         self._out.append((publisher, msg))
 
     def flush(self) -> None:
         out, self._out = self._out, []
-        if self._thread is not None:
-            self._queue.put(out)
-            return
         for publisher, msg in out:
             try:
                 publisher.publish(msg)
@@ -46,26 +36,6 @@ class Outbox:
                 if rclpy.ok():
                     raise
                 return
-
-    def close(self) -> None:
-        """Let the publishing thread send what it holds, and end it."""
-        if self._thread is not None:
-            self._queue.put(None)
-            self._thread.join(timeout=5.0)
-
-    def _work(self) -> None:
-        while True:
-            batch = self._queue.get()
-            try:
-                if batch is None:
-                    return
-                for publisher, msg in batch:
-                    publisher.publish(msg)
-            except Exception as exc:  # noqa: BLE001 - a failed publish (e.g. at shutdown) must not hang the loop
-                if rclpy.ok():
-                    self._logger.error(f"publishing failed: {exc}")
-            finally:
-                self._queue.task_done()
 
 
 class SceneWorker:

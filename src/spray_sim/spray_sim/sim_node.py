@@ -140,7 +140,7 @@ class SimulatorNode(Node):
         # Realtime: the scene camera (1296x966, the costliest render: 15 ms and more) is rendered and sent by a
         # thread of its own, so it never holds up a hand frame; cv2 releases the GIL, and the second core works.
         self._scene_worker = SceneWorker(self) if not self.lockstep and p.publish_scene_camera else None
-        self.outbox = Outbox(self.get_logger(), threaded=p.publish_thread)  # published when the lockstep gate opens
+        self.outbox = Outbox()  # published when the lockstep gate opens
         self.get_logger().info(
             f"simulator ready: mode {p.mode}, {len(self.sim.leaves)} leaves, seed {p.seed}, "
             f"ack topics {self.gate.frame_topics or 'none (free-run)'}"
@@ -355,7 +355,6 @@ class SimulatorNode(Node):
         self._next_status = wall0 + self.p.status_period
         self._status_seen = {"stalls": 0, "dropped": 0}
         reason = (self._run_lockstep if self.lockstep else self._run_realtime)(wall0)
-        self.outbox.close()
         if self._scene_worker is not None:
             self._scene_worker.stop()
         if rclpy.ok():  # the last status: how the run ended, and its figures
