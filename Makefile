@@ -3,7 +3,7 @@ SHELL := /bin/bash
 RUN := scripts/run.sh
 OUT ?= out
 
-.PHONY: setup demo test test-fast lint format paper-sim spray-run bench bench-realtime faults clean
+.PHONY: setup demo test test-fast lint format paper-sim spray-run bench ablation bench-realtime faults clean
 
 setup:
 	@scripts/setup.sh
@@ -23,6 +23,11 @@ spray-run: setup
 # The paper's Table 1 in simulation and beyond (both methods, four speed bands, 10 runs x 10 leaves per cell).
 bench: setup
 	$(RUN) python -m spray_eval.benchmark --out $(OUT)/bench
+
+# What each term of the improved method buys: six methods, a gain sweep, conditions (docs/RESULTS.md §8; ~20 min).
+ablation: setup
+	$(RUN) python -m spray_eval.ablation --leaves 6 --gains 6,10,16 --sweep-runs 1 --runs 4 --condition-runs 2 \
+		--out $(OUT)/ablation $(ABLATION_ARGS)
 
 # The whole ROS graph in realtime under load and stalls, beside the lockstep closed loop (docs/RESULTS.md §5).
 bench-realtime: setup
