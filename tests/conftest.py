@@ -86,6 +86,10 @@ def module_ros_domain():
     pool.release()
 
 
+# Helpers of the pytest process itself that live until it exits, by design (not a test's leftover).
+OWN_HELPERS = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
+
+
 def live_descendants(pid: int) -> dict[int, str]:
     """{pid: command line} of the live (not zombie) processes below `pid`, read from /proc."""
     parents, names = {}, {}
@@ -130,7 +134,11 @@ def no_leftover_processes(request):
     """After the test: its leftover processes stopped (SIGTERM, then SIGKILL) and named in a warning."""
     before = set(live_descendants(os.getpid()))
     yield
-    left = {pid: cmd for pid, cmd in live_descendants(os.getpid()).items() if pid not in before}
+    left = {
+        pid: cmd
+        for pid, cmd in live_descendants(os.getpid()).items()
+        if pid not in before and not any(helper in cmd for helper in OWN_HELPERS)
+    }
     if left:
         stop_pids(list(left))
         warnings.warn(

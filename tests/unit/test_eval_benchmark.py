@@ -97,7 +97,8 @@ def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
     md = (out / "table.md").read_text()
     summary = json.loads((out / "summary.json").read_text())
     cells = {c["method"]: c for c in summary["cells"]}
-    for m, name in benchmark.METHOD_LABELS.items():
+    for m in benchmark.METHODS:
+        name = benchmark.METHOD_LABELS[m]
         mine = [r for r in rows if r["method"] == m]
         eff = sum(r["effective"] == "1" for r in mine)
         c = cells[m]
