@@ -86,6 +86,12 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
         while time.monotonic() < end and any(p.get_subscription_count() == 0 for p in pub.values()):
             ex.spin_once(timeout_sec=0.05)
         assert all(p.get_subscription_count() > 0 for p in pub.values()), "the evaluator did not subscribe"
+        # Our writers see the evaluator's readers first; each reader matches our writer a moment later (DDS
+        # discovery is per side) and, reliable but volatile, drops what came before: on a loaded machine (a full
+        # make test) the first 0.4 s of features were lost once that way. Let both sides settle.
+        settle = time.monotonic() + 1.0
+        while time.monotonic() < settle:
+            ex.spin_once(timeout_sec=0.05)
         arr = MarkerArray()
         for i, (x, y, h1, d) in leaves.items():
             m = Marker(ns="leaves", id=i, type=Marker.CYLINDER, text=f"id={i} d={d} h1={h1} h={h1 + 2.8 * d}")
