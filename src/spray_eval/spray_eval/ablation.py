@@ -163,6 +163,11 @@ def cell(results, band: str, reference=None) -> dict:
     return c
 
 
+def best_gain(effective_by_gain: dict) -> float:
+    """The gain with the most effective sprays ({gain: (effective, leaves)}); a tie goes to the lower gain."""
+    return max(effective_by_gain, key=lambda g: (effective_by_gain[g][0], -g))
+
+
 def pct(x: float) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{100 * x:.0f} %"
 
@@ -173,6 +178,22 @@ def ci_text(ci) -> str:
 
 def signed_ci(ci) -> str:
     return f"{100 * ci[0]:+.0f} … {100 * ci[1]:+.0f}"
+
+
+def versus_reference(method: str, c: dict) -> str:
+    p = c.get("paired")
+    return "–" if method == REFERENCE or p is None else f"{100 * p['difference']:+.0f} ({signed_ci(p['ci'])})"
+
+
+def rate_cells(method: str, c: dict) -> str:
+    """The columns both tables share: effective, rate (CI), against (b) (CI)."""
+    return f"{c['effective']}/{c['leaves']} | {pct(c['rate'])} ({ci_text(c['ci'])}) | {versus_reference(method, c)}"
+
+
+def constraint_cells(c: dict) -> str:
+    return (
+        f"{c['fov_losses']} | {c['joint_approaches']} | {bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']}"
+    )
 
 
 def markdown(sweep, best, comparison, conditions, meta) -> str:
@@ -209,13 +230,9 @@ def markdown(sweep, best, comparison, conditions, meta) -> str:
     for band in meta["bands"]:
         for m in meta["methods"]:
             c = comparison[m][band]
-            p = c.get("paired")
-            vs = "–" if m == REFERENCE or p is None else f"{100 * p['difference']:+.0f} ({signed_ci(p['ci'])})"
             lines.append(
                 f"| {bm.band_mm(tuple(map(float, band.split('-'))))} | {METHOD_LABELS[m]} | {best[m]:g} | "
-                f"{c['effective']}/{c['leaves']} | {pct(c['rate'])} ({ci_text(c['ci'])}) | {vs} | "
-                f"{bm._f(c['converge_mean'], '.2f')} | {c['fov_losses']} | {c['joint_approaches']} | "
-                f"{bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']} |"
+                f"{rate_cells(m, c)} | {bm._f(c['converge_mean'], '.2f')} | {constraint_cells(c)} |"
             )
     if conditions:
         lines += [
@@ -230,13 +247,7 @@ def markdown(sweep, best, comparison, conditions, meta) -> str:
         for name, per_method in conditions.items():
             for m in meta["methods"]:
                 c = per_method[m]
-                p = c.get("paired")
-                vs = "–" if m == REFERENCE or p is None else f"{100 * p['difference']:+.0f} ({signed_ci(p['ci'])})"
-                lines.append(
-                    f"| {name} | {METHOD_LABELS[m]} | {c['effective']}/{c['leaves']} | {pct(c['rate'])} "
-                    f"({ci_text(c['ci'])}) | {vs} | {c['fov_losses']} | {c['joint_approaches']} | "
-                    f"{bm._f(c['min_joint_margin'], '.3f')} | {c['hard_stop_hits']} |"
-                )
+                lines.append(f"| {name} | {METHOD_LABELS[m]} | {rate_cells(m, c)} | {constraint_cells(c)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -299,7 +310,7 @@ def main(argv=None) -> int:
         for g in gains:
             rows = [r for res in sweep_res[Variant(m, g).label] for r in res["rows"]]
             sweep[m][g] = (sum(r["effective"] for r in rows), len(rows))
-        best[m] = max(gains, key=lambda g, m=m: (sweep[m][g][0], -g))
+        best[m] = best_gain(sweep[m])
     print("best gains: " + ", ".join(f"{m} {best[m]:g}" for m in methods), flush=True)
 
     print(f"ablation 2/3: comparison, {len(methods)} methods × {len(bands)} bands × {a.runs} runs", flush=True)
