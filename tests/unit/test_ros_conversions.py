@@ -272,13 +272,15 @@ def test_topic_names_match_the_architecture_page():
     assert topics.TWIST_CMD == "/servo/twist_cmd" and topics.JOINT_VELOCITY_CMD == "/arm/joint_velocity_cmd"
     assert topics.TRUTH_PREFIX == "/sim/truth" and topics.truth_topic("leaves") == "/sim/truth/leaves"
     assert all(t.startswith("/") for t in topics.ALL_TOPICS)
-    assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 15
+    assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 18
     assert topics.ALL_FRAMES == (
         "odom",
         "base_link",
         "arm_base_link",
+        "hand_camera_link",
         "hand_camera_optical",
         "nozzle_link",
+        "scene_camera_link",
         "scene_camera_optical",
     )
     with open(os.path.join(os.path.dirname(__file__), "..", "..", "docs", "ARCHITECTURE.md")) as f:

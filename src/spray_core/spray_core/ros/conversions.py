@@ -16,12 +16,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import TransformStamped, TwistStamped
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from ..camera import PinholeCamera
 from ..errors import InvalidInputError
+from ..transforms import quaternion_of
 
 # encoding -> channels; every supported encoding has 8-bit channels.
 CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1}
@@ -287,6 +288,22 @@ def array_to_twist_stamped(velocity, stamp=None, frame_id: str = "") -> TwistSta
     msg.header.frame_id = frame_id
     msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(x) for x in v[:3])
     msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = (float(x) for x in v[3:])
+    return msg
+
+
+# Transforms ----------------------------------------------------------------------------------------
+
+
+def transform_stamped(T: np.ndarray, parent: str, child: str, stamp=None) -> TransformStamped:
+    """A 4x4 transform parent <- child (the child's pose in the parent) -> geometry_msgs/TransformStamped."""
+    msg = TransformStamped()
+    msg.header.stamp = _as_stamp(stamp)
+    msg.header.frame_id = parent
+    msg.child_frame_id = child
+    t = msg.transform.translation
+    t.x, t.y, t.z = (float(v) for v in T[:3, 3])
+    r = msg.transform.rotation
+    r.x, r.y, r.z, r.w = quaternion_of(T[:3, :3])
     return msg
 
 

@@ -71,5 +71,15 @@ AUDIT_QOS = QoSProfile(
 )
 CLOCK_QOS = COMMAND_QOS
 
+# /tf and /tf_static as tf2_ros's broadcasters offer them (DynamicBroadcasterQoS: depth 100; StaticBroadcasterQoS:
+# transient local, depth 1), so stock listeners, RViz and Foxglove match them.
+TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+TF_STATIC_QOS = LATCHED_QOS
+
 # /planner/path: reliable, depth 1, and latched so a viewer that joins late still gets the current path.
 PATH_QOS = LATCHED_QOS

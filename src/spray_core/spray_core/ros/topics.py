@@ -32,6 +32,11 @@ NOZZLE = "/spray/nozzle"  # std_msgs/Bool
 PATH = "/planner/path"  # nav_msgs/Path
 TASK_STATE = "/planner/task_state"  # spray_interfaces/SprayTaskState
 
+# Robot description and transforms (standard names and types, as robot_state_publisher and tf2_ros) -------------
+ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String, the URDF; transient local
+TF = "/tf"  # tf2_msgs/TFMessage: the arm's joints (state publisher), odom -> base_link (odometry: the simulator)
+TF_STATIC = "/tf_static"  # tf2_msgs/TFMessage, the fixed joints; transient local
+
 # Every node ----------------------------------------------------------------------------------------
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 
@@ -51,8 +56,10 @@ def truth_topic(name: str) -> str:
 ODOM = "odom"  # fixed to the ground; the crop row lies along +x
 BASE_LINK = "base_link"  # platform: x forward, y left, z up, z = 0 on the ground
 ARM_BASE_LINK = "arm_base_link"  # arm mount (fixed transform, spray_core.arm_model)
+HAND_CAMERA_LINK = "hand_camera_link"  # eye-in-hand camera body (REP-103: x along the optical axis)
 HAND_CAMERA_OPTICAL = "hand_camera_optical"  # eye-in-hand camera, optical (z along the view, x right, y down)
 NOZZLE_LINK = "nozzle_link"  # nozzle tip, z along the spray
+SCENE_CAMERA_LINK = "scene_camera_link"  # scene camera body (x along the optical axis)
 SCENE_CAMERA_OPTICAL = "scene_camera_optical"  # forward-looking scene camera, optical
 
 ALL_TOPICS = (
@@ -70,6 +77,18 @@ ALL_TOPICS = (
     NOZZLE,
     PATH,
     TASK_STATE,
+    ROBOT_DESCRIPTION,
+    TF,
+    TF_STATIC,
     DIAGNOSTICS,
 )
-ALL_FRAMES = (ODOM, BASE_LINK, ARM_BASE_LINK, HAND_CAMERA_OPTICAL, NOZZLE_LINK, SCENE_CAMERA_OPTICAL)
+ALL_FRAMES = (
+    ODOM,
+    BASE_LINK,
+    ARM_BASE_LINK,
+    HAND_CAMERA_LINK,
+    HAND_CAMERA_OPTICAL,
+    NOZZLE_LINK,
+    SCENE_CAMERA_LINK,
+    SCENE_CAMERA_OPTICAL,
+)
