@@ -413,6 +413,7 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
         "recorder": ("spray_bag", "record"),
         "evaluator": ("spray_eval", "spray_evaluator"),
         "arm_guard": ("spray_arm_driver", "arm_guard"),
+        "state_publisher": ("spray_description", "state_publisher"),
     }
     assert {k: (v.package, v.executable) for k, v in by_name.items()} == expected
     assert g.settings["arm_guard"] == "arm_guard" and not by_name["arm_guard"].required

@@ -61,6 +61,15 @@ nodes:
       output_dir: ${run_dir}
     outputs: {results: "${run_dir}/results.json"}
 
+  # The robot's description for viewers and the bag (spray_description): /robot_description, /tf_static and the
+  # arm's joints on /tf from /joint_states (odom -> base_link on /tf is the simulator's, the odometry source).
+  # Before the simulator, so the static transforms and the description are there from its first frame.
+  - name: state_publisher
+    package: spray_description
+    executable: state_publisher
+    params_files: [pkg://spray_description/config/state_publisher.yaml]
+    required: false             # viewers lose the arm's frames, the run goes on
+
   # Priorities (where permitted; else the node runs at the normal one and the launcher says so): the world and the
   # control chain before anything else on the machine (the realtime benchmark: docs/RESULTS.md §5), the scene
   # localizer after them, the evaluator and the recorder at the normal priority.

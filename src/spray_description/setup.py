@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "spray_description"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Spray arm maintainers",
+    maintainer_email="maintainers@spray-arm.dev",
+    description="The robot's description on the graph: /robot_description, /tf_static and /tf from /joint_states.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "state_publisher = spray_description.state_publisher_node:main",
+        ],
+    },
+)
