@@ -1,6 +1,7 @@
 """The simulator node (console script `simulator`): a thin ROS shell over `spray_sim.simulation.Simulation`.
 
-Publishes both cameras (image_raw + camera_info), /joint_states, /clock (lockstep) and the ground truth under
+Publishes both cameras (image_raw + camera_info), /joint_states with odom -> base_link on /tf (the simulated
+robot's odometry), /clock (lockstep) and the ground truth under
 /sim/truth/ (`truth_messages.py`, the package README); subscribes /arm/joint_velocity_cmd and /spray/nozzle.
 
 Modes (parameter `mode`):
@@ -43,6 +44,7 @@ from spray_core.ros.conversions import ns_to_stamp, stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter
 from spray_core.ros.node import run_node
 from spray_core.ros.params import Params, check_unknown_parameters, declare_config
+from tf2_msgs.msg import TFMessage
 
 from . import truth_messages as tm
 from .commands import CommandTiming, joint_velocities
@@ -109,6 +111,7 @@ class SimulatorNode(Node):
         self.pub_scene = self.create_publisher(Image, topics.SCENE_IMAGE, qos.SENSOR_QOS)
         self.pub_scene_info = self.create_publisher(CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+        self.pub_tf = self.create_publisher(TFMessage, topics.TF, qos.TF_QOS)  # odom -> base_link (odometry)
         T = topics.truth_topic
         self.pub_truth = {
             "leaves": self.create_publisher(MarkerArray, T("leaves"), qos.LATCHED_QOS),
@@ -290,6 +293,7 @@ class SimulatorNode(Node):
             self.outbox.emit(self.pub_truth["events"], msg)
         if "joint_state" in events:
             self.outbox.emit(self.pub_joints, tm.joint_state(*self.sim.joint_state(), stamp))
+            self.outbox.emit(self.pub_tf, tm.odom_transform(self.sim, stamp))
         if "hand" in events:
             # The control chain's input goes first; the truth, the hand-feature markers and the scene camera
             # (the costliest render and message) are built and sent after it (`_send_after_hand`), while the

@@ -1,6 +1,7 @@
 """The simulator's outgoing messages, built from plain simulation state (message classes, no Node): joint states,
-camera frames, the ground truth under /sim/truth/ (see the package README), the arm's and the valve's events
-(/sim/truth/events), and the text and values of the simulator's /diagnostics status."""
+odom -> base_link on /tf (the simulator is the odometry source), camera frames, the ground truth under /sim/truth/
+(see the package README), the arm's and the valve's events (/sim/truth/events), and the text and values of the
+simulator's /diagnostics status."""
 
 from __future__ import annotations
 
@@ -15,7 +16,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from spray_core.arm_model import ACTIVE_JOINTS
 from spray_core.ros import topics  # names only, no rclpy
-from spray_core.ros.conversions import array_to_image, camera_to_camera_info
+from spray_core.ros.conversions import array_to_image, camera_to_camera_info, transform_stamped
+from spray_core.transforms import quaternion_of as quaternion  # tm.quaternion: one implementation
+from tf2_msgs.msg import TFMessage
 
 from .commands import percentile_ms
 
@@ -24,15 +27,6 @@ ARM_EVENT_TEXTS = {
     "halt": "arm halted by the simulator (lockstep timeout)",
     "rest": "arm at rest",
 }
-
-
-def quaternion(R: np.ndarray):
-    """(x, y, z, w) of a rotation matrix."""
-    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1])
-    return x, y, z, w
 
 
 def set_pose(pose, T: np.ndarray) -> None:
@@ -52,6 +46,12 @@ def joint_state(names, q, qd, stamp) -> JointState:
     msg.position = [float(v) for v in q]
     msg.velocity = [float(v) for v in qd]
     return msg
+
+
+def odom_transform(sim, stamp) -> TFMessage:
+    """/tf odom -> base_link: the simulated robot's odometry (its platform pose, jolts included; a real robot's
+    odometry publishes the same transform), stamped like the joint states it goes out with."""
+    return TFMessage(transforms=[transform_stamped(sim.world_from_base(), topics.ODOM, topics.BASE_LINK, stamp)])
 
 
 def camera_messages(sim, which: str, img, stamp):
