@@ -1,5 +1,7 @@
 """Homogeneous transforms with numpy (4x4 matrices, REP-103 right-handed frames)."""
 
+import math
+
 import numpy as np
 
 
@@ -49,17 +51,18 @@ def quaternion_of(R: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation matrix, w >= 0. Shepperd's method: the largest of the four diagonal
     combinations is the square root taken, the rest come from off-diagonal sums, so every component is exact to
     rounding (a square root of each loses half the digits of a small component: 1e-8 instead of 1e-16)."""
-    m = np.asarray(R, dtype=float)
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    i = int(np.argmax([m[0, 0], m[1, 1], m[2, 2], trace]))
+    m = np.asarray(R, dtype=float)[:3, :3].tolist()  # plain floats: 10x faster than numpy scalars here
+    trace = m[0][0] + m[1][1] + m[2][2]
+    diagonal = (m[0][0], m[1][1], m[2][2], trace)
+    i = diagonal.index(max(diagonal))
     if i == 3:
-        s = 2.0 * np.sqrt(1.0 + trace)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4.0]
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = [(m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s, s / 4.0]
     else:
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(max(1.0 + m[i, i] - m[j, j] - m[k, k], 0.0))
-        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
-        q[i], q[j], q[k] = s / 4.0, (m[j, i] + m[i, j]) / s, (m[k, i] + m[i, k]) / s
+        s = 2.0 * math.sqrt(max(1.0 + m[i][i] - m[j][j] - m[k][k], 0.0))
+        q = [0.0, 0.0, 0.0, (m[k][j] - m[j][k]) / s]
+        q[i], q[j], q[k] = s / 4.0, (m[j][i] + m[i][j]) / s, (m[k][i] + m[i][k]) / s
     if q[3] < 0.0:
         q = [-v for v in q]
     return float(q[0]), float(q[1]), float(q[2]), float(q[3])

@@ -30,23 +30,24 @@ class Joint:
     origin: np.ndarray  # 4x4, parent link <- joint frame at zero position
     axis: np.ndarray  # unit vector in the joint frame
 
+    def __post_init__(self):
+        # Rodrigues' rotation about the axis, R(a) = I + sin(a) K + (1 - cos(a)) K^2, in the parent's axes:
+        # origin R(a) = origin + sin(a) origin K + (1 - cos(a)) origin K^2 (3 array operations a joint state)
+        x, y, z = self.axis
+        k = np.zeros((4, 4))
+        k[:3, :3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
+        object.__setattr__(self, "_origin_k", self.origin @ k)
+        object.__setattr__(self, "_origin_k2", self.origin @ k @ k)
+
     def transform(self, position: float = 0.0) -> np.ndarray:
         """parent <- child at `position` (rad for revolute/continuous, m for prismatic)."""
         if self.type == FIXED:
             return self.origin
-        motion = np.eye(4)
         if self.type == "prismatic":
+            motion = np.eye(4)
             motion[:3, 3] = self.axis * position
-        else:
-            motion[:3, :3] = _axis_angle(self.axis, position)
-        return self.origin @ motion
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' rotation about the unit `axis`."""
-    x, y, z = axis
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+            return self.origin @ motion
+        return self.origin + math.sin(position) * self._origin_k + (1.0 - math.cos(position)) * self._origin_k2
 
 
 def _floats(text: str | None, n: int, what: str, default: tuple) -> np.ndarray:

@@ -301,7 +301,7 @@ def transform_stamped(T: np.ndarray, parent: str, child: str, stamp=None) -> Tra
     msg.header.frame_id = parent
     msg.child_frame_id = child
     t = msg.transform.translation
-    t.x, t.y, t.z = (float(v) for v in T[:3, 3])
+    t.x, t.y, t.z = T[:3, 3].tolist()
     r = msg.transform.rotation
     r.x, r.y, r.z, r.w = quaternion_of(T[:3, :3])
     return msg
