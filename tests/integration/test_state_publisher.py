@@ -133,7 +133,7 @@ def run(module_ros_domain):
     finally:
         outputs = {}
         for name, proc in procs.items():
-            stop_process(proc, timeout=5.0)
+            out[f"{name}_exit"] = stop_process(proc, timeout=5.0)
             outputs[name] = proc.stdout.read()
         executor.shutdown()
         probe.destroy_node()
@@ -150,6 +150,8 @@ def static_edges(msg: TFMessage) -> dict:
 def test_processes_ran_and_publish_the_stock_tf_type(run):
     assert run["sim_code"] == 0, run["outputs"].get("sim")
     assert run["sp_alive"], run["outputs"].get("sp")
+    # stopped by SIGTERM like every node: its spin loop ends, exit 0, no traceback
+    assert run["sp_exit"] == 0 and "Traceback" not in run["outputs"]["sp"], run["outputs"]["sp"]
     assert run["tf_hashes"] == {STOCK_TF_MESSAGE_HASH}
     assert {"state_publisher", "simulator"} <= run["tf_publishers"]
 
