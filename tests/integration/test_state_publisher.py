@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -67,6 +68,7 @@ class Probe(Node):
             (TFMessage, topics.TF_STATIC, qos.TF_STATIC_QOS),
             (JointState, topics.JOINT_STATES, qos.AUDIT_QOS),
             (PoseStamped, topics.truth_topic("base_pose"), qos.AUDIT_QOS),
+            (DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
         ):
             self.create_subscription(msg_type, topic, lambda m, t=topic: self.msgs[t].append(m), profile)
 
@@ -121,6 +123,21 @@ def run(module_ros_domain):
         spin_until(executor, lambda: procs["sim"].poll() is not None, 60.0)
         spin_until(executor, lambda: False, 1.0)  # drain
         out["sim_code"] = procs["sim"].poll()
+        out["msgs"] = {k: list(v) for k, v in probe.msgs.items()}  # the run's, before the test's own input
+        # bad input: a joint state whose names and positions disagree is refused with an ERROR on /diagnostics
+        bad_pub = probe.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+        spin_until(executor, lambda: False, 0.5)  # matched
+
+        def refused():
+            bad_pub.publish(JointState(name=list(ACTIVE_JOINTS), position=[0.1]))
+            return any(
+                st.level == DiagnosticStatus.ERROR and "joint state rejected" in st.message
+                for arr in probe.msgs[topics.DIAGNOSTICS]
+                for st in arr.status
+                if st.name.startswith("state_publisher")
+            )
+
+        out["refused"] = spin_until(executor, refused, 10.0)
         # a late joiner: the description and the static transforms are still there for it
         late = Node("late_joiner", context=context)
         got = defaultdict(list)
@@ -139,7 +156,6 @@ def run(module_ros_domain):
         probe.destroy_node()
         rclpy.shutdown(context=context)
     out["outputs"] = outputs
-    out["msgs"] = probe.msgs
     return out
 
 
@@ -216,6 +232,11 @@ def test_tf_carries_odom_to_base_link_from_the_simulator(run):
         assert np.allclose(odom[s], truth[s], atol=1e-9)
     xs = [odom[s][0, 3] for s in sorted(odom)]
     assert xs[-1] > xs[0]  # the platform drives along +x
+
+
+def test_a_bad_joint_state_is_refused_on_diagnostics(run):
+    assert run["refused"], "no ERROR 'joint state rejected' from the state publisher on /diagnostics"
+    assert "joint state has 4 names but 1 positions" in run["outputs"]["sp"]  # and logged
 
 
 def test_a_late_joiner_gets_the_robot_description_and_the_static_transforms(run):
