@@ -272,3 +272,22 @@ def test_quaternion_of_is_exact_to_rounding_for_any_rotation():
             ]
         )
         assert np.allclose(M, R, atol=1e-14), R
+
+
+def test_simulator_odometry_message_is_its_platform_pose(sim):
+    from builtin_interfaces.msg import Time
+
+    from spray_sim import truth_messages as tm
+
+    msg = tm.odom_transform(sim, Time(sec=2, nanosec=7))
+    (t,) = msg.transforms
+    assert (t.header.frame_id, t.child_frame_id, t.header.stamp.sec, t.header.stamp.nanosec) == (
+        topics.ODOM,
+        topics.BASE_LINK,
+        2,
+        7,
+    )
+    T = sim.world_from_base()
+    x, y, z, w = t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w
+    assert np.allclose([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z], T[:3, 3])
+    assert np.allclose((x, y, z, w), tf.quaternion_of(T[:3, :3]))
