@@ -1,5 +1,7 @@
 """The offline reproduction of the paper's simulation: the behaviour the paper reports, on rendered images."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -39,11 +41,46 @@ def test_fig9_baseline_leaves_the_joint_range_and_the_potential_field_does_not()
     assert summary["potential_field"]["cycles_to_converge"] is not None
 
 
-def test_fig8_potential_field_keeps_the_leaf_in_the_region():
-    _, summary = ps.run_scenario(ps.SCENARIOS["fig8"])
-    pf = summary["potential_field"]
+@pytest.fixture(scope="module")
+def fig8():
+    return ps.run_scenario(ps.SCENARIOS["fig8"])
+
+
+def test_fig8_baseline_loses_the_leaf_and_the_potential_field_keeps_it_in_the_region(fig8):
+    _, summary = fig8
+    bl, pf = summary["baseline"], summary["potential_field"]
+    assert bl["min_distance_to_fov_border_px"] < 0.0 and bl["lost_target_at_cycle"] is not None
     assert pf["lost_target_at_cycle"] is None and pf["min_distance_to_fov_border_px"] > 0.0
     assert pf["cycles_to_converge"] is not None
+
+
+def test_fig8_the_potential_field_keeps_the_leaf_in_at_the_baselines_gain_too():
+    scenario = ps.SCENARIOS["fig8"]
+    pf = ps.summarize(ps.PaperSimulation(scenario, gain=scenario.baseline_gain).run("potential_field"))
+    assert pf["lost_target_at_cycle"] is None and pf["min_distance_to_fov_border_px"] > 0.0
+
+
+def test_fig8_the_baseline_keeps_the_leaf_in_at_the_improved_methods_gain():
+    # The loss is the lag of a low gain, not the start: at λ = 8 s⁻¹ the same start stays in M.
+    bl = ps.summarize(ps.PaperSimulation(replace(ps.SCENARIOS["fig8"], baseline_gain=None)).run("baseline"))
+    assert bl["lost_target_at_cycle"] is None and bl["min_distance_to_fov_border_px"] > 0.0
+
+
+def test_latency_holds_the_joints_until_the_first_twist_arrives():
+    scenario = replace(ps.SCENARIOS["fig7"], cycles=5, latency_cycles=2)
+    q = np.array(ps.PaperSimulation(scenario).run("baseline").q)
+    np.testing.assert_array_equal(q[0], q[2])
+    assert np.max(np.abs(q[3] - q[2])) > 1e-3
+
+
+def test_steady_error_only_after_the_error_settles():
+    err = np.zeros((30, 3))
+    assert ps.first_settled(err, np.zeros(3)) == 0
+    err[:12, 0] = 50.0  # a transient of 12 cycles, then 2 px
+    err[12:, 0] = 2.0
+    assert ps.first_settled(err, np.zeros(3)) == 12
+    err[-1, 0] = 9.0  # leaves the band at the last cycle: never settled
+    assert ps.first_settled(err, np.zeros(3)) is None
 
 
 def test_main_writes_the_table_and_plots(tmp_path, capsys):
