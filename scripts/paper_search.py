@@ -90,24 +90,23 @@ def search_fig9() -> list:
             if sim is None:
                 continue
             valid += 1
-            bl = ps.summarize(sim.run("baseline"))
-            m = bl["min_joint_margin_rad"]
-            depth = max(-m[0], -m[2])  # how far the worse of q1, q3 goes past its range
-            if closest is None or min(-m[0], -m[2]) > closest[0]:
-                closest = (min(-m[0], -m[2]), (x, *off), m)
+            m = ps.summarize(sim.run("baseline"))["min_joint_margin_rad"]
             q1_out += m[0] < 0
-            if not (m[0] < 0 and m[2] < 0) or depth <= 0:
-                continue
-            q13_out += 1
-            pf = ps.summarize(sim.run("potential_field"))
-            if min(pf["min_joint_margin_rad"]) > 0.0:
-                both.append(((x, *off), bl, pf))
+            past = min(-m[0], -m[2])  # > 0: both q1 and q3 past their ranges
+            pf = None
+            if past > 0:
+                q13_out += 1
+                pf = ps.summarize(sim.run("potential_field"))["min_joint_margin_rad"]
+                if min(pf) > 0.0:
+                    both.append(((x, *off), m, pf))
+            if closest is None or past > closest[0]:
+                closest = (past, (x, *off), m, pf)
         rows.append((y, z, valid, q1_out, q13_out, both, closest))
-        cl = (
-            "-"
-            if closest is None
-            else f"x0, offset {np.round(closest[1], 3).tolist()}: margins {np.round(closest[2], 2).tolist()}"
-        )
+        cl = "-"
+        if closest is not None:
+            cl = f"{np.round(closest[1], 3).tolist()}: baseline {np.round(closest[2], 2).tolist()}"
+            if closest[3] is not None:
+                cl += f", improved {np.round(closest[3], 2).tolist()}"
         print(f"| {y:+.2f}, {z:+.2f} | {valid} | {q1_out} | {q13_out} | {len(both)} | {cl} |", flush=True)
     return rows
 
@@ -141,7 +140,7 @@ def main() -> None:
         print(f"lanes: x0 in {LANE_X} m, offsets {len(OFFSETS_FIG9)} (x, y in ±0.08 m, z +0.1 m), 36 cycles")
         print(
             "| lane y, z (m) | valid starts | baseline q1 past | baseline q1 and q3 past | of those, improved in "
-            "range | closest (baseline margins q1, q2, q3) |"
+            "range | closest (x0, dx, dy, dz): joint margins q1, q2, q3 (rad) |"
         )
         print("|---|---|---|---|---|---|")
         search_fig9()

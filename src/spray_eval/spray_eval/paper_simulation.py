@@ -10,6 +10,7 @@ at the visual rate. As in the paper, the robot stands still and the crop moves t
 
 Four scenarios, each run with the improved potential field and the baseline of the paper's reference [6]:
 attraction only (Fig 7), field-of-view constraint (Fig 8), joint-limit constraint (Fig 9), everything (Fig 10).
+The conditions of Fig 8 and Fig 9 come from the grid searches of scripts/paper_search.py (docs/RESULTS.md §1).
 Run: `python -m spray_eval.paper_simulation --out out/paper_sim` (`make paper-sim`).
 """
 
