@@ -25,7 +25,8 @@ BASELINE_GAINS = (8.0, 4.0, 2.0, 1.5, 1.0)  # s⁻¹; 8 is the improved method's
 LANES_Y = (-0.30, -0.25, -0.20, -0.15)  # m, base_link y of the desired pose at t = 0 (the crop's lane)
 LANES_Z = (-0.17, -0.10, -0.03)
 LANE_X = (-0.30, -0.15, 0.0, 0.15, 0.30)  # m, where along the lane the desired pose is at t = 0
-OFFSETS_FIG9 = tuple(itertools.product((-0.08, 0.0, 0.08), (-0.08, 0.0, 0.08), (0.1,)))
+OFFSETS_FIG9 = tuple(itertools.product((-0.12, 0.0, 0.12), (-0.12, 0.0, 0.12), (0.1,)))
+LATENCIES_FIG9 = (0, 2, 3)  # a delayed loop overshoots: the one way past the waist's range short of the reach's end
 
 
 def valid_start(sim: ps.PaperSimulation) -> bool:
@@ -83,10 +84,11 @@ def search_fig8() -> list:
 def search_fig9() -> list:
     base = ps.SCENARIOS["fig9"]
     rows = []
-    for y, z in itertools.product(LANES_Y, LANES_Z):
+    for latency, y, z in itertools.product(LATENCIES_FIG9, LANES_Y, LANES_Z):
         valid, q1_out, q13_out, both, closest = 0, 0, 0, [], None
         for x, off in itertools.product(LANE_X, OFFSETS_FIG9):
-            sim = simulation(replace(base, desired_start=(x, y, z), initial_offset=off))
+            sc = replace(base, desired_start=(x, y, z), initial_offset=off, latency_cycles=latency)
+            sim = simulation(sc)
             if sim is None:
                 continue
             valid += 1
@@ -101,13 +103,13 @@ def search_fig9() -> list:
                     both.append(((x, *off), m, pf))
             if closest is None or past > closest[0]:
                 closest = (past, (x, *off), m, pf)
-        rows.append((y, z, valid, q1_out, q13_out, both, closest))
+        rows.append((latency, y, z, valid, q1_out, q13_out, both, closest))
         cl = "-"
         if closest is not None:
             cl = f"{np.round(closest[1], 3).tolist()}: baseline {np.round(closest[2], 2).tolist()}"
             if closest[3] is not None:
                 cl += f", improved {np.round(closest[3], 2).tolist()}"
-        print(f"| {y:+.2f}, {z:+.2f} | {valid} | {q1_out} | {q13_out} | {len(both)} | {cl} |", flush=True)
+        print(f"| {latency} | {y:+.2f}, {z:+.2f} | {valid} | {q1_out} | {q13_out} | {len(both)} | {cl} |", flush=True)
     return rows
 
 
@@ -137,12 +139,12 @@ def main() -> None:
         print("|---|---|---|---|---|---|---|")
         search_fig8()
     else:
-        print(f"lanes: x0 in {LANE_X} m, offsets {len(OFFSETS_FIG9)} (x, y in ±0.08 m, z +0.1 m), 36 cycles")
+        print(f"lanes: x0 in {LANE_X} m, offsets {len(OFFSETS_FIG9)} (x, y in ±0.12 m, z +0.1 m), 36 cycles")
         print(
-            "| lane y, z (m) | valid starts | baseline q1 past | baseline q1 and q3 past | of those, improved in "
-            "range | closest (x0, dx, dy, dz): joint margins q1, q2, q3 (rad) |"
+            "| latency (cycles) | lane y, z (m) | valid starts | baseline q1 past | baseline q1 and q3 past "
+            "| of those, improved in range | closest (x0, dx, dy, dz): joint margins q1, q2, q3 (rad) |"
         )
-        print("|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|")
         search_fig9()
     print(f"({time.monotonic() - t0:.0f} s)")
 
