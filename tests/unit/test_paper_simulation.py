@@ -41,6 +41,15 @@ def test_fig9_baseline_leaves_the_joint_range_and_the_potential_field_does_not()
     assert summary["potential_field"]["cycles_to_converge"] is not None
 
 
+def test_fig9_at_the_reachs_end_the_baseline_passes_the_waist_and_the_lower_arm():
+    # The paper's Fig 9 pair, where the search finds it; the improved method holds the waist there but not the
+    # lower arm (docs/RESULTS.md §1), so only its waist and its distance from the baseline are asserted.
+    _, summary = ps.run_scenario(ps.SCENARIOS["fig9_reach_end"])
+    bl, pf = summary["baseline"]["min_joint_margin_rad"], summary["potential_field"]["min_joint_margin_rad"]
+    assert bl[0] < 0.0 and bl[2] < 0.0
+    assert pf[0] > 0.0 and min(pf) > min(bl) + 0.5
+
+
 @pytest.fixture(scope="module")
 def fig8():
     return ps.run_scenario(ps.SCENARIOS["fig8"])

@@ -101,6 +101,19 @@ SCENARIOS = {
         desired_start=(0.18, -0.263, -0.168),
         notes="camera starts high, lane near the elbow's limit",
     ),
+    # The closest case of scripts/paper_search.py fig9 to the paper's Fig 9 (not reproduced): the crop carries the
+    # desired pose past the end of the reach, the baseline follows it with the waist and the lower arm past their
+    # ranges; the improved method nearly holds the waist, but the crop's feed-forward takes its lower arm past too.
+    "fig9_reach_end": Scenario(
+        "fig9_reach_end",
+        "Fig 9 (reach's end)",
+        "joint-limit constraint, the crop leaving the reach",
+        False,
+        True,
+        (0.0, 0.0, 0.1),
+        desired_start=(-0.30, -0.15, -0.10),
+        notes="the crop carries the desired pose past the waist's and the lower arm's ranges",
+    ),
     # Everything, from a start inside both influence bands (the leaf at u ≈ 750 px, the waist 0.22 rad from its
     # limit), so that every term of eq. (14) acts.
     "fig10": Scenario("fig10", "Fig 10", "improved potential field (everything)", True, True, (0.12, 0.07, 0.05)),
