@@ -3,8 +3,8 @@
 Fig 8: the baseline of ref. [6] takes the leaf's centroid out of the field-of-view region M (u, v ∈ [200, 800]) while
 the improved method (field-of-view term only) keeps it in. Grid: the loop's latency × the baseline's own gain ×
 starting offsets. Fig 9: the baseline drives the waist (q1) and the lower arm (q3) past their ranges while the
-improved method (joint-limit term only) keeps every joint in range. Grid: lanes (y, z of the desired pose) × where
-along the lane the servo starts × starting offsets. A start counts only if it is inside every joint range with the
+improved method (joint-limit term only) keeps every joint in range. Grid: the loop's latency × lanes (y, z of the
+desired pose) × where along the lane the servo starts × starting offsets. A start counts only if it is inside every joint range with the
 whole leaf in the image and its centroid inside M. Prints one table row per condition and the representative start.
 Run: scripts/run.sh python scripts/paper_search.py fig8|fig9
 """
