@@ -4,8 +4,9 @@ Fig 8: the baseline of ref. [6] takes the leaf's centroid out of the field-of-vi
 the improved method (field-of-view term only) keeps it in. Grid: the loop's latency × the baseline's own gain ×
 starting offsets. Fig 9: the baseline drives the waist (q1) and the lower arm (q3) past their ranges while the
 improved method (joint-limit term only) keeps every joint in range. Grid: the loop's latency × lanes (y, z of the
-desired pose) × where along the lane the servo starts × starting offsets. A start counts only if it is inside every joint range with the
-whole leaf in the image and its centroid inside M. Prints one table row per condition and the representative start.
+desired pose) × where along the lane the servo starts × starting offsets. A start counts only if it is inside every
+joint range with the whole leaf in the image and its centroid inside M. Prints one table row per condition and the
+representative start (Fig 8) or the worst case (Fig 9).
 Run: scripts/run.sh python scripts/paper_search.py fig8|fig9
 """
 
