@@ -2,7 +2,9 @@
 # One-command setup: a virtual environment with the exact versions of requirements.lock (what the project runs and
 # builds with) and requirements-dev.lock (tests, lint; SPRAY_DEV=0 leaves them out, e.g. on a robot), then a colcon
 # build of every package under src/ into ros2_ws/install. Idempotent: it reinstalls only when a lock file changed
-# and rebuilds only when colcon finds something to do.
+# and runs colcon only when something colcon installs changed since its last successful build (BUILD_STAMP: every
+# file's path under src/, the contents of all but the Python sources, which the symlink install links; the venv's
+# lock stamp; this script). SPRAY_BUILD=1 builds anyway.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
@@ -42,8 +44,27 @@ fi
 env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH \
   "$VENV/bin/python" "$ROOT/scripts/fix_rosidl_cmake_paths.py" --prefix "$VENV"
 
-echo "setup: colcon build of src/ into ros2_ws/install"
+BUILD_STAMP="$ROOT/ros2_ws/.build-inputs.sha256"
+build_inputs() {
+  # What a colcon build depends on (--symlink-install: a Python source's edit is live, a new or removed file is
+  # not); __pycache__, egg-info and pytest caches are products, not inputs.
+  cd "$ROOT"
+  find src \( -name __pycache__ -o -name '*.egg-info' -o -name .pytest_cache \) -prune -o -type f ! -name '*.pyc' \
+    -print | LC_ALL=C sort > "$1.paths"
+  grep -v '\.py$' "$1.paths" | tr '\n' '\0' | xargs -0 -r sha256sum
+  cat "$1.paths" "$STAMP" "$ROOT/scripts/setup.sh"
+  rm -f "$1.paths"
+}
 mkdir -p "$ROOT/ros2_ws"
+inputs="$(build_inputs "$ROOT/ros2_ws/.build-inputs" | sha256sum | cut -d' ' -f1)"
+if [ "${SPRAY_BUILD:-0}" != 1 ] && [ -f "$ROOT/ros2_ws/install/setup.bash" ] \
+  && [ "$(cat "$BUILD_STAMP" 2>/dev/null)" = "$inputs" ]; then
+  echo "setup: ros2_ws/install is up to date with src/ (no colcon build; SPRAY_BUILD=1 forces one)"
+  echo "setup: done"
+  exit 0
+fi
+rm -f "$BUILD_STAMP"  # a build that fails or is interrupted leaves none: the next setup builds again
+echo "setup: colcon build of src/ into ros2_ws/install"
 cd "$ROOT/ros2_ws"
 set +e
 env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH \
@@ -55,4 +76,5 @@ colcon_rc=${PIPESTATUS[0]}
 set -e
 [ "$colcon_rc" = 0 ] || { echo "setup: colcon build failed (exit $colcon_rc), see ros2_ws/log/latest_build" >&2; exit 1; }
 test -f "$ROOT/ros2_ws/install/setup.bash" || { echo "setup: colcon build failed" >&2; exit 1; }
+echo "$inputs" > "$BUILD_STAMP"
 echo "setup: done"
