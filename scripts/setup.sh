@@ -44,7 +44,7 @@ fi
 env -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u LD_LIBRARY_PATH \
   "$VENV/bin/python" "$ROOT/scripts/fix_rosidl_cmake_paths.py" --prefix "$VENV"
 
-BUILD_STAMP="$ROOT/ros2_ws/.build-inputs.sha256"
+BUILD_STAMP="$ROOT/ros2_ws/install/.spray-build-inputs.sha256"  # in the install: make clean drops it too
 build_inputs() {
   # What a colcon build depends on (--symlink-install: a Python source's edit is live, a new or removed file is
   # not); __pycache__, egg-info and pytest caches are products, not inputs.
