@@ -30,6 +30,7 @@ from spray_arm_driver.config import DriverNodeConfig
 from spray_core.config import ConfigError, from_values, to_values
 from spray_launch.cli import DEFAULT_GRAPH, find_graph
 from spray_launch.graph import build_graph, load_graph_file, node_parameter_values
+from spray_launch.validation import RCL_PARAMETERS  # rclpy's own parameters on every node
 from spray_perception.config import MomentExtractorConfig, SceneLocalizerConfig
 from spray_planner.config import PlannerConfig
 from spray_sim.config import SimulatorConfig
@@ -45,8 +46,6 @@ NODE_CONFIGS = {
     "velocity_driver": DriverNodeConfig,
     "evaluator": EvaluatorConfig,
 }
-# Parameters rclpy declares on every node itself (not settings of a configuration).
-RCL_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
 
 @dataclass(frozen=True)

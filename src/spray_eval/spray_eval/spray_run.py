@@ -31,6 +31,7 @@ from spray_core.methods import METHODS, POTENTIAL_FIELD
 from spray_launch.cli import DEFAULT_GRAPH, add_override_argument, find_graph
 from spray_launch.graph import LaunchError, build_graph, load_graph_file, parse_override, resolve_programs
 from spray_launch.supervisor import Supervisor, make_run_dir
+from spray_launch.validation import validate_parameters
 
 from .evaluator_node import RESULTS_FILE
 
@@ -177,6 +178,7 @@ def main(argv=None) -> int:
         placeholder = Path("<run_dir>/scenario.yaml") if scen else None
         checked = build_graph(raw, source=path, overrides=launch_overrides(args, placeholder))
         resolve_programs(checked)
+        validate_parameters(checked)  # a mistyped --set fails here, before the run directory
         run_dir = make_run_dir(checked.settings["log_dir"], path.stem).resolve()
         scenario_file = None
         if scen:

@@ -5,7 +5,8 @@
     launch --check                           # resolve programs and params, print the command lines, start nothing
 
 Exit code: 0 normal end (a node with exit_ends_run finished, or Ctrl-C / SIGTERM), 1 a required node died,
-2 an invalid graph, override or missing program (nothing started).
+2 an invalid graph, override, node parameter (a key its typed configuration does not have, a wrong type, a value
+out of range: every one named on stderr) or missing program (nothing started).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from .graph import LaunchError, build_graph, load_graph_file, resolve_programs
 from .supervisor import Supervisor, make_run_dir
+from .validation import validate_parameters
 
 DEFAULT_GRAPH = "spray_run.yaml"
 
@@ -65,6 +67,7 @@ def main(argv=None) -> int:
         raw = load_graph_file(path)
         checked = build_graph(raw, source=path, overrides=overrides)  # validate before creating a run directory
         resolve_programs(checked)  # a missing program or params file: error before anything is created
+        validate_parameters(checked)  # a mistyped or unknown parameter too (the warnings: Supervisor.prepare)
         run_dir = make_run_dir(checked.settings["log_dir"], path.stem).resolve()
         graph = build_graph(raw, source=path, run_dir=run_dir, overrides=overrides)
         sup = Supervisor(graph, run_dir)

@@ -36,6 +36,8 @@ A graph file:
         container: control          # nodes naming the same container run in one process (settings.compose)
         shutdown_timeout: 30.0      # this node's s after SIGINT (and SIGTERM); null: settings.shutdown_timeout
         priority: {nice: -10}       # OS scheduling priority (see below); or {policy: fifo, priority: 10}
+        config: spray_planner.config:PlannerConfig   # its typed configuration, when spray_launch.validation's
+                                    # CONFIG_CLASSES does not know its program (parameters checked before start)
 
 Containers (the project's component composition, rclpy has none): with `settings.compose` true (the default),
 the nodes naming the same `container` run as one process, `spray_launch.container`, each built from its
@@ -135,6 +137,7 @@ NODE_KEYS = (
     "container",
     "shutdown_timeout",
     "priority",
+    "config",
 )
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -167,6 +170,7 @@ class NodeSpec:
     container: str | None = None  # the container it runs in (None: its own process, or compose is off)
     shutdown_timeout: float | None = None  # s it gets after SIGINT, then after SIGTERM (None: the setting's)
     priority: dict | None = None  # {"nice": n} or {"policy": "fifo"|"rr", "priority": p} (None: inherited)
+    config: str | None = None  # "module:Class" of its typed configuration (None: spray_launch.validation's registry)
 
 
 @dataclass
@@ -474,8 +478,16 @@ def _node_spec(n: dict, variables: dict, label: str) -> NodeSpec:
         pass_ros_args=_bool(n, "pass_ros_args", True, variables, label),
         shutdown_timeout=_seconds_or_none(n, "shutdown_timeout", variables, label),
         priority=_priority(substitute(n.get("priority"), variables, label), label),
+        config=_class_ref(n, "config", variables, label),
         **_composition(n, variables, label),
     )
+
+
+def _class_ref(n: dict, key: str, variables: dict, label: str) -> str | None:
+    v = substitute(n.get(key), variables, label)
+    if v is not None and (not isinstance(v, str) or not _COMPONENT_RE.match(v)):
+        raise LaunchError(f"{label}: {key} must be 'package.module:ClassName', got {v!r}")
+    return v
 
 
 def _seconds_or_none(n: dict, key: str, variables: dict, label: str) -> float | None:
@@ -532,10 +544,8 @@ def highest_priority(priorities) -> dict | None:
 
 def _composition(n: dict, variables: dict, label: str) -> dict:
     """`component` and `container` of a node, checked: a container needs the node's class and a ROS node."""
-    component = substitute(n.get("component"), variables, label)
+    component = _class_ref(n, "component", variables, label)
     container = substitute(n.get("container"), variables, label)
-    if component is not None and (not isinstance(component, str) or not _COMPONENT_RE.match(component)):
-        raise LaunchError(f"{label}: component must be 'package.module:ClassName', got {component!r}")
     if container is None:
         return {"component": component, "container": None}
     if not isinstance(container, str) or not _NAME_RE.match(container):

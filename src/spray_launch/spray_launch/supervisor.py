@@ -6,7 +6,8 @@ the supervisor triggers with SIGUSR1; the launcher knows nothing of the arm's jo
 
     graph = build_graph(load_graph_file(path), source=path, run_dir=run_dir, overrides=["method=baseline"])
     sup = Supervisor(graph, run_dir)
-    sup.prepare()            # resolves every program and params file (LaunchError before anything starts)
+    sup.prepare()            # resolves every program and params file and checks every node's parameters
+                             # against its typed configuration (LaunchError before anything starts)
     result = sup.run()       # starts, supervises until the end of the run, shuts down; RunResult
     # from a signal handler: sup.request_stop("SIGTERM")
 
@@ -58,6 +59,7 @@ from .graph import (
     resolve_programs,
     write_params_file,
 )
+from .validation import validate_parameters
 
 POLL_S = 0.05  # the main loop's wake-up period when nothing happens (a death or a stop request wakes it at once)
 CHILD_WRAPPER = Path(__file__).resolve().with_name("child.py")
@@ -233,8 +235,13 @@ class Supervisor:
     # ------------------------------------------------------------------------------------- prepare
     def prepare(self) -> list[Child]:
         """Resolve programs and params files (raises LaunchError listing every problem), write the generated
-        params files (and the containers' spec files) and the resolved graph into the run directory."""
+        params files (and the containers' spec files) and the resolved graph into the run directory. Every node's
+        merged parameters are checked against its typed configuration first (`validation.validate_parameters`:
+        one LaunchError naming each bad key, before any file is written); a node whose configuration the
+        launcher does not know is said on the console."""
         resolved = resolve_programs(self.graph, self.ament_prefix_path)
+        for warning in validate_parameters(self.graph, self.ament_prefix_path):
+            self.say(f"WARNING: {warning}")
         params_dir = self.run_dir / "params"
         logs_dir = self.run_dir / "logs"
         logs_dir.mkdir(parents=True, exist_ok=True)
