@@ -231,7 +231,7 @@ class VelocityDriverNode(Node):
 
 def main(args=None) -> int:
     # The SingleThreadedExecutor when run alone (as before; in the shipped graph the control container's executor).
-    return spin_node(VelocityDriverNode, args, executor_kind="single_threaded")
+    return spin_node(VelocityDriverNode, args, executor_kind="single_threaded", config=DriverNodeConfig)
 
 
 if __name__ == "__main__":

@@ -169,7 +169,7 @@ class EvaluatorNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(EvaluatorNode, args)
+    return spin_node(EvaluatorNode, args, config=EvaluatorConfig)
 
 
 if __name__ == "__main__":

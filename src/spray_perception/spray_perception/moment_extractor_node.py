@@ -90,7 +90,7 @@ class MomentExtractorNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(MomentExtractorNode, args)
+    return spin_node(MomentExtractorNode, args, config=MomentExtractorConfig)
 
 
 if __name__ == "__main__":

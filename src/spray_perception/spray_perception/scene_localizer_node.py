@@ -114,7 +114,7 @@ class SceneLocalizerNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(SceneLocalizerNode, args)
+    return spin_node(SceneLocalizerNode, args, config=SceneLocalizerConfig)
 
 
 if __name__ == "__main__":

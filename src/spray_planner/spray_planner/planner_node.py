@@ -306,7 +306,7 @@ class PlannerNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(PlannerNode, args)
+    return spin_node(PlannerNode, args, config=PlannerConfig)
 
 
 if __name__ == "__main__":

@@ -467,7 +467,7 @@ class SimulatorNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(SimulatorNode, args, name="simulator")
+    return run_node(SimulatorNode, args, name="simulator", config=SimulatorConfig)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import rclpy.logging
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from ..config import ConfigError
+from ..config import ConfigError, describe
 from ..errors import InvalidInputError
 
 SPIN_TIMEOUT_S = 0.05  # how often the spin loop looks at the stop flag (the latency of a stop)
@@ -82,6 +82,54 @@ class StopFlag:
         return signal.Signals(self.signum).name if self.signum else "stop requested"
 
 
+HELP_FLAGS = ("-h", "--help")
+
+
+def help_requested(args=None) -> bool:
+    """-h / --help among the program's own arguments (those before --ros-args) of `args` (rclpy's: the whole
+    argv, sys.argv when None)."""
+    argv = list(sys.argv if args is None else args)
+    if "--ros-args" in argv:
+        argv = argv[: argv.index("--ros-args")]
+    return any(a in HELP_FLAGS for a in argv)
+
+
+def _setting_line(s) -> str:
+    kind = s.type.__name__ if s.item_type is None else f"list of {s.item_type.__name__}"
+    unit = f" [{s.unit}]" if s.unit else ""
+    bound = f" in [{s.range[0]}, {s.range[1]}]" if s.range else (f" one of {list(s.choices)}" if s.choices else "")
+    default = list(s.default) if s.type is tuple else s.default
+    return f"  {s.name} ({kind}{unit}{bound}, default {default!r}): {s.description}"
+
+
+def node_help(prog: str, node_factory, config=None) -> str:
+    """The usage text of a node's program: how to give it ROS arguments, the first paragraph of its module's
+    docstring, and every parameter of its typed configuration (`config`: name, type, unit, range or choices,
+    default, description; `spray_core.config.describe`)."""
+    module = sys.modules.get(getattr(node_factory, "__module__", ""), None)
+    about = ((module.__doc__ if module is not None else None) or "").strip().split("\n\n")[0]
+    lines = [
+        f"usage: {prog} [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] [-r __node:=NAME] ...]",
+        "",
+        *([about, ""] if about else []),
+        "options:",
+        "  -h, --help  show this help (the parameters below) and exit; nothing is started",
+        "  --ros-args  ROS arguments: parameters, params files, remappings (ros2 run's conventions)",
+    ]
+    if config is not None:
+        lines += ["", f"parameters ({config.__name__}; ROS parameter name (type [unit] range, default): what):"]
+        lines += [_setting_line(s) for s in describe(config)]
+    return "\n".join(lines)
+
+
+def _print_help(node_factory, config, prog: str | None = None) -> int:
+    try:
+        print(node_help(prog or os.path.basename(sys.argv[0]), node_factory, config), flush=True)
+    except BrokenPipeError:  # `--help | head`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at the exit's flush
+    return 0
+
+
 def _wait_for_acks(nodes, timeout_s: float) -> None:
     """Wait (at most timeout_s in all) until the reliable publishers' messages are acknowledged by their
     subscribers: a node destroyed right after its last publish (the planner's nozzle=false) may otherwise take the
@@ -102,7 +150,7 @@ def _wait_for_acks(nodes, timeout_s: float) -> None:
                 pass
 
 
-def spin_node(node_factory, args=None, executor_kind: str = "events") -> int:
+def spin_node(node_factory, args=None, executor_kind: str = "events", config=None) -> int:
     """Every node's entry (`def main(args=None) -> int: return spin_node(MyNode, args)`): create the node, spin it
     until Ctrl-C / SIGTERM, then call its `on_shutdown()` (if it has one) while the context still works: the
     place to close the nozzle or zero a command before the node goes. Returns the exit code: 0, or 2 for a node
@@ -114,7 +162,12 @@ def spin_node(node_factory, args=None, executor_kind: str = "events") -> int:
 
     By the EventsExecutor: rebuilding the wait set for every callback made the SingleThreadedExecutor itself most
     of a busy node's CPU (the evaluator: 0.24 cores in a realtime run, 70 % of it in the executor).
+
+    -h / --help (before --ros-args) prints the usage with every parameter of `config` (the node's typed
+    configuration class) and returns 0 before rclpy is initialized: no node, no DDS participant, no file.
     """
+    if help_requested(args):
+        return _print_help(node_factory, config)
     return spin_nodes([node_factory], args, executor_kind)
 
 
@@ -184,7 +237,7 @@ def spin_nodes(node_factories, args=None, executor_kind: str = "events") -> int:
     return code
 
 
-def run_node(node_factory, args=None, *, name: str, executor_kind: str = "single_threaded") -> int:
+def run_node(node_factory, args=None, *, name: str, executor_kind: str = "single_threaded", config=None) -> int:
     """For a node whose own loop runs in the main thread (the simulator): create it, spin it in a thread, call
     `node.run(stop)` and return the process's exit code: 0, or 2 for an invalid configuration (said on stderr as
     "<name>: invalid configuration: ...").
@@ -192,7 +245,10 @@ def run_node(node_factory, args=None, *, name: str, executor_kind: str = "single
     SIGINT/SIGTERM only set the StopFlag `stop` (no KeyboardInterrupt raised wherever the signal lands, e.g.
     inside a take_message, issue 14.10); `run` watches it, ends, and publishes its last word (what the run did
     until the stop) before the context goes. An error after a stop signal (a publish racing the shutdown) is not
-    one; then the context is shut down, which wakes the executor, and the node destroyed."""
+    one; then the context is shut down, which wakes the executor, and the node destroyed. -h / --help: the
+    usage with `config`'s parameters, exit 0, nothing started (as `spin_node`)."""
+    if help_requested(args):
+        return _print_help(node_factory, config, name)
     stop = StopFlag().install()  # before init: a signal during startup is not lost either
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
