@@ -1,6 +1,8 @@
 # The two commands of the README: `make demo` and `make test`. Both set up first when needed.
 SHELL := /bin/bash
 RUN := scripts/run.sh
+# Python's output unbuffered through make's pipes: a run's lines appear as they happen
+export PYTHONUNBUFFERED := 1
 OUT ?= out
 
 .PHONY: setup demo test test-fast lint format paper-sim spray-run bench ablation bench-realtime faults clean

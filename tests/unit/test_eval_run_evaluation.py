@@ -424,3 +424,54 @@ def test_constraint_watch_counts_entries_into_each_condition():
     for f in frames:
         w.frame(*f)
     assert (w.fov_losses, w.joint_approaches) == (2, 2) and w.min_joint_margin == pytest.approx(0.05)
+
+
+def test_a_leaf_is_settled_once_the_task_went_on_and_its_row_then_is_the_final_one():
+    leaves = [
+        LeafInfo(0, 0.04, 0.10, 0.212, (1.20, -0.32, 0.10)),  # sprayed
+        LeafInfo(1, 0.04, 0.10, 0.212, (1.45, -0.32, 0.10)),  # never worked on
+        LeafInfo(2, 0.05, 0.15, 0.29, (1.70, -0.36, 0.15)),  # worked on, aborted
+        LeafInfo(3, 0.04, 0.10, 0.212, (2.20, -0.32, 0.10)),  # the last one
+    ]
+    ev = RunEvaluation(spray_duration=0.5)
+    ev.set_leaves(leaves)
+    ev.base_pose(0.0, np.eye(4))
+    ev.crops(0.0, [(10 + lf.leaf_id, lf.position) for lf in leaves])
+    ev.task_state(0.0, "PREPOSITION", "next crop 10", 10, False)
+    t = _frames_run(ev, 0.0, 0.3, leaves[0].position, 0.5, 0.1, False)
+    ev.task_state(t, "SPRAY", "converged", 10, True)
+    t = _frames_run(ev, t, t + 0.5 - DT / 2, leaves[0].position, 0.05, 0.01, True)
+    ev.task_state(t, "RELEASE", "sprayed 0.50 s", 10, False)
+    t = _frames_run(ev, t, t + 0.2, leaves[0].position, 0.05, 0.01, False)
+    assert ev.settled_leaves() == []  # the task has not gone on yet
+    ev.task_state(t, "PREPOSITION", "next crop 12", 12, False)
+    assert ev.settled_leaves() == []  # the truth is not judged up to that moment yet
+    t = _frames_run(ev, t, t + 0.2, leaves[2].position, 2.0, 0.3, False)
+    assert ev.settled_leaves() == [0]
+    live = {r["id"]: r for r in ev.leaf_rows()}
+    ev.task_state(t, "ABORT", "no convergence within 3.0 s", 12, False)
+    t = _frames_run(ev, t, t + 0.2, leaves[2].position, 2.0, 0.3, False)
+    ev.task_state(t, "PREPOSITION", "next crop 13", 13, False)
+    t = _frames_run(ev, t, t + 0.3, leaves[3].position, 2.0, 0.3, False)
+    assert ev.settled_leaves() == [0, 1, 2]  # leaf 1 too: the task went on from leaf 2, further along the row
+    live.update({r["id"]: r for r in ev.leaf_rows() if r["id"] in (1, 2)})
+    ev.task_state(t, "TARGET", "crop 13 in view", 13, False)
+    _frames_run(ev, t, t + 0.5, leaves[3].position, 0.5, 0.1, False)
+    assert 3 not in ev.settled_leaves()  # the last leaf: final at the end only
+    final = {r["id"]: r for r in ev.results()["leaves"]}
+    for i in (0, 1, 2):
+        assert live[i] == final[i]
+    assert final[0]["effective"] and final[1]["reason"] == "localized but never selected by the spray task"
+    assert final[2]["reason"] == "ABORT: no convergence within 3.0 s"
+
+
+def test_a_leaf_the_task_comes_back_to_is_not_settled():
+    ev = RunEvaluation()
+    ev.set_leaves(LEAVES)
+    ev.base_pose(0.0, np.eye(4))
+    ev.crops(0.0, [(1, LEAVES[0].position), (2, LEAVES[1].position)])
+    ev.task_state(0.0, "PREPOSITION", "next crop 1", 1, False)
+    ev.task_state(0.1, "PREPOSITION", "next crop 2", 2, False)
+    ev.task_state(0.2, "PREPOSITION", "next crop 1", 1, False)
+    _frames_run(ev, 0.0, 1.0, LEAVES[0].position, 2.0, 0.3, False)
+    assert ev.settled_leaves() == [1]  # leaf 0 is worked on again: open; the task went on from leaf 1

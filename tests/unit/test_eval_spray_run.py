@@ -141,6 +141,45 @@ def test_report_lines_one_per_leaf_and_a_summary():
     assert "sim 20.5 s in 42.0 s wall, 615 hand frames" in lines[6]
 
 
+class FakeClock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_progress_printer_prints_each_settled_leaf_as_the_final_table_and_a_progress_line(tmp_path):
+    import io
+    import json
+
+    rows = _results()["leaves"]
+    path, out, clock = tmp_path / "progress.jsonl", io.StringIO(), FakeClock()
+    live = spray_run.ProgressPrinter(path, 3, out=out, period=5.0, clock=clock)
+    live.poll()  # no file yet: nothing, no error
+    assert out.getvalue() == ""
+    clock.t += 5.0
+    live.poll()
+    assert out.getvalue() == "[   5.0 s] 0/3 leaves judged; the simulation has not started yet\n"
+    with open(path, "w") as f:  # a record, another one still being written (half a line)
+        f.write(json.dumps({"progress": {"sim_time": 4.0, "judged": 0, "leaves": 3}}) + "\n")
+        f.write(json.dumps({"leaf": rows[0], "sim_time": 4.5}) + "\n" + json.dumps({"leaf": rows[1]})[:20])
+    clock.t += 1.0
+    live.poll()
+    assert out.getvalue().splitlines()[-1] == "[   6.0 s] " + spray_run.leaf_line(rows[0])
+    with open(path, "a") as f:
+        f.write(json.dumps({"leaf": rows[1]})[20:] + "\n" + json.dumps({"leaf": rows[0]}) + "\n")
+    clock.t += 4.0
+    live.poll()
+    lines = out.getvalue().splitlines()
+    assert lines[-2] == "[  10.0 s] " + spray_run.leaf_line(rows[1])  # leaf 0 again: printed once only
+    assert lines[-1] == "[  10.0 s] 2/3 leaves judged; sim 4.0 s in 10.0 s wall (0.40x)"
+    assert live.revised(_results()) == []
+    changed = _results()
+    changed["leaves"][1]["effective"] = True
+    assert len(live.revised(changed)) == 1 and "printed live as" in live.revised(changed)[0]
+
+
 def test_error_plot_is_written(tmp_path):
     from spray_eval import run_plots
 

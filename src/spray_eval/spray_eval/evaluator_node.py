@@ -6,6 +6,10 @@ graph's nozzle command, task state, features and crops, and the simulator's `/di
 `finished: ...` and again on shutdown (SIGINT/SIGTERM, through `spin_node`'s `on_shutdown`), so the file holds
 every message received until the node was stopped. It never publishes anything but its own `/diagnostics`.
 
+While the run goes on it appends to `<output_dir>/progress.jsonl` (JSON lines, what `spray_run` prints live):
+each leaf's row of results.json as soon as its verdict is settled (`RunEvaluation.settled_leaves`; the rest when
+the simulator finishes), and every `PROGRESS_PERIOD_S` of wall time the run's sim time and leaves judged.
+
     scripts/run.sh ros2_ws/install/spray_eval/lib/spray_eval/spray_evaluator --ros-args -p output_dir:=out/x
 """
 
@@ -20,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -40,6 +45,8 @@ NODE_NAME = "evaluator"
 # The evaluator is no lockstep ack: on a busy machine it may fall behind for a moment and must not lose a sample.
 AUDIT_QOS = qos.AUDIT_QOS
 RESULTS_FILE = "results.json"
+PROGRESS_FILE = "progress.jsonl"
+PROGRESS_PERIOD_S = 1.0  # wall s between progress records (a steady timer: it runs while sim time stalls too)
 SIMULATOR_STATUS = "simulator: simulator"  # the DiagnosticStatus name of the simulator's main status
 
 
@@ -72,6 +79,9 @@ class EvaluatorNode(Node):
         sub(CropArray, topics.CROPS, self.on_crops, AUDIT_QOS)
         sub(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics, AUDIT_QOS)
         self.written = 0
+        self.progress_path = self.out_dir / PROGRESS_FILE
+        self.reported: set[int] = set()  # leaves whose row is in the progress file
+        self.create_timer(PROGRESS_PERIOD_S, self.report_progress, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"evaluator up: results into {self.out_dir / RESULTS_FILE}")
 
     # ------------------------------------------------------------------------------------------ inputs
@@ -151,10 +161,45 @@ class EvaluatorNode(Node):
                 self.write("simulator finished")
 
     # ----------------------------------------------------------------------------------------- output
+    def _append_progress(self, records: list[dict]) -> None:
+        with open(self.progress_path, "a") as f:  # one write per batch, whole lines: a reader never sees half
+            f.write("".join(json.dumps(r, default=float, allow_nan=False) + "\n" for r in records))
+
+    def _leaf_records(self, rows: list[dict], ids) -> list[dict]:
+        new = [r for r in rows if r["id"] in set(ids) - self.reported]
+        self.reported.update(r["id"] for r in new)
+        for r in new:
+            verdict = "effective" if r["effective"] else ("sprayed, ineffective" if r["sprayed"] else "missed")
+            self.get_logger().info(f"leaf {r['id']}: {verdict} {r['reason']}".rstrip())
+        return [{"leaf": r, "sim_time": self.sim_time()} for r in new]
+
+    def sim_time(self) -> float | None:
+        """Seconds of the run so far by the truth's stamps (sim time in lockstep)."""
+        ev = self.ev
+        return None if ev.first_t is None else round(ev.latest_t - ev.first_t, 3)
+
+    def report_progress(self) -> None:
+        """Newly settled leaves and the run's progress into the progress file and on /diagnostics."""
+        settled = self.ev.settled_leaves()
+        records = self._leaf_records(self.ev.leaf_rows(), settled) if set(settled) - self.reported else []
+        progress = {"sim_time": self.sim_time(), "judged": len(self.reported), "leaves": len(self.ev.leaves)}
+        records.append({"progress": progress})
+        try:
+            self._append_progress(records)
+        except OSError as exc:
+            self.diag.error(f"cannot write {self.progress_path}: {exc}")
+        self.diag.ok(f"{progress['judged']}/{progress['leaves']} leaves judged", **progress)
+
     def write(self, why: str) -> Path:
         path = self.out_dir / RESULTS_FILE
         res = self.ev.results()
         write_json_atomic(path, res)
+        final = self._leaf_records(res["leaves"], [r["id"] for r in res["leaves"]])  # all final now
+        if final:
+            try:
+                self._append_progress(final)
+            except OSError as exc:
+                self.diag.error(f"cannot write {self.progress_path}: {exc}")
         self.written += 1
         s = res["summary"]
         self.get_logger().info(

@@ -255,6 +255,7 @@ class RunEvaluation:
         self.leaves: dict[int, LeafInfo] = {}
         self.sprays: SprayEvaluator | None = None
         self._pending: collections.deque = collections.deque()  # truth samples not judged yet
+        self.judged_t = -math.inf  # stamp of the latest truth sample judged (they are judged in order)
         self.nozzle_open = False
         self.nozzle_monitor = NozzleTargetMonitor(features_max_age, nozzle_reaction)
         self.joints = JointRangeMonitor()
@@ -363,6 +364,7 @@ class RunEvaluation:
             while self._nozzle_cmds and self._nozzle_cmds[0][0] <= t:
                 self._spray_nozzle = self._nozzle_cmds.popleft()[1]
             self.sprays.sample(t, self._spray_nozzle, nearest_leaf(self.leaves, target), horizontal_rel, height_rel)
+            self.judged_t = t
 
     def joint_state(self, t: float, names, positions) -> None:
         self._now(t)
@@ -434,6 +436,67 @@ class RunEvaluation:
                 out[leaf_id] = "never localized by the scene camera"
         return out
 
+    def settled_leaves(self) -> list[int]:
+        """The leaves whose verdict no later input changes, while the run goes on: the task went on from the leaf
+        (a later task state names a crop of another leaf; a leaf it never worked on: once it went on from one
+        further along the row, larger x, the platform travels +x) and the truth is judged up to that moment and
+        the nozzle latency. At the end (`results`) every leaf is final. In row order."""
+        if self.sprays is None:
+            return []
+        moved_on: dict[int, float] = {}  # leaf -> stamp of the first task state of another leaf after its last
+        current = None
+        for e in self.task_log:
+            leaf = self.crop_map.leaf_of(e.crop_id) if e.crop_id >= 0 else None
+            if leaf is None:
+                continue
+            if current is not None and leaf != current:
+                moved_on[current] = e.t
+            moved_on.pop(leaf, None)  # worked on again: not done after all
+            current = leaf
+        worked = {self.crop_map.leaf_of(e.crop_id) for e in self.task_log if e.crop_id >= 0}
+        done = {lf: t for lf, t in moved_on.items() if self.judged_t >= t + self.nozzle_latency}
+        for lf in self.leaves:
+            if lf in worked:
+                continue
+            later = [t for m, t in done.items() if self.leaves[m].position[0] > self.leaves[lf].position[0]]
+            if later:
+                done[lf] = min(later)
+        return sorted(done, key=lambda lf: (self.leaves[lf].position[0], lf))
+
+    def leaf_rows(self) -> list[dict]:
+        """Each leaf's row of results.json as the truth judged so far makes it (the final ones: `results`)."""
+        if self.sprays is None:
+            return []
+        return self._leaf_documents(self.sprays.results(self.task_reasons()))
+
+    def _leaf_documents(self, rows) -> list[dict]:
+        crops_of = collections.defaultdict(list)
+        for c, lf in sorted(self.crop_map.crop_to_leaf.items()):
+            crops_of[lf].append(c)
+        leaves = []
+        for r in rows:
+            info = self.leaves[r.leaf_id]
+            leaves.append(
+                {
+                    "id": r.leaf_id,
+                    "d": info.diameter,
+                    "h1": info.canopy_height,
+                    "h": info.desired_height,
+                    "position": list(info.position),
+                    "sprayed": r.samples > 0,
+                    "sprays": r.sprays,
+                    "effective": r.effective(self.spray_duration),
+                    "max_horizontal": _num(r.max_horizontal),
+                    "max_height": _num(r.max_height),
+                    "spray_time": r.spray_time,
+                    "longest_spray": r.longest_spray,
+                    "samples": r.samples,
+                    "reason": r.reason,
+                    "crop_ids": crops_of.get(r.leaf_id, []),
+                }
+            )
+        return leaves
+
     def results(self) -> dict:
         """The document; judges every truth sample still waiting (call it at the end of the run)."""
         self._settle_bare_close(None)
@@ -445,30 +508,7 @@ class RunEvaluation:
         if self.sprays is not None:
             rows = self.sprays.results(reasons)
             summary = summarize(rows, self.spray_duration)
-            crops_of = collections.defaultdict(list)
-            for c, lf in sorted(self.crop_map.crop_to_leaf.items()):
-                crops_of[lf].append(c)
-            for r in rows:
-                info = self.leaves[r.leaf_id]
-                leaves.append(
-                    {
-                        "id": r.leaf_id,
-                        "d": info.diameter,
-                        "h1": info.canopy_height,
-                        "h": info.desired_height,
-                        "position": list(info.position),
-                        "sprayed": r.samples > 0,
-                        "sprays": r.sprays,
-                        "effective": r.effective(self.spray_duration),
-                        "max_horizontal": _num(r.max_horizontal),
-                        "max_height": _num(r.max_height),
-                        "spray_time": r.spray_time,
-                        "longest_spray": r.longest_spray,
-                        "samples": r.samples,
-                        "reason": r.reason,
-                        "crop_ids": crops_of.get(r.leaf_id, []),
-                    }
-                )
+            leaves = self._leaf_documents(rows)
         nm = self.nozzle_monitor
         margins = self.joints.report()
         finite = [m["min_margin"] for m in margins.values() if m["min_margin"] is not None]

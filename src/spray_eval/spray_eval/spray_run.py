@@ -8,8 +8,11 @@
 It runs the launcher's supervisor (spray_launch) on the graph file (default spray_launch's spray_run.yaml, which
 has the evaluator node), in a new run directory `<out>/<date-time>_spray_run`; scenario overrides (--speed,
 --scenario-set) go into `<run dir>/scenario.yaml`, given to the simulator as its `scenario_file` (a partial
-scenario: the simulator merges it over its default). When the run has ended it reads `results.json` (written by
-the evaluator), prints one line per leaf and a summary, writes `report.txt`, `errors.png` and (from the bag)
+scenario: the simulator merges it over its default). While it runs it prints each leaf's line the moment the
+evaluator has settled its verdict (the evaluator's `progress.jsonl`: the same rows as results.json, printed by
+the same `leaf_line`) and every few seconds a progress line (wall time, leaves judged, sim time against wall
+time). When the run has ended it reads `results.json` (written by the evaluator), prints one line per leaf and a
+summary, writes `report.txt`, `errors.png` and (from the bag)
 `nozzle_path.png` into the run directory, and prints the bag path and the run directory.
 
 Exit code: 0 the run completed (whatever the effectiveness); 1 it failed (a required node died, the simulator did
@@ -22,6 +25,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -33,9 +37,10 @@ from spray_launch.graph import LaunchError, build_graph, load_graph_file, parse_
 from spray_launch.supervisor import Supervisor, make_run_dir
 from spray_launch.validation import validate_parameters
 
-from .evaluator_node import RESULTS_FILE
+from .evaluator_node import PROGRESS_FILE, RESULTS_FILE
 
 DEFAULT_LEAVES = 10
+PROGRESS_LINE_S = 5.0  # wall s between the live progress lines
 
 
 def scenario_overrides(speed: float | None, items) -> dict:
@@ -118,6 +123,89 @@ def report_lines(results: dict, wall_s: float) -> list[str]:
     return lines
 
 
+class ProgressPrinter:
+    """Follows the evaluator's progress file during the run and prints each settled leaf's line (`leaf_line`, as
+    in the final table) and a progress line every `period` s. `poll()` once per look (the thread calls it; tests
+    call it directly); whole lines only (the evaluator appends whole lines)."""
+
+    def __init__(self, path: Path, total: int, out=None, period: float = PROGRESS_LINE_S, clock=time.monotonic):
+        self.path = Path(path)
+        self.total = total
+        self.out = out if out is not None else sys.stdout
+        self.period = period
+        self.clock = clock
+        self.t0 = clock()
+        self._offset = 0
+        self._next_line = self.t0 + period
+        self.lines: dict[int, str] = {}  # leaf id -> the line printed live
+        self.progress: dict = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _say(self, text: str) -> None:
+        self.out.write(text + "\n")
+        self.out.flush()
+
+    def poll(self) -> None:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self._offset)
+                chunk = f.read()
+        except FileNotFoundError:
+            chunk = b""
+        complete = chunk[: chunk.rfind(b"\n") + 1]
+        self._offset += len(complete)
+        for raw in complete.splitlines():
+            try:
+                record = json.loads(raw)
+            except ValueError:
+                continue  # not ours to judge; results.json is the record
+            if "leaf" in record and record["leaf"].get("id") not in self.lines:
+                line = leaf_line(record["leaf"])
+                self.lines[record["leaf"]["id"]] = line
+                self._say(f"{self._elapsed()} {line}")
+            elif "progress" in record:
+                self.progress = record["progress"]
+        now = self.clock()
+        if now >= self._next_line:
+            self._next_line = now + self.period
+            self._say(self.progress_line(now))
+
+    def _elapsed(self, now: float | None = None) -> str:
+        return f"[{(self.clock() if now is None else now) - self.t0:6.1f} s]"
+
+    def progress_line(self, now: float) -> str:
+        wall = now - self.t0
+        sim = self.progress.get("sim_time")
+        leaves = self.progress.get("leaves") or self.total
+        done = f"{len(self.lines)}/{leaves} leaves judged"
+        if sim is None:
+            return f"{self._elapsed(now)} {done}; the simulation has not started yet"
+        return f"{self._elapsed(now)} {done}; sim {sim:.1f} s in {wall:.1f} s wall ({sim / max(wall, 1e-9):.2f}x)"
+
+    def start(self) -> ProgressPrinter:
+        def run():
+            while not self._stop.wait(0.25):
+                self.poll()
+
+        self._thread = threading.Thread(target=run, name="progress", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.poll()  # what the evaluator wrote last
+
+    def revised(self, results: dict) -> list[str]:
+        """Leaves whose final line differs from the one printed live (the live rule should make this empty)."""
+        final = {lf["id"]: leaf_line(lf) for lf in results.get("leaves", [])}
+        return [
+            f"{line} (printed live as: {self.lines[i]})" for i, line in final.items() if self.lines.get(i, line) != line
+        ]
+
+
 def _f(v, digits=3) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
@@ -168,6 +256,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("-v", "--verbose", action="store_true", help="show the launcher's and the nodes' output")
     args = ap.parse_args(argv)
+    if hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(line_buffering=True)  # live through a pipe too (make demo | tee)
     if args.leaves < 1:
         ap.error("--leaves must be >= 1")
     t_wall = time.monotonic()
@@ -207,9 +297,11 @@ def main(argv=None) -> int:
         sup.request_stop(f"{signal.Signals(signum).name} received")
 
     old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    live = ProgressPrinter(run_dir / PROGRESS_FILE, args.leaves).start()
     try:
         result = sup.run()
     finally:
+        live.stop()
         for sig, h in old.items():
             signal.signal(sig, h)
         if console is not sys.stdout:
@@ -221,6 +313,8 @@ def main(argv=None) -> int:
         return 1
     results = json.loads(results_path.read_text())
     lines = report_lines(results, wall)
+    for text in live.revised(results):
+        print(f"spray_run: warning: verdict changed after it was printed live: {text}", file=sys.stderr)
     print("\n".join(lines))
     (run_dir / "report.txt").write_text("\n".join(lines) + "\n")
     bag_dir = Path(result.outputs["recorder.bag"]) if "recorder.bag" in result.outputs else None
