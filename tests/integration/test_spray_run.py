@@ -45,6 +45,7 @@ from spray_core.ros import qos, topics
 from spray_core.ros.conversions import ns_to_stamp
 from spray_core.ros.process import child_env, stop_process
 from spray_eval import closed_loop
+from spray_eval import spray_run as spray_run_module
 from spray_interfaces.msg import MomentFeatures, SprayTaskState
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -159,6 +160,13 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
     assert res["joint_samples"] == 60 and res["joint_samples_out_of_range"] == 0
     assert res["counts"]["truth_samples"] == 60 and res["counts"]["features"] == 50
     assert [e["state"] for e in res["task_log"]] == ["TARGET", "SPRAY", "TARGET", "SPRAY"]
+    # progress.jsonl: the run's progress each second, and each leaf's row once, the one results.json got when
+    # the simulator finished (no crop ids here: nothing is settled before the end)
+    records = [json.loads(line) for line in (out / "progress.jsonl").read_text().splitlines()]
+    rows = [r["leaf"] for r in records if "leaf" in r]
+    assert sorted(r["id"] for r in rows) == [0, 1] and rows == first["leaves"]
+    progress = [r["progress"] for r in records if "progress" in r]
+    assert progress and progress[-1]["leaves"] == 2 and progress[-1]["sim_time"] == pytest.approx(59 * dt, abs=1e-3)
 
 
 def spray_run(tmp_path: Path, domain: int, *args, timeout: float = 300.0):
@@ -253,8 +261,11 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_do
     scenario = (run_dir / "scenario.yaml").read_text()
     assert "constant" in scenario and "jolts" not in scenario
     assert (run_dir / "errors.png").is_file() and (run_dir / "report.txt").is_file()
-    for lf in results["leaves"]:
-        assert f"leaf {lf['id']:>2}: " in text
+    # each leaf's line printed live (the final table's line, with the time) before the final table, none revised
+    lines = text.splitlines()
+    for line in spray_run_module.report_lines(results, 0.0)[:5]:
+        assert any(x.endswith(f" s] {line}") for x in lines) and line in lines, (line, text)
+    assert "verdict changed" not in text
     assert "summary: " in text and f"run directory: {run_dir}" in text
 
 
