@@ -160,7 +160,7 @@ def test_progress_printer_prints_each_settled_leaf_as_the_final_table_and_a_prog
     assert out.getvalue() == ""
     clock.t += 5.0
     live.poll()
-    assert out.getvalue() == "[   5.0 s] 0/3 leaves judged; the simulation has not started yet\n"
+    assert out.getvalue() == "[   5.0 s] 0/3 leaves judged; no progress from the evaluator yet\n"
     with open(path, "w") as f:  # a record, another one still being written (half a line)
         f.write(json.dumps({"progress": {"sim_time": 4.0, "judged": 0, "leaves": 3}}) + "\n")
         f.write(json.dumps({"leaf": rows[0], "sim_time": 4.5}) + "\n" + json.dumps({"leaf": rows[1]})[:20])

@@ -180,7 +180,7 @@ class ProgressPrinter:
         leaves = self.progress.get("leaves") or self.total
         done = f"{len(self.lines)}/{leaves} leaves judged"
         if sim is None:
-            return f"{self._elapsed(now)} {done}; the simulation has not started yet"
+            return f"{self._elapsed(now)} {done}; no progress from the evaluator yet"
         return f"{self._elapsed(now)} {done}; sim {sim:.1f} s in {wall:.1f} s wall ({sim / max(wall, 1e-9):.2f}x)"
 
     def start(self) -> ProgressPrinter:
