@@ -130,3 +130,23 @@ def test_launcher_exits_2_on_a_mistyped_set_with_the_message_and_starts_nothing(
     assert "node 'simulator' of spray_run.yaml: num_leaves = 'four'" in proc.stderr
     assert "[launch]" not in proc.stdout  # the supervisor never said a word: no node started
     assert list(tmp_path.iterdir()) == []  # no run directory either
+
+
+def test_the_launcher_registry_gives_the_classes_the_closed_loop_resolves_with():
+    from spray_eval.configuration import NODE_CONFIGS
+    from spray_launch.validation import load_config_class
+
+    g = shipped()
+    for name, cls in NODE_CONFIGS.items():
+        assert load_config_class(config_reference(g.node(name))) is cls, name
+
+
+def test_supervisor_prepare_refuses_bad_parameters_before_writing_anything(tmp_path):
+    from spray_launch.supervisor import Supervisor
+
+    g = build_graph(
+        load_graph_file(SPRAY_RUN), source=SPRAY_RUN, run_dir=tmp_path, overrides=["planner.servo_gain=fast"]
+    )
+    with pytest.raises(LaunchError, match="node 'planner' of spray_run.yaml: servo_gain = 'fast'"):
+        Supervisor(g, tmp_path).prepare()
+    assert list(tmp_path.iterdir()) == []
