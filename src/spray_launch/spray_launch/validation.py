@@ -31,6 +31,7 @@ CONFIG_CLASSES = {
     "spray_perception/moment_extractor": "spray_perception.config:MomentExtractorConfig",
     "spray_perception/scene_localizer": "spray_perception.config:SceneLocalizerConfig",
     "spray_eval/spray_evaluator": "spray_eval.config:EvaluatorConfig",
+    "spray_description/state_publisher": "spray_description.config:StatePublisherConfig",
 }
 # Parameters rclpy declares on every node itself (not settings of a configuration).
 RCL_PARAMETERS = ("use_sim_time", "start_type_description_service")
