@@ -76,7 +76,7 @@ class StatePublisherNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(StatePublisherNode, args)
+    return spin_node(StatePublisherNode, args, config=StatePublisherConfig)
 
 
 if __name__ == "__main__":
