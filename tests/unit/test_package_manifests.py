@@ -23,6 +23,7 @@ ROSDEP_KEYS = {
     "mcap": "python3-mcap",
     "lz4": "python3-lz4",
     "zstandard": "python3-zstandard",
+    "foxglove": "python3-foxglove-sdk-pip",  # foxglove-sdk: PyPI only, rosdep's pip key
 }
 ROS_PACKAGE_SUFFIXES = ("_msgs", "_interfaces")
 ROS_PACKAGES = {"rclpy", "ament_index_python", "rosidl_runtime_py", "rpyutils"}

@@ -1,0 +1,301 @@
+"""The live view as a process beside the simulator (realtime), checked by a WebSocket client of this test's own
+speaking the Foxglove protocol (subprotocol foxglove.sdk.v1, foxglove.websocket.v1 for older servers): serverInfo
+and advertise, subscribe, the binary messageData frames (opcode 1, subscription id u32, log time u64, payload)
+decoded: the hand JPEG to the camera's size, the joint state CDR with rclpy to the arm's joints, /tf and
+/tf_static (published here; skipped where tf2_msgs is not built); read-only (only the `time` capability, a client
+advertise refused, no ROS publisher but /diagnostics) and bound to loopback only.
+
+Run: scripts/run.sh python -m pytest tests/integration/test_live_view.py -q
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CompressedImage, JointState
+
+from spray_core.arm_model import ACTIVE_JOINTS
+from spray_core.ros import qos, topics
+from spray_core.ros.process import child_env, stop_process
+
+websockets = pytest.importorskip("websockets")
+
+ROOT = Path(__file__).resolve().parents[2]
+SIM_YAML = ROOT / "src" / "spray_sim" / "config" / "sim.yaml"
+LIVE_YAML = ROOT / "src" / "spray_live_view" / "config" / "live_view.yaml"
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+HAND_JPEG = topics.HAND_IMAGE + "/compressed"
+HAND_RATE = 5.0  # Hz, the live view's limit in this test (the camera: 30)
+TF_CHILD = "live_view_test_frame"
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # built in this workspace by its own package; absent before that
+    TFMessage = None
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class TfPublisher(Node):
+    """/tf at 20 Hz and one latched /tf_static, as robot_state_publisher would."""
+
+    def __init__(self, context):
+        super().__init__("live_view_test_tf", context=context)
+        from geometry_msgs.msg import TransformStamped
+
+        self.tf = self.create_publisher(TFMessage, "/tf", 100)
+        self.tf_static = self.create_publisher(TFMessage, "/tf_static", qos.LATCHED_QOS)
+        static = TransformStamped()
+        static.header.frame_id, static.child_frame_id = topics.BASE_LINK, TF_CHILD + "_static"
+        static.transform.translation.z = 0.25
+        static.transform.rotation.w = 1.0
+        self.tf_static.publish(TFMessage(transforms=[static]))
+        self.moving = TransformStamped()
+        self.moving.header.frame_id, self.moving.child_frame_id = topics.ODOM, TF_CHILD
+        self.moving.transform.rotation.w = 1.0
+        self.create_timer(0.05, self._tick)
+
+    def _tick(self):
+        self.moving.header.stamp = self.get_clock().now().to_msg()
+        self.moving.transform.translation.x += 0.001
+        self.tf.publish(TFMessage(transforms=[self.moving]))
+
+
+@pytest.fixture(scope="module")
+def live(module_ros_domain, tmp_path_factory):
+    """The simulator (realtime, 2 leaves) and the live view on a free port; /tf published here if possible."""
+    logs = tmp_path_factory.mktemp("live_view")
+    port = free_port()
+    env = child_env(domain_id=module_ros_domain)
+    sim_cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML)]
+    sim_cmd += ["-p", "mode:=realtime", "-p", "num_leaves:=2", "-p", "max_sim_time:=120.0"]
+    live_cmd = [sys.executable, "-m", "spray_live_view.live_view_node", "--ros-args", "--params-file", str(LIVE_YAML)]
+    live_cmd += ["-p", f"port:={port}", "-p", f"hand_image_rate:={HAND_RATE}"]
+    procs, context, executor, spinner = [], None, None, None
+    try:
+        for name, cmd in (("simulator", sim_cmd), ("live_view", live_cmd)):
+            log = open(logs / f"{name}.log", "w")  # noqa: SIM115 - closed with the process below
+            procs.append((subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log))
+        context = Context()
+        rclpy.init(context=context, domain_id=module_ros_domain)
+        probe = Node("live_view_test_probe", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(probe)
+        if TFMessage is not None:
+            executor.add_node(TfPublisher(context))
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        yield {"port": port, "probe": probe, "logs": logs, "procs": [p for p, _ in procs]}
+    finally:
+        codes = {}
+        for proc, log in reversed(procs):
+            codes[proc.args[2]] = stop_process(proc, timeout=10.0)
+            log.close()
+        if executor is not None:
+            executor.shutdown()
+        if context is not None:
+            rclpy.shutdown(context=context)
+        if spinner is not None:
+            spinner.join(timeout=5.0)
+    assert all(code == 0 for code in codes.values()), (codes, logs)
+
+
+async def connect(port: int, host: str = "127.0.0.1", timeout: float = 30.0):
+    """A client connection, retried while the server is still starting."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return await websockets.connect(f"ws://{host}:{port}", subprotocols=SUBPROTOCOLS, max_size=None)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.2)
+
+
+async def handshake(ws, wanted, timeout: float = 20.0):
+    """(serverInfo, {topic: advertised channel}) once every topic of `wanted` is advertised."""
+    info, channels = None, {}
+    deadline = time.monotonic() + timeout
+    while info is None or not set(wanted) <= set(channels):
+        frame = await asyncio.wait_for(ws.recv(), max(0.1, deadline - time.monotonic()))
+        if isinstance(frame, bytes):  # binary: the time broadcast (opcode 2)
+            continue
+        msg = json.loads(frame)
+        if msg["op"] == "serverInfo":
+            info = msg
+        elif msg["op"] == "advertise":
+            channels.update({c["topic"]: c for c in msg["channels"]})
+    return info, channels
+
+
+def message_data(frame: bytes):
+    """(subscription id, log time ns, payload) of a messageData frame (opcode 1)."""
+    assert frame[0] == 0x01, f"not messageData: opcode {frame[0]}"
+    sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
+    return sub_id, log_time, frame[13:]
+
+
+async def receive(port, topics_wanted, done, timeout: float = 60.0):
+    """Subscribe to `topics_wanted`, collect {topic: [(log time, payload)]} until done(collected) or timeout."""
+    ws = await connect(port)
+    try:
+        _, channels = await handshake(ws, topics_wanted)
+        subs = {i + 1: t for i, t in enumerate(topics_wanted)}
+        await ws.send(
+            json.dumps(
+                {
+                    "op": "subscribe",
+                    "subscriptions": [{"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()],
+                }
+            )
+        )
+        got = {t: [] for t in topics_wanted}
+        deadline = time.monotonic() + timeout
+        while not done(got) and time.monotonic() < deadline:
+            try:
+                frame = await asyncio.wait_for(ws.recv(), max(0.1, deadline - time.monotonic()))
+            except TimeoutError:
+                break
+            if isinstance(frame, bytes) and frame[0] == 0x01:
+                sub_id, log_time, payload = message_data(frame)
+                got[subs[sub_id]].append((time.monotonic(), log_time, payload))
+        return got, channels
+    finally:
+        await ws.close()
+
+
+def test_server_is_read_only(live):
+    async def run():
+        ws = await connect(live["port"])
+        try:
+            info, channels = await handshake(ws, [HAND_JPEG, topics.JOINT_STATES])
+            # a client channel toward the nozzle: refused, the server has no clientPublish
+            await ws.send(
+                json.dumps(
+                    {
+                        "op": "advertise",
+                        "channels": [
+                            {"id": 1, "topic": topics.NOZZLE, "encoding": "cdr", "schemaName": "std_msgs/msg/Bool"}
+                        ],
+                    }
+                )
+            )
+            await ws.send(b"\x01" + struct.pack("<I", 1) + b"\x00\x01\x00\x00\x01")  # clientMessageData, true
+            while True:
+                frame = await asyncio.wait_for(ws.recv(), 10.0)
+                if isinstance(frame, str) and json.loads(frame)["op"] == "status":
+                    return info, channels, json.loads(frame)
+        finally:
+            await ws.close()
+
+    info, channels, status = asyncio.run(run())
+    assert info["capabilities"] == ["time"], info
+    assert "clientPublish" in status["message"] and status["level"] == 2, status
+    assert channels[topics.JOINT_STATES]["schemaEncoding"] == "ros2msg"
+    assert channels[topics.JOINT_STATES]["schema"].startswith("# This is a message that holds data")
+    for raw in (topics.HAND_IMAGE, topics.SCENE_IMAGE, topics.JOINT_VELOCITY_CMD):
+        assert raw not in channels
+    probe = live["probe"]
+    deadline = time.monotonic() + 15.0
+    while "live_view" not in probe.get_node_names() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    published = {name for name, _ in probe.get_publisher_names_and_types_by_node("live_view", "/")}
+    assert published <= {"/diagnostics", "/rosout", "/parameter_events"}, published
+    assert not probe.get_service_names_and_types_by_node("live_view", "/") or all(
+        "parameter" in name or "type_description" in name
+        for name, _ in probe.get_service_names_and_types_by_node("live_view", "/")
+    )
+
+
+def test_hand_jpeg_and_joint_states_decode(live):
+    want = [HAND_JPEG, topics.JOINT_STATES]
+    got, channels = asyncio.run(
+        receive(live["port"], want, lambda g: len(g[HAND_JPEG]) >= 12 and g[topics.JOINT_STATES])
+    )
+    assert channels[HAND_JPEG]["schemaName"] == "sensor_msgs/msg/CompressedImage"
+    assert len(got[HAND_JPEG]) >= 12, {t: len(v) for t, v in got.items()}
+    for _, _, payload in got[HAND_JPEG][:3]:
+        msg = deserialize_message(payload, CompressedImage)
+        assert msg.format == "jpeg" and msg.header.frame_id == topics.HAND_CAMERA_OPTICAL
+        img = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        assert img is not None and img.shape == (480, 640, 3)
+        assert img.std() > 5.0  # a rendered row, not a blank frame
+    # rate limit (wall clock): frames after the first 1 s, at most rate * T + 2 over a window T
+    arrivals = np.array([t for t, _, _ in got[HAND_JPEG]])
+    window = arrivals[-1] - arrivals[1]
+    print(f"hand JPEG frames: {len(arrivals) - 1} in {window:.2f} s, limit {HAND_RATE} Hz")
+    assert len(arrivals) - 1 <= HAND_RATE * window + 2 + 1  # + 1: arrival jitter of the link itself
+    js = deserialize_message(got[topics.JOINT_STATES][0][2], JointState)
+    assert list(js.name) == list(ACTIVE_JOINTS) and len(js.position) == len(ACTIVE_JOINTS)
+
+
+@pytest.mark.skipif(TFMessage is None, reason="tf2_msgs is not built in this workspace")
+def test_tf_and_tf_static_are_forwarded(live):
+    want = ["/tf", "/tf_static"]
+    got, channels = asyncio.run(receive(live["port"], want, lambda g: len(g["/tf"]) >= 3 and g["/tf_static"]))
+    assert channels["/tf"]["schemaName"] == "tf2_msgs/msg/TFMessage"
+    static = deserialize_message(got["/tf_static"][0][2], TFMessage)
+    assert [t.child_frame_id for t in static.transforms] == [TF_CHILD + "_static"]
+    xs = [deserialize_message(p, TFMessage).transforms[0].transform.translation.x for _, _, p in got["/tf"]]
+    assert len(xs) >= 3 and all(b > a for a, b in zip(xs, xs[1:], strict=False))
+    # a second viewer gets the latched /tf_static again (the DDS history went to the first)
+    again, _ = asyncio.run(receive(live["port"], ["/tf_static"], lambda g: g["/tf_static"], timeout=10.0))
+    assert again["/tf_static"], "no /tf_static for a second viewer"
+
+
+def non_loopback_address() -> str | None:
+    """An IPv4 address of this machine that is not loopback (the one a default route would use), or None."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.255.255.255", 1))  # no packet is sent for a UDP connect
+            addr = s.getsockname()[0]
+        except OSError:
+            return None
+    return None if addr.startswith("127.") else addr
+
+
+def listening_addresses(port: int) -> list[str]:
+    """Local addresses of the TCP sockets listening on `port` (/proc/net/tcp and tcp6, state 0A)."""
+    out = []
+    for path in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(path).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            addr, port_hex = fields[1].rsplit(":", 1)
+            if int(port_hex, 16) == port and fields[3] == "0A":
+                out.append(addr)
+    return out
+
+
+def test_listens_on_loopback_only(live):
+    port = live["port"]
+    asyncio.run(receive(port, [topics.JOINT_STATES], lambda g: g[topics.JOINT_STATES], timeout=20.0))  # it is up
+    assert listening_addresses(port) == ["0100007F"], listening_addresses(port)  # 127.0.0.1, nothing else
+    addr = non_loopback_address()
+    if addr is None:
+        pytest.skip("this machine has no non-loopback IPv4 address to try")
+    with pytest.raises(OSError):
+        socket.create_connection((addr, port), timeout=2.0).close()
