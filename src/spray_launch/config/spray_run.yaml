@@ -19,6 +19,7 @@ settings:
   stop_arm: on_failure          # on_failure | always | never: when the arm guard stops the arm
   stop_arm_duration: 1.0        # s of zero commands and nozzle=false after a trigger
   arm_guard: arm_guard          # the node below; the launcher triggers it (SIGUSR1) the moment a required node dies
+  live_view: false              # true: the live view (Foxglove WebSocket on 127.0.0.1:8765, read-only)
 
 nodes:
   # Stops the arm (zero joint velocities, nozzle closed) when the launcher sees a required node die: started first,
@@ -118,3 +119,14 @@ nodes:
     executable: scene_localizer
     priority: {nice: -5}
     params_files: [pkg://spray_perception/config/perception.yaml]
+
+  # The live view (spray_live_view): the graph over the Foxglove WebSocket protocol, read-only (no client
+  # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port). Off unless --set live_view=true; at
+  # nice 10 (its JPEGs yield to the graph) and not required (losing it is reported, the run goes on).
+  - name: live_view
+    package: spray_live_view
+    executable: live_view
+    enabled: ${live_view}
+    required: false
+    priority: {nice: 10}
+    params_files: [pkg://spray_live_view/config/live_view.yaml]

@@ -100,6 +100,7 @@ SETTINGS_DEFAULTS: dict = {
     "log_dir": "out/runs",
     "record": True,
     "record_options": {},
+    "live_view": False,  # nodes with `enabled: ${live_view}` (spray_live_view's node) start only when true
     "quiet": False,  # no console copy of any node's output
     "shutdown_timeout": 5.0,  # s after SIGINT before SIGTERM, and again before SIGKILL
     "stop_arm": "on_failure",  # on_failure | always (also on Ctrl-C / normal end) | never
@@ -300,7 +301,7 @@ def validate_settings(given: dict | None, source: str) -> dict:
         s["domain_id"] = int(env_id) if env_id.isdigit() else 0
     if isinstance(s["domain_id"], bool) or not isinstance(s["domain_id"], int) or not 0 <= s["domain_id"] <= 232:
         raise LaunchError(f"{source}: settings.domain_id must be an integer in 0..232, got {s['domain_id']!r}")
-    for key in ("record", "quiet", "compose", "clean_shm"):
+    for key in ("record", "live_view", "quiet", "compose", "clean_shm"):
         if not isinstance(s[key], bool):
             raise LaunchError(f"{source}: settings.{key} must be true or false, got {s[key]!r}")
     for key in ("shutdown_timeout", "stop_arm_duration"):
