@@ -121,12 +121,12 @@ nodes:
     params_files: [pkg://spray_perception/config/perception.yaml]
 
   # The live view (spray_live_view): the graph over the Foxglove WebSocket protocol, read-only (no client
-  # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port). Off unless --set live_view=true; at
-  # nice 10 (its JPEGs yield to the graph) and not required (losing it is reported, the run goes on).
+  # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port). Off unless --set live_view=true; at the
+  # normal priority like the recorder, below the world and the chain (at nice 10 a lockstep run starved it: 30 s
+  # to start, no stop within 5 s); not required (losing it is reported, the run goes on).
   - name: live_view
     package: spray_live_view
     executable: live_view
     enabled: ${live_view}
     required: false
-    priority: {nice: 10}
     params_files: [pkg://spray_live_view/config/live_view.yaml]

@@ -230,6 +230,8 @@ class LiveViewNode(Node):
             "scene": RateLimiter(self.p.scene_image_rate),
         }
         self.marker_limiter = RateLimiter(self.p.marker_rate)
+        self.overlay_limiter = RateLimiter(self.p.hand_image_rate)
+        self.sent_hand_stamps: deque = deque(maxlen=8)  # stamps (ns) of the last hand frames sent
         self.features: overlay.Features | None = None
         self.plan: overlay.Plan | None = None
         self.nozzle_point = None
@@ -311,8 +313,8 @@ class LiveViewNode(Node):
             url=f"ws://{self.p.host}:{self.server.port}",
             watched_channels=len(self._watched()),
             ros_subscriptions=len(self.subscriptions_by_topic),
-            hand_images_sent=self.sent[streams.IMAGES[0].channel],
-            scene_images_sent=self.sent[streams.IMAGES[1].channel],
+            hand_images_sent=self.sent[streams.HAND.channel],
+            scene_images_sent=self.sent[streams.SCENE.channel],
             jpeg_ms=jpeg_ms,
             rejected_inputs=self.rejected,
             not_served=", ".join(self.missing) or "-",
@@ -361,6 +363,8 @@ class LiveViewNode(Node):
         ch.log(serialize_message(msg), log_time=self._now_ns())
         self.jpeg_s.append(time.perf_counter() - t0)
         self.sent[stream.channel] += 1
+        if stream is streams.HAND:
+            self.sent_hand_stamps.append(stamp_to_ns(raw.header.stamp))
 
     # Derived channels: which input feeds which handler (the message deserialized).
     DERIVED_INPUTS = {
@@ -376,7 +380,7 @@ class LiveViewNode(Node):
         self.features = f
         log_time = self._now_ns()
         ch = self.channels[streams.HAND_OVERLAY]
-        if self._has_viewers(ch):
+        if self._has_viewers(ch) and self._overlay_due(f.stamp_ns):
             ch.log(annotations_message(overlay.hand_overlay(f, self.plan, self.p.plan_max_age)), log_time=log_time)
         err = overlay.feature_error(f, self.plan, self.p.plan_max_age)
         ch = self.channels[streams.FEATURE_ERROR]
@@ -384,6 +388,13 @@ class LiveViewNode(Node):
             out = Vector3Stamped(header=msg.header)
             out.vector.x, out.vector.y, out.vector.z = err
             ch.log(serialize_message(out), log_time=log_time)
+
+    def _overlay_due(self, stamp_ns: int) -> bool:
+        """An overlay goes with each hand frame sent (the features of that frame), or at the hand image rate while
+        nobody watches the image itself; never at the full feature rate."""
+        if self._has_viewers(self.channels[streams.HAND.channel]):
+            return stamp_ns in self.sent_hand_stamps
+        return self.overlay_limiter.ready(time.monotonic())
 
     def on_waypoints(self, msg: PolygonStamped) -> None:
         self.plan = overlay.Plan(stamp_to_ns(msg.header.stamp), tuple((p.x, p.y, p.z) for p in msg.polygon.points))

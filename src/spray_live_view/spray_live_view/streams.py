@@ -90,7 +90,9 @@ FORWARDS = (
     Forward(TF_STATIC, "tf2_msgs/msg/TFMessage", "latched"),
     Forward(ROBOT_DESCRIPTION, "std_msgs/msg/String", "latched"),
 )
-IMAGES = (ImageStream(topics.HAND_IMAGE, "hand"), ImageStream(topics.SCENE_IMAGE, "scene"))
+HAND = ImageStream(topics.HAND_IMAGE, "hand")
+SCENE = ImageStream(topics.SCENE_IMAGE, "scene")
+IMAGES = (HAND, SCENE)
 DERIVED = (
     Derived(HAND_OVERLAY, "foxglove.ImageAnnotations", (topics.FEATURES, IMAGE_WAYPOINTS)),
     Derived(FEATURE_ERROR, "geometry_msgs/msg/Vector3Stamped", (topics.FEATURES, IMAGE_WAYPOINTS)),

@@ -5,7 +5,7 @@ decoded: the hand JPEG to the camera's size, the joint state CDR with rclpy to t
 /tf_static (published here; skipped where tf2_msgs is not built); read-only (only the `time` capability, a client
 advertise refused, no ROS publisher but /diagnostics) and bound to loopback only.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_live_view.py -q
+Run: scripts/run.sh python -m pytest tests/integration/test_live_view_node.py -q
 """
 
 from __future__ import annotations
@@ -221,9 +221,10 @@ def test_server_is_read_only(live):
         time.sleep(0.1)
     published = {name for name, _ in probe.get_publisher_names_and_types_by_node("live_view", "/")}
     assert published <= {"/diagnostics", "/rosout", "/parameter_events"}, published
-    assert not probe.get_service_names_and_types_by_node("live_view", "/") or all(
-        "parameter" in name or "type_description" in name
-        for name, _ in probe.get_service_names_and_types_by_node("live_view", "/")
+    # its ROS services are rclpy's own (parameters, type description), none reachable from a WebSocket client
+    services = {name for name, _ in probe.get_service_names_and_types_by_node("live_view", "/")}
+    assert all(
+        name.startswith("/live_view/") and ("parameter" in name or "type_description" in name) for name in services
     )
 
 
