@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 from pathlib import Path
 
 import cv2
@@ -265,3 +266,54 @@ def test_the_layout_file_is_the_generated_one_and_reads_only_served_channels():
     read = layout_topics(doc)
     assert read <= set(streams.channel_topics()), read - set(streams.channel_topics())
     assert {streams.HAND_OVERLAY, streams.FEATURE_ERROR, streams.ROBOT_DESCRIPTION} <= read
+
+
+# the overlay as sent: foxglove.ImageAnnotations (protobuf), read back with a decoder of the wire format here
+def varint(buf: bytes, i: int) -> tuple[int, int]:
+    value, shift = 0, 0
+    while True:
+        b = buf[i]
+        value |= (b & 0x7F) << shift
+        i, shift = i + 1, shift + 7
+        if not b & 0x80:
+            return value, i
+
+
+def pb_fields(buf: bytes) -> dict[int, list]:
+    """{field number: [values]} of one protobuf message: varints as int, fixed64 as double, bytes as bytes."""
+    out, i = {}, 0
+    while i < len(buf):
+        key, i = varint(buf, i)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value, i = varint(buf, i)
+        elif wire == 1:
+            value, i = struct.unpack_from("<d", buf, i)[0], i + 8
+        elif wire == 2:
+            n, i = varint(buf, i)
+            value, i = bytes(buf[i : i + n]), i + n
+        elif wire == 5:
+            value, i = struct.unpack_from("<f", buf, i)[0], i + 4
+        else:
+            raise ValueError(f"wire type {wire}")
+        out.setdefault(number, []).append(value)
+    return out
+
+
+def test_the_overlay_message_carries_the_shapes():
+    from spray_live_view.live_view_node import annotations_message
+
+    ov = overlay.hand_overlay(features(stamp_ns=10_250_000_000), PLAN, 0.5)
+    # foxglove.ImageAnnotations: circles 1, points 2, texts 3; CircleAnnotation: timestamp 1, position 2,
+    # diameter 3; Point2: x 1, y 2; Timestamp: seconds 1, nanos 2; PointsAnnotation: type 2, points 3
+    msg = pb_fields(annotations_message(ov).encode())
+    assert (len(msg[1]), len(msg[2]), len(msg[3])) == (len(ov.circles), len(ov.lines), len(ov.texts))
+    for raw, circle in zip(msg[1], ov.circles, strict=True):
+        c = pb_fields(raw)
+        stamp, pos = pb_fields(c[1][0]), pb_fields(c[2][0])
+        assert (stamp[1][0], stamp[2][0]) == (10, 250_000_000)
+        assert (pos[1][0], pos[2][0], c[3][0]) == (*circle.center, circle.diameter)
+    strip = next(pb_fields(raw) for raw in msg[2] if pb_fields(raw).get(2) == [3])  # LINE_STRIP = 3
+    assert [(pb_fields(p)[1][0], pb_fields(p)[2][0]) for p in strip[3]] == list(ov.lines[1].points)
+    texts = [pb_fields(raw) for raw in msg[3]]
+    assert any(b"s - s* = (" in t[3][0] for t in texts if 3 in t)
