@@ -2,7 +2,7 @@
 speaking the Foxglove protocol (subprotocol foxglove.sdk.v1, foxglove.websocket.v1 for older servers): serverInfo
 and advertise, subscribe, the binary messageData frames (opcode 1, subscription id u32, log time u64, payload)
 decoded: the hand JPEG to the camera's size, the joint state CDR with rclpy to the arm's joints, /tf and
-/tf_static (published here; skipped where tf2_msgs is not built); read-only (only the `time` capability, a client
+/tf_static (published here); read-only (only the `time` capability, a client
 advertise refused, no ROS publisher but /diagnostics) and bound to loopback only.
 
 Run: scripts/run.sh python -m pytest tests/integration/test_live_view_node.py -q
@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 import pytest
 import rclpy
+import websockets
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -33,8 +34,7 @@ from sensor_msgs.msg import CompressedImage, JointState
 from spray_core.arm_model import ACTIVE_JOINTS
 from spray_core.ros import qos, topics
 from spray_core.ros.process import child_env, stop_process
-
-websockets = pytest.importorskip("websockets")
+from tf2_msgs.msg import TFMessage
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM_YAML = ROOT / "src" / "spray_sim" / "config" / "sim.yaml"
@@ -43,11 +43,6 @@ SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 HAND_JPEG = topics.HAND_IMAGE + "/compressed"
 HAND_RATE = 5.0  # Hz, the live view's limit in this test (the camera: 30)
 TF_CHILD = "live_view_test_frame"
-
-try:
-    from tf2_msgs.msg import TFMessage
-except ImportError:  # built in this workspace by its own package; absent before that
-    TFMessage = None
 
 
 def free_port() -> int:
@@ -250,7 +245,6 @@ def test_hand_jpeg_and_joint_states_decode(live):
     assert list(js.name) == list(ACTIVE_JOINTS) and len(js.position) == len(ACTIVE_JOINTS)
 
 
-@pytest.mark.skipif(TFMessage is None, reason="tf2_msgs is not built in this workspace")
 def test_tf_and_tf_static_are_forwarded(live):
     want = ["/tf", "/tf_static"]
     got, channels = asyncio.run(receive(live["port"], want, lambda g: len(g["/tf"]) >= 3 and g["/tf_static"]))

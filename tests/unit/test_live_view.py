@@ -113,7 +113,7 @@ def test_channels_are_unique_and_never_raw_images_or_the_joint_command():
     assert len(names) == len(set(names))
     assert not set(streams.NOT_SERVED) & set(names)
     assert {topics.HAND_IMAGE + "/compressed", topics.SCENE_IMAGE + "/compressed"} <= set(names)
-    assert {streams.TF, streams.TF_STATIC, streams.ROBOT_DESCRIPTION, topics.JOINT_STATES, topics.PATH} <= set(names)
+    assert {topics.TF, topics.TF_STATIC, topics.ROBOT_DESCRIPTION, topics.JOINT_STATES, topics.PATH} <= set(names)
     with pytest.raises(ValueError, match="twice"):
         streams.channel_topics(forwards=streams.FORWARDS + (streams.FORWARDS[0],))
 
@@ -121,7 +121,7 @@ def test_channels_are_unique_and_never_raw_images_or_the_joint_command():
 def test_ros_inputs_follow_the_watched_channels():
     assert streams.ros_inputs([]) == set()
     assert streams.ros_inputs([topics.HAND_IMAGE + "/compressed"]) == {topics.HAND_IMAGE}
-    assert streams.ros_inputs([streams.HAND_OVERLAY]) == {topics.FEATURES, streams.IMAGE_WAYPOINTS}
+    assert streams.ros_inputs([streams.HAND_OVERLAY]) == {topics.FEATURES, topics.IMAGE_WAYPOINTS}
     assert streams.ros_inputs([streams.SPRAY_MARKERS, topics.JOINT_STATES]) == {
         topics.truth_topic("nozzle"),
         topics.truth_topic("spray_spot"),
@@ -265,7 +265,7 @@ def test_the_layout_file_is_the_generated_one_and_reads_only_served_channels():
     assert {pid.split("!")[0] for pid in doc["configById"]} == {"3D", "Image", "Plot", "StateTransitions"}
     read = layout_topics(doc)
     assert read <= set(streams.channel_topics()), read - set(streams.channel_topics())
-    assert {streams.HAND_OVERLAY, streams.FEATURE_ERROR, streams.ROBOT_DESCRIPTION} <= read
+    assert {streams.HAND_OVERLAY, streams.FEATURE_ERROR, topics.ROBOT_DESCRIPTION} <= read
 
 
 # the overlay as sent: foxglove.ImageAnnotations (protobuf), read back with a decoder of the wire format here

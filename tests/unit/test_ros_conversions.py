@@ -272,7 +272,7 @@ def test_topic_names_match_the_architecture_page():
     assert topics.TWIST_CMD == "/servo/twist_cmd" and topics.JOINT_VELOCITY_CMD == "/arm/joint_velocity_cmd"
     assert topics.TRUTH_PREFIX == "/sim/truth" and topics.truth_topic("leaves") == "/sim/truth/leaves"
     assert all(t.startswith("/") for t in topics.ALL_TOPICS)
-    assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 18
+    assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 19
     assert topics.ALL_FRAMES == (
         "odom",
         "base_link",

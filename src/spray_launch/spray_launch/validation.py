@@ -32,6 +32,7 @@ CONFIG_CLASSES = {
     "spray_perception/scene_localizer": "spray_perception.config:SceneLocalizerConfig",
     "spray_eval/spray_evaluator": "spray_eval.config:EvaluatorConfig",
     "spray_description/state_publisher": "spray_description.config:StatePublisherConfig",
+    "spray_live_view/live_view": "spray_live_view.config:LiveViewConfig",
 }
 # Parameters rclpy declares on every node itself (not settings of a configuration).
 RCL_PARAMETERS = ("use_sim_time", "start_type_description_service")

@@ -50,7 +50,7 @@ def panel_configs() -> dict[str, dict]:
             distance=1.6, perspective=True, phi=55.0, theta_offset=-60.0, target=(0.0, -0.4, 0.0), fovy=45.0
         ),
         topics={
-            streams.ROBOT_DESCRIPTION: fl.BaseRendererUrdfTopicSettings(visible=True, control_mode="transforms"),
+            topics.ROBOT_DESCRIPTION: fl.BaseRendererUrdfTopicSettings(visible=True, control_mode="transforms"),
             topics.truth_topic("leaves"): _visible(),
             streams.SPRAY_MARKERS: _visible(),
             topics.PATH: fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.004),

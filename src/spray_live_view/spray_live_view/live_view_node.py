@@ -96,7 +96,7 @@ QOS_OF = {
     "events": qos.EVENT_QOS,
     "tf": TF_QOS,
 }
-LATCHED_KEEP = {streams.TF_STATIC: 16}  # latched samples re-sent to a new viewer (one per publisher); others: 1
+LATCHED_KEEP = {topics.TF_STATIC: 16}  # latched samples re-sent to a new viewer (one per publisher); others: 1
 
 
 def message_class(type_name: str):
@@ -369,7 +369,7 @@ class LiveViewNode(Node):
     # Derived channels: which input feeds which handler (the message deserialized).
     DERIVED_INPUTS = {
         topics.FEATURES: "on_features",
-        streams.IMAGE_WAYPOINTS: "on_waypoints",
+        topics.IMAGE_WAYPOINTS: "on_waypoints",
         topics.truth_topic("nozzle"): "on_nozzle_point",
         topics.truth_topic("spray_spot"): "on_spot",
         topics.NOZZLE: "on_nozzle",
@@ -419,7 +419,7 @@ class LiveViewNode(Node):
 
 
 def main(args=None) -> int:
-    return spin_node(LiveViewNode, args)
+    return spin_node(LiveViewNode, args, config=LiveViewConfig)
 
 
 if __name__ == "__main__":

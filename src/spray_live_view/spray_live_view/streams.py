@@ -13,13 +13,6 @@ from dataclasses import dataclass
 
 from spray_core.ros import topics
 
-# Topics no table of spray_core.ros.topics has yet: the planner's s_k* (spray_planner.planner_node) and the
-# standard robot topics another package adds (tf2_msgs is built in this workspace, so it may be absent).
-IMAGE_WAYPOINTS = "/planner/image_waypoints"
-TF = "/tf"
-TF_STATIC = "/tf_static"
-ROBOT_DESCRIPTION = "/robot_description"
-
 # Channels the live view computes.
 HAND_OVERLAY = "/live_view/hand_overlay"  # foxglove.ImageAnnotations on the hand image: s, s*, the image path
 FEATURE_ERROR = "/live_view/feature_error"  # geometry_msgs/Vector3Stamped: s - s* (px)
@@ -79,23 +72,23 @@ FORWARDS = (
     Forward(topics.NOZZLE, "std_msgs/msg/Bool", "reliable"),
     Forward(topics.DRIVER_STATUS, "diagnostic_msgs/msg/DiagnosticStatus", "reliable"),
     Forward(topics.PATH, "nav_msgs/msg/Path", "latched"),
-    Forward(IMAGE_WAYPOINTS, "geometry_msgs/msg/PolygonStamped", "latched"),
+    Forward(topics.IMAGE_WAYPOINTS, "geometry_msgs/msg/PolygonStamped", "latched"),
     Forward(topics.TASK_STATE, "spray_interfaces/msg/SprayTaskState", "events"),
     Forward(topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "events"),
     Forward(topics.truth_topic("leaves"), "visualization_msgs/msg/MarkerArray", "latched"),
     Forward(topics.truth_topic("nozzle"), "geometry_msgs/msg/PointStamped", "reliable"),
     Forward(topics.truth_topic("spray_spot"), "geometry_msgs/msg/PointStamped", "reliable"),
     Forward(topics.truth_topic("spray_error"), "geometry_msgs/msg/Vector3Stamped", "reliable"),
-    Forward(TF, "tf2_msgs/msg/TFMessage", "tf"),
-    Forward(TF_STATIC, "tf2_msgs/msg/TFMessage", "latched"),
-    Forward(ROBOT_DESCRIPTION, "std_msgs/msg/String", "latched"),
+    Forward(topics.TF, "tf2_msgs/msg/TFMessage", "tf"),
+    Forward(topics.TF_STATIC, "tf2_msgs/msg/TFMessage", "latched"),
+    Forward(topics.ROBOT_DESCRIPTION, "std_msgs/msg/String", "latched"),
 )
 HAND = ImageStream(topics.HAND_IMAGE, "hand")
 SCENE = ImageStream(topics.SCENE_IMAGE, "scene")
 IMAGES = (HAND, SCENE)
 DERIVED = (
-    Derived(HAND_OVERLAY, "foxglove.ImageAnnotations", (topics.FEATURES, IMAGE_WAYPOINTS)),
-    Derived(FEATURE_ERROR, "geometry_msgs/msg/Vector3Stamped", (topics.FEATURES, IMAGE_WAYPOINTS)),
+    Derived(HAND_OVERLAY, "foxglove.ImageAnnotations", (topics.FEATURES, topics.IMAGE_WAYPOINTS)),
+    Derived(FEATURE_ERROR, "geometry_msgs/msg/Vector3Stamped", (topics.FEATURES, topics.IMAGE_WAYPOINTS)),
     Derived(
         SPRAY_MARKERS,
         "visualization_msgs/msg/MarkerArray",

@@ -49,7 +49,6 @@ from .config import PlannerConfig
 from .spray_task import FeatureObservation, SprayTask
 
 NODE_NAME = "planner"
-IMAGE_WAYPOINTS = "/planner/image_waypoints"  # geometry_msgs/PolygonStamped: (u, v, s3) px per planned step
 
 
 class PlannerNode(Node):
@@ -82,7 +81,7 @@ class PlannerNode(Node):
         self.pub_nozzle = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
         self.pub_state = self.create_publisher(SprayTaskState, topics.TASK_STATE, qos.EVENT_QOS)
         self.pub_path = self.create_publisher(Path, topics.PATH, qos.PATH_QOS)
-        self.pub_waypoints = self.create_publisher(PolygonStamped, IMAGE_WAYPOINTS, qos.PATH_QOS)
+        self.pub_waypoints = self.create_publisher(PolygonStamped, topics.IMAGE_WAYPOINTS, qos.PATH_QOS)
         self._next_plan_preview = -float("inf")
         self.create_subscription(MomentFeatures, topics.FEATURES, self.on_features, qos.LATEST_QOS)
         self.create_subscription(CropArray, topics.CROPS, self.on_crops, qos.COMMAND_QOS)

@@ -30,6 +30,7 @@ NOZZLE = "/spray/nozzle"  # std_msgs/Bool
 
 # Planner outputs -----------------------------------------------------------------------------------
 PATH = "/planner/path"  # nav_msgs/Path
+IMAGE_WAYPOINTS = "/planner/image_waypoints"  # geometry_msgs/PolygonStamped: (u, v, s3) px per planned step
 TASK_STATE = "/planner/task_state"  # spray_interfaces/SprayTaskState
 
 # Robot description and transforms (standard names and types, as robot_state_publisher and tf2_ros) -------------
@@ -76,6 +77,7 @@ ALL_TOPICS = (
     JOINT_VELOCITY_CMD,
     NOZZLE,
     PATH,
+    IMAGE_WAYPOINTS,
     TASK_STATE,
     ROBOT_DESCRIPTION,
     TF,
