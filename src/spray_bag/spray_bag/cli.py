@@ -1,7 +1,10 @@
 """Console scripts: `bag record|play|info|recover ...`, and `record`, `play`, `info`, `recover` alone.
 
-Bag problems (missing, truncated, corrupt, missing schema, unknown type) print `error: <what>` on stderr and exit
-with status 2, without starting ROS for info/recover and before any publishing for play.
+Bag problems (missing, truncated, corrupt, missing schema, a selection with nothing to play) print `error: <what>`
+on stderr and exit with status 2, without starting ROS for info/recover and before any publishing for play. A
+topic `play` cannot publish (type not installed, or its recorded type hash is not the installed type's) is
+skipped with a warning, as rosbag2 does, unless it was named with --topics (then it is an error). Output into a
+pipe that closes early (`info BAG | head`) ends the command quietly (status 141, as a writer killed by SIGPIPE).
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import signal
 import sys
 import threading
@@ -61,21 +65,24 @@ def _record_args(p: argparse.ArgumentParser):
     )
 
 
+DEFAULT_CLOCK_HZ = 100.0
+
+
 def _play_args(p: argparse.ArgumentParser):
-    p.add_argument("bag", help="bag directory or .mcap file")
+    p.add_argument("bag", nargs="?", help="bag directory or .mcap file")
     p.add_argument("-r", "--rate", type=float, default=1.0)
     p.add_argument("--start-offset", type=float, default=0.0, help="s after the bag start")
     p.add_argument("-l", "--loop", action="store_true")
     p.add_argument("--topics", nargs="+", default=None)
     p.add_argument("-m", "--remap", nargs="+", default=[], metavar="OLD:=NEW")
+    # Optional value as in rosbag2: `--clock BAG` means the default rate (fixed up in _fix_clock_argument).
     p.add_argument(
         "--clock",
-        type=float,
         nargs="?",
-        const=100.0,
-        default=0.0,
+        const=str(DEFAULT_CLOCK_HZ),
+        default=None,
         metavar="HZ",
-        help="publish /clock at HZ (default 100 when given without a value)",
+        help=f"publish /clock at HZ (default {DEFAULT_CLOCK_HZ:g} when given without a value)",
     )
     p.add_argument("--delay", type=float, default=0.0, help="s to wait before playing")
     p.add_argument(
@@ -85,6 +92,42 @@ def _play_args(p: argparse.ArgumentParser):
         metavar="S",
         help="wait up to S seconds until every publisher is matched",
     )
+    p.add_argument(
+        "--read-ahead-mb",
+        type=float,
+        default=128.0,
+        help="MiB of messages read and decompressed ahead of the schedule (the player's memory bound)",
+    )
+    p.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        metavar="P",
+        help="publish from a SCHED_FIFO thread at priority P where permitted (on a loaded machine: on time)",
+    )
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _fix_clock_argument(parser: argparse.ArgumentParser, args) -> None:
+    """`play --clock BAG`: argparse gives BAG to --clock (its optional value) and leaves no bag; a value that
+    is no number, or the only path given, is the bag and the clock runs at its default rate."""
+    clock = args.clock
+    if clock is not None and args.bag is None and (not _is_number(clock) or os.path.exists(clock)):
+        args.bag, clock = clock, str(DEFAULT_CLOCK_HZ)
+    if args.bag is None:
+        parser.error("the following arguments are required: bag")
+    if clock is not None and not _is_number(clock):
+        parser.error(f"argument --clock: invalid rate {clock!r} (a number of Hz)")
+    args.clock = float(clock) if clock is not None else 0.0
+    if args.clock < 0:
+        parser.error(f"argument --clock: the rate must be >= 0, got {args.clock:g}")
 
 
 def run_record(args) -> int:
@@ -169,7 +212,9 @@ def run_play(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from spray_bag.player import BagPlayer, PlayOptions, parse_remaps
+    from spray_bag import playback
+    from spray_bag.definitions import DefinitionCache
+    from spray_bag.player import BagPlayer, PlayOptions, installed_hash, parse_remaps
     from spray_bag.reader import Bag
 
     opts = PlayOptions(
@@ -178,10 +223,15 @@ def run_play(args) -> int:
         loop=args.loop,
         topics=args.topics,
         remap=parse_remaps(args.remap),
-        clock_hz=args.clock or 0.0,
+        clock_hz=args.clock,
         delay_s=args.delay,
+        read_ahead_bytes=int(args.read_ahead_mb * 1024 * 1024),
+        realtime_priority=args.realtime_priority,
     )
-    Bag(args.bag).close()  # bag errors before ROS starts
+    if opts.rate <= 0:
+        raise BagError(f"rate must be > 0, got {opts.rate:g}")
+    with Bag(args.bag) as bag:  # bag errors, and a selection with nothing to play, before ROS starts
+        playback.select_topics(bag.topics, bag.recorded_hashes, opts.topics, installed_hash(DefinitionCache()))
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("spray_bag_player")
     player = None
@@ -196,7 +246,10 @@ def run_play(args) -> int:
             pass
         if player.error is not None:
             raise player.error
-        print(json.dumps({"published": dict(player.published)}), flush=True)
+        report = {"published": dict(player.published), "lateness": player.lateness.summary()}
+        if player.warnings:
+            report["ignored"] = player.warnings
+        print(json.dumps(report), flush=True)
     finally:
         if player is not None:
             player.close()
@@ -239,13 +292,28 @@ def _parser() -> argparse.ArgumentParser:
 _RUNNERS = {"record": run_record, "play": run_play, "info": run_info, "recover": run_recover}
 
 
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE  # what a shell reports for a writer killed by SIGPIPE (`cat | head`)
+
+
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command == "play":
+        _fix_clock_argument(parser, args)
     try:
-        return _RUNNERS[args.command](args)
+        code = _RUNNERS[args.command](args)
+        sys.stdout.flush()  # here, where a closed pipe is caught, rather than at the interpreter's exit
+        return code
     except BagError as exc:
         print(f"error: {exc}", file=sys.stderr, flush=True)
         return EXIT_BAG_ERROR
+    except BrokenPipeError:
+        # The reader of our output left (`info BAG | head`): no traceback. Python flushes stdout once more at
+        # exit, which would fail again: point it at /dev/null first.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
 
 
 def _single(command: str):

@@ -7,6 +7,7 @@ and that dependency's text (rosbag2_storage_mcap/src/message_definition_cache.cp
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from pathlib import Path
@@ -67,6 +68,7 @@ class DefinitionCache:
         self.prefixes = [Path(p) for p in ament_prefix_path.split(os.pathsep) if p]
         self._texts: dict[str, str] = {}
         self._full: dict[str, str] = {}
+        self._hashes: dict[str, str] = {}
 
     def msg_file(self, type_name: str) -> Path:
         package, namespace, name = split_type_name(type_name)
@@ -78,6 +80,17 @@ class DefinitionCache:
             f"no definition for '{type_name}': {package}/{namespace}/{name}.msg not found under the share/ "
             f"folder of any AMENT_PREFIX_PATH entry ({len(self.prefixes)} prefixes)"
         )
+
+    def type_hash(self, type_name: str) -> str:
+        """The installed type's RIHS01 hash ('RIHS01_<64 hex>', what rosbag2 Jazzy records as the topic's type
+        hash): from the type description rosidl installs beside the .msg (`<Type>.json`, `type_hashes`, the
+        entry of the type itself); '' when the package has none (built before Iron). UnknownTypeError when the
+        type is not installed at all."""
+        key = "/".join(split_type_name(type_name))
+        if key not in self._hashes:
+            path = self.msg_file(type_name).with_suffix(".json")
+            self._hashes[key] = _hash_from_description(path, key) if path.is_file() else ""
+        return self._hashes[key]
 
     def text(self, type_name: str) -> str:
         key = "/".join(split_type_name(type_name)[::2])
@@ -104,6 +117,17 @@ class DefinitionCache:
 
         self._full[type_name] = append(type_name, MAX_DEPTH)
         return self._full[type_name]
+
+
+def _hash_from_description(path: Path, type_name: str) -> str:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        for entry in doc["type_hashes"]:
+            if entry["type_name"] == type_name:
+                return str(entry["hash_string"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UnknownTypeError(f"type description {path} unreadable: {type(exc).__name__}: {exc}") from exc
+    raise UnknownTypeError(f"type description {path} has no hash of {type_name}")
 
 
 def split_full_text(full_text: str) -> dict[str, str]:

@@ -13,20 +13,29 @@ Messages are published as the recorded bytes (Publisher.publish(bytes)): no dese
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 
-from spray_bag import qos_yaml
+from spray_bag import playback, qos_yaml
+from spray_bag.definitions import DefinitionCache
 from spray_bag.errors import BagError
+from spray_bag.metadata import TopicInfo
 from spray_bag.reader import Bag
 from spray_bag.ros_qos import import_message_class, rclpy_from_profile
 from spray_core.ros import qos as spray_qos
 from spray_core.ros.conversions import ns_to_stamp
+
+# The GIL is handed over after this long at most: the read-ahead thread's pure-Python stretches (parsing a chunk
+# of small messages) then cannot hold a publish past its deadline for CPython's default 5 ms.
+SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass
@@ -38,6 +47,10 @@ class PlayOptions:
     remap: dict[str, str] = field(default_factory=dict)
     clock_hz: float = 0.0  # > 0: publish /clock at this rate (bag time) while playing
     delay_s: float = 0.0
+    read_ahead_bytes: int = playback.DEFAULT_READ_AHEAD_BYTES  # messages read and decoded ahead of the schedule
+    # topic -> how it is published (type, conversion ahead of the schedule); None: as recorded
+    transform: Callable[[TopicInfo], playback.TopicTransform | None] | None = None
+    realtime_priority: int = 0  # > 0: the publishing thread runs SCHED_FIFO at this priority (where permitted)
 
 
 def parse_remaps(items) -> dict[str, str]:
@@ -51,6 +64,16 @@ def parse_remaps(items) -> dict[str, str]:
     return out
 
 
+def installed_hash(definitions: DefinitionCache) -> Callable[[str], str]:
+    """type -> the installed type's RIHS01 hash; UnknownTypeError when its Python class or its .msg is missing."""
+
+    def check(type_name: str) -> str:
+        import_message_class(type_name)
+        return definitions.type_hash(type_name)
+
+    return check
+
+
 class BagPlayer:
     def __init__(self, node, bag_path, options: PlayOptions | None = None):
         self.node = node
@@ -58,19 +81,22 @@ class BagPlayer:
         if self.options.rate <= 0:
             raise BagError(f"rate must be > 0, got {self.options.rate}")
         self.bag = Bag(bag_path)
-        wanted = self.options.topics
-        if wanted is not None:
-            missing = [t for t in wanted if t not in self.bag.topics]
-            if missing:
-                raise BagError(
-                    f"topics not in the bag: {', '.join(missing)} (bag has: {', '.join(sorted(self.bag.topics))})"
-                )
-        self.topics = [t for t in self.bag.topics.values() if wanted is None or t.name in wanted]
+        try:
+            self.topics, self.warnings = playback.select_topics(
+                self.bag.topics, self.bag.recorded_hashes, self.options.topics, installed_hash(DefinitionCache())
+            )
+        except BagError:
+            self.bag.close()
+            raise
+        for warning in self.warnings:  # rosbag2 too plays on without such a topic
+            node.get_logger().warning(warning)
+        self.transforms: dict[str, playback.TopicTransform] = {}
         self.publishers = {}
         for t in self.topics:
-            if t.serialization_format != "cdr":
-                raise BagError(f"topic {t.name}: serialization format '{t.serialization_format}' is not cdr")
-            cls = import_message_class(t.type)
+            transform = self.options.transform(t) if self.options.transform is not None else None
+            if transform is not None:
+                self.transforms[t.name] = transform
+            cls = import_message_class(transform.type if transform is not None else t.type)
             profile = rclpy_from_profile(qos_yaml.adapt_offer_to_recorded(t.offered_qos_profiles))
             out_name = self.options.remap.get(t.name, t.name)
             self.publishers[t.name] = node.create_publisher(cls, out_name, profile)
@@ -78,6 +104,8 @@ class BagPlayer:
         if self.options.clock_hz > 0:
             self.clock_pub = node.create_publisher(Clock, "/clock", spray_qos.CLOCK_QOS)
         self.published: Counter = Counter()
+        self.lateness = playback.Lateness()  # of every publish, all passes
+        self.priority_note = ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: Exception | None = None
@@ -93,8 +121,22 @@ class BagPlayer:
         return False
 
     def _publish_clock(self, bag_ns: int):
-        if self.clock_pub is not None:
-            self.clock_pub.publish(Clock(clock=ns_to_stamp(int(bag_ns))))
+        self.clock_pub.publish(Clock(clock=ns_to_stamp(int(bag_ns))))
+
+    def _publish(self, msg):
+        self.publishers[msg.topic].publish(msg.data)
+        self.published[msg.topic] += 1
+
+    def _raise_priority(self):
+        """SCHED_FIFO for this (the publishing) thread only; the read-ahead thread keeps the normal priority."""
+        if self.options.realtime_priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.options.realtime_priority))
+            self.priority_note = f"publishing at SCHED_FIFO priority {self.options.realtime_priority}"
+        except (OSError, AttributeError) as exc:
+            self.priority_note = f"SCHED_FIFO not permitted ({exc}): publishing at normal priority"
+            self.node.get_logger().warning(self.priority_note)
 
     def play(self) -> Counter:
         """Play (blocking) until the end (or forever with loop, until stop()). Returns messages per topic."""
@@ -103,26 +145,21 @@ class BagPlayer:
         if opts.delay_s > 0 and self._stop.wait(opts.delay_s):
             return self.published
         first_ns = start + int(opts.start_offset_s * 1e9)
-        clock_period = 1.0 / opts.clock_hz if opts.clock_hz > 0 else None
         names = [t.name for t in self.topics]
+        if sys.getswitchinterval() > SWITCH_INTERVAL_S:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._raise_priority()
+        clock = self._publish_clock if self.clock_pub is not None else None
         while not self._stop.is_set():
-            t0 = time.monotonic()
-            next_clock = t0
-            for msg in self.bag.messages(names, start_ns=first_ns):
-                due = t0 + (msg.log_time_ns - first_ns) / 1e9 / opts.rate
-                while True:
-                    now = time.monotonic()
-                    if clock_period is not None and now >= next_clock:
-                        self._publish_clock(first_ns + (now - t0) * opts.rate * 1e9)
-                        next_clock += clock_period
-                    if now >= due or self._stop.is_set():
-                        break
-                    wake = due if clock_period is None else min(due, next_clock)
-                    self._stop.wait(max(0.0, wake - now))
-                if self._stop.is_set():
-                    break
-                self.publishers[msg.topic].publish(msg.data)
-                self.published[msg.topic] += 1
+            source = playback.ReadAhead(
+                self.bag.messages(names, start_ns=first_ns), opts.read_ahead_bytes, self.transforms
+            )
+            try:
+                playback.run_schedule(
+                    source, self._publish, first_ns, opts.rate, self._stop, clock, opts.clock_hz, self.lateness
+                )
+            finally:
+                source.close()
             if not opts.loop:
                 break
         return self.published

@@ -7,7 +7,9 @@ No rclpy here.
 from __future__ import annotations
 
 import datetime
+import heapq
 import io
+import itertools
 import os
 import struct
 import zlib
@@ -15,9 +17,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import lz4.frame  # the two chunk compressions rosbag2 writes (mcap's own optional dependencies)
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Footer, Message, Schema, Statistics
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, Message, Schema, Statistics
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from spray_bag import metadata as bag_metadata
@@ -39,12 +45,7 @@ _READ_ERRORS = (
     IndexError,
     MemoryError,
 )
-try:  # decompression errors of the optional codecs
-    import zstandard
-
-    _READ_ERRORS += (zstandard.ZstdError,)
-except ImportError:  # pragma: no cover
-    pass
+_READ_ERRORS += (zstandard.ZstdError,)
 
 
 def normalize_type(name: str) -> str:
@@ -103,6 +104,52 @@ def _check_magic(path: Path, fh) -> None:
     fh.seek(0)
 
 
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _chunk_data(chunk: Chunk) -> bytes:
+    """The chunk's records, decompressed and CRC-checked (a CRC of 0 means: not computed by the writer)."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise CorruptBagError(f"chunk compression '{chunk.compression}' is not supported (zstd, lz4 or none)")
+    if len(data) != chunk.uncompressed_size:
+        raise CorruptBagError(f"chunk decompressed to {len(data)} bytes, its header says {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CorruptBagError(f"chunk CRC mismatch (expected {chunk.uncompressed_crc:#010x})")
+    return data
+
+
+def _chunk_messages(data: bytes, wanted, start_ns, end_ns) -> list[tuple[int, int, int, int, bytes]]:
+    """(log time, index, channel id, publish time, data) of the chunk's Message records that pass the filter."""
+    out = []
+    view = memoryview(data)
+    pos, size, index = 0, len(data), 0
+    while pos < size:
+        if pos + 9 > size:
+            raise CorruptBagError(f"chunk record header cut at byte {pos} of {size}")
+        opcode, length = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
+        body, pos = pos + 9, pos + 9 + length
+        if pos > size:
+            raise CorruptBagError(f"chunk record of {length} bytes at byte {body - 9} runs past the chunk ({size})")
+        if opcode != Opcode.MESSAGE:
+            continue
+        if length < _MESSAGE_HEAD.size:
+            raise CorruptBagError(f"message record of {length} bytes is shorter than its header")
+        channel_id, _, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body)
+        index += 1
+        if wanted is not None and channel_id not in wanted:
+            continue
+        if (start_ns is not None and log_time < start_ns) or (end_ns is not None and log_time >= end_ns):
+            continue
+        out.append((log_time, index, channel_id, publish_time, bytes(view[body + _MESSAGE_HEAD.size : pos])))
+    return out
+
+
 class McapFile:
     """One MCAP file of a bag, opened through its summary (footer, summary section, statistics)."""
 
@@ -134,13 +181,16 @@ class McapFile:
                 raise MissingSchemaError(
                     f"{self.path}: channel {cid} '{ch.topic}' refers to schema {ch.schema_id} which is not in the file"
                 )
-            if not schema.data or schema.encoding not in ("ros2msg", "ros2idl"):
+            # An empty text is legal: a type without fields (std_msgs/msg/Empty) has an empty definition.
+            if not schema.name or schema.encoding not in ("ros2msg", "ros2idl"):
                 self.close()
                 raise MissingSchemaError(
-                    f"{self.path}: schema '{schema.name}' of topic '{ch.topic}' is empty or has "
-                    f"encoding '{schema.encoding}' (expected ros2msg or ros2idl)"
+                    f"{self.path}: schema {schema.id} ('{schema.name}') of topic '{ch.topic}' has no type name "
+                    f"or has encoding '{schema.encoding}' (expected ros2msg or ros2idl)"
                 )
+        # Optional in MCAP: without it, counts and times come from the chunk and message indexes.
         self.statistics: Statistics | None = self.summary.statistics
+        self._index_counts: dict[int, int] | None = None
 
     @property
     def size(self) -> int:
@@ -150,11 +200,51 @@ class McapFile:
         return {ci.compression or "none" for ci in self.summary.chunk_indexes}
 
     def message_counts(self) -> dict[int, int]:
+        """Messages per channel id: the Statistics record, else the message indexes, else a scan."""
         if self.statistics is not None:
             return dict(self.statistics.channel_message_counts)
+        if self._index_counts is None:
+            self._index_counts = self._count_from_indexes()
+        return dict(self._index_counts)
+
+    def time_range(self) -> tuple[int, int] | None:
+        """(first, last) log time of the file's messages, None without messages."""
+        st = self.statistics
+        if st is not None:
+            return (st.message_start_time, st.message_end_time) if st.message_count else None
+        if not sum(self.message_counts().values()):
+            return None
+        if self.summary.chunk_indexes and not self._unindexed_chunks():
+            # A chunk index's times bound exactly the messages in its chunk.
+            cis = [ci for ci in self.summary.chunk_indexes if self._chunk_has_messages(ci)]
+            return min(ci.message_start_time for ci in cis), max(ci.message_end_time for ci in cis)
+        times = [m.log_time for m in self.iter_messages()]
+        return min(times), max(times)
+
+    def _unindexed_chunks(self) -> bool:
+        return any(not ci.message_index_offsets for ci in self.summary.chunk_indexes)
+
+    def _chunk_has_messages(self, ci: ChunkIndex) -> bool:
+        return ci.message_index_length > 0 or ci.message_start_time != 0 or ci.message_end_time != 0
+
+    def _count_from_indexes(self) -> dict[int, int]:
         counts: dict[int, int] = {}
-        for _, ch, _ in self.iter_raw():
-            counts[ch.id] = counts.get(ch.id, 0) + 1
+        if not self.summary.chunk_indexes or self._unindexed_chunks():
+            for m in self.iter_messages():  # messages outside chunks, or chunks without indexes: no shortcut
+                counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
+            return counts
+        try:
+            for ci in self.summary.chunk_indexes:
+                self._fh.seek(min(ci.message_index_offsets.values()))
+                block = self._fh.read(ci.message_index_length)
+                pos = 0
+                while pos + 15 <= len(block):  # opcode u8, length u64, channel u16, records length u32
+                    opcode, length, channel_id, records_length = struct.unpack_from("<BQHI", block, pos)
+                    if opcode == Opcode.MESSAGE_INDEX:
+                        counts[channel_id] = counts.get(channel_id, 0) + records_length // 16
+                    pos += 9 + length
+        except (OSError, struct.error) as exc:
+            raise CorruptBagError(f"{self.path}: message index unreadable: {exc}") from exc
         return counts
 
     def rosbag2_metadata(self) -> dict:
@@ -167,9 +257,24 @@ class McapFile:
             raise CorruptBagError(f"{self.path}: metadata record unreadable: {exc}") from exc
         return {}
 
-    def iter_raw(self, topics=None, start_ns: int | None = None):
+    def read_chunk(self, ci: ChunkIndex, wanted: set[int] | None, start_ns: int | None, end_ns: int | None):
+        """The messages of one chunk in file order, as (log time, index in the chunk, channel id, publish time,
+        data): only the channels in `wanted` (None: all) with log times in [start_ns, end_ns). The chunk is read,
+        decompressed and checked (CRC) once; the records of other channels are skipped without a copy."""
         try:
-            yield from self._reader.iter_messages(topics=topics, start_time=start_ns, log_time_order=True)
+            self._fh.seek(ci.chunk_start_offset + 9)  # past the record's opcode and length
+            data = _chunk_data(Chunk.read(ReadDataStream(self._fh)))
+            return _chunk_messages(data, wanted, start_ns, end_ns)
+        except (CorruptBagError, *_READ_ERRORS) as exc:
+            raise CorruptBagError(
+                f"{self.path}: corrupt chunk at byte {ci.chunk_start_offset} ({type(exc).__name__}: {exc})"
+            ) from exc
+
+    def iter_messages(self, topics=None, start_ns: int | None = None):
+        """Messages in file order, for files without chunk indexes (and scans)."""
+        try:
+            for _, _, msg in self._reader.iter_messages(topics=topics, starting_at=start_ns, log_time_order=False):
+                yield msg
         except _READ_ERRORS as exc:
             raise CorruptBagError(f"{self.path}: corrupt chunk ({type(exc).__name__}: {exc})") from exc
 
@@ -189,21 +294,26 @@ class Bag:
         except BagError:
             self.close()
             raise
+        yaml_topics = {t.name: t for t in self.yaml_metadata.topics} if self.yaml_metadata else {}
         self.topics: dict[str, TopicInfo] = {}
+        self.recorded_hashes: dict[str, set[str]] = {}  # every type hash the bag gives a topic (files, yaml)
         for f in self.files:
             counts = f.message_counts()
             for cid, ch in f.channels.items():
                 schema = f.schemas[ch.schema_id]
                 info = self.topics.get(ch.topic)
                 if info is None:
+                    yaml_hash = yaml_topics[ch.topic].type_description_hash if ch.topic in yaml_topics else ""
                     info = TopicInfo(
                         name=ch.topic,
                         type=normalize_type(schema.name),
                         serialization_format=ch.message_encoding,
                         offered_qos_profiles=_parse_qos(f.path, ch),
-                        type_description_hash=ch.metadata.get("topic_type_hash", ""),
+                        type_description_hash=ch.metadata.get("topic_type_hash", "") or yaml_hash,
                     )
                     self.topics[ch.topic] = info
+                    self.recorded_hashes[ch.topic] = {yaml_hash} - {""}
+                self.recorded_hashes[ch.topic] |= {ch.metadata.get("topic_type_hash", "")} - {""}
                 info.message_count += counts.get(cid, 0)
 
     @property
@@ -211,13 +321,9 @@ class Bag:
         return sum(t.message_count for t in self.topics.values())
 
     def time_range(self) -> tuple[int, int]:
-        starts, ends = [], []
-        for f in self.files:
-            st = f.statistics
-            if st is not None and st.message_count:
-                starts.append(st.message_start_time)
-                ends.append(st.message_end_time)
-        return (min(starts), max(ends)) if starts else (0, 0)
+        """(first, last) log time of the bag's messages; (0, 0) for a bag without messages."""
+        ranges = [r for r in (f.time_range() for f in self.files) if r is not None]
+        return (min(r[0] for r in ranges), max(r[1] for r in ranges)) if ranges else (0, 0)
 
     def definition(self, topic: str) -> tuple[str, str]:
         """(schema encoding, schema text) of a topic."""
@@ -228,12 +334,41 @@ class Bag:
                     return s.encoding, s.data.decode("utf-8", "replace")
         raise KeyError(topic)
 
-    def messages(self, topics=None, start_ns: int | None = None) -> Iterator[BagMessage]:
-        """All messages of the selected topics in log-time order (files in sequence), from start_ns on."""
-        topics = None if topics is None else list(topics)
-        for f in self.files:
-            for _, ch, msg in f.iter_raw(topics=topics, start_ns=start_ns):
-                yield BagMessage(ch.topic, self.topics[ch.topic].type, msg.data, msg.log_time, msg.publish_time)
+    def messages(self, topics=None, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[BagMessage]:
+        """The messages of the selected topics with log times in [start_ns, end_ns), in log-time order across
+        all files (equal times in file order), whatever order they were written in.
+
+        A time-ordered merge over the chunk indexes: a chunk is read when the earliest log time it may hold
+        is the next one due, so only chunks that overlap in time are in memory at once (for a bag written
+        in log-time order: one). Files without chunk indexes are read in their own order."""
+        selected = None if topics is None else set(topics)
+        heap: list = []  # (log time, 0 = chunk to open / 1 = message, file, offset, index, payload)
+        for fi, f in enumerate(self.files):
+            wanted = None if selected is None else {c for c, ch in f.channels.items() if ch.topic in selected}
+            if not f.summary.chunk_indexes:
+                it = iter(f.iter_messages(topics=None if selected is None else list(selected), start_ns=start_ns))
+                _push_linear(heap, fi, it, end_ns)
+                continue
+            for ci in f.summary.chunk_indexes:
+                if not _chunk_may_match(ci, wanted, start_ns, end_ns):
+                    continue
+                heapq.heappush(heap, (ci.message_start_time, 0, fi, ci.chunk_start_offset, 0, (ci, wanted)))
+        while heap:
+            log_time, kind, fi, offset, index, payload = heapq.heappop(heap)
+            f = self.files[fi]
+            if kind == 0:
+                ci, wanted = payload
+                for m_time, m_index, cid, pub_time, data in f.read_chunk(ci, wanted, start_ns, end_ns):
+                    heapq.heappush(heap, (m_time, 1, fi, offset, m_index, (cid, pub_time, data)))
+                continue
+            if kind == 2:  # a file without chunk indexes: its next message
+                msg, it = payload
+                cid, pub_time, data = msg.channel_id, msg.publish_time, msg.data
+                _push_linear(heap, fi, it, end_ns)
+            else:
+                cid, pub_time, data = payload
+            topic = f.channels[cid].topic
+            yield BagMessage(topic, self.topics[topic].type, data, log_time, pub_time)
 
     def close(self):
         for f in self.files:
@@ -244,6 +379,26 @@ class Bag:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _chunk_may_match(ci: ChunkIndex, wanted: set[int] | None, start_ns, end_ns) -> bool:
+    if start_ns is not None and ci.message_end_time < start_ns:
+        return False
+    if end_ns is not None and ci.message_start_time >= end_ns:
+        return False
+    if wanted is None or not ci.message_index_offsets:  # no message indexes: membership unknown until read
+        return True
+    return not wanted.isdisjoint(ci.message_index_offsets)
+
+
+_linear_order = itertools.count()
+
+
+def _push_linear(heap: list, fi: int, it, end_ns) -> None:
+    for msg in it:
+        if end_ns is None or msg.log_time < end_ns:
+            heapq.heappush(heap, (msg.log_time, 2, fi, next(_linear_order), 0, (msg, it)))
+            return
 
 
 def _parse_qos(path: Path, ch: Channel) -> list[dict]:
