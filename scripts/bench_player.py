@@ -62,7 +62,13 @@ def lateness_figures(published: dict[str, list[float]], expected: dict[str, list
     due, pub = np.asarray(due), np.asarray(pub)
     late = pub - due
     late = (late - late.min()) * 1e3
+    per_topic, k = {}, 0
+    for topic, stamps in published.items():
+        n = min(len(stamps), len(expected[topic]))
+        per_topic[topic] = round(float(np.percentile(late[k : k + n], 99)), 3) if n else 0.0
+        k += n
     return {
+        "p99_ms_by_topic": per_topic,
         "messages": int(len(late)),
         "missing": int(sum(len(v) for v in expected.values()) - len(late)),
         "median_ms": round(float(np.median(late)), 3),
@@ -83,20 +89,33 @@ def worker(args) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_player")
     opts = PlayOptions(topics=args.topics, rate=args.rate, start_offset_s=args.start_offset)
-    if args.realtime_priority and hasattr(opts, "realtime_priority"):
-        opts.realtime_priority = args.realtime_priority
+    if args.realtime_priority[0] and hasattr(opts, "realtime_priority"):
+        opts.realtime_priority = args.realtime_priority[0]
     player = BagPlayer(node, args.bag, opts)
     stamps: dict[str, list[float]] = {t: [] for t in player.publishers}
+    durations: list[float] = []  # of each publish call
     for topic, pub in player.publishers.items():
         real = pub.publish
 
-        def timed(data, real=real, out=stamps[topic]):
-            out.append(time.monotonic())
+        def timed(data, real=real, out=stamps[topic], spent=durations):
+            t = time.monotonic()
+            out.append(t)
             real(data)
+            spent.append(time.monotonic() - t)
 
         pub.publish = timed
     if args.sink:
         player.wait_for_subscribers(30.0)
+    waits = []
+    real_read_ahead = player_module.playback.ReadAhead if hasattr(player_module, "playback") else None
+    if real_read_ahead is not None:
+
+        class Counted(real_read_ahead):
+            def close(self):
+                waits.append(getattr(self, "waits", 0))
+                super().close()
+
+        player_module.playback.ReadAhead = Counted
     t0 = time.monotonic()
     player.play()
     wall = time.monotonic() - t0
@@ -104,7 +123,20 @@ def worker(args) -> None:
     player.close()
     node.destroy_node()
     rclpy.try_shutdown()
-    print(json.dumps({"stamps": stamps, "wall_s": wall, "own": own, "module": player_module.__file__}))
+    spent = sorted(durations)
+    publish_ms = {"median": spent[len(spent) // 2] * 1e3, "p99": spent[int(len(spent) * 0.99)] * 1e3} if spent else {}
+    print(
+        json.dumps(
+            {
+                "stamps": stamps,
+                "wall_s": wall,
+                "own": own,
+                "module": player_module.__file__,
+                "publish_ms": publish_ms,
+                "reader_behind": sum(waits),
+            }
+        )
+    )
 
 
 def sink(topics: list[str]) -> None:
@@ -135,7 +167,7 @@ def sink(topics: list[str]) -> None:
     rclpy.try_shutdown()
 
 
-def run_variant(name: str, args, pythonpath: str | None) -> dict:
+def run_variant(name: str, args, pythonpath: str | None, priority: int) -> dict:
     from spray_core.ros.process import child_env, stop_process
 
     env = child_env(args.domain)
@@ -145,8 +177,8 @@ def run_variant(name: str, args, pythonpath: str | None) -> dict:
     argv += ["--start-offset", str(args.start_offset), "--topics", *args.topics]
     if args.sink:
         argv.append("--sink")
-    if args.realtime_priority:
-        argv += ["--realtime-priority", str(args.realtime_priority)]
+    if priority:
+        argv += ["--realtime-priority", str(priority)]
     sink_proc = None
     if args.sink:
         sink_argv = [sys.executable, __file__, str(args.bag), "--sink-worker", "--topics", *args.topics]
@@ -171,7 +203,13 @@ def main() -> None:
     parser.add_argument("--start-offset", type=float, default=0.0)
     parser.add_argument("--sink", action="store_true", help="a subscriber process for the played topics")
     parser.add_argument("--baseline", default="", metavar="REF", help="also play with spray_bag of this git revision")
-    parser.add_argument("--realtime-priority", type=int, default=0, help="the player's SCHED_FIFO priority (new)")
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="the player's SCHED_FIFO priority (0: none; the current code; several values: a run each)",
+    )
     parser.add_argument("--domain", type=int, default=91)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--sink-worker", action="store_true", help=argparse.SUPPRESS)
@@ -181,7 +219,7 @@ def main() -> None:
     if args.sink_worker:
         return sink([str(args.bag), *args.topics])
     expected, first_ns = expected_times(args.bag, args.topics, args.start_offset)
-    variants = [("current", None)]
+    variants = [(f"current, SCHED_FIFO {p}" if p else "current", None, p) for p in args.realtime_priority]
     with tempfile.TemporaryDirectory(prefix="bench_player_") as tmp:
         if args.baseline:
             archive = subprocess.run(
@@ -190,11 +228,13 @@ def main() -> None:
                 check=True,
             )
             subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
-            variants.insert(0, (f"baseline {args.baseline}", str(Path(tmp) / "src" / "spray_bag")))
+            variants.insert(0, (f"baseline {args.baseline}", str(Path(tmp) / "src" / "spray_bag"), 0))
         rows = {}
-        for name, path in variants:
-            result = run_variant(name, args, path)
+        for name, path, priority in variants:
+            result = run_variant(name, args, path, priority)
             rows[name] = lateness_figures(result["stamps"], expected, first_ns, args.rate)
+            rows[name]["reader_behind"] = result["reader_behind"]
+            rows[name]["publish_call_ms"] = {k: round(v, 3) for k, v in result["publish_ms"].items()}
             if result["own"] is not None:
                 rows[name]["player_own_p99_ms"] = round(result["own"]["p99_ms"], 3)
     print(
@@ -203,10 +243,11 @@ def main() -> None:
     for name, row in rows.items():
         print(f"{name:>24}: " + ", ".join(f"{k} {v}" for k, v in row.items()))
     if args.baseline:
-        new, old = rows["current"], rows[variants[0][0]]
-        for key in ("p99_ms", "max_ms"):
-            if new[key] > 0:
-                print(f"{key} ratio baseline / current: {old[key] / new[key]:.1f}")
+        old = rows[variants[0][0]]
+        for name, *_ in variants[1:]:
+            for key in ("p99_ms", "max_ms"):
+                if rows[name][key] > 0:
+                    print(f"{key} ratio baseline / {name}: {old[key] / rows[name][key]:.1f}")
     print(json.dumps(rows))
 
 

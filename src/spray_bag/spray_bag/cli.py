@@ -66,6 +66,8 @@ def _record_args(p: argparse.ArgumentParser):
 
 
 DEFAULT_CLOCK_HZ = 100.0
+# Low among real-time priorities (the kernel's own threads run at 50, 99): above every normal process only.
+DEFAULT_REALTIME_PRIORITY = 10
 
 
 def _play_args(p: argparse.ArgumentParser):
@@ -101,9 +103,11 @@ def _play_args(p: argparse.ArgumentParser):
     p.add_argument(
         "--realtime-priority",
         type=int,
-        default=0,
+        default=DEFAULT_REALTIME_PRIORITY,
         metavar="P",
-        help="publish from a SCHED_FIFO thread at priority P where permitted (on a loaded machine: on time)",
+        help="the publishing thread runs SCHED_FIFO at priority P where permitted (a warning where not; 0: "
+        f"normal priority; default {DEFAULT_REALTIME_PRIORITY}): it only sleeps to each deadline and publishes, "
+        "and on a loaded machine the scheduler's delays are otherwise most of the lateness",
     )
 
 

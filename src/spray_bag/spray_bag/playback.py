@@ -12,6 +12,7 @@ decompressing, CRC checks and any per-topic conversion (`TopicTransform`) run in
 from __future__ import annotations
 
 import collections
+import os
 import threading
 import time
 from array import array
@@ -102,12 +103,14 @@ class ReadAhead:
         self._done = False
         self._closed = False
         self._error: BaseException | None = None
+        self.waits = 0  # get() calls that found the queue empty: the reading fell behind the schedule
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._run, name="bag_read_ahead", daemon=True)
         self._thread.start()
 
     def _run(self):
         try:
+            _normal_priority()
             for msg in self._messages:
                 transform = self._transforms.get(msg.topic)
                 if transform is not None:
@@ -144,6 +147,7 @@ class ReadAhead:
         the reading thread raised."""
         with self._cond:
             if not self._queue and not self._done:
+                self.waits += 1
                 self._cond.wait_for(lambda: self._queue or self._done, timeout)
             if self._queue:
                 msg = self._queue.popleft()
@@ -164,6 +168,13 @@ class ReadAhead:
             self._closed = True
             self._cond.notify_all()
         self._thread.join(5.0)
+
+
+def _normal_priority() -> None:
+    """A thread inherits its creator's scheduling policy: reading ahead never needs the publisher's real-time
+    priority (its bursts of decompression would then hold a core against every normal process)."""
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 class Lateness:
