@@ -92,12 +92,14 @@ class ReadAhead:
         messages: Iterator[BagMessage],
         max_bytes: int = DEFAULT_READ_AHEAD_BYTES,
         transforms: dict[str, TopicTransform] | None = None,
+        realtime_priority: int = 0,
     ):
         if max_bytes <= 0:
             raise BagError(f"read-ahead must be > 0 bytes, got {max_bytes}")
         self._messages = messages
         self._max_bytes = int(max_bytes)
         self._transforms = transforms or {}
+        self._priority = int(realtime_priority)
         self._queue: collections.deque[BagMessage] = collections.deque()
         self._bytes = 0
         self._done = False
@@ -110,7 +112,7 @@ class ReadAhead:
 
     def _run(self):
         try:
-            _normal_priority()
+            _set_priority(self._priority)
             for msg in self._messages:
                 transform = self._transforms.get(msg.topic)
                 if transform is not None:
@@ -170,11 +172,21 @@ class ReadAhead:
         self._thread.join(5.0)
 
 
-def _normal_priority() -> None:
-    """A thread inherits its creator's scheduling policy: reading ahead never needs the publisher's real-time
-    priority (its bursts of decompression would then hold a core against every normal process)."""
-    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+def _set_priority(priority: int) -> None:
+    """This thread at SCHED_FIFO `priority`, or at the normal policy for 0 (a thread inherits its creator's).
+    Where the publisher runs at a real-time priority, the read-ahead runs just below it: it shares the GIL with
+    the publisher, and a reader preempted by normal processes while holding the GIL holds the publisher too
+    (seen: p99 178 ms late at SCHED_FIFO with the reader at normal priority, load 12 on 2 cores). Its CPU time is
+    bounded by the read-ahead: it sleeps while the queue is full."""
+    if not hasattr(os, "sched_setscheduler"):
+        return
+    try:
+        if priority > 0:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        elif os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:  # not permitted: the publisher's own attempt reports it
+        pass
 
 
 class Lateness:

@@ -8,7 +8,13 @@ In a test or another tool, with a node of your own:
     player.wait_for_subscribers(timeout=5.0)   # optional: until each publisher is matched
     stats = player.play()                      # blocking; or player.start() / player.stop() / player.join()
 
-Messages are published as the recorded bytes (Publisher.publish(bytes)): no deserialization.
+Messages are published as the recorded bytes (Publisher.publish(bytes)): no deserialization. The timing core is
+`spray_bag.playback` (no rclpy): a read-ahead thread reads the bag in log-time order, decompresses and converts
+(`PlayOptions.transform`: a topic's published type and a bytes -> bytes conversion, e.g. decompressing images)
+up to `read_ahead_bytes` ahead; the publishing thread only sleeps to each deadline and publishes, and with
+`realtime_priority` it does so at SCHED_FIFO (the read-ahead thread one below: they share the GIL). `player.lateness`
+holds the lateness of every publish. Topics that cannot be played (type not installed, recorded type hash not the
+installed type's) are skipped with a warning, as rosbag2 does (`player.warnings`); named in `topics`, refused.
 """
 
 from __future__ import annotations
@@ -106,6 +112,7 @@ class BagPlayer:
         self.published: Counter = Counter()
         self.lateness = playback.Lateness()  # of every publish, all passes
         self.priority_note = ""
+        self._realtime = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: Exception | None = None
@@ -128,11 +135,12 @@ class BagPlayer:
         self.published[msg.topic] += 1
 
     def _raise_priority(self):
-        """SCHED_FIFO for this (the publishing) thread only; the read-ahead thread keeps the normal priority."""
+        """SCHED_FIFO for this (the publishing) thread; the read-ahead thread then runs one below it."""
         if self.options.realtime_priority <= 0:
             return
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.options.realtime_priority))
+            self._realtime = True
             self.priority_note = f"publishing at SCHED_FIFO priority {self.options.realtime_priority}"
         except (OSError, AttributeError) as exc:
             self.priority_note = f"SCHED_FIFO not permitted ({exc}): publishing at normal priority"
@@ -152,7 +160,11 @@ class BagPlayer:
         clock = self._publish_clock if self.clock_pub is not None else None
         while not self._stop.is_set():
             source = playback.ReadAhead(
-                self.bag.messages(names, start_ns=first_ns), opts.read_ahead_bytes, self.transforms
+                self.bag.messages(names, start_ns=first_ns),
+                opts.read_ahead_bytes,
+                self.transforms,
+                # just below the publisher (playback._set_priority says why), or normal
+                realtime_priority=max(1, opts.realtime_priority - 1) if self._realtime else 0,
             )
             try:
                 playback.run_schedule(
