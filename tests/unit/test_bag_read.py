@@ -371,3 +371,31 @@ def test_info_into_a_closed_pipe_ends_quietly(tmp_path):
         [sys.executable, "-m", "spray_bag.cli", "info", "--json", str(path)], capture_output=True, text=True, timeout=60
     )
     assert ok.returncode == 0 and json.loads(ok.stdout)["message_count"] == 3
+
+
+def test_read_ahead_thread_priority_is_its_own():
+    """A thread inherits its creator's policy: the reader runs at the priority it is given (0: normal), whatever
+    the publishing thread that created it runs at."""
+    seen = {}
+
+    def messages(key):
+        seen[key] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        yield playback.BagMessage("/a", "t/msg/T", b"x", 0, 0)
+
+    def publisher_thread():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+        except PermissionError:
+            seen["refused"] = True
+            return
+        for key, priority in (("normal", 0), ("fifo", 3)):
+            source = playback.ReadAhead(messages(key), realtime_priority=priority)
+            assert source.get().data == b"x"
+            source.close()
+
+    t = threading.Thread(target=publisher_thread)
+    t.start()
+    t.join()
+    if seen.get("refused"):
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert seen == {"normal": (os.SCHED_OTHER, 0), "fifo": (os.SCHED_FIFO, 3)}
