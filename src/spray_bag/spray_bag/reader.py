@@ -1,6 +1,8 @@
 """Reads rosbag2 MCAP bags (ours and rosbag2's own): a bag directory (with or without metadata.yaml) or a single
-.mcap file. Every problem becomes a BagError subclass whose message names the file and what is wrong.
-`recover` scans files that were never closed (recorder killed) and reports, or rewrites, what is readable.
+.mcap file. Every problem becomes a BagError subclass whose message names the file and what is wrong. Whatever
+MCAP allows is read: empty schema texts (std_msgs/msg/Empty), no Statistics record (counts and times from the
+indexes), chunks without message indexes, no chunk indexes; messages come in log-time order across chunks and
+files however they were written (`Bag.messages`, a merge over the chunk indexes). `recover` scans files that were never closed (recorder killed) and reports, or rewrites, what is readable.
 No rclpy here.
 """
 
@@ -44,8 +46,8 @@ _READ_ERRORS = (
     KeyError,
     IndexError,
     MemoryError,
+    zstandard.ZstdError,  # lz4's errors are RuntimeErrors
 )
-_READ_ERRORS += (zstandard.ZstdError,)
 
 
 def normalize_type(name: str) -> str:
