@@ -1,7 +1,8 @@
 """`play` on bags our recorder did not write (the mcap library's Writer, rosbags' rosbag2 Writer): no Statistics
 record, a std_msgs/msg/Empty topic, a topic whose type is not installed (no messages), one recorded with another
 type hash; played with `play --clock BAG` as a user types it. Everything playable arrives, in order and on the
-recorded schedule, /clock runs, the two unplayable topics are named in the output, and the player ends.
+recorded schedule, /clock runs, the two unplayable topics are named in the output, and the player ends; and the
+player API with a per-topic transform and a real-time priority.
 
 Run: scripts/run.sh python -m pytest tests/integration/test_bag_play.py -q
 """
@@ -133,3 +134,58 @@ def test_play_a_rosbags_bag_with_an_empty_topic(ros_domain, tmp_path):
     assert report["published"] == {"/tick": 10, "/joints": 10} and "ignored" not in report
     assert len(got["/tick"]) == 10 and [m.position[0] for _, m in got["/joints"]] == [float(i) for i in range(10)]
     assert os.path.isfile(tmp_path / "rb" / "metadata.yaml")
+
+
+def test_player_transform_hook_and_priority_in_process(ros_domain, tmp_path):
+    """The per-topic transform runs ahead of the schedule and sets what is published; with a real-time priority
+    the thread that called play() has its own policy back afterwards."""
+    import threading
+
+    from spray_bag.playback import TopicTransform
+    from spray_bag.player import BagPlayer, PlayOptions
+
+    bag = tmp_path / "nostats.mcap"
+    write_mcap_without_statistics(bag)
+
+    def doubled(data: bytes) -> bytes:
+        msg = TS.deserialize_cdr(data, "sensor_msgs/msg/JointState")
+        msg.position = msg.position * 2
+        return bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+
+    def transform(info):
+        return TopicTransform("sensor_msgs/msg/JointState", doubled) if info.name == "/joints" else None
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    node = Node("bag_play_api", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    got = []
+    node.create_subscription(JointState, "/joints", lambda m: got.append(m.position[0]), 100)
+    policies = {}
+    try:
+        player = BagPlayer(
+            node, bag, PlayOptions(topics=["/joints"], rate=4.0, transform=transform, realtime_priority=5)
+        )
+        assert player.wait_for_subscribers(15.0)
+
+        def run():
+            policies["before"] = os.sched_getscheduler(0)
+            player.play()
+            policies["after"] = os.sched_getscheduler(0)
+
+        t = threading.Thread(target=run)
+        t.start()
+        while t.is_alive():
+            executor.spin_once(timeout_sec=0.01)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end and len(got) < N:
+            executor.spin_once(timeout_sec=0.01)
+        player.close()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert got == [2.0 * i for i in range(N)]
+    assert player.lateness.summary()["count"] == N
+    assert policies["after"] == policies["before"] == os.SCHED_OTHER
+    assert player.priority_note.startswith("publishing at SCHED_FIFO") or "not permitted" in player.priority_note

@@ -156,24 +156,30 @@ class BagPlayer:
         names = [t.name for t in self.topics]
         if sys.getswitchinterval() > SWITCH_INTERVAL_S:
             sys.setswitchinterval(SWITCH_INTERVAL_S)
+        previous = (os.sched_getscheduler(0), os.sched_getparam(0)) if self.options.realtime_priority > 0 else None
         self._raise_priority()
         clock = self._publish_clock if self.clock_pub is not None else None
-        while not self._stop.is_set():
-            source = playback.ReadAhead(
-                self.bag.messages(names, start_ns=first_ns),
-                opts.read_ahead_bytes,
-                self.transforms,
-                # just below the publisher (playback._set_priority says why), or normal
-                realtime_priority=max(1, opts.realtime_priority - 1) if self._realtime else 0,
-            )
-            try:
-                playback.run_schedule(
-                    source, self._publish, first_ns, opts.rate, self._stop, clock, opts.clock_hz, self.lateness
+        try:
+            while not self._stop.is_set():
+                source = playback.ReadAhead(
+                    self.bag.messages(names, start_ns=first_ns),
+                    opts.read_ahead_bytes,
+                    self.transforms,
+                    # just below the publisher (playback._set_priority says why), or normal
+                    realtime_priority=max(1, opts.realtime_priority - 1) if self._realtime else 0,
                 )
-            finally:
-                source.close()
-            if not opts.loop:
-                break
+                try:
+                    playback.run_schedule(
+                        source, self._publish, first_ns, opts.rate, self._stop, clock, opts.clock_hz, self.lateness
+                    )
+                finally:
+                    source.close()
+                if not opts.loop:
+                    break
+        finally:
+            if previous is not None and self._realtime:  # the caller's thread as it was (play() may run in it)
+                os.sched_setscheduler(0, *previous)
+                self._realtime = False
         return self.published
 
     def start(self) -> threading.Thread:

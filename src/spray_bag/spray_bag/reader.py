@@ -2,7 +2,8 @@
 .mcap file. Every problem becomes a BagError subclass whose message names the file and what is wrong. Whatever
 MCAP allows is read: empty schema texts (std_msgs/msg/Empty), no Statistics record (counts and times from the
 indexes), chunks without message indexes, no chunk indexes; messages come in log-time order across chunks and
-files however they were written (`Bag.messages`, a merge over the chunk indexes). `recover` scans files that were never closed (recorder killed) and reports, or rewrites, what is readable.
+files however they were written (`Bag.messages`, a merge over the chunk indexes). `recover` scans files that
+were never closed (recorder killed) and reports, or rewrites, what is readable.
 No rclpy here.
 """
 
