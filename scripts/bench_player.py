@@ -123,6 +123,7 @@ def worker(args) -> None:
     player.close()
     node.destroy_node()
     rclpy.try_shutdown()
+    peak_mb = next(int(x.split()[1]) / 1024 for x in open("/proc/self/status") if x.startswith("VmHWM:"))
     spent = sorted(durations)
     publish_ms = {"median": spent[len(spent) // 2] * 1e3, "p99": spent[int(len(spent) * 0.99)] * 1e3} if spent else {}
     print(
@@ -134,6 +135,7 @@ def worker(args) -> None:
                 "module": player_module.__file__,
                 "publish_ms": publish_ms,
                 "reader_behind": sum(waits),
+                "peak_rss_mb": peak_mb,
             }
         )
     )
@@ -234,6 +236,7 @@ def main() -> None:
             result = run_variant(name, args, path, priority)
             rows[name] = lateness_figures(result["stamps"], expected, first_ns, args.rate)
             rows[name]["reader_behind"] = result["reader_behind"]
+            rows[name]["peak_rss_mb"] = round(result["peak_rss_mb"])
             rows[name]["publish_call_ms"] = {k: round(v, 3) for k, v in result["publish_ms"].items()}
             if result["own"] is not None:
                 rows[name]["player_own_p99_ms"] = round(result["own"]["p99_ms"], 3)
