@@ -81,6 +81,8 @@ def record_bag(out: Path, domain: int) -> Path:
         "--no-plots",
         "--scenario-set",
         "row.first_leaf_x=0.7",
+        "--set",  # raw images: the chain is fed the recorded sensor_msgs/Image bytes (the graph records JPEG)
+        "record_options.images=[--image-format, raw]",
     ]
     subprocess.run(argv, env=child_env(domain), check=True, capture_output=True, text=True, timeout=600)
     bags = sorted(out.glob("*_spray_run*/bag"))

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CompressedImage, Image, JointState
 
 from spray_bag.player import BagPlayer, PlayOptions
 from spray_bag.writer import BagWriter
@@ -452,7 +452,11 @@ def test_a_second_stop_drops_the_backlog_and_still_closes_a_valid_bag(ros_domain
     from spray_bag.recorder_node import RecorderNode, RecorderOptions
 
     ctx = make_context(ros_domain)
-    node = RecorderNode(RecorderOptions(output=str(tmp_path / "rec"), topics=["/slow"]), context=ctx)
+    # no executor spins here to prove that no earlier message can come: a zero reorder window writes in arrival
+    # order (the queue is what is tested)
+    node = RecorderNode(
+        RecorderOptions(output=str(tmp_path / "rec"), topics=["/slow"], reorder_window_s=0.0), context=ctx
+    )
     try:
         real_write = node.writer.write
 
@@ -571,7 +575,9 @@ def test_a_slow_writer_keeps_the_queue_bounded_and_reports_the_drops(ros_domain,
     from spray_bag.recorder_node import RecorderNode, RecorderOptions
 
     ctx = make_context(ros_domain)
-    opts = RecorderOptions(output=str(tmp_path / "rec"), topics=["/big"], max_queue_s=0.5, max_queue_bytes=40 * 10**6)
+    opts = RecorderOptions(  # reorder window 0: no executor here to release held messages (the queue is tested)
+        output=str(tmp_path / "rec"), topics=["/big"], max_queue_s=0.5, max_queue_bytes=40 * 10**6, reorder_window_s=0.0
+    )
     node = RecorderNode(opts, context=ctx)
     published = []
     node.diag._publisher.publish = published.append  # the /diagnostics arrays the node sends
@@ -616,3 +622,182 @@ def test_a_slow_writer_keeps_the_queue_bounded_and_reports_the_drops(ros_domain,
     with Bag(tmp_path / "rec") as bag:
         got = [m.data[-1] for m in bag.messages(["/big"])]  # the message's last byte: i % 256
     assert len(got) == written and got == sorted(got) and len(set(got)) == written  # in order, no duplicate
+
+
+# ------------------------------------------------------------------------ log-time order and compressed images
+HAND_FRAMES = 30
+
+
+def render_hand_frames(n: int) -> list:
+    """The eye-in-hand camera 0.30 m above a row of leaves, moving 3 mm a frame (a leaf in view throughout)."""
+    from spray_core.scene import Leaf, leaf_outline
+    from spray_perception import synthetic as syn
+
+    rng = np.random.default_rng(7)
+    cam = syn.hand_camera()
+    leaves = [
+        Leaf(leaf_outline(0.05, rng), np.array([x, 0.0, 0.0]), yaw=rng.uniform(0, 2 * np.pi)) for x in (0.0, 0.12, 0.24)
+    ]
+    return [
+        syn.render_rgb(cam, syn.down_looking_pose(0.003 * k, 0.0, 0.30), leaves, rng, noise_sigma=4.0, blur_sigma=0.8)
+        for k in range(n)
+    ]
+
+
+def check_log_time_order(mcap_path: Path) -> dict:
+    """The MCAP in file order: log times never go back, chunks' time ranges do not overlap (from the summary's
+    chunk indexes, as `mcap doctor` checks them). Returns the summary's channels by topic."""
+    from mcap.reader import make_reader
+
+    with open(mcap_path, "rb") as fh:
+        reader = make_reader(fh)
+        times = [m.log_time for _, _, m in reader.iter_messages(log_time_order=False)]
+        summary = reader.get_summary()
+    assert times and all(b >= a for a, b in zip(times, times[1:], strict=False)), "log times go back in the file"
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) > 3  # small chunks: the check has something to check
+    for a, b in zip(chunks, chunks[1:], strict=False):
+        assert b.message_start_time >= a.message_end_time, "chunk time ranges overlap"
+    return {ch.topic: ch for ch in summary.channels.values()}
+
+
+def test_recorder_writes_in_log_time_order_and_compresses_images(ros_domain, tmp_path):
+    """A burst-heavy stream (joint states in bursts of 40 at once, images 640x480 at 10 Hz), recorded with
+    `--image-format jpeg` and small chunks: the file is in log-time order (no overlapping chunks), the images are
+    image_transport's <topic>/compressed (CompressedImage, "rgb8; jpeg compressed bgr8", its RIHS01 hash, read by
+    rosbags) and decode close to what was published; then `spray_bag play --decompress-images` feeds a moment
+    extractor process, whose features match the core's on the raw frames."""
+    from sensor_msgs.msg import CameraInfo
+
+    from spray_core.ros.compressed_image import decompress_image
+    from spray_core.ros.conversions import array_to_image, camera_to_camera_info, image_to_array
+    from spray_eval.configuration import resolve
+    from spray_perception import synthetic as syn
+
+    frames = render_hand_frames(HAND_FRAMES)
+    ctx = make_context(ros_domain)
+    node = Node("bag_test_order", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    pub_i = node.create_publisher(Image, "/hand_camera/image_raw", qos.SENSOR_QOS)
+    pub_c = node.create_publisher(CameraInfo, "/hand_camera/camera_info", qos.SENSOR_QOS)
+    pub_j = node.create_publisher(JointState, "/joint_states", qos.SENSOR_QOS)
+    topics_ = ["/hand_camera/image_raw", "/hand_camera/camera_info", "/joint_states"]
+    proc, out = start_recorder(
+        tmp_path, ros_domain, topics_, "--image-format", "jpeg", "--jpeg-quality", "90", "--chunk-size", "100000"
+    )
+    info = camera_to_camera_info(syn.hand_camera(), frame_id="hand_camera_optical")
+    stamps = [10**9 * 100 + k * 100_000_000 for k in range(HAND_FRAMES)]
+    try:
+        assert wait_matched(ex, [pub_i, pub_c, pub_j]), "recorder did not subscribe"
+        j = 0
+        for k, rgb in enumerate(frames):
+            pub_i.publish(array_to_image(rgb, "rgb8", stamp=stamps[k], frame_id="hand_camera_optical"))
+            info.header.stamp = array_to_image(rgb[:1, :1], "rgb8", stamp=stamps[k]).header.stamp
+            pub_c.publish(info)
+            for _ in range(40):  # a burst: the executor takes them after the image received later
+                pub_j.publish(make_joints(j))
+                j += 1
+            spin_for(ex, 0.1)
+        spin_for(ex, 1.0)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+        stdout, stderr = proc.communicate()
+    finally:
+        stop_process(proc)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert proc.returncode == 0, stderr[-2000:]
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["written"]["/hand_camera/image_raw/compressed"] == HAND_FRAMES
+    assert summary["written"]["/joint_states"] == j and not summary["dropped_queue_full"]
+    assert "in log-time order" in stderr  # the recorder's last word: nothing later than the window
+    channels = check_log_time_order(out / "rec_0.mcap")
+    assert "/hand_camera/image_raw" not in channels
+    ch = channels["/hand_camera/image_raw/compressed"]
+    assert ch.metadata["topic_type_hash"] == TS.hash_rihs01("sensor_msgs/msg/CompressedImage")
+    with AnyReader([out], default_typestore=TS) as reader:
+        conn = next(c for c in reader.connections if c.topic == "/hand_camera/image_raw/compressed")
+        assert conn.msgtype == "sensor_msgs/msg/CompressedImage"
+        packed = [reader.deserialize(raw, conn.msgtype) for _, _, raw in reader.messages(connections=[conn])]
+    assert [stamp_to_ns(p.header.stamp) for p in packed] == stamps
+    for p, rgb in zip(packed, frames, strict=True):
+        assert p.format == "rgb8; jpeg compressed bgr8" and p.header.frame_id == "hand_camera_optical"
+        msg = CompressedImage(format=p.format)
+        msg.data = p.data.tobytes()
+        back = image_to_array(decompress_image(msg))
+        assert back.shape == rgb.shape and np.abs(back.astype(int) - rgb).mean() < 5.0  # the noise (sigma 4) dominates
+        assert len(p.data) < rgb.nbytes / 5
+
+    # replay: the compressed bag, decompressed by the player, into a moment extractor process
+    exe = Path(__file__).resolve().parents[2] / "ros2_ws/install/spray_perception/lib/spray_perception/moment_extractor"
+    params = Path(__file__).resolve().parents[2] / "src/spray_perception/config/perception.yaml"
+    log = open(tmp_path / "moment_extractor.log", "w")
+    extractor = subprocess.Popen(
+        [str(exe), "--ros-args", "--params-file", str(params)],
+        env=child_env(ros_domain),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    ctx = make_context(ros_domain)
+    node = Node("bag_test_replay_sink", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    features = {}
+    node.create_subscription(
+        MomentFeatures, "/perception/features", lambda f: features.setdefault(stamp_to_ns(f.header.stamp), f), 100
+    )
+    player = None
+    try:
+        end = time.monotonic() + 20
+        while not node.get_publishers_info_by_topic("/perception/features") and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        player = subprocess.Popen(
+            [
+                *BAG_CLI,
+                "play",
+                str(out),
+                "--decompress-images",
+                "--rate",
+                "0.5",
+                "--wait-for-subscribers",
+                "15",
+                "--topics",
+                "/hand_camera/image_raw",
+                "/hand_camera/camera_info",
+            ],  # fmt: skip
+            env=child_env(ros_domain),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        end = time.monotonic() + 40
+        while player.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+        spin_for(ex, 1.0)
+        _, play_err = player.communicate(timeout=5)
+    finally:
+        if player is not None:
+            stop_process(player)
+        stop_process(extractor)
+        log.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert player.returncode == 0, play_err[-2000:]
+    # the core on the raw frames, configured as the shipped graph configures the node
+    tracker = resolve().moment_extractor.tracker()
+    ok = MomentFeatures.STATUS_OK
+    compared = 0
+    for stamp_ns, rgb in zip(stamps, frames, strict=True):
+        raw = tracker.process(rgb)
+        if stamp_ns not in features:  # the extractor reads the newest frame (depth 1): one may be skipped
+            continue
+        f = features[stamp_ns]
+        assert f.status == raw.status
+        if f.status == ok:
+            compared += 1
+            assert np.hypot(f.xg - raw.features.xg, f.yg - raw.features.yg) < 1.0
+            assert abs(f.area - raw.features.area) / raw.features.area < 0.03
+    assert len(features) >= HAND_FRAMES * 0.8, (len(features), (tmp_path / "moment_extractor.log").read_text()[-2000:])
+    assert compared >= HAND_FRAMES * 0.8

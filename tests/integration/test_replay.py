@@ -183,6 +183,9 @@ def record_live_run(tmp: Path) -> Path:
         # would drop what does not fit
         "--set",
         "record_options.args=[--all, --max-queue-seconds, '120', --max-queue-bytes, '4000000000']",
+        # raw images: this test wants the very pixels again (the shipped JPEG: test_bag_nodes' replay test)
+        "--set",
+        "record_options.images=[--image-format, raw]",
     ]
     context = Context()
     rclpy.init(context=context, domain_id=LIVE_DOMAIN)

@@ -54,6 +54,21 @@ def _record_args(p: argparse.ArgumentParser):
         help="s between forced chunk closes (what a crash can lose on top of the queue)",
     )
     p.add_argument(
+        "--reorder-window",
+        type=float,
+        default=2.0,
+        help="s of log time a message is held for earlier ones (written in log-time order; later ones are "
+        "written out of order, counted)",
+    )
+    p.add_argument(
+        "--image-format",
+        choices=("raw", "jpeg", "png"),
+        default="raw",
+        help="record sensor_msgs/Image topics as image_transport's <topic>/compressed (CompressedImage)",
+    )
+    p.add_argument("--jpeg-quality", type=int, default=90, help="1-100 (with --image-format jpeg)")
+    p.add_argument("--png-level", type=int, default=3, help="0-9 (with --image-format png)")
+    p.add_argument(
         "--drain-timeout",
         type=float,
         default=4.0,
@@ -78,6 +93,11 @@ def _play_args(p: argparse.ArgumentParser):
         help="publish /clock at HZ (default 100 when given without a value)",
     )
     p.add_argument("--delay", type=float, default=0.0, help="s to wait before playing")
+    p.add_argument(
+        "--decompress-images",
+        action="store_true",
+        help="publish each <image>/compressed (png, jpeg) as the raw sensor_msgs/Image on <image>",
+    )
     p.add_argument(
         "--wait-for-subscribers",
         type=float,
@@ -112,6 +132,10 @@ def run_record(args) -> int:
         flush_interval_s=args.flush_interval,
         progress_topic=args.progress_topic,
         progress_source=args.progress_source,
+        reorder_window_s=args.reorder_window,
+        image_format=args.image_format,
+        jpeg_quality=args.jpeg_quality,
+        png_level=args.png_level,
     )
     stop = threading.Event()
     node = None
@@ -132,13 +156,13 @@ def run_record(args) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            node.spin_once(executor, 0.05)
         # Drain: the publishers usually stop together with us, and under load the recorder runs seconds behind
         # them; what still waits in the subscriptions' queues belongs in the bag. Take it until the topics have
         # been quiet for a moment (bounded, so a publisher that goes on cannot keep us forever).
         deadline, quiet_since, last = time.monotonic() + args.drain_timeout, time.monotonic(), None
         while time.monotonic() < deadline and not node.abandoned:
-            executor.spin_once(timeout_sec=0.05)
+            node.spin_once(executor, 0.05)
             count = sum(node.received.values())
             if count != last:
                 last, quiet_since = count, time.monotonic()
@@ -180,6 +204,7 @@ def run_play(args) -> int:
         remap=parse_remaps(args.remap),
         clock_hz=args.clock or 0.0,
         delay_s=args.delay,
+        decompress_images=args.decompress_images,
     )
     Bag(args.bag).close()  # bag errors before ROS starts
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

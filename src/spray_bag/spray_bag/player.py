@@ -8,7 +8,10 @@ In a test or another tool, with a node of your own:
     player.wait_for_subscribers(timeout=5.0)   # optional: until each publisher is matched
     stats = player.play()                      # blocking; or player.start() / player.stop() / player.join()
 
-Messages are published as the recorded bytes (Publisher.publish(bytes)): no deserialization.
+Messages are published as the recorded bytes (Publisher.publish(bytes)): no deserialization; with
+`decompress_images`, an image_transport `<image>/compressed` topic (sensor_msgs/CompressedImage, png or jpeg) is
+published as the raw sensor_msgs/Image on `<image>` instead (`decompress_message`), so a bag recorded with
+compressed images still feeds nodes that subscribe to the raw image (its name also selects it in `topics`).
 """
 
 from __future__ import annotations
@@ -26,7 +29,10 @@ from spray_bag.errors import BagError
 from spray_bag.reader import Bag
 from spray_bag.ros_qos import import_message_class, rclpy_from_profile
 from spray_core.ros import qos as spray_qos
-from spray_core.ros.conversions import ns_to_stamp
+from spray_core.ros.compressed_image import compressed_topic, decompress_image, raw_topic
+from spray_core.ros.conversions import ImageFormatError, ns_to_stamp
+
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 
 
 @dataclass
@@ -38,6 +44,7 @@ class PlayOptions:
     remap: dict[str, str] = field(default_factory=dict)
     clock_hz: float = 0.0  # > 0: publish /clock at this rate (bag time) while playing
     delay_s: float = 0.0
+    decompress_images: bool = False  # <image>/compressed (CompressedImage) published as Image on <image>
 
 
 def parse_remaps(items) -> dict[str, str]:
@@ -51,6 +58,32 @@ def parse_remaps(items) -> dict[str, str]:
     return out
 
 
+def decompress_message(data) -> bytes:
+    """A serialized sensor_msgs/CompressedImage (png, jpeg) -> the serialized sensor_msgs/Image it holds.
+    BagError when it cannot be decoded."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import CompressedImage
+
+    try:
+        return serialize_message(decompress_image(deserialize_message(bytes(data), CompressedImage)))
+    except ImageFormatError as exc:
+        raise BagError(f"cannot decompress an image: {exc}") from exc
+
+
+def _decompressed_topics(bag, wanted, enabled: bool) -> tuple[list | None, set]:
+    """With decompression: the selection with each raw image name missing from the bag replaced by its
+    <image>/compressed, and the set of compressed topics to decompress."""
+    if not enabled:
+        return wanted, set()
+    compressed = {n for n, t in bag.topics.items() if t.type == COMPRESSED_IMAGE and n.endswith("/compressed")}
+    if wanted is not None:
+        wanted = [
+            compressed_topic(w) if w not in bag.topics and compressed_topic(w) in compressed else w for w in wanted
+        ]
+        compressed &= set(wanted)
+    return wanted, compressed
+
+
 class BagPlayer:
     def __init__(self, node, bag_path, options: PlayOptions | None = None):
         self.node = node
@@ -58,7 +91,7 @@ class BagPlayer:
         if self.options.rate <= 0:
             raise BagError(f"rate must be > 0, got {self.options.rate}")
         self.bag = Bag(bag_path)
-        wanted = self.options.topics
+        wanted, self.decompressed = _decompressed_topics(self.bag, self.options.topics, self.options.decompress_images)
         if wanted is not None:
             missing = [t for t in wanted if t not in self.bag.topics]
             if missing:
@@ -73,6 +106,11 @@ class BagPlayer:
             cls = import_message_class(t.type)
             profile = rclpy_from_profile(qos_yaml.adapt_offer_to_recorded(t.offered_qos_profiles))
             out_name = self.options.remap.get(t.name, t.name)
+            if t.name in self.decompressed:
+                image = raw_topic(t.name)
+                if image in self.bag.topics and (wanted is None or image in wanted):
+                    raise BagError(f"{t.name} would be decompressed onto {image}, which the bag has too")
+                cls, out_name = import_message_class("sensor_msgs/msg/Image"), self.options.remap.get(image, image)
             self.publishers[t.name] = node.create_publisher(cls, out_name, profile)
         self.clock_pub = None
         if self.options.clock_hz > 0:
@@ -121,7 +159,8 @@ class BagPlayer:
                     self._stop.wait(max(0.0, wake - now))
                 if self._stop.is_set():
                     break
-                self.publishers[msg.topic].publish(msg.data)
+                data = decompress_message(msg.data) if msg.topic in self.decompressed else msg.data
+                self.publishers[msg.topic].publish(data)
                 self.published[msg.topic] += 1
             if not opts.loop:
                 break

@@ -12,7 +12,19 @@ writer ran behind): the queue holds at most `max_queue_s` seconds (the age of it
 /diagnostics (WARN) and at the end, so the bag says it has a gap rather than the memory growing without end; and
 the writer closes the chunk in progress at least every `flush_interval_s` seconds, even when it is not full, so
 what was written reaches the file (unbuffered: the OS has it) and `spray_bag recover` gets everything up to
-about `max_queue_s + flush_interval_s` before a crash.
+about `max_queue_s + reorder_window_s + flush_interval_s` before a crash.
+
+Log-time order (spray_bag/reorder.py): the writer holds messages in a reorder window and writes them in log-time
+(receive-time) order, so chunks do not overlap. The proof that no earlier message can come is the executor's:
+`spin_once` (use it instead of executor.spin_once) notes when a wait found nothing ready, i.e. every message
+received before then has been taken; without such a moment a message is held at most `reorder_window_s` (of log
+time) or until `max_queue_bytes` are held. A message later than that is still written (with its own log time,
+out of order), counted per topic and reported (/diagnostics WARN and at the end).
+
+Images (`image_format` jpeg or png): every sensor_msgs/Image topic is recorded as image_transport's
+`<topic>/compressed` (sensor_msgs/CompressedImage, spray_core/ros/compressed_image.py) instead of the raw topic:
+the demo bag shrinks from 2.6 GB to about 0.25 GB with JPEG at quality 90. An image that cannot be encoded (an
+encoding other than rgb8/bgr8/mono8, malformed) is not written: counted (`encode_errors`) and reported.
 
 Progress (`progress_topic`, e.g. /recorder/progress): after writing a message of `progress_source` (the hand
 camera's images) the writer publishes a sensor_msgs/TimeReference whose header.stamp is that message's stamp: "the
@@ -24,22 +36,35 @@ queue, and what a crash can lose, stays at about a frame.
 from __future__ import annotations
 
 import collections
+import json
 import re
 import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 
+from rclpy.executors import ShutdownException, TimeoutException
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import TimeReference
 
 from spray_bag import qos_yaml
 from spray_bag.errors import BagError
+from spray_bag.reorder import ReorderBuffer
 from spray_bag.ros_qos import import_message_class, profile_from_rclpy, rclpy_from_profile
 from spray_bag.writer import DEFAULT_CHUNK_SIZE, BagWriter
+from spray_core.errors import InvalidInputError
 from spray_core.ros import qos
-from spray_core.ros.conversions import ns_to_stamp
+from spray_core.ros.compressed_image import CODECS, compress_image, compressed_topic, encode_params, raw_topic
+from spray_core.ros.conversions import ImageFormatError, ns_to_stamp, parse_image_cdr
 from spray_core.ros.diagnostics import DiagnosticsReporter
+
+IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
+IMAGE_FORMATS = ("raw", *CODECS)
+# A wait that found nothing ready at t proves every message received before t was taken; the margin covers the
+# moment between DDS stamping a sample and making it visible to the wait set.
+COMPLETE_MARGIN_NS = 2_000_000
 
 
 @dataclass
@@ -65,6 +90,11 @@ class RecorderOptions:
     status_period_s: float = 1.0  # /diagnostics: queue, drops, written
     progress_topic: str = ""  # sensor_msgs/TimeReference after each progress_source message written ("": none)
     progress_source: str = "/hand_camera/image_raw"
+    # log-time order: a message is held at most this long (log time) for earlier ones to arrive
+    reorder_window_s: float = 2.0
+    image_format: str = "raw"  # raw | jpeg | png: sensor_msgs/Image topics recorded as <topic>/compressed
+    jpeg_quality: int = 90  # 1-100
+    png_level: int = 3  # 0-9 (zlib level: higher is smaller and slower)
 
 
 class WriteQueue:
@@ -132,6 +162,7 @@ class WriteQueue:
 
 
 _END = object()  # the writer's end marker
+_COMPLETE = "__complete__"  # a queue item (_COMPLETE, t_ns): every message received up to t_ns is queued
 
 
 class _Sink:
@@ -155,6 +186,15 @@ class RecorderNode(Node):
             raise BagError("nothing to record: give topics or --all")
         self.options = options
         self.exclude = re.compile(options.exclude) if options.exclude else None
+        if options.image_format not in IMAGE_FORMATS:
+            raise BagError(f"unknown image format '{options.image_format}' (choose from {', '.join(IMAGE_FORMATS)})")
+        if options.reorder_window_s < 0:
+            raise BagError(f"reorder window must be >= 0 s, got {options.reorder_window_s}")
+        if options.image_format != "raw":
+            try:
+                encode_params(options.image_format, options.jpeg_quality, options.png_level)
+            except InvalidInputError as exc:
+                raise BagError(str(exc)) from exc
         self.writer = BagWriter(
             options.output,
             compression=options.compression,
@@ -163,6 +203,11 @@ class RecorderNode(Node):
             max_bag_duration_ns=int(options.max_bag_duration_s * 1e9),
         )
         self.queue = WriteQueue(options.max_queue_s, options.max_queue_bytes)
+        self.reorder = ReorderBuffer(int(options.reorder_window_s * 1e9), options.max_queue_bytes)
+        self.compressed: dict[str, str] = {}  # image topic -> the <topic>/compressed it is recorded as
+        self.encode_errors: Counter = Counter()
+        self._reported_late = 0
+        self._reported_encode_errors = 0
         self.received: Counter = Counter()
         self.written: Counter = Counter()
         self.write_errors = 0
@@ -187,7 +232,11 @@ class RecorderNode(Node):
         self.create_timer(options.poll_period_s, self._discover)
         self.create_timer(options.status_period_s, self.report_status)
         what = "all topics" if options.all_topics else ", ".join(options.topics)
-        self.get_logger().info(f"recording {what} to {options.output} ({options.compression})")
+        images = "raw" if options.image_format == "raw" else f"{options.image_format} <image>/compressed"
+        self.get_logger().info(
+            f"recording {what} to {options.output} ({options.compression}; images {images}; log-time order, "
+            f"window {options.reorder_window_s:g} s)"
+        )
 
     def _wanted(self, name: str) -> bool:
         if name in self.subscriptions_by_topic or name in self._refused:
@@ -199,11 +248,45 @@ class RecorderNode(Node):
             return False
         return not (self.exclude and self.exclude.search(name))
 
+    def _record_as(self, name: str, type_name: str) -> tuple[str, str]:
+        """The topic and type a discovered topic is written as: an image topic as its <topic>/compressed when
+        images are compressed, unless that name is already recorded as a live topic of its own."""
+        if self.options.image_format == "raw" or type_name != IMAGE_TYPE:
+            return name, type_name
+        out = compressed_topic(name)
+        if out in self.subscriptions_by_topic:
+            self.get_logger().warning(f"{out} is recorded from the graph already: recording {name} raw beside it")
+            return name, type_name
+        return out, COMPRESSED_TYPE
+
+    def _shadowed(self, name: str, types, graph: dict) -> bool:
+        """A live <image>/compressed whose image this recorder compresses itself (one channel per name)."""
+        if self.options.image_format == "raw" or COMPRESSED_TYPE not in types or not name.endswith("/compressed"):
+            return False
+        image = raw_topic(name)
+        return self.compressed.get(image) == name or (
+            image not in self.subscriptions_by_topic and IMAGE_TYPE in graph.get(image, ())
+        )
+
+    def _type_hash(self, type_name: str) -> str:
+        """RIHS01 hash of a type no publisher offers (the compressed images), from its installed .json."""
+        try:
+            path = self.writer.definitions.msg_file(type_name).with_suffix(".json")
+            return str(json.loads(path.read_text(encoding="utf-8"))["type_hashes"][0]["hash_string"])
+        except (BagError, OSError, ValueError, KeyError, IndexError):
+            return ""
+
     def _discover(self):
         if self._stopped:
             return
-        for name, types in self.get_topic_names_and_types():
+        listing = self.get_topic_names_and_types()
+        graph = {name: types for name, types in listing}
+        for name, types in listing:
             if not self._wanted(name):
+                continue
+            if self._shadowed(name, types, graph):
+                self._refused.add(name)
+                self.get_logger().warning(f"not recording {name}: the recorder compresses {raw_topic(name)} itself")
                 continue
             infos = [i for i in self.get_publishers_info_by_topic(name) if i.node_name != self.get_name()]
             if not infos:
@@ -222,17 +305,49 @@ class RecorderNode(Node):
                 continue
             request = rclpy_from_profile(qos_yaml.adapt_request_to_offers(offers))
             request.depth = max(1, int(self.options.queue_depth))
-            self.queue.put(("__topic__", name, type_name, offers, type_hash))
+            out_name, out_type = self._record_as(name, type_name)
+            if out_name != name:
+                self.compressed[name] = out_name
+                type_hash = self._type_hash(out_type)
+            self.queue.put(("__topic__", out_name, out_type, offers, type_hash))
             self.subscriptions_by_topic[name] = self.create_subscription(
                 cls, name, _Sink(self, name), request, raw=True
             )
             self.get_logger().info(
                 f"subscribed to {name} [{type_name}] {qos_yaml.adapt_request_to_offers(offers)['reliability']}"
+                + (f", recorded as {out_name} [{out_type}]" if out_name != name else "")
             )
 
     def enqueue(self, topic: str, data, recv_ns: int, src_ns: int) -> bool:
         """Queue a message for the writer; False (dropped, counted) when the queue is at its byte bound."""
         return self.queue.offer((topic, data, recv_ns, src_ns), len(data))
+
+    def spin_once(self, executor, timeout_sec: float) -> None:
+        """executor.spin_once(timeout_sec), which also tells the writer when a wait found nothing ready: every
+        message received before then has been taken, so the reorder window releases up to there (in lockstep
+        that is right after each frame: the simulator waits for the progress of the frame held)."""
+        try:
+            try:
+                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+            except TimeoutException:
+                # rclpy also raises this when it resumes after yielding an earlier wait's work: only a second,
+                # fresh wait (the generator ended with the exception) that finds nothing proves the queues empty
+                start = time.time_ns()
+                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+        except TimeoutException:
+            self.queue.put((_COMPLETE, start - COMPLETE_MARGIN_NS))
+            executor.spin_once(timeout_sec=timeout_sec)
+            return
+        except ShutdownException:
+            return
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+
+    @property
+    def late(self) -> Counter:
+        """Per topic: messages that came after the reorder window had passed their log time (written anyway)."""
+        return self.reorder.late
 
     @property
     def overflow(self) -> Counter:
@@ -262,8 +377,26 @@ class RecorderNode(Node):
             "dropped_queue_full": dropped,
             "write_errors": self.write_errors,
             "chunk_flushes": self.flushes,
+            "reorder_held": len(self.reorder),
+            "reorder_held_s": self.reorder.held_span_ns() / 1e9,
+            "late": sum(self.late.values()),
+            "max_late_s": self.reorder.max_late_ns / 1e9,
+            "encode_errors": sum(self.encode_errors.values()),
         }
-        if dropped > self._reported_overflow:
+        late, encode_errors = sum(self.late.values()), sum(self.encode_errors.values())
+        if encode_errors > self._reported_encode_errors:
+            worst = ", ".join(f"{t} {n}" for t, n in self.encode_errors.most_common(3))
+            self.diag.error(
+                f"images not recorded: they cannot be encoded as {self.options.image_format}: {worst}", **values
+            )
+        elif late > self._reported_late:
+            worst = ", ".join(f"{t} {n}" for t, n in self.late.most_common(3))
+            self.diag.warn(
+                f"messages written out of log-time order: later than the reorder window "
+                f"({self.options.reorder_window_s:g} s; worst {self.reorder.max_late_ns / 1e9:.3f} s): {worst}",
+                **values,
+            )
+        elif dropped > self._reported_overflow:
             worst = ", ".join(f"{t} {n}" for t, n in self.overflow.most_common(3))
             self.diag.warn(
                 f"dropping messages: the writer is behind (queue bound {self.options.max_queue_s:g} s, "
@@ -273,6 +406,7 @@ class RecorderNode(Node):
         else:
             self.diag.ok("recording", **values)
         self._reported_overflow = dropped
+        self._reported_late, self._reported_encode_errors = late, encode_errors
 
     def _flush_due(self, last: float) -> bool:
         return time.monotonic() - last >= self.options.flush_interval_s
@@ -286,30 +420,67 @@ class RecorderNode(Node):
                     self.writer.flush()
                     self.flushes += 1
                 except (BagError, OSError) as exc:
-                    self.write_errors += 1
-                    if self.write_errors < 10:
-                        self.get_logger().error(f"flush failed: {exc}")
+                    self._write_failed("flush", exc)
                 last_flush = time.monotonic()
             if item is None:  # nothing for a while: only the flush above
                 continue
             if item is _END:
+                self._write_all(self.reorder.drain())
                 return
             try:
-                if item[0] == "__topic__":
-                    _, name, type_name, offers, type_hash = item
-                    self.writer.add_topic(name, type_name, offers, type_hash)
-                elif self._abandoned:
-                    self.dropped += 1
-                else:
-                    topic, data, recv, src = item
-                    self.writer.write(topic, data, recv, src)
-                    self.written[topic] += 1
-                    if self.progress_pub is not None and topic == self.options.progress_source:
-                        self._progress(data)
+                self._handle(item)
             except (BagError, OSError) as exc:
-                self.write_errors += 1
-                if self.write_errors < 10:
-                    self.get_logger().error(f"write failed: {exc}")
+                self._write_failed("write", exc)
+
+    def _handle(self, item) -> None:
+        if item[0] == "__topic__":
+            _, name, type_name, offers, type_hash = item
+            self.writer.add_topic(name, type_name, offers, type_hash)
+        elif item[0] == _COMPLETE:
+            self._write_all(self.reorder.complete(item[1]))
+        elif self._abandoned:
+            self.dropped += 1
+        else:
+            topic, data, recv, src = item
+            out_topic = self.compressed.get(topic)
+            if out_topic is not None:
+                data = self._compress(topic, data)
+                if data is None:
+                    return
+            self._write_all(self.reorder.push(topic, recv, (out_topic or topic, data, src), len(data)))
+
+    def _compress(self, topic: str, data) -> bytes | None:
+        """Serialized sensor_msgs/Image -> serialized CompressedImage; None (counted, logged) when it cannot."""
+        try:
+            msg = compress_image(
+                parse_image_cdr(data), self.options.image_format, self.options.jpeg_quality, self.options.png_level
+            )
+        except ImageFormatError as exc:
+            self.encode_errors[topic] += 1
+            if sum(self.encode_errors.values()) <= 10:
+                self.get_logger().error(f"image on {topic} not recorded: {exc}")
+            return None
+        return serialize_message(msg)
+
+    def _write_all(self, released) -> None:
+        """Write what the reorder window released, in its order; one failure does not lose the rest."""
+        for recv, source, (topic, data, src) in released:
+            if self._abandoned:
+                self.dropped += 1
+                continue
+            try:
+                self.writer.write(topic, data, recv, src)
+            except (BagError, OSError) as exc:
+                self._write_failed("write", exc)
+                continue
+            self.written[topic] += 1
+            if self.progress_pub is not None and source == self.options.progress_source:
+                self._progress(data)
+
+    def _write_failed(self, what: str, exc: Exception) -> None:
+        self.write_errors += 1
+        if self.write_errors < 10:
+            self.get_logger().error(f"{what} failed: {exc}")
 
     def _progress(self, data) -> None:
         """The bag holds the run up to this message's stamp (its CDR header's, read without deserializing)."""
@@ -362,5 +533,12 @@ class RecorderNode(Node):
                 f"received {sum(self.received.values())}, written {sum(self.written.values())}"
                 + (f", dropped {self.dropped} (stop requested twice)" if self.dropped else "")
                 + (f", dropped {over} while the writer was behind (queue bound): {dict(self.overflow)}" if over else "")
+                + (
+                    f", {sum(self.late.values())} later than the reorder window (written out of order, worst "
+                    f"{self.reorder.max_late_ns / 1e9:.3f} s): {dict(self.late)}"
+                    if self.late
+                    else ", in log-time order"
+                )
+                + (f", images not encodable: {dict(self.encode_errors)}" if self.encode_errors else "")
             )
         return self.writer.metadata()

@@ -13,6 +13,10 @@ settings:
   record: true
   record_options:
     args: ["--all"]             # spray_bag record options after the output path (--topics ..., -e REGEX, ...)
+    # camera images as image_transport's <topic>/compressed: JPEG 90 makes the demo bag 0.25 GB instead of 2.6 GB
+    # (PNG, lossless, only 0.64 of raw on these noisy frames); `spray_bag play --decompress-images` replays them
+    # as raw images. [--image-format, raw] records them raw, [--image-format, png] lossless.
+    images: ["--image-format", "jpeg", "--jpeg-quality", "90"]
   shutdown_timeout: 5.0
   compose: true                 # the control chain in one process (container `control`); false: a process each
   container_executor: events    # rclpy's EventsExecutor in the container (single_threaded: its default one)
@@ -45,7 +49,7 @@ nodes:
     # lz4: zstd compresses the noisy camera frames by 14 % only, at 3x the CPU (211 against 638 MB/s here), and
     # the recorder shares 2 cores with the graph
     args: ["-o", "${run_dir}/bag", "--compression", "lz4", "--progress-topic", "/recorder/progress",
-           "${record_options.args}"]
+           "${record_options.images}", "${record_options.args}"]
     outputs: {bag: "${run_dir}/bag"}
 
   # Judges the run from the simulator's truth; writes ${run_dir}/results.json when the simulator reports
