@@ -22,7 +22,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from rclpy.duration import Duration
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CompressedImage
 
 from spray_bag import qos_yaml
 from spray_bag.errors import BagError
@@ -61,9 +63,6 @@ def parse_remaps(items) -> dict[str, str]:
 def decompress_message(data) -> bytes:
     """A serialized sensor_msgs/CompressedImage (png, jpeg) -> the serialized sensor_msgs/Image it holds.
     BagError when it cannot be decoded."""
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import CompressedImage
-
     try:
         return serialize_message(decompress_image(deserialize_message(bytes(data), CompressedImage)))
     except ImageFormatError as exc:
