@@ -801,3 +801,58 @@ def test_recorder_writes_in_log_time_order_and_compresses_images(ros_domain, tmp
             assert abs(f.area - raw.features.area) / raw.features.area < 0.03
     assert len(features) >= HAND_FRAMES * 0.8, (len(features), (tmp_path / "moment_extractor.log").read_text()[-2000:])
     assert compared >= HAND_FRAMES * 0.8
+
+
+def test_a_live_compressed_topic_is_not_recorded_twice(ros_domain, tmp_path):
+    """A graph that already has image_transport's /cam/compressed beside /cam, recorded with --all and
+    --image-format png: one /cam/compressed channel, the recorder's own (lossless, from /cam), the live one left
+    out (a second channel of one name would be ambiguous to every reader); nothing recorded raw."""
+    from spray_bag.reader import Bag
+    from spray_bag.recorder_node import RecorderNode, RecorderOptions
+    from spray_core.ros.compressed_image import compress_image, decompress_image
+    from spray_core.ros.conversions import array_to_image, image_to_array
+
+    ctx = make_context(ros_domain)
+    pub_node = Node("bag_test_live_compressed", context=ctx)
+    pub_raw = pub_node.create_publisher(Image, "/cam", qos.SENSOR_QOS)
+    pub_live = pub_node.create_publisher(CompressedImage, "/cam/compressed", qos.SENSOR_QOS)
+    rec = RecorderNode(
+        RecorderOptions(output=str(tmp_path / "rec"), all_topics=True, image_format="png", poll_period_s=0.05),
+        context=ctx,
+    )
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(pub_node)
+    ex.add_node(rec)
+    rgb = render_hand_frames(1)[0][:120, :160].copy()
+    try:
+        end = time.monotonic() + 15
+        while not ("/cam" in rec.subscriptions_by_topic and "/cam/compressed" in rec._refused):
+            assert time.monotonic() < end, (list(rec.subscriptions_by_topic), rec._refused)
+            rec.spin_once(ex, 0.05)
+        assert wait_matched(ex, [pub_raw])
+        for i in range(5):
+            img = array_to_image(rgb, "rgb8", stamp=10**9 + i)
+            pub_raw.publish(img)
+            pub_live.publish(compress_image(img, "jpeg", jpeg_quality=10))  # the live one: lossy, told apart
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                rec.spin_once(ex, 0.01)
+        end = time.monotonic() + 5
+        while rec.written["/cam/compressed"] < 5 and time.monotonic() < end:
+            rec.spin_once(ex, 0.02)
+        rec.stop()
+    finally:
+        rec.destroy_node()
+        pub_node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert "/cam/compressed" not in rec.subscriptions_by_topic
+    with Bag(tmp_path / "rec") as bag:
+        assert "/cam" not in bag.topics and bag.topics["/cam/compressed"].type == "sensor_msgs/msg/CompressedImage"
+        data = [m.data for m in bag.messages(["/cam/compressed"])]
+    assert len(data) == 5
+    from rclpy.serialization import deserialize_message
+
+    for raw in data:
+        msg = deserialize_message(bytes(raw), CompressedImage)
+        assert msg.format == "rgb8; png compressed bgr8"
+        np.testing.assert_array_equal(image_to_array(decompress_image(msg)), rgb)  # PNG: the very pixels
