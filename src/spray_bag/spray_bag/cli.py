@@ -58,6 +58,21 @@ def _record_args(p: argparse.ArgumentParser):
         help="s between forced chunk closes (what a crash can lose on top of the queue)",
     )
     p.add_argument(
+        "--reorder-window",
+        type=float,
+        default=2.0,
+        help="s of log time a message is held for earlier ones (written in log-time order; later ones are "
+        "written out of order, counted)",
+    )
+    p.add_argument(
+        "--image-format",
+        choices=("raw", "jpeg", "png"),
+        default="raw",
+        help="record sensor_msgs/Image topics as image_transport's <topic>/compressed (CompressedImage)",
+    )
+    p.add_argument("--jpeg-quality", type=int, default=90, help="1-100 (with --image-format jpeg)")
+    p.add_argument("--png-level", type=int, default=3, help="0-9 (with --image-format png)")
+    p.add_argument(
         "--drain-timeout",
         type=float,
         default=4.0,
@@ -87,6 +102,11 @@ def _play_args(p: argparse.ArgumentParser):
         help=f"publish /clock at HZ (default {DEFAULT_CLOCK_HZ:g} when given without a value)",
     )
     p.add_argument("--delay", type=float, default=0.0, help="s to wait before playing")
+    p.add_argument(
+        "--decompress-images",
+        action="store_true",
+        help="publish each <image>/compressed (png, jpeg) as the raw sensor_msgs/Image on <image>",
+    )
     p.add_argument(
         "--wait-for-subscribers",
         type=float,
@@ -159,6 +179,10 @@ def run_record(args) -> int:
         flush_interval_s=args.flush_interval,
         progress_topic=args.progress_topic,
         progress_source=args.progress_source,
+        reorder_window_s=args.reorder_window,
+        image_format=args.image_format,
+        jpeg_quality=args.jpeg_quality,
+        png_level=args.png_level,
     )
     stop = threading.Event()
     node = None
@@ -179,13 +203,13 @@ def run_record(args) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            node.spin_once(executor, 0.05)
         # Drain: the publishers usually stop together with us, and under load the recorder runs seconds behind
         # them; what still waits in the subscriptions' queues belongs in the bag. Take it until the topics have
         # been quiet for a moment (bounded, so a publisher that goes on cannot keep us forever).
         deadline, quiet_since, last = time.monotonic() + args.drain_timeout, time.monotonic(), None
         while time.monotonic() < deadline and not node.abandoned:
-            executor.spin_once(timeout_sec=0.05)
+            node.spin_once(executor, 0.05)
             count = sum(node.received.values())
             if count != last:
                 last, quiet_since = count, time.monotonic()
@@ -216,9 +240,7 @@ def run_play(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from spray_bag import playback
-    from spray_bag.definitions import DefinitionCache
-    from spray_bag.player import BagPlayer, PlayOptions, installed_hash, parse_remaps
+    from spray_bag.player import BagPlayer, PlayOptions, parse_remaps, plan_topics
     from spray_bag.reader import Bag
 
     opts = PlayOptions(
@@ -231,11 +253,12 @@ def run_play(args) -> int:
         delay_s=args.delay,
         read_ahead_bytes=int(args.read_ahead_mb * 1024 * 1024),
         realtime_priority=args.realtime_priority,
+        decompress_images=args.decompress_images,
     )
     if opts.rate <= 0:
         raise BagError(f"rate must be > 0, got {opts.rate:g}")
     with Bag(args.bag) as bag:  # bag errors, and a selection with nothing to play, before ROS starts
-        playback.select_topics(bag.topics, bag.recorded_hashes, opts.topics, installed_hash(DefinitionCache()))
+        plan_topics(bag, opts)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("spray_bag_player")
     player = None

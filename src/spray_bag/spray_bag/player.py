@@ -15,6 +15,10 @@ up to `read_ahead_bytes` ahead; the publishing thread only sleeps to each deadli
 `realtime_priority` it does so at SCHED_FIFO (the read-ahead thread one below: they share the GIL). `player.lateness`
 holds the lateness of every publish. Topics that cannot be played (type not installed, recorded type hash not the
 installed type's) are skipped with a warning, as rosbag2 does (`player.warnings`); named in `topics`, refused.
+With `decompress_images`, an image_transport `<image>/compressed` topic (sensor_msgs/CompressedImage, png or jpeg)
+is published as the raw sensor_msgs/Image on `<image>` instead (`decompress_message`, a transform), so a bag
+recorded with compressed images still feeds nodes that subscribe to the raw image (its name also selects it in
+`topics`).
 """
 
 from __future__ import annotations
@@ -28,7 +32,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from rclpy.duration import Duration
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CompressedImage
 
 from spray_bag import playback, qos_yaml
 from spray_bag.definitions import DefinitionCache
@@ -37,7 +43,10 @@ from spray_bag.metadata import TopicInfo
 from spray_bag.reader import Bag
 from spray_bag.ros_qos import import_message_class, rclpy_from_profile
 from spray_core.ros import qos as spray_qos
-from spray_core.ros.conversions import ns_to_stamp
+from spray_core.ros.compressed_image import compressed_topic, decompress_image, raw_topic
+from spray_core.ros.conversions import ImageFormatError, ns_to_stamp
+
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 
 # The GIL is handed over after this long at most: the read-ahead thread's pure-Python stretches (parsing a chunk
 # of small messages) then cannot hold a publish past its deadline for CPython's default 5 ms.
@@ -57,6 +66,7 @@ class PlayOptions:
     # topic -> how it is published (type, conversion ahead of the schedule); None: as recorded
     transform: Callable[[TopicInfo], playback.TopicTransform | None] | None = None
     realtime_priority: int = 0  # > 0: the publishing thread runs SCHED_FIFO at this priority (where permitted)
+    decompress_images: bool = False  # <image>/compressed (CompressedImage) published as Image on <image>
 
 
 def parse_remaps(items) -> dict[str, str]:
@@ -80,6 +90,39 @@ def installed_hash(definitions: DefinitionCache) -> Callable[[str], str]:
     return check
 
 
+def decompress_message(data) -> bytes:
+    """A serialized sensor_msgs/CompressedImage (png, jpeg) -> the serialized sensor_msgs/Image it holds.
+    BagError when it cannot be decoded."""
+    try:
+        return serialize_message(decompress_image(deserialize_message(bytes(data), CompressedImage)))
+    except ImageFormatError as exc:
+        raise BagError(f"cannot decompress an image: {exc}") from exc
+
+
+def _decompressed_topics(bag, wanted, enabled: bool) -> tuple[list | None, set]:
+    """With decompression: the selection with each raw image name missing from the bag replaced by its
+    <image>/compressed, and the set of compressed topics to decompress."""
+    if not enabled:
+        return wanted, set()
+    compressed = {n for n, t in bag.topics.items() if t.type == COMPRESSED_IMAGE and n.endswith("/compressed")}
+    if wanted is not None:
+        wanted = [
+            compressed_topic(w) if w not in bag.topics and compressed_topic(w) in compressed else w for w in wanted
+        ]
+        compressed &= set(wanted)
+    return wanted, compressed
+
+
+def plan_topics(bag: Bag, options: PlayOptions) -> tuple[list | None, set, list[TopicInfo], list[str]]:
+    """What a player of `bag` with `options` plays: (the selection, the compressed topics it decompresses, the
+    topics, a warning per topic skipped); BagError when the selection cannot be played (playback.select_topics)."""
+    wanted, decompressed = _decompressed_topics(bag, options.topics, options.decompress_images)
+    topics, warnings = playback.select_topics(
+        bag.topics, bag.recorded_hashes, wanted, installed_hash(DefinitionCache())
+    )
+    return wanted, decompressed, topics, warnings
+
+
 class BagPlayer:
     def __init__(self, node, bag_path, options: PlayOptions | None = None):
         self.node = node
@@ -88,9 +131,7 @@ class BagPlayer:
             raise BagError(f"rate must be > 0, got {self.options.rate}")
         self.bag = Bag(bag_path)
         try:
-            self.topics, self.warnings = playback.select_topics(
-                self.bag.topics, self.bag.recorded_hashes, self.options.topics, installed_hash(DefinitionCache())
-            )
+            wanted, self.decompressed, self.topics, self.warnings = plan_topics(self.bag, self.options)
         except BagError:
             self.bag.close()
             raise
@@ -100,11 +141,18 @@ class BagPlayer:
         self.publishers = {}
         for t in self.topics:
             transform = self.options.transform(t) if self.options.transform is not None else None
+            out_name = self.options.remap.get(t.name, t.name)
+            if t.name in self.decompressed:  # decoded in the read-ahead thread, published as the raw image
+                image = raw_topic(t.name)
+                if image in self.bag.topics and (wanted is None or image in wanted):
+                    self.bag.close()
+                    raise BagError(f"{t.name} would be decompressed onto {image}, which the bag has too")
+                transform = playback.TopicTransform("sensor_msgs/msg/Image", decompress_message)
+                out_name = self.options.remap.get(image, image)
             if transform is not None:
                 self.transforms[t.name] = transform
             cls = import_message_class(transform.type if transform is not None else t.type)
             profile = rclpy_from_profile(qos_yaml.adapt_offer_to_recorded(t.offered_qos_profiles))
-            out_name = self.options.remap.get(t.name, t.name)
             self.publishers[t.name] = node.create_publisher(cls, out_name, profile)
         self.clock_pub = None
         if self.options.clock_hz > 0:
