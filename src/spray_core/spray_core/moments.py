@@ -1,6 +1,6 @@
 """Image moments of a binary target mask and the paper's moment features.
 
-Features (paper eq. 6, DESIGN.md): s = (xg, yg, s3) in pixels with
+Features (paper eq. 6, docs/PAPER.md): s = (xg, yg, s3) in pixels with
     xg = m10/m00,  yg = m01/m00,  s3 = k·sqrt((mu20 + mu02)/m00),
 plus the area m00 and the orientation ½·atan2(2·mu11, mu20 − mu02) (the natural fourth feature, for the wrist roll).
 

@@ -1,4 +1,4 @@
-"""The spray benchmark: the paper's Table 1 reproduced in simulation (DESIGN.md "Prototype experiment").
+"""The spray benchmark: the paper's Table 1 reproduced in simulation (docs/PAPER.md "Prototype experiment").
 
 Both methods (`baseline`: the image-moment method of ref. [6]; `potential_field`: the improved method) run the
 in-process closed loop (`closed_loop.run`, lockstep latency model, deterministic per seed) over rows of leaves in

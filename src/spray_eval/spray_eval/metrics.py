@@ -1,4 +1,4 @@
-"""Spray effectiveness from ground truth, as the paper judges it (Table 1; DESIGN.md "Prototype experiment").
+"""Spray effectiveness from ground truth, as the paper judges it (Table 1; docs/PAPER.md "Prototype experiment").
 
 A leaf is sprayed effectively when it gets one continuous spray of the whole 0.5 s during which the spot (where the
 spray line meets the leaf plane) stays within 0.1·d of the leaf's centroid and the nozzle height within 5 % of

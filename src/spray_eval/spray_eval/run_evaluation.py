@@ -35,7 +35,7 @@ from spray_core.arm_model import ACTIVE_JOINTS, Q_MAX, Q_MIN
 from .metrics import HEIGHT_TOLERANCE, HORIZONTAL_TOLERANCE, SprayEvaluator, summarize
 
 FEATURES_MAX_AGE = 0.1  # s: features older than this are no tracked target
-# s: a command answering the frame stamped t acts in the simulator at t + one frame period + 10 ms (DESIGN.md
+# s: a command answering the frame stamped t acts in the simulator at t + one frame period + 10 ms (docs/DESIGN.md
 # latency model, docs/ARCHITECTURE.md "Lockstep"); the nozzle command is timed the same way here
 FRAME_PERIOD = 1.0 / 30.0  # s, the eye-in-hand camera's (the planner answers every frame)
 NOZZLE_LATENCY = FRAME_PERIOD + 0.010

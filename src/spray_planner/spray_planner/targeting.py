@@ -19,7 +19,7 @@ from .potential_field import feature_error
 from .task_config import TaskConfig
 
 HEIGHT_FACTOR = 2.8  # the paper's nozzle height above the leaf: h − h1 = 2.8 d
-SPRAY_TOLERANCE = 0.1  # the spot within 0.1 d of the centroid: an effective spray (DESIGN.md, Table 1)
+SPRAY_TOLERANCE = 0.1  # the spot within 0.1 d of the centroid: an effective spray (docs/PAPER.md, Table 1)
 HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
 
 

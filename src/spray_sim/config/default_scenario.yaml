@@ -1,5 +1,5 @@
 # Default scenario of the spray simulator: as hard as the paper's prototype experiment (Zhao et al. 2020,
-# Table 1, DESIGN.md "Running without the hardware"). Units: SI (m, s, rad, px). Every random draw comes from the
+# Table 1, docs/DESIGN.md "Running without the hardware"). Units: SI (m, s, rad, px). Every random draw comes from the
 # seed (a node parameter), so the same file + seed gives the same world, jolts and noise.
 #
 # Frames (REP-103): odom fixed to the ground, the crop row along odom +x; base_link z = 0 on the ground, x forward.

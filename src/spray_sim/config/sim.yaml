@@ -22,7 +22,7 @@ simulator:
     physics_dt: 0.002              # s, arm integration step (split at command effective times)
     joint_state_rate: 125.0        # Hz (>= 100)
     truth_rate: 30.0               # Hz
-    command_latency: 0.010         # s after the frame period (DESIGN.md latency model)
+    command_latency: 0.010         # s after the frame period (docs/DESIGN.md latency model)
     command_timeout: 0.05          # s of sim time without a command -> arm stops (the arm's own watchdog)
     nozzle_timeout: 0.05           # s of sim time without a nozzle command -> the open nozzle closes (deadman)
     stale_command_age: 0.0666667   # s: a command sent (realtime; acting, lockstep) later than this after its frame counts as stale (unless braking)

@@ -4,7 +4,7 @@
 frame, truth) and returns its time and the event names; the node publishes what they call for. Sim time is
 integer nanoseconds from 0; event k of a stream at rate f is at round(k * 1e9 / f) (no drift).
 
-Latency model (DESIGN.md): a joint velocity command answering the hand frame stamped t takes effect at
+Latency model (docs/DESIGN.md): a joint velocity command answering the hand frame stamped t takes effect at
 t + hand frame period + `command_latency` (lockstep); `push_command(..., effective_ns=...)` lets the realtime
 node apply a command on arrival instead.
 """

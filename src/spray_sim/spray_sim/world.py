@@ -1,7 +1,7 @@
 """The crop row (leaves in odom) and the spray geometry: where the spray meets a leaf, the height rule.
 
 A `CropLeaf` is a `spray_core.scene.Leaf` plus its canopy height h1 (the height of its centroid above the
-ground) and the desired nozzle height h = h1 + 2.8 d (paper, DESIGN.md). No ROS import.
+ground) and the desired nozzle height h = h1 + 2.8 d (paper, docs/PAPER.md). No ROS import.
 """
 
 from __future__ import annotations

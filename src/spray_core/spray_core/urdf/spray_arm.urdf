@@ -7,7 +7,7 @@
     shoulder    q2  revolute about y      range (-2.0, -0.2)  paper; q2 < 0 raises the upper arm above horizontal
     elbow       q3  revolute about y      range ( 0.9, 2.0)   paper; q3 > 0 folds the forearm down
     wrist_pitch     PASSIVE, about y      always -(q2+q3)     the parallelogram that keeps the flange level
-    wrist_roll  q4  revolute about z      range (-pi, pi)     +-pi as in DESIGN.md
+    wrist_roll  q4  revolute about z      range (-pi, pi)     +-pi as in docs/DESIGN.md
 
   The URDF <mimic> tag can only follow ONE leader joint, so "wrist_pitch = -(shoulder + elbow)" cannot be written
   here; spray_core.arm_model sets it in code, and anyone publishing joint states (robot_state_publisher) must
