@@ -164,16 +164,19 @@ def plot_image_paths(result: dict, path, width: int = 640, height: int = 480) ->
     leaves = sorted(by_leaf)
     ncols = max(1, min(5, len(leaves)))
     nrows = max(1, int(np.ceil(len(leaves) / ncols)))
-    fig, axes = plt.subplots(
-        nrows, ncols, figsize=(3.2 * ncols + 2.5, 2.9 * nrows + 0.9), squeeze=False, layout="constrained"
-    )
-    for ax in axes.flat[len(leaves) :]:
-        ax.axis("off")
     pts = np.array([r[2:] for lid in leaves for r in by_leaf[lid]], dtype=float).reshape(-1, 4)
     u_lim = padded_limits(pts[:, 0], pts[:, 2], min_span=80.0, default=(0.0, width))
     v_lim = padded_limits(pts[:, 1], pts[:, 3], min_span=80.0, default=(0.0, height))
     u_lim = (max(u_lim[0], 0.0), min(u_lim[1], float(width)))
     v_lim = (max(v_lim[0], 0.0), min(v_lim[1], float(height)))
+    # Each panel as wide as its window at one pixel scale (about 2.2 in of axes height per row), so the figure
+    # has no empty columns.
+    panel_w = float(np.clip(2.2 * (u_lim[1] - u_lim[0]) / (v_lim[1] - v_lim[0]), 1.0, 4.0)) + 0.9
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(panel_w * ncols + 1.8, 3.0 * nrows + 0.9), squeeze=False, layout="constrained"
+    )
+    for ax in axes.flat[len(leaves) :]:
+        ax.axis("off")
     for k, (ax, lid) in enumerate(zip(axes.flat, leaves, strict=False)):
         p = np.array([r[2:] for r in by_leaf[lid]], dtype=float)
         spraying = np.array([r[1] == "SPRAY" for r in by_leaf[lid]])
@@ -202,7 +205,7 @@ def plot_image_paths(result: dict, path, width: int = 640, height: int = 480) ->
     spec = result["spec"]
     fig.suptitle(
         f"Leaf centre in the eye-in-hand camera's {width}×{height} image (the part it crossed), from first sight to "
-        "the end of its spray "
+        "the end of its spray\n"
         f"({LABELS.get(spec['method'], spec['method'])}, robot at {1000 * spec['speed']:.0f} mm/s, seed "
         f"{spec['seed']})",
         fontsize=11,
