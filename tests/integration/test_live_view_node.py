@@ -245,13 +245,24 @@ def test_hand_jpeg_and_joint_states_decode(live):
     assert list(js.name) == list(ACTIVE_JOINTS) and len(js.position) == len(ACTIVE_JOINTS)
 
 
+def own_transforms(got) -> list:
+    """The test publisher's moving transforms among the forwarded /tf messages, in arrival order (the simulator
+    publishes its odom -> base_link on /tf too)."""
+    return [
+        t
+        for _, _, p in got["/tf"]
+        for t in deserialize_message(p, TFMessage).transforms
+        if t.child_frame_id == TF_CHILD
+    ]
+
+
 def test_tf_and_tf_static_are_forwarded(live):
     want = ["/tf", "/tf_static"]
-    got, channels = asyncio.run(receive(live["port"], want, lambda g: len(g["/tf"]) >= 3 and g["/tf_static"]))
+    got, channels = asyncio.run(receive(live["port"], want, lambda g: len(own_transforms(g)) >= 3 and g["/tf_static"]))
     assert channels["/tf"]["schemaName"] == "tf2_msgs/msg/TFMessage"
     static = deserialize_message(got["/tf_static"][0][2], TFMessage)
     assert [t.child_frame_id for t in static.transforms] == [TF_CHILD + "_static"]
-    xs = [deserialize_message(p, TFMessage).transforms[0].transform.translation.x for _, _, p in got["/tf"]]
+    xs = [t.transform.translation.x for t in own_transforms(got)]
     assert len(xs) >= 3 and all(b > a for a, b in zip(xs, xs[1:], strict=False))
     # a second viewer gets the latched /tf_static again (the DDS history went to the first)
     again, _ = asyncio.run(receive(live["port"], ["/tf_static"], lambda g: g["/tf_static"], timeout=10.0))
