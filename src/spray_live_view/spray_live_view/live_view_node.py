@@ -88,13 +88,12 @@ LATCHED_VIEW_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 QOS_OF = {
     "view": VIEW_QOS,
     "reliable": qos.COMMAND_QOS,
     "latched": LATCHED_VIEW_QOS,
     "events": qos.EVENT_QOS,
-    "tf": TF_QOS,
+    "tf": qos.TF_QOS,  # as tf2_ros listeners
 }
 LATCHED_KEEP = {topics.TF_STATIC: 16}  # latched samples re-sent to a new viewer (one per publisher); others: 1
 
