@@ -670,7 +670,7 @@ def test_recorder_writes_in_log_time_order_and_compresses_images(ros_domain, tmp
     from sensor_msgs.msg import CameraInfo
 
     from spray_core.ros.compressed_image import decompress_image
-    from spray_core.ros.conversions import array_to_image, camera_to_camera_info, image_to_array
+    from spray_core.ros.conversions import array_to_image, camera_to_camera_info, image_to_array, ns_to_stamp
     from spray_eval.configuration import resolve
     from spray_perception import synthetic as syn
 
@@ -693,7 +693,7 @@ def test_recorder_writes_in_log_time_order_and_compresses_images(ros_domain, tmp
         j = 0
         for k, rgb in enumerate(frames):
             pub_i.publish(array_to_image(rgb, "rgb8", stamp=stamps[k], frame_id="hand_camera_optical"))
-            info.header.stamp = array_to_image(rgb[:1, :1], "rgb8", stamp=stamps[k]).header.stamp
+            info.header.stamp = ns_to_stamp(stamps[k])
             pub_c.publish(info)
             for _ in range(40):  # a burst: the executor takes them after the image received later
                 pub_j.publish(make_joints(j))
