@@ -236,6 +236,17 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
             spin(0.05)
         assert launcher.proc.poll() is None and not listener.velocity and not listener.nozzle
 
+        # the guard's publishers matched with ours first (a loaded machine's discovery takes seconds: CI once
+        # had the guard send its whole stop to 0 subscribers)
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and not (
+            listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE)
+        ):
+            spin(0.05)
+        assert listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE), (
+            f"the arm guard's publishers were not discovered in 15 s:\n{launcher.text}"
+        )
+
         # the required node dies: the arm is stopped, the rest shut down, exit code 1
         os.kill(pids["alpha"], signal.SIGKILL)
         code = launcher.finish(30.0, spin)
@@ -450,6 +461,9 @@ def test_a_death_stops_the_arm_within_50_ms(tmp_path, ros_domain, mode):
             listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE)
         ):
             spin(0.05)
+        assert listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE), (
+            f"the arm guard's publishers were not discovered in 10 s:\n{launcher.text}"
+        )
         spin(0.5)
         assert not listener.velocity and not listener.nozzle, "the guard published before any death"
         launcher.descendants |= descendants(launcher.proc.pid)

@@ -733,7 +733,9 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     assert [x[1:] for x in tl] == [x[1:] for x in tr], f"task sequences differ:\n{tl}\n{tr}"
     assert any(x[1] == "SPRAY" for x in tl), "no spray in the compared part of the run"
     shifts = [(b - a) * 1e-9 for (a, _, _), (b, _, _) in zip(tl, tr, strict=True)]
-    assert max(abs(x) for x in shifts) <= 0.5, f"a transition moved by more than 0.5 s: {shifts}"
+    # 1 s: the scene localizer's answers come when its process gets the CPU (CI's 2 cores, loaded, once moved a
+    # PREPOSITION transition by 0.53 s); the sequence above and the spray's duration below stay exact
+    assert max(abs(x) for x in shifts) <= 1.0, f"a transition moved by more than 1 s: {shifts}"
     for i, (_, st, _) in enumerate(tl[:-1]):
         if st == "SPRAY":
             assert tl[i + 1][0] - tl[i][0] == tr[i + 1][0] - tr[i][0], "the spray lasted differently"

@@ -102,7 +102,13 @@ def run(module_ros_domain):
     sim_cmd = [sys.executable, "-m", "spray_sim.sim_node", "--ros-args", "--params-file", str(SIM_YAML)]
     for p in ("mode:=lockstep", 'lockstep_ack_topics:=[""]', "num_leaves:=2", "max_sim_time:=1.5"):
         sim_cmd += ["-p", p]
-    sim_cmd += ["-p", "publish_scene_camera:=false"]
+    # the first frame only once both subscribers are seen (a loaded machine's discovery can outlast this short run)
+    sim_cmd += [
+        "-p",
+        "publish_scene_camera:=false",
+        "-p",
+        "startup_wait_for_nodes:=[state_publisher,state_publisher_test_probe]",
+    ]
     procs = {}
     out = {}
     try:
