@@ -4,7 +4,13 @@
 velocity_driver:
   ros__parameters:
     use_sim_time: false            # true in lockstep runs (the simulator publishes /clock)
-    backend: sim                   # sim: sensor_msgs/JointState on /arm/joint_velocity_cmd (the only one so far)
+    backend: sim                   # sim (/arm/joint_velocity_cmd, the simulator) or ros2_control (below)
+    # backend ros2_control: std_msgs/Float64MultiArray for a velocity_controllers/JointGroupVelocityController
+    # (config/ros2_control_controllers.yaml): its commands topic, and its `joints` parameter in its order (every one
+    # of waist, shoulder, elbow, wrist_roll among them; a joint the driver does not drive gets 0)
+    ros2_control:
+      command_topic: /velocity_controller/commands
+      joints: [waist, shoulder, elbow, wrist_roll]
     control_rate: 100.0            # Hz: commands on the node clock, plus one at once on every twist
     command_timeout: 0.05          # s without an accepted twist -> decelerate to zero (STALE)
     joint_state_timeout: 0.05      # s without /joint_states -> decelerate to zero (STALE)

@@ -3,8 +3,10 @@
 Subscribes `/servo/twist_cmd` (geometry_msgs/TwistStamped, frame hand_camera_optical or empty) and `/joint_states`
 (sensor_msgs/JointState, the ACTIVE_JOINTS positions, by name); sends joint velocity commands through a backend
 (`sim`: sensor_msgs/JointState on `/arm/joint_velocity_cmd`, names = ACTIVE_JOINTS, velocity field, header.stamp =
-the stamp of the twist the command answers). Publishes `/arm/driver_status` (diagnostic_msgs/DiagnosticStatus:
-level, message = the DriverStatus name, key/values) and `/diagnostics`. The logic is in `velocity_filter.py`.
+the stamp of the twist the command answers; `ros2_control`: std_msgs/Float64MultiArray for a
+JointGroupVelocityController, `ros2_control_backend.py`). Publishes `/arm/driver_status`
+(diagnostic_msgs/DiagnosticStatus: level, message = the DriverStatus name, key/values) and `/diagnostics`. The
+logic is in `velocity_filter.py`.
 
 When commands go out
 --------------------
@@ -55,11 +57,13 @@ from spray_core.ros.node import spin_node
 from spray_core.ros.params import ParameterError, Params, check_unknown_parameters, declare_config
 
 from .config import DriverNodeConfig
+from .ros2_control_backend import Ros2ControlBackend
 from .sim_backend import SimBackend
 from .velocity_filter import DriverOutput, DriverStatus, VelocityDriver
 
 NODE_NAME = "velocity_driver"
-BACKENDS = {"sim": SimBackend}  # by the names of config.BACKENDS (the parameter's choices)
+# by the names of config.BACKENDS (the parameter's choices)
+BACKENDS = {"sim": SimBackend, "ros2_control": Ros2ControlBackend}
 
 LEVELS = {
     DriverStatus.OK: DiagnosticStatus.OK,

@@ -313,8 +313,10 @@ class JointStateReader:
     125 Hz the usual message costs no search.
 
         reader = JointStateReader(ACTIVE_JOINTS)
-        q, qd = reader.read(msg)   # qd None when the message has no velocities; InvalidInputError when a joint
-                                   # is missing, the lengths disagree or a value is not finite
+        q, qd = reader.read(msg)   # qd None when the message has no velocities (or NaN ones, as
+                                   # joint_state_broadcaster sends for a joint without a velocity interface);
+                                   # InvalidInputError when a joint is missing, the lengths disagree or a
+                                   # position (or a velocity) is not finite
     """
 
     def __init__(self, joints):
@@ -333,6 +335,8 @@ class JointStateReader:
             raise InvalidInputError(f"joint state has {len(names)} names but {len(msg.position)} positions")
         position = np.asarray(msg.position, dtype=float)[self._index]
         velocity = np.asarray(msg.velocity, dtype=float)[self._index] if len(msg.velocity) == len(names) else None
+        if velocity is not None and np.any(np.isnan(velocity)):
+            velocity = None  # joint_state_broadcaster's NaN: the joint has no velocity state interface
         if not np.all(np.isfinite(position)) or (velocity is not None and not np.all(np.isfinite(velocity))):
             raise InvalidInputError(
                 f"joint state has non-finite values: positions {position.tolist()}, "
