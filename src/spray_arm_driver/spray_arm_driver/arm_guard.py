@@ -10,6 +10,9 @@ The guard then publishes at once, and at `--rate` Hz for `--duration` s:
 - sensor_msgs/JointState on /arm/joint_velocity_cmd: names = spray_core.arm_model.ACTIVE_JOINTS, velocity 0,
   header.stamp = the node's clock (sim time from /clock when use_sim_time, else wall time);
 - std_msgs/Bool(False) on /spray/nozzle;
+- with `--ros2-control-topic T --ros2-control-joints a,b,...` (the driver's `backend: ros2_control`) also
+  std_msgs/Float64MultiArray zeros, one per joint of the controller, on T: a forward_command_controller holds its
+  last command with no timeout, so after the driver's death only this stops the arm;
 waits until the reliable messages are acknowledged (at most 1 s) and prints `arm guard: stop sent: ...` (the
 launcher waits for that line). Then it waits for the next trigger; when its launcher is gone it exits.
 SIGINT / SIGTERM end it quietly (exit 0), also in the middle of a stop. `--once` stops the arm at once and exits
@@ -51,18 +54,66 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate", type=float, default=20.0, help="Hz of the zero commands during a stop")
     ap.add_argument("--once", action="store_true", help="stop the arm at once (after --wait for subscribers), exit")
     ap.add_argument("--wait", type=float, default=2.0, help="--once: s to wait for subscribers first")
+    ap.add_argument(
+        "--ros2-control-topic",
+        default="",
+        help="also zero this JointGroupVelocityController commands topic (std_msgs/Float64MultiArray)",
+    )
+    ap.add_argument("--ros2-control-joints", default="", help="that controller's joints, comma separated (one 0 each)")
     return ap
+
+
+def controller_zero(topic: str, joints: str) -> list[float] | None:
+    """The zero command of the ros2_control controller given by --ros2-control-topic/-joints (None without one);
+    ValueError for a topic without joints, or joints that lack one of ours."""
+    from spray_core.arm_model import ACTIVE_JOINTS
+
+    from .controller_joints import controller_joint_index
+
+    names = [n.strip() for n in joints.split(",")] if joints.strip() else []
+    if not topic.strip():
+        if names:
+            raise ValueError("--ros2-control-joints without --ros2-control-topic")
+        return None
+    controller_joint_index(names, ACTIVE_JOINTS)
+    return [0.0] * len(names)
+
+
+def _arguments(argv):
+    """(the parsed arguments, the controller's zero command or None); ValueError for values that cannot work."""
+    from rclpy.utilities import remove_ros_args
+
+    args = _parser().parse_args(remove_ros_args(argv)[1:])
+    if args.duration < 0 or args.rate <= 0:
+        raise ValueError("--duration must be >= 0 and --rate > 0")
+    return args, controller_zero(args.ros2_control_topic, args.ros2_control_joints)
+
+
+def _controller_stops(node, topic: str, zero):
+    """([publisher], publish its zero) for the ros2_control controller; ([], no-op) without one. QoS as the
+    driver's backend."""
+    if zero is None:
+        return [], lambda: None
+    from std_msgs.msg import Float64MultiArray
+
+    from spray_core.ros import qos
+
+    pub, msg = node.create_publisher(Float64MultiArray, topic, qos.LATEST_QOS), Float64MultiArray(data=zero)
+    return [pub], lambda: pub.publish(msg)
+
+
+def _subscribers(pubs) -> str:
+    return ", ".join(f"{pub.get_subscription_count()} on {pub.topic_name}" for pub in pubs)
 
 
 def main(argv=None) -> int:
     argv = sys.argv if argv is None else argv
     # Before anything starts a thread: every thread inherits the mask, so the main thread's sigwaitinfo gets them.
     signal.pthread_sigmask(signal.SIG_BLOCK, {TRIGGER, *ENDS})
-    from rclpy.utilities import remove_ros_args
-
-    args = _parser().parse_args(remove_ros_args(argv)[1:])
-    if args.duration < 0 or args.rate <= 0:
-        print("arm_guard: error: --duration must be >= 0 and --rate > 0", file=sys.stderr)
+    try:
+        args, ctl_zero = _arguments(argv)
+    except ValueError as exc:
+        print(f"arm_guard: error: {exc}", file=sys.stderr)
         return 2
 
     import rclpy
@@ -80,6 +131,8 @@ def main(argv=None) -> int:
     node = Node("arm_guard")
     vel_pub = node.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
     noz_pub = node.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
+    extra, publish_controller_stop = _controller_stops(node, args.ros2_control_topic, ctl_zero)
+    pubs = [vel_pub, noz_pub, *extra]
     executor = SingleThreadedExecutor()
     executor.add_node(node)
 
@@ -98,6 +151,7 @@ def main(argv=None) -> int:
         msg.header.stamp = node.get_clock().now().to_msg()
         vel_pub.publish(msg)
         noz_pub.publish(Bool(data=False))
+        publish_controller_stop()
 
     def stop_arm(trigger_t: float, why: str) -> bool:
         """Zero commands and nozzle=false now and for --duration s; False when SIGINT/SIGTERM cut it short."""
@@ -111,13 +165,12 @@ def main(argv=None) -> int:
                 break
             publish_stop()
             sent += 1
-        for pub in (vel_pub, noz_pub):
+        for pub in pubs:
             pub.wait_for_all_acked(Duration(seconds=1.0))
         say(
             f"{STOP_SENT}: {sent} zero commands ({len(names)} joints) and nozzle=false in "
             f"{time.monotonic() - t0:.2f} s, the first {first_ms:.2f} ms after the trigger; subscribers: "
-            f"{vel_pub.get_subscription_count()} on {topics.JOINT_VELOCITY_CMD}, "
-            f"{noz_pub.get_subscription_count()} on {topics.NOZZLE}"
+            f"{_subscribers(pubs)}"
         )
         return not ended
 
@@ -127,9 +180,7 @@ def main(argv=None) -> int:
         clock = "sim time (/clock)" if node.get_parameter("use_sim_time").value else "wall time"
         if args.once:
             end = time.monotonic() + args.wait
-            while time.monotonic() < end and (
-                vel_pub.get_subscription_count() == 0 or noz_pub.get_subscription_count() == 0
-            ):
+            while time.monotonic() < end and any(pub.get_subscription_count() == 0 for pub in pubs):
                 if signal.sigtimedwait(ENDS, 0.02) is not None:
                     return 0
             stop_arm(time.monotonic(), "--once")
