@@ -6,10 +6,9 @@ What goes out: std_msgs/Float64MultiArray on `ros2_control.command_topic` (defau
 joints the driver does not drive get 0; `controller_joints.py`), layout empty as the controller ignores it.
 
 QoS: reliable, volatile, keep last 1 (`qos.LATEST_QOS`). The controller subscribes `~/commands` with
-rclcpp::SystemDefaultsQoS() (Jazzy; the middleware's default depth, 1 under Fast DDS and Cyclone, and
-ros2_controllers' later `queue_size` parameter defaults to 1 too) and keeps only the newest command in its
-realtime buffer, so a deeper queue would only hold commands it overwrites. A reliable writer matches a reliable or
-a best-effort reader.
+rclcpp::SystemDefaultsQoS() (Jazzy: the middleware's default history; ros2_controllers' newer `queue_size`
+parameter defaults to keep last 1) and keeps only the newest command in its realtime buffer, so a deeper queue
+would only hold commands it overwrites. A reliable writer matches a reliable or a best-effort reader.
 
 What is lost: Float64MultiArray has no header, so the stamp of the twist a command answers does not reach the arm.
 The driver does not need it there: its image -> command latency is measured from the twist's stamp on arrival, its
