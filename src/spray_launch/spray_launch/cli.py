@@ -17,7 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .graph import LaunchError, build_graph, load_graph_file, resolve_programs
+from .graph import Graph, LaunchError, build_graph, load_graph_file, resolve_programs
 from .supervisor import Supervisor, make_run_dir
 from .validation import validate_parameters
 
@@ -48,6 +48,24 @@ def find_graph(ref: str) -> Path:
     raise LaunchError(f"graph file {ref!r} not found (neither a path nor in {', '.join(map(str, dirs))})")
 
 
+def prepare_run(ref: str, overrides, extra=None) -> tuple[Path, Graph, Path, list]:
+    """The graph file `ref` with `overrides`, checked before anything is created (programs, params files, every
+    node's parameters against its typed configuration), then a new run directory and the graph substituted for
+    it: (graph file, graph, run directory, the validation's warnings). `extra(raw, checked)`: more overrides that
+    depend on the checked graph (the stock launch's recorder). LaunchError for anything wrong."""
+    path = find_graph(ref)
+    raw = load_graph_file(path)
+    overrides = list(overrides)
+    checked = build_graph(raw, source=path, overrides=overrides)  # validate before creating a run directory
+    if extra is not None:
+        overrides += list(extra(raw, checked))
+        checked = build_graph(raw, source=path, overrides=overrides)
+    resolve_programs(checked)  # a missing program or params file: error before anything is created
+    warnings = validate_parameters(checked)  # a mistyped or unknown parameter too
+    run_dir = make_run_dir(checked.settings["log_dir"], path.stem).resolve()
+    return path, build_graph(raw, source=path, run_dir=run_dir, overrides=overrides), run_dir, warnings
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="launch", description="Start, supervise and stop the spray graph.", epilog=__doc__.split("\n\n")[1]
@@ -63,13 +81,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     overrides = list(args.overrides) + (["quiet=true"] if args.quiet else [])
     try:
-        path = find_graph(args.graph)
-        raw = load_graph_file(path)
-        checked = build_graph(raw, source=path, overrides=overrides)  # validate before creating a run directory
-        resolve_programs(checked)  # a missing program or params file: error before anything is created
-        validate_parameters(checked)  # a mistyped or unknown parameter too (the warnings: Supervisor.prepare)
-        run_dir = make_run_dir(checked.settings["log_dir"], path.stem).resolve()
-        graph = build_graph(raw, source=path, run_dir=run_dir, overrides=overrides)
+        path, graph, run_dir, _ = prepare_run(args.graph, overrides)  # the warnings: Supervisor.prepare
         sup = Supervisor(graph, run_dir)
         sup.prepare()
     except LaunchError as exc:
