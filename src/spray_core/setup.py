@@ -16,6 +16,7 @@ setup(
         ("share/" + PACKAGE + "/urdf", glob("spray_core/urdf/*.urdf")),
     ],
     install_requires=["setuptools"],
+    extras_require={"test": ["pytest"]},  # colcon test runs test/ with pytest
     zip_safe=False,
     maintainer="Spray arm maintainers",
     maintainer_email="maintainers@spray-arm.dev",

@@ -14,6 +14,7 @@ setup(
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
+    extras_require={"test": ["pytest"]},  # colcon test runs test/ with pytest
     zip_safe=True,
     maintainer="Spray arm maintainers",
     maintainer_email="maintainers@spray-arm.dev",
