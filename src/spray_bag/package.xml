@@ -14,7 +14,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
   <test_depend>python3-pytest</test_depend>
