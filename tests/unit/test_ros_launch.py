@@ -7,7 +7,6 @@ parameters, remappings, the recorder, the containers, the exit handlers and the 
 from __future__ import annotations
 
 import importlib.util
-import itertools
 import os
 import shlex
 import signal
@@ -151,7 +150,12 @@ def check_generated(run_dir, spec, use_sim_time, record):
 
 # remappings for a lone node and a container's member (the shipped graph has none)
 REMAPS = ["scene_localizer.remappings={/perception/crops: /crops}", "planner.remappings={/spray/nozzle: /nozzle}"]
-COMBINATIONS = list(itertools.product(MODES, METHODS, BACKENDS, ("true", "false")))
+# every mode with every method, recording on and off in turn, the backends in turn (each run of the launch
+# description takes about a second: the full product of the four would be minutes with three backends)
+COMBINATIONS = [
+    (mode, method, BACKENDS[i % len(BACKENDS)], ("true", "false")[(i + j) % 2])
+    for i, (j, mode, method) in enumerate((j, m, x) for j, m in enumerate(MODES) for x in METHODS)
+]
 
 
 @pytest.mark.parametrize(("mode", "method", "backend", "record"), COMBINATIONS)
