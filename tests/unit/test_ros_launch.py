@@ -305,3 +305,15 @@ def test_ros2_bag_topic_options():
     assert ros_launch.ros2_bag_topic_args(["-a", "-e", "/sim/.*"]) == ["-a", "--exclude-regex", "/sim/.*"]
     with pytest.raises(ValueError, match="--image-format"):
         ros_launch.ros2_bag_topic_args(["--image-format", "jpeg"])
+
+
+def test_without_the_simulator(stubs, tmp_path):
+    # a real arm and cameras: the simulator (and the evaluator, which judges from its truth) left out, realtime
+    _, actions = generate(
+        {"mode": "realtime", "overrides": f"log_dir={tmp_path} simulator.enabled=false evaluator.enabled=false"}
+    )
+    started = {process_name(a) for a in by_kind(actions, "Node") + by_kind(actions, "ExecuteProcess")}
+    assert started == {"arm_guard", "recorder", "state_publisher", "control", "scene_localizer"}
+    (run_dir,) = list(tmp_path.iterdir())
+    params = yaml.safe_load(generated_file(run_dir, "scene_localizer").read_text())
+    assert params["scene_localizer"]["ros__parameters"]["use_sim_time"] is False
