@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import importlib.util
 import os
 import subprocess
 import sys
@@ -20,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 UNIT = ROOT / "tests" / "unit"
 CORE = "spray_core"
+UNIT_TESTS_TIMEOUT_S = 1800
 
 
 def project_packages() -> set[str]:
@@ -72,10 +74,10 @@ def import_all(package: str) -> None:
     assert not failures, "modules that do not import:\n" + "\n".join(failures)
 
 
-def run_unit_tests(package: str) -> None:
-    """The package's unit tests in a pytest of their own, from the project's root (its conftest, its settings),
-    without colcon's PYTEST_ADDOPTS (its junit file is this run's)."""
-    files = unit_test_files(package)
+def run_unit_tests(package: str, files: list | None = None) -> None:
+    """The package's unit tests (or `files`) in a pytest of their own, from the project's root (its conftest, its
+    settings), without colcon's PYTEST_ADDOPTS (its junit file is this run's)."""
+    files = unit_test_files(package) if files is None else files
     assert files, f"no unit test of {package} in {UNIT}"
     env = {k: v for k, v in os.environ.items() if k != "PYTEST_ADDOPTS"}
     cmd = [sys.executable, "-m", "pytest", "-q", "-m", "not slow", "-p", "no:cacheprovider"]
@@ -94,4 +96,8 @@ def package_tests(package: str):
     def test_unit_tests():
         run_unit_tests(package)
 
+    if importlib.util.find_spec("pytest_timeout") is not None:  # the project's 300 s per test: a whole package's
+        import pytest  # run takes up to ~3 min here, so give it more on a slower machine
+
+        test_unit_tests = pytest.mark.timeout(UNIT_TESTS_TIMEOUT_S)(test_unit_tests)
     return test_modules_import, test_unit_tests
