@@ -19,12 +19,13 @@ setup(
     maintainer_email="maintainers@spray-arm.dev",
     description=(
         "Improved potential-field planner with image-based visual servoing, the image-moment "
-        "baseline, and the spray task."
+        "baseline, the spray task, and the teach-in of s*."
     ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "planner = spray_planner.planner_node:main",
+            "spray_teach_teleop = spray_planner.teach_node:main",
         ]
     },
 )

@@ -35,6 +35,7 @@ from spray_core.robot import RobotGeometry
 from spray_launch.cli import add_override_argument
 from spray_planner.arm_bridge import ArmOnRobot
 from spray_planner.spray_task import FeatureObservation, SprayTask
+from spray_planner.teach import spray_pose_from_file
 from spray_sim.config import SimulatorConfig
 from spray_sim.nozzle import NozzleValve
 from spray_sim.scenario import Scenario
@@ -89,7 +90,14 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
     pf = planner.field_params(hand_cam)
     tcfg = planner.task
     q0 = scenario.initial_q
-    task = SprayTask(tcfg, robot_arm, hand_cam, pf, tool_yaw=robot_arm.tool_yaw_in_arm(q0))
+    task = SprayTask(
+        tcfg,
+        robot_arm,
+        hand_cam,
+        pf,
+        tool_yaw=robot_arm.tool_yaw_in_arm(q0),
+        pose=spray_pose_from_file(planner.taught_s_star_file),  # the planner node's, from the same parameter
+    )
     tracker = configs.moment_extractor.tracker()
     localizer = configs.scene_localizer.localizer(scenario.scene.camera)
     spray_duration = configs.evaluator.spray_duration

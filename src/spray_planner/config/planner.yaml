@@ -39,3 +39,4 @@ planner:
     future_stamp_tolerance: 0.05  # a stamp may lie this far ahead of the node clock before the message is rejected, s
     measure_latency: true  # the rendezvous predicts with the measured frame -> effect latency (`latency` until then)
     robot_geometry: ""  # robot.yaml to use (empty: spray_core's)
+    taught_s_star_file: ""  # taught s* YAML (spray_teach_teleop; spray_planner/teach.py); "": the computed s* (2.8 d)

@@ -16,7 +16,6 @@ from spray_core.camera import PinholeCamera
 
 from .arm_bridge import ArmOnRobot
 from .crop_memory import CropMemory, Crops
-from .targeting import HEIGHT_FACTOR
 from .task_config import TaskConfig
 
 
@@ -82,7 +81,7 @@ class Approach:
         translates)."""
         cfg = self.cfg
         v_crop = -np.asarray(v_platform, dtype=float)
-        lift = np.array([0.0, 0.0, HEIGHT_FACTOR * crop.diameter])
+        lift = np.array([0.0, 0.0, self.crops.height_factor * crop.diameter])
         aim = crop.predicted(t + self.latency, v_platform) + lift
         nozzle = self.robot_arm.nozzle_in_base(q)[:3, 3] + self.in_flight(t)
         err = aim - nozzle

@@ -54,8 +54,47 @@ class PlannerConfig:
         range=(0.0, 10.0),
     )
     robot_geometry: str = setting("", "robot.yaml to use ('': spray_core's)")
+    # the teach-in's YAML (spray_planner/teach.py: the file and the rule)
+    taught_s_star_file: str = setting(
+        "", "taught s* YAML (spray_teach_teleop) whose spray pose s* follows ('': the computed, 2.8 d)"
+    )
 
     def field_params(self, camera: PinholeCamera) -> PotentialFieldParams:
         """The potential field for the hand camera: its field-of-view region is the image less `fov_margin`."""
         m = self.fov_margin
         return replace(self.potential_field, fov_region=(m, camera.width - 1 - m, m, camera.height - 1 - m))
+
+
+@dataclass(frozen=True)
+class TeachConfig:
+    """The teach-in teleop's settings (spray_planner/teach_node.py)."""
+
+    output_file: str = setting("taught_s_star.yaml", "where the taught s* is written (YAML)")
+    speed: float = setting(0.02, "jog speed at the start", unit="m/s", range=(0.001, 0.2))
+    speed_step: float = setting(1.25, "factor of one speed up / down key", range=(1.01, 3.0))
+    # the driver's own plausibility bounds are higher: a teach-in jog stays slow
+    max_speed: float = setting(0.1, "jog speed bound", unit="m/s", range=(0.001, 0.2))
+    record_frames: int = setting(5, "frames of the leaf at rest averaged into the taught s*", range=(1, 100))
+    # the simulator's truth is for the simulator only; on a robot the user measures the height and types it
+    height_source: str = setting(
+        "typed",
+        "the nozzle height above the leaf: typed (h <m> or r <m>) or truth (the simulator's)",
+        choices=("typed", "truth"),
+    )
+    settle_time: float = setting(
+        0.3, "after a record key, the arm comes to rest this long before frames are taken", unit="s", range=(0.0, 5.0)
+    )
+    record_timeout: float = setting(
+        3.0, "a record that has not got its frames by then fails", unit="s", range=(0.1, 60.0)
+    )
+    max_features_age: float = setting(
+        2.0 / 30.0,
+        "features older than this against the newest hand frame are not recorded",
+        unit="s",
+        range=(0.001, 10.0),
+    )
+    input: str = setting(
+        "auto",
+        "keys from: auto (a terminal if stdin is one), terminal (single key presses) or lines",
+        choices=("auto", "terminal", "lines"),
+    )

@@ -34,8 +34,9 @@ class CropMemory:
 class Crops:
     """The crops seen so far (`by_id`), their reachable windows, and the outcomes of those finished."""
 
-    def __init__(self, cfg: TaskConfig, robot_arm: ArmOnRobot, tool_yaw: float):
+    def __init__(self, cfg: TaskConfig, robot_arm: ArmOnRobot, tool_yaw: float, height_factor: float = HEIGHT_FACTOR):
         self.cfg, self.robot_arm = cfg, robot_arm
+        self.height_factor = height_factor  # the spray height h − h1 = height_factor·d (2.8, or a taught pose's)
         self.tool_yaw = tool_yaw  # heading of the tool in the arm frame, held through the run (dof = 3)
         self.by_id: dict[int, CropMemory] = {}
         self.outcomes: list = []  # (crop_id, outcome, t)
@@ -62,7 +63,7 @@ class Crops:
 
     def window(self, crop: CropMemory):
         """(x_min, x_max) in base_link of the crop's reachable stretch at its spray height (None: none)."""
-        z_nozzle = crop.position[2] + HEIGHT_FACTOR * crop.diameter
+        z_nozzle = crop.position[2] + self.height_factor * crop.diameter
         return self.robot_arm.reachable_window(crop.position[1], z_nozzle, self.tool_yaw, self.cfg.joint_margin)
 
     def time_left(self, crop: CropMemory, t: float, v_platform, q=None) -> float:

@@ -47,6 +47,7 @@ from spray_interfaces.msg import CropArray, MomentFeatures, SprayTaskState
 from .arm_bridge import ArmOnRobot
 from .config import PlannerConfig
 from .spray_task import FeatureObservation, SprayTask
+from .teach import spray_pose_from_file
 
 NODE_NAME = "planner"
 
@@ -62,6 +63,16 @@ class PlannerNode(Node):
         self.geometry = RobotGeometry.load(p.robot_geometry or None)
         self.robot_arm = ArmOnRobot(ArmModel(), self.geometry.base_from_arm)
         self.task_config = self.config.task
+        try:  # a bad file refuses the start (exit 2), said on /diagnostics too
+            self.pose = spray_pose_from_file(p.taught_s_star_file)
+        except InvalidInputError as exc:
+            self.diag.error(str(exc))
+            raise
+        if p.taught_s_star_file:
+            self.get_logger().info(
+                f"taught s* from {p.taught_s_star_file}: spray height {self.pose.height_factor:.3f} d, nozzle at "
+                f"({self.pose.nozzle_xy[0] * 1e3:+.1f}, {self.pose.nozzle_xy[1] * 1e3:+.1f}) mm in the camera frame"
+            )
         self.task: SprayTask | None = None  # made when the hand camera's intrinsics and the joints are known
         self.camera = None
         self.q = None
@@ -175,7 +186,12 @@ class PlannerNode(Node):
             return False
         pf = self.config.field_params(self.camera)
         self.task = SprayTask(
-            self.task_config, self.robot_arm, self.camera, pf, tool_yaw=self.robot_arm.tool_yaw_in_arm(self.q)
+            self.task_config,
+            self.robot_arm,
+            self.camera,
+            pf,
+            tool_yaw=self.robot_arm.tool_yaw_in_arm(self.q),
+            pose=self.pose,
         )
         pending = getattr(self, "_pending_crops", None)
         if pending is not None:

@@ -37,7 +37,7 @@ from .arm_bridge import ArmOnRobot
 from .crop_memory import CropMemory, Crops
 from .potential_field import PotentialFieldParams
 from .servo import ServoOutput, VisualServo
-from .targeting import Targeting
+from .targeting import COMPUTED_POSE, SprayPose, Targeting
 from .task_config import TaskConfig
 
 
@@ -141,15 +141,17 @@ class SprayTask:
         camera: PinholeCamera,
         pf_params: PotentialFieldParams,
         tool_yaw: float,
+        pose: SprayPose = COMPUTED_POSE,
     ):
         self.cfg = config
+        self.pose = pose  # the spray pose s* is computed for (targeting.py; taught: teach.py)
         self.robot_arm = robot_arm
         self.camera = camera
         changes = {k: v for k, v in (("alpha1", config.plan_alpha1), ("step_max", config.plan_step_max)) if v > 0}
         self.pf_params = replace(pf_params, **changes) if changes else pf_params
-        self.memory = Crops(config, robot_arm, tool_yaw)
+        self.memory = Crops(config, robot_arm, tool_yaw, pose.height_factor)
         self.approach = Approach(config, robot_arm, camera, self.memory)
-        self.target = Targeting(config, camera)  # of the current crop
+        self.target = Targeting(config, camera, pose)  # of the current crop
         self.state, self.reason, self.crop_id = IDLE, "start", -1
         self.servo: VisualServo | None = None
         self._state_since = 0.0
@@ -255,7 +257,7 @@ class SprayTask:
         dropped."""
         self.memory.finish(self.crop_id, outcome, t)
         self.servo, self._spray_start = None, None
-        self.target = Targeting(self.cfg, self.camera)
+        self.target = Targeting(self.cfg, self.camera, self.pose)
 
     def _left_window(self, f: _Frame, crop: CropMemory) -> bool:
         """A crop whose spray pose has left the reachable window is aborted, in any state with a crop."""

@@ -1,6 +1,7 @@
 """The targeting rules of one leaf (no ROS): its desired features s*, and when the servo is close enough to spray.
 
-s* puts the nozzle over the leaf's centroid at the paper's height h − h1 = 2.8 d (`desired_features`), with the
+s* puts the nozzle over the leaf's centroid at the paper's height h − h1 = 2.8 d (`desired_features`; a taught
+spray pose, `SprayPose` from `teach.py`'s file, replaces the nozzle's offset and the 2.8), with the
 leaf's shape ratio and diameter learnt over its first valid frames and then held (`Targeting.s_star`). The spray
 starts once the centroid is within `converge_px` of s* (`converge_px_hurried` late in the window), the size within
 `converge_size`, and the centroid no longer swinging through s* (`converge_rate_px`); or once the error has
@@ -8,6 +9,8 @@ settled within the spray's own tolerances (`Targeting.ready`). PLANNER_DECISIONS
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,23 +26,46 @@ SPRAY_TOLERANCE = 0.1  # the spot within 0.1 d of the centroid: an effective spr
 HEIGHT_TOLERANCE = 0.05  # the nozzle height within 5 % of h
 
 
-def desired_features(camera: PinholeCamera, diameter: float, shape_ratio: float) -> np.ndarray:
-    """s* that puts the nozzle over the leaf's centroid at h − h1 = 2.8 d.
+@dataclass(frozen=True)
+class SprayPose:
+    """Where the nozzle is at the spray: over the leaf's centroid at `height_factor`·d above it; `nozzle_xy` (m) is
+    the nozzle's (x, y) in hand_camera_optical, the point the centroid must be imaged under. The computed pose
+    (`COMPUTED_POSE`) is the URDF's nozzle at the paper's 2.8 d; a taught one comes from `teach.TaughtSStar.pose`."""
 
-    At that height the camera (level with the nozzle) sees the leaf at depth Z* = 2.8 d, and the spot under the
-    nozzle is imaged at (cx + fx·nx/Z*, cy + fy·ny/Z*), (nx, ny) the nozzle in the optical frame. For the size,
-    the leaf's enclosing diameter then images as fx·d/Z* = fx/2.8 px whatever the leaf's size, so with the
-    measured, scale-free ratio s3/d_px of this leaf, s3* = ratio·fx/2.8: the height follows the leaf's own
-    diameter, not an average shape (the paper's fixed s3* assumes every leaf has the same shape).
+    nozzle_xy: tuple = (float(NOZZLE_IN_CAMERA[0]), float(NOZZLE_IN_CAMERA[1]))
+    height_factor: float = HEIGHT_FACTOR
+
+    def __post_init__(self):
+        if not (np.all(np.isfinite(self.nozzle_xy)) and len(self.nozzle_xy) == 2):
+            raise InvalidInputError(f"spray pose: nozzle_xy must be 2 finite values, got {self.nozzle_xy}")
+        if not (np.isfinite(self.height_factor) and self.height_factor > 0):
+            raise InvalidInputError(f"spray pose: height factor must be > 0, got {self.height_factor}")
+
+
+COMPUTED_POSE = SprayPose()
+
+
+def desired_features(
+    camera: PinholeCamera, diameter: float, shape_ratio: float, pose: SprayPose = COMPUTED_POSE
+) -> np.ndarray:
+    """s* that puts the nozzle over the leaf's centroid at h − h1 = k·d (k = `pose.height_factor`, the paper's 2.8).
+
+    At that height the camera (level with the nozzle: NOZZLE_IN_CAMERA's z is 0) sees the leaf at depth Z* = k·d,
+    and the spot under the nozzle is imaged at (cx + fx·nx/Z*, cy + fy·ny/Z*), (nx, ny) the nozzle in the optical
+    frame (`pose.nozzle_xy`). For the size, the leaf's enclosing diameter then images as fx·d/Z* = fx/k px whatever
+    the leaf's size, so with the measured, scale-free ratio s3/d_px of this leaf, s3* = ratio·fx/k: the height
+    follows the leaf's own diameter, not an average shape (the paper's fixed s3* assumes every leaf has the same
+    shape).
     """
     if not diameter > 0 or not shape_ratio > 0:
         raise InvalidInputError(f"diameter and shape ratio must be positive ({diameter}, {shape_ratio})")
-    z = HEIGHT_FACTOR * diameter
+    k = pose.height_factor
+    z = k * diameter
     return np.array(
         [
-            camera.cx + camera.fx * NOZZLE_IN_CAMERA[0] / z,
-            camera.cy + camera.fy * NOZZLE_IN_CAMERA[1] / z,
-            shape_ratio * camera.fx / HEIGHT_FACTOR,
+            camera.cx + camera.fx * pose.nozzle_xy[0] / z,
+            camera.cy + camera.fy * pose.nozzle_xy[1] / z,
+            shape_ratio * camera.fx / k,
         ]
     )
 
@@ -50,8 +76,8 @@ class Targeting:
     One per crop (made anew when a crop is finished; a leaf lost and re-acquired keeps it). It is fed only whole
     leaf blobs: a blob cut by the image border never reaches the servo."""
 
-    def __init__(self, cfg: TaskConfig, camera: PinholeCamera):
-        self.cfg, self.camera = cfg, camera
+    def __init__(self, cfg: TaskConfig, camera: PinholeCamera, pose: SprayPose = COMPUTED_POSE):
+        self.cfg, self.camera, self.pose = cfg, camera, pose
         self.shape_ratio: float | None = None  # s3/d_px, averaged over the first `shape_frames` frames
         self.frames = 0  # frames averaged so far
         self.diameter: float | None = None  # the d that sets s*
@@ -65,7 +91,7 @@ class Targeting:
 
         The shape ratio s3/d_px is averaged over the first valid frames, and the diameter d too: the scene camera's
         (4 % RMS off) blended with the hand camera's d_px·(z_camera − z_leaf)/fx over the same frames (2.7 % RMS,
-        z_leaf from the parallax): d sets the spray depth 2.8 d, and the nozzle's image point moves by
+        z_leaf from the parallax): d sets the spray depth 2.8 d (k·d), and the nozzle's image point moves by
         fx·|n|/Z·Δd/d ≈ 4-8 px per 4 % of d. Then held, so the plan's goal does not wander."""
         if self.diameter is None:
             self.diameter = crop_diameter
@@ -73,7 +99,7 @@ class Targeting:
             self._average(s[2] / enclosing_diameter, enclosing_diameter, crop_diameter, z_above)
         if self.shape_ratio is None:
             self.shape_ratio = s[2] / enclosing_diameter
-        return desired_features(self.camera, self.diameter, self.shape_ratio)
+        return desired_features(self.camera, self.diameter, self.shape_ratio, self.pose)
 
     def _average(self, ratio: float, enclosing_diameter: float, crop_diameter: float, z_above: float) -> None:
         n = self.frames
@@ -122,7 +148,7 @@ class Targeting:
         effective)."""
         cfg = self.cfg
         recent = self.errors[-cfg.settle_frames :]
-        settle_px = cfg.settle_max_px or SPRAY_TOLERANCE * self.camera.fx / HEIGHT_FACTOR
+        settle_px = cfg.settle_max_px or SPRAY_TOLERANCE * self.camera.fx / self.pose.height_factor
         return bool(
             len(recent) == cfg.settle_frames
             and np.all(np.isfinite(recent))
