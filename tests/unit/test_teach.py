@@ -2,6 +2,8 @@
 pose, checked against the projection of real leaf outlines (spray_core.scene), the teleop's keys, and the teach
 teleop's parameter file."""
 
+import time
+
 import numpy as np
 import pytest
 import yaml
@@ -22,6 +24,7 @@ from spray_planner.targeting import COMPUTED_POSE, HEIGHT_FACTOR, SprayPose, Tar
 from spray_planner.teach import (
     JOG_KEYS,
     Jog,
+    KeyReader,
     TaughtSStar,
     load_taught,
     parse_key,
@@ -217,3 +220,41 @@ def test_a_taught_pose_outside_any_spray_pose_is_refused():
         TaughtSStar(300, 200, 150, 200, 0.1, 0.04, "typed", 1, CAMERA, "x")  # (h − h1)/d = 0.4
     with pytest.raises(InvalidInputError, match="height factor"):
         SprayPose((0.0, 0.0), 0.0)
+
+
+def _keys(q, n):
+    return [q.get(timeout=5.0) for _ in range(n)]
+
+
+def test_keys_are_read_from_lines_and_the_end_of_input_is_said():
+    import io
+
+    reader = KeyReader("lines", io.StringIO("b\nk\nr 0.126\n"))
+    assert _keys(reader.start(), 4) == ["b\n", "k\n", "r 0.126\n", None]
+
+
+def test_keys_are_read_as_presses_from_a_terminal_and_its_settings_restored():
+    import os
+    import pty
+    import termios
+
+    master, slave = pty.openpty()
+    with os.fdopen(slave, "r") as stream:
+        before = termios.tcgetattr(slave)
+        reader = KeyReader("terminal", stream)
+        q = reader.start()
+        assert not termios.tcgetattr(slave)[3] & termios.ICANON  # key presses, no line editing
+        os.write(master, b"bq")
+        assert _keys(q, 2) == ["b", "q"]
+        os.write(master, b"h")
+        deadline = time.monotonic() + 5.0
+        while not termios.tcgetattr(slave)[3] & termios.ICANON:  # the prompt switches the terminal to lines
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        os.write(master, b"0.126\n")
+        assert _keys(q, 1) == ["h 0.126"]
+        os.write(master, b"k\x04")  # Ctrl-D: the end
+        assert _keys(q, 2) == ["k", None]
+        reader.close()
+        assert termios.tcgetattr(slave) == before
+    os.close(master)

@@ -36,6 +36,9 @@ from __future__ import annotations
 
 import datetime
 import math
+import os
+import queue
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -76,6 +79,65 @@ HELP_TEXT = """teach-in keys (one per line from a pipe; in a terminal, press the
   r       stop and record s* of the leaf under the camera (r 0.126: with this height)
   x       quit (end of input too)
   ?       this help"""
+
+
+class KeyReader:
+    """The keys, read in a thread into a queue (`start`), None at the end of input. `mode` lines: one key per
+    line (a pipe, a test); terminal: single key presses (cbreak; after 'h' or 'r' the height is read as a line).
+    `close` gives the terminal its settings back (a stop signal does not wait for the reading thread)."""
+
+    def __init__(self, mode: str, stream=None):
+        import sys
+
+        if mode not in ("lines", "terminal"):
+            raise InvalidInputError(f"key input must be lines or terminal, got {mode!r}")
+        self.mode, self.stream = mode, stream or sys.stdin
+        self.keys: queue.Queue = queue.Queue()
+        self._saved = None  # the terminal's settings
+
+    def start(self) -> queue.Queue:
+        if self.mode == "terminal":
+            import termios
+            import tty
+
+            fd = self.stream.fileno()
+            self._saved = termios.tcgetattr(fd)
+            tty.setcbreak(fd, termios.TCSADRAIN)
+        threading.Thread(target=self._run, name="keys", daemon=True).start()
+        return self.keys
+
+    def _run(self) -> None:
+        try:
+            if self.mode == "lines":
+                for line in self.stream:
+                    self.keys.put(line)
+            else:
+                self._presses()
+        except OSError:  # the terminal hung up: the end of input as well
+            pass
+        finally:
+            self.keys.put(None)
+
+    def _presses(self) -> None:
+        import termios
+        import tty
+
+        fd = self.stream.fileno()
+        while (ch := os.read(fd, 1).decode(errors="replace")) not in ("", "\x04"):  # end of input, Ctrl-D
+            if ch in (HEIGHT, RECORD):
+                termios.tcsetattr(fd, termios.TCSADRAIN, self._saved)  # the height as an echoed line
+                more = " (enter: the last one)" if ch == RECORD else ""
+                print(f"\nnozzle height above the leaf, m{more}: ", end="", flush=True)
+                ch = f"{ch} {os.read(fd, 64).decode(errors='replace').strip()}"
+                tty.setcbreak(fd, termios.TCSADRAIN)  # (TCSAFLUSH, the default, would drop keys typed ahead)
+            self.keys.put(ch)  # after the terminal is back in key presses
+
+    def close(self) -> None:
+        if self._saved is not None:
+            import termios
+
+            termios.tcsetattr(self.stream.fileno(), termios.TCSADRAIN, self._saved)
+            self._saved = None
 
 
 @dataclass(frozen=True)

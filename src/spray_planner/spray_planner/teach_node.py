@@ -19,7 +19,6 @@ import os
 import queue
 import signal
 import sys
-import threading
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, TwistStamped
@@ -37,41 +36,17 @@ from spray_core.ros.params import Params, check_unknown_parameters, declare_conf
 from spray_interfaces.msg import MomentFeatures
 
 from .config import TeachConfig
-from .teach import HELP_TEXT, Jog, parse_key, save_taught, taught_nozzle_height_from_truth, teach_from_samples
+from .teach import (
+    HELP_TEXT,
+    Jog,
+    KeyReader,
+    parse_key,
+    save_taught,
+    taught_nozzle_height_from_truth,
+    teach_from_samples,
+)
 
 NODE_NAME = "teach_teleop"
-
-
-def read_keys(out: queue.Queue, mode: str, stream=None) -> None:
-    """Put key lines into `out`, then None at the end of input. `mode` terminal: single key presses (cbreak; 'h'
-    and 'r' then read the height as a line), lines: one key per line."""
-    stream = stream or sys.stdin
-    if mode == "lines":
-        for line in stream:
-            out.put(line)
-        out.put(None)
-        return
-    import termios
-    import tty
-
-    fd = stream.fileno()
-    saved = termios.tcgetattr(fd)
-    try:
-        tty.setcbreak(fd)
-        while (ch := os.read(fd, 1).decode(errors="replace")) not in ("", "\x04"):
-            if ch in ("h", "r"):
-                termios.tcsetattr(fd, termios.TCSADRAIN, saved)  # a line, echoed
-                print(
-                    "\nnozzle height above the leaf, m" + (" (enter: the last one)" if ch == "r" else "") + ": ",
-                    end="",
-                    flush=True,
-                )
-                ch = f"{ch} {stream.readline().strip()}"
-                tty.setcbreak(fd)
-            out.put(ch)
-    finally:
-        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-        out.put(None)
 
 
 class TeachTeleopNode(Node):
@@ -95,9 +70,10 @@ class TeachTeleopNode(Node):
         if c.height_source == "truth":  # the simulator's: for teaching in the simulator only
             self.create_subscription(PointStamped, topics.truth_topic("nozzle"), self.on_nozzle, qos.TRUTH_QOS)
             self.create_subscription(MarkerArray, topics.truth_topic("leaves"), self.on_leaves, qos.LATCHED_QOS)
-        self.keys: queue.Queue = queue.Queue()
         mode = c.input if c.input != "auto" else ("terminal" if sys.stdin.isatty() else "lines")
-        threading.Thread(target=read_keys, args=(self.keys, mode), name="keys", daemon=True).start()
+        self.reader = KeyReader(mode)
+        self.keys = self.reader.start()
+        self.other_commanders = 0  # other publishers of the twist topic: the planner must not run beside
         self.create_timer(0.02, self.on_timer)
         self.get_logger().info(
             f"teach teleop: keys from {mode}, jog {c.speed:g} m/s, height {c.height_source}, "
@@ -150,6 +126,7 @@ class TeachTeleopNode(Node):
 
     # ---------------------------------------------------------------------------------------------- keys
     def on_timer(self) -> None:
+        self._check_commanders()
         while True:
             try:
                 line = self.keys.get_nowait()
@@ -244,9 +221,20 @@ class TeachTeleopNode(Node):
         self.get_logger().error(f"record failed: {why}")
 
     # --------------------------------------------------------------------------------------------- output
+    def _check_commanders(self) -> None:
+        others = self.count_publishers(topics.TWIST_CMD) - 1
+        if others > 0 and others != self.other_commanders:
+            self.diag.error(
+                f"{others} other publisher(s) of {topics.TWIST_CMD} (the planner?): the teleop sends nothing; teach "
+                "with spray_launch's teach graph, which has no planner"
+            )
+        elif others <= 0 < self.other_commanders:
+            self.diag.ok(f"the teleop is the only publisher of {topics.TWIST_CMD} again")
+        self.other_commanders = max(others, 0)
+
     def _publish_twist(self, v: np.ndarray) -> None:
-        if self.frame_stamp is None:
-            return  # the driver takes only twists answering a frame
+        if self.frame_stamp is None or self.other_commanders:
+            return  # the driver takes only twists answering a frame; and two commanders would fight
         msg = TwistStamped()
         msg.header.stamp, msg.header.frame_id = self.frame_stamp, topics.HAND_CAMERA_OPTICAL
         msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(x) for x in v[:3])
@@ -254,6 +242,7 @@ class TeachTeleopNode(Node):
         self.pub_twist.publish(msg)
 
     def on_shutdown(self) -> None:
+        self.reader.close()  # the terminal back to its settings
         self.jog.direction = np.zeros(3)
         self._publish_twist(self.jog.twist())
 
