@@ -159,3 +159,17 @@ def test_teach_in_records_s_star_in_the_simulator_and_the_planner_sprays_with_it
     assert results["summary"]["sprayed"] == 2, text
     log = (run_dir / "logs" / "control.log").read_text()
     assert f"taught s* from {path}" in log, log[-3000:]
+
+
+def test_the_planner_refuses_a_bad_taught_file_at_its_start(ros_domain, tmp_path):
+    bad = tmp_path / "taught.yaml"
+    bad.write_text("taught_s_star: {version: 1, u: 300.0}\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "spray_planner.planner_node", "--ros-args", "-p", f"taught_s_star_file:={bad}"],
+        env=child_env(ros_domain),
+        capture_output=True,
+        text=True,
+        timeout=60.0,
+    )
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert f"invalid configuration: taught s* file {bad}: missing v, s3" in proc.stderr, proc.stderr
