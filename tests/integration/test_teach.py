@@ -1,11 +1,11 @@
 """The teach-in end to end (issue 17 item 4): the teach graph (spray_launch's teach.yaml in lockstep: simulator over
 one leaf, moment extractor, velocity driver, no planner) with the teleop `spray_teach_teleop` fed key lines on
 its stdin. The test jogs the nozzle down until the simulator's truth has it 2.8 d above the leaf, stops, records
-and quits; the YAML must hold what the simulator shows (the nozzle height, the leaf's diameter, the K, s* where the
-nozzle is over the centroid). Then a short lockstep spray run (2 leaves) with the planner on that file still
+(the height from the truth, then once more typed with the key, as on a robot) and quits; the YAML must hold what
+the simulator shows (the nozzle height, the leaf's diameter, the K, s* where the nozzle is over the centroid). Then a short lockstep spray run (2 leaves) with the planner on that file still
 sprays both leaves, and the planner said it used the taught pose.
 
-Run: scripts/run.sh python -m pytest tests/integration/test_teach.py -q   (~2 min)
+Run: scripts/run.sh python -m pytest tests/integration/test_teach.py -q   (~1.5 min on a busy machine)
 """
 
 import subprocess
@@ -109,10 +109,18 @@ def _teach(domain: int, tmp_path: Path) -> tuple[Path, dict]:
         _send(teleop, "r")
         truth.spin_until(out.is_file, 30.0, f"{out}")
         at_record = {"height": truth.height(), "diameter": d, "start": start, "goal": goal}
+        # the real robot's way too: the height measured and typed with the record key (here: the truth's + 5 mm)
+        typed = tmp_path / "typed.yaml"
+        out.rename(typed)
+        _send(teleop, f"r {at_record['height'] + 0.005:.4f}")
+        truth.spin_until(out.is_file, 30.0, f"{out} (typed height)")
+        out.rename(typed_out := tmp_path / "taught_typed.yaml")
+        typed.rename(out)
+        at_record["typed_file"] = typed_out
         _send(teleop, "x")
         text, _ = teleop.communicate(timeout=20.0)
         assert teleop.returncode == 0, text
-        assert "taught s* saved" in text and "1 record(s)" in text, text
+        assert "taught s* saved" in text and "2 record(s)" in text, text
         return out, at_record
     finally:
         truth.close()
@@ -136,6 +144,11 @@ def test_teach_in_records_s_star_in_the_simulator_and_the_planner_sprays_with_it
     # (the URDF's nozzle at that height; the leaf's centroid lies a few mm off the row's line of the ready pose)
     nominal = desired_features(cam, taught.diameter, taught.s3 / taught.enclosing_diameter, COMPUTED_POSE)
     assert np.max(np.abs(np.array([taught.u, taught.v]) - nominal[:2])) < 12.0, (taught, nominal)
+    typed = load_taught(at_record["typed_file"])  # the same pose, the height typed 5 mm higher
+    assert typed.height_source == "typed"
+    assert typed.nozzle_height == pytest.approx(round(at_record["height"] + 0.005, 4), abs=1e-9)
+    assert typed.diameter == pytest.approx(taught.diameter * typed.nozzle_height / taught.nozzle_height, rel=0.01)
+    assert typed.u == pytest.approx(taught.u, abs=1.0) and typed.s3 == pytest.approx(taught.s3, rel=0.01)
 
     code, text, results, run_dir = spray_run(
         tmp_path,

@@ -76,7 +76,7 @@ HELP_TEXT = """teach-in keys (one per line from a pipe; in a terminal, press the
   k or s  stop
   q / z   speed up / down by the speed step
   h 0.126 the nozzle's height above the leaf, m (height_source typed: measure it, type it)
-  r       stop and record s* of the leaf under the camera (r 0.126: with this height)
+  r       stop and record s* of the leaf under the camera (height: height_source's; r 0.126: this one)
   x       quit (end of input too)
   ?       this help"""
 

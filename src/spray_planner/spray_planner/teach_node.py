@@ -171,9 +171,11 @@ class TeachTeleopNode(Node):
             self._publish_twist(self.jog.twist())  # at once, answering the newest frame
 
     def _start_record(self, height: float | None) -> None:
+        """`height`: typed with the key ('r 0.126'): this record's, whatever height_source says."""
         if height is not None:
             self.height = height
-        if self.config.height_source == "typed" and self.height is None:
+        source = "typed" if height is not None else self.config.height_source
+        if source == "typed" and self.height is None:
             self._fail_record("no nozzle height: measure it and type 'h <m>' (or 'r <m>')")
             return
         if self.frame_stamp is None:
@@ -186,11 +188,12 @@ class TeachTeleopNode(Node):
             "blob": None,
             "samples": [],
             "why": "",
+            "source": source,
         }
         self.get_logger().info("recording: the arm stops, then the leaf's features are averaged")
 
-    def _nozzle_height(self) -> float:
-        if self.config.height_source == "typed":
+    def _nozzle_height(self, source: str) -> float:
+        if source == "typed":
             return self.height
         if self.nozzle is None:
             raise InvalidInputError("no /sim/truth/nozzle yet (height_source truth needs the simulator)")
@@ -201,7 +204,8 @@ class TeachTeleopNode(Node):
     def _finish_record(self) -> None:
         rec, self.recording = self.recording, None
         try:
-            taught = teach_from_samples(rec["samples"], self.camera, self._nozzle_height(), self.config.height_source)
+            source = rec["source"]
+            taught = teach_from_samples(rec["samples"], self.camera, self._nozzle_height(source), source)
             path = save_taught(self.config.output_file, taught)
         except (InvalidInputError, OSError) as exc:
             self._fail_record(str(exc))
