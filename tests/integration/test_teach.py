@@ -2,8 +2,9 @@
 one leaf, moment extractor, velocity driver, no planner) with the teleop `spray_teach_teleop` fed key lines on
 its stdin. The test jogs the nozzle down until the simulator's truth has it 2.8 d above the leaf, stops, records
 (the height from the truth, then once more typed with the key, as on a robot) and quits; the YAML must hold what
-the simulator shows (the nozzle height, the leaf's diameter, the K, s* where the nozzle is over the centroid). Then a short lockstep spray run (2 leaves) with the planner on that file still
-sprays both leaves, and the planner said it used the taught pose.
+the simulator shows (the nozzle height, the leaf's diameter, the K, s* where the nozzle is over the centroid).
+Then a short lockstep spray run (2 leaves) with the planner on that file still sprays both leaves, and the
+planner said it used the taught pose.
 
 Run: scripts/run.sh python -m pytest tests/integration/test_teach.py -q   (~1.5 min on a busy machine)
 """
