@@ -258,3 +258,36 @@ def test_keys_are_read_as_presses_from_a_terminal_and_its_settings_restored():
         reader.close()
         assert termios.tcgetattr(slave) == before
     os.close(master)
+
+
+@pytest.mark.slow
+def test_the_closed_loop_with_a_file_taught_at_the_computed_s_star_runs_as_without_it(tmp_path):
+    """The planner's parameter end to end through the shipped graph's configuration (spray_eval.closed_loop: the
+    nodes' cores in one process): the same sprays, to rounding."""
+    from spray_eval import closed_loop, configuration
+
+    s = desired_features(CAMERA, 0.045, 0.7)
+    taught = teach_from_samples([[*s, CAMERA.fx / HEIGHT_FACTOR]], CAMERA, HEIGHT_FACTOR * 0.045, "typed")
+    path = save_taught(tmp_path / "computed.yaml", taught)
+    scenario = closed_loop.LoopConfig(
+        seed=2,
+        overrides={
+            "row": {"num_leaves": 1, "first_leaf_x": 0.6},
+            "platform": {"speed_profile": {"type": "constant", "speed": 0.12}},
+        },
+    )
+    plain = closed_loop.run(scenario, configuration.resolve())
+    with_file = closed_loop.run(scenario, configuration.resolve([f"planner.taught_s_star_file={path}"]))
+    assert plain.summary["sprayed"] == with_file.summary["sprayed"] == 1
+    for key, value in plain.summary.items():
+        assert with_file.summary[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    # ... and the file is read: taught lower, at 2.5 d, the nozzle sprays lower (the evaluator judges 2.8 d)
+    low = SprayPose(tuple(NOZZLE_IN_CAMERA[:2]), 2.5)
+    s = desired_features(CAMERA, 0.045, 0.7, low)
+    taught = teach_from_samples([[*s, CAMERA.fx / 2.5]], CAMERA, 2.5 * 0.045, "typed")
+    path = save_taught(tmp_path / "low.yaml", taught)
+    lower = closed_loop.run(scenario, configuration.resolve([f"planner.taught_s_star_file={path}"]))
+    assert lower.summary["sprayed"] == 1
+    # (the evaluator's height error is relative to the nozzle's height above the ground, h1 + 2.8 d: 0.3 d of it is
+    # 4-8 % for this row's leaves)
+    assert lower.summary["mean_height"] > max(0.03, 3.0 * plain.summary["mean_height"]), (lower.summary, plain.summary)
