@@ -2,8 +2,11 @@
 # (teach_scenario.yaml), the moment extractor and the velocity driver, and NO planner: the teleop in a terminal of
 # its own is the only source of twists, the driver still the only path to the arm.
 #   scripts/run.sh python scripts/launch.py teach                      # this graph (realtime: a human jogs)
-#   scripts/run.sh spray_teach_teleop --ros-args --params-file src/spray_planner/config/teach.yaml \
-#       -p height_source:=truth -p output_file:=taught_s_star.yaml      # second terminal: the keys
+#   scripts/run.sh ros2_ws/install/spray_planner/lib/spray_planner/spray_teach_teleop --ros-args \
+#       --params-file src/spray_planner/config/teach.yaml -p height_source:=truth -p output_file:=taught.yaml
+#                                                                      # second terminal: the keys ('?' lists them)
+#   scripts/run.sh python scripts/launch.py --set planner.taught_s_star_file=$PWD/taught.yaml   # spray with it
+# On a busy machine (the simulator reports stalls, the driver LATE twists): --set mode=lockstep.
 # On the robot the same graph less the simulator: the robot's camera driver and the driver's hardware backend.
 settings:
   mode: realtime                # realtime (the wall clock: a human jogs) | lockstep

@@ -1,6 +1,7 @@
 # Every parameter of the teach-in teleop (spray_teach_teleop), the one place of their values (declared with unit,
 # range and description from spray_planner/config.py: TeachConfig). Run (beside spray_launch's teach.yaml graph):
 #   ros2 run spray_planner spray_teach_teleop --ros-args --params-file config/teach.yaml -p output_file:=taught.yaml
+#   (here: scripts/run.sh ros2_ws/install/spray_planner/lib/spray_planner/spray_teach_teleop --ros-args ...)
 teach_teleop:
   ros__parameters:
     output_file: "taught_s_star.yaml"  # where the taught s* is written (YAML); the planner's taught_s_star_file
