@@ -4,7 +4,7 @@
 velocity_driver:
   ros__parameters:
     use_sim_time: false            # true in lockstep runs (the simulator publishes /clock)
-    backend: sim                   # sim: sensor_msgs/JointState on /arm/joint_velocity_cmd (the only one so far)
+    backend: sim                   # sim: sensor_msgs/JointState on /arm/joint_velocity_cmd; serial: the arm controller (docs/SERIAL_PROTOCOL.md)
     control_rate: 100.0            # Hz: commands on the node clock, plus one at once on every twist
     command_timeout: 0.05          # s without an accepted twist -> decelerate to zero (STALE)
     joint_state_timeout: 0.05      # s without /joint_states -> decelerate to zero (STALE)
@@ -22,3 +22,12 @@ velocity_driver:
     max_angular_speed: 6.0         # rad/s: plausibility bound of wz
     backend_watchdog: 0.05         # s the arm holds the last command on its own when commands stop (its watchdog)
     measure_delay: true            # estimate the command -> effect delay online; the two delays above are its priors
+    serial:                        # the serial backend (backend: serial): the arm controller's link, docs/SERIAL_PROTOCOL.md
+      port: /dev/ttyACM0           # the controller's serial device (or a pty / its symlink: serial_device --link)
+      baud: 1000000                # bit/s, 8N1 (a pty ignores it)
+      open_timeout: 10.0           # s to wait for the port to appear and open
+      handshake_timeout: 1.0       # s: no HELLO_ACK by then -> the driver refuses to start
+      hello_interval: 0.1          # s between HELLOs until answered
+      state_timeout: 0.1           # s without a frame from the device -> link lost (ERROR on /diagnostics)
+      heartbeat_period: 0.1        # s between host HEARTBEATs
+      publish_joint_states: true   # the device's joint states on /joint_states (false when a simulator publishes them)

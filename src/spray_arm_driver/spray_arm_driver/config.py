@@ -10,13 +10,36 @@ from spray_core.config import group, setting
 
 from .velocity_filter import DriverConfig
 
-BACKENDS = ("sim",)  # driver_node.BACKENDS has their classes (they need rclpy)
+BACKENDS = ("sim", "serial")  # driver_node.BACKENDS has their classes (they need rclpy)
+
+
+@dataclass(frozen=True)
+class SerialConfig:
+    """The `serial` backend's link to the arm controller (docs/SERIAL_PROTOCOL.md); parameters `serial.*`."""
+
+    port: str = setting("/dev/ttyACM0", "serial device of the arm controller (or a pty / its symlink)")
+    baud: int = setting(1000000, "line rate (8N1); a pty ignores it", unit="bit/s", range=(1200, 12000000))
+    open_timeout: float = setting(10.0, "wait this long for the port to appear and open", unit="s", range=(0.0, 600.0))
+    handshake_timeout: float = setting(
+        1.0, "HELLO without HELLO_ACK this long -> the driver refuses to start", unit="s", range=(0.01, 60.0)
+    )
+    hello_interval: float = setting(0.1, "HELLO repeated this often until answered", unit="s", range=(0.001, 10.0))
+    state_timeout: float = setting(
+        0.1, "no frame from the device this long -> link reported lost", unit="s", range=(0.001, 10.0)
+    )
+    heartbeat_period: float = setting(0.1, "host HEARTBEAT period (link liveness)", unit="s", range=(0.001, 10.0))
+    publish_joint_states: bool = setting(
+        True, "publish the device's joint states on /joint_states (false when a simulator publishes them)"
+    )
 
 
 @dataclass(frozen=True)
 class DriverNodeConfig:
     driver: DriverConfig = group(DriverConfig, prefix="")
-    backend: str = setting("sim", "where the commands go: sim (/arm/joint_velocity_cmd)", choices=BACKENDS)
+    backend: str = setting(
+        "sim", "where the commands go: sim (/arm/joint_velocity_cmd), serial (the arm controller)", choices=BACKENDS
+    )
     status_rate: float = setting(
         10.0, "rate of /arm/driver_status (also at once on a status change)", unit="Hz", range=(0.1, 1000.0)
     )
+    serial: SerialConfig = group(SerialConfig)

@@ -55,11 +55,12 @@ from spray_core.ros.node import spin_node
 from spray_core.ros.params import ParameterError, Params, check_unknown_parameters, declare_config
 
 from .config import DriverNodeConfig
+from .serial_backend import SerialBackend
 from .sim_backend import SimBackend
 from .velocity_filter import DriverOutput, DriverStatus, VelocityDriver
 
 NODE_NAME = "velocity_driver"
-BACKENDS = {"sim": SimBackend}  # by the names of config.BACKENDS (the parameter's choices)
+BACKENDS = {"sim": SimBackend, "serial": SerialBackend}  # by the names of config.BACKENDS (the parameter's choices)
 
 LEVELS = {
     DriverStatus.OK: DiagnosticStatus.OK,
