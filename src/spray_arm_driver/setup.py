@@ -23,6 +23,8 @@ setup(
         "console_scripts": [
             "velocity_driver = spray_arm_driver.driver_node:main",
             "arm_guard = spray_arm_driver.arm_guard:main",
+            "serial_device = spray_arm_driver.serial_device:main",
+            "serial_device_hil = spray_arm_driver.serial_device_node:main",
         ]
     },
 )

@@ -24,6 +24,7 @@ ROSDEP_KEYS = {
     "lz4": "python3-lz4",
     "zstandard": "python3-zstandard",
     "foxglove": "python3-foxglove-sdk-pip",  # foxglove-sdk: PyPI only, rosdep's pip key
+    "serial": "python3-serial",  # pyserial (spray_arm_driver serial backend)
 }
 ROS_PACKAGE_SUFFIXES = ("_msgs", "_interfaces")
 ROS_PACKAGES = {"rclpy", "ament_index_python", "rosidl_runtime_py", "rpyutils"}

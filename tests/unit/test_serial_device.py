@@ -13,7 +13,14 @@ import pytest
 import serial
 
 from spray_arm_driver import serial_protocol as sp
-from spray_arm_driver.serial_device import ReferenceDevice, SimulatedMotors, default_limits, open_pty, run_device
+from spray_arm_driver.serial_device import (
+    ForwardedMotors,
+    ReferenceDevice,
+    SimulatedMotors,
+    default_limits,
+    open_pty,
+    run_device,
+)
 from spray_arm_driver.serial_host import HostLink, LinkError
 
 
@@ -194,3 +201,44 @@ def test_status_layout():
     assert len(sp.encode_payload(msg)) == 5 + 39
     assert struct.calcsize("<BH9I") == 39
     assert np.isfinite(default_limits()[0].qd_max)
+
+
+def test_forwarded_motors_hardware_in_the_loop():
+    """The bridge's motors: the applied command goes out with its stamp (clamped to qd_max, no push past a limit),
+    the measured joints come back; the session's stop before any command forwards nothing."""
+    sent = []
+    limits = default_limits()
+    motors = ForwardedMotors(limits, lambda stamp, v: sent.append((stamp, v.copy())))
+    clock = Clock()
+    device = ReferenceDevice(motors, limits, clock=clock)
+    wire = Wire(device, clock)
+    link = HostLink(wire, 4, clock=clock)
+    link.handshake(timeout=0.5)
+    assert sent == [] and motors.state(clock.t) is None
+    q = np.array([lim.q_max for lim in limits])  # every joint at its upper limit
+    motors.set_state(q, None)
+    link.send_command(0, [5.0, -1.0, 0.0, 0.0])  # a stamp of 0 is a real command (the first lockstep frame)
+    assert sent[-1][0] == 0 and sent[-1][1] == pytest.approx([0.0, -1.0, 0.0, 0.0])
+    motors.set_state(np.zeros(4), np.zeros(4))
+    link.send_command(7, [5.0, -1.0, 0.0, 0.0])
+    assert sent[-1][0] == 7 and sent[-1][1] == pytest.approx([limits[0].qd_max, -1.0, 0.0, 0.0])
+    link.receive(wire.read(1 << 16))
+    assert link.last_state.positions == (0.0, 0.0, 0.0, 0.0)
+    clock.t += 0.06
+    wire.tick()
+    assert sent[-1][0] == 7 and not sent[-1][1].any() and motors.stops == 1  # the watchdog's stop, last stamp
+
+
+def test_serial_device_yaml_lists_exactly_its_settings():
+    from pathlib import Path
+
+    from spray_arm_driver.config import DriverNodeConfig, SerialDeviceConfig
+    from spray_core.config import describe, from_values, params_file_values
+
+    share = Path(__file__).resolve().parents[2] / "src" / "spray_arm_driver" / "config"
+    values = params_file_values(share / "serial_device.yaml", "serial_device")
+    assert set(values) == {s.name for s in describe(SerialDeviceConfig)}
+    from_values(SerialDeviceConfig, values)
+    driver = params_file_values(share / "driver.yaml", "velocity_driver")
+    cfg = from_values(DriverNodeConfig, driver, ignore=("use_sim_time",))
+    assert cfg.serial.port == "/dev/ttyACM0" and cfg.backend == "sim"

@@ -43,3 +43,12 @@ class DriverNodeConfig:
         10.0, "rate of /arm/driver_status (also at once on a status change)", unit="Hz", range=(0.1, 1000.0)
     )
     serial: SerialConfig = group(SerialConfig)
+
+
+@dataclass(frozen=True)
+class SerialDeviceConfig:
+    """The reference arm controller in the loop (`serial_device_node.py`): its pty and its firmware settings."""
+
+    link: str = setting("/tmp/spray_arm_serial", "symlink to the device's pty: the driver's serial.port")
+    watchdog: float = setting(0.05, "no command this long -> the motors stop", unit="s", range=(0.001, 60.0))
+    state_rate: int = setting(100, "JOINT_STATE stream rate", unit="Hz", range=(1, 5000))

@@ -8,7 +8,7 @@ and the 50 ms watchdog (no command for watchdog_ms -> motors stopped until the n
 
 * `SimulatedMotors`: integrates the applied velocities with the acceleration limits and stops each joint at its
   limits (the program `serial_device`, below, and the unit tests);
-* the hardware-in-the-loop bridge (`serial_device_node.py`): the simulator's arm.
+* `ForwardedMotors`: hardware in the loop (`serial_device_node.py`): the simulator's arm.
 
 `run_device(fd, device)` serves one end of a pseudo-terminal; `main` is the program: it opens a pty pair
 (os.openpty), prints the path of the end to connect to (and links it at --link), and runs until SIGINT/SIGTERM.
@@ -49,6 +49,10 @@ class Motors:
     def state(self, now: float):  # pragma: no cover - interface
         raise NotImplementedError
 
+    def stop(self, now: float, stamp_ns: int) -> None:
+        """The firmware's stop (session start, watchdog): zero velocity."""
+        self.apply(now, stamp_ns, np.zeros(len(self.qd_max)))
+
 
 class SimulatedMotors(Motors):
     """Velocity-controlled joints: each tracks its target within qdd_max, integrates, and stops at its limits."""
@@ -87,6 +91,47 @@ class SimulatedMotors(Motors):
         self.qd = np.where(self.at_limit, 0.0, qd_new)  # the hard stop takes the joint's speed
 
 
+class ForwardedMotors(Motors):
+    """Hardware in the loop: the applied velocities go to another arm (`publish(stamp_ns, velocities)`: the
+    simulator's /arm/joint_velocity_cmd), its measured joints come back through `set_state`. The firmware's
+    limits stay the device's: speeds clamped to qd_max, no motion past a joint's range; the acceleration is the
+    arm's own (the simulator's motor dynamics), so nothing is ramped twice."""
+
+    def __init__(self, limits, publish: Callable[[int, np.ndarray], None]):
+        self.q_min = np.array([lim.q_min for lim in limits], dtype=float)
+        self.q_max = np.array([lim.q_max for lim in limits], dtype=float)
+        self.qd_max = np.array([lim.qd_max for lim in limits], dtype=float)
+        self.publish = publish
+        self._state = None  # (q, qd), replaced whole (written by another thread)
+        self.at_limit = np.zeros(len(limits), dtype=bool)
+        self.commanded = False  # nothing is forwarded before the host's first command (its stamp)
+        self.forwarded = 0
+        self.stops = 0
+
+    def set_state(self, q, qd) -> None:
+        self._state = (np.array(q, dtype=float), np.zeros(len(q)) if qd is None else np.array(qd, dtype=float))
+
+    def state(self, now):
+        return self._state
+
+    def apply(self, now, stamp_ns, velocities) -> None:
+        v = np.clip(np.asarray(velocities, dtype=float), -self.qd_max, self.qd_max)
+        st = self._state
+        if st is not None:
+            q = st[0]
+            blocked = ((q >= self.q_max) & (v > 0.0)) | ((q <= self.q_min) & (v < 0.0))
+            self.at_limit = (q >= self.q_max) | (q <= self.q_min)
+            v = np.where(blocked, 0.0, v)
+        self.commanded = True
+        self.publish(int(stamp_ns), v)
+        self.forwarded += 1
+
+    def stop(self, now, stamp_ns) -> None:
+        if self.commanded:  # before the host's first command the arm has nothing to stop (and no stamp)
+            self.publish(int(stamp_ns), np.zeros(len(self.qd_max)))
+            self.stops += 1
+
+
 def default_limits() -> tuple:
     """The arm's limits (spray_core.arm_model) as the device reports them in HELLO_ACK."""
     return tuple(sp.JointLimits(*map(float, v)) for v in zip(Q_MIN, Q_MAX, QD_MAX, QDD_MAX, strict=True))
@@ -122,6 +167,7 @@ class ReferenceDevice:
         self.watchdog_trips = 0
         self.commands_applied = 0
         self.commands_rejected = 0
+        self.max_command_gap = 0.0  # s, the longest time between two applied commands (device clock)
         self.applied: list = []  # (seq, velocities) of every applied command, for tests (bounded below)
         self.keep_applied = 0  # how many to keep (0: none)
         self._t0 = clock()
@@ -212,7 +258,7 @@ class ReferenceDevice:
         self.session = True
         self.rx_seq.reset(msg.seq)
         self.last_command_t = None
-        self.motors.apply(now, self.last_stamp_ns, np.zeros(self.n))
+        self.motors.stop(now, self.last_stamp_ns)
         self.state = sp.STATE_RUNNING
         return ack + self.status_frame()
 
@@ -224,6 +270,8 @@ class ReferenceDevice:
             self.commands_rejected += 1
             return self._error(sp.ERR_NON_FINITE, msg.seq, "non-finite velocity: not applied")
         self.motors.apply(now, msg.stamp_ns, np.asarray(msg.velocities, dtype=float))
+        if self.last_command_t is not None:
+            self.max_command_gap = max(self.max_command_gap, now - self.last_command_t)
         self.commands_applied += 1
         self.last_command_seq = msg.seq
         self.last_command_t = now
@@ -244,7 +292,7 @@ class ReferenceDevice:
         out = bytearray()
         stale = self.last_command_t is not None and now - self.last_command_t > self.watchdog_s
         if self.session and self.state == sp.STATE_RUNNING and stale:
-            self.motors.apply(now, self.last_stamp_ns, np.zeros(self.n))  # the watchdog: motors stopped
+            self.motors.stop(now, self.last_stamp_ns)  # the watchdog: motors stopped
             self.state = sp.STATE_WATCHDOG
             self.watchdog_trips += 1
             out += self.status_frame()

@@ -24,6 +24,7 @@ settings:
   stop_arm_duration: 1.0        # s of zero commands and nozzle=false after a trigger
   arm_guard: arm_guard          # the node below; the launcher triggers it (SIGUSR1) the moment a required node dies
   live_view: false              # true: the live view (Foxglove WebSocket on 127.0.0.1:8765, read-only)
+  arm_backend: sim              # the driver's backend; serial: through the arm controller in the loop (serial_device)
 
 nodes:
   # Stops the arm (zero joint velocities, nozzle closed) when the launcher sees a required node die: started first,
@@ -110,6 +111,24 @@ nodes:
     component: spray_arm_driver.driver_node:VelocityDriverNode
     container: control
     params_files: [pkg://spray_arm_driver/config/driver.yaml]   # its use_sim_time is replaced by the mode's
+    parameters:
+      backend: ${arm_backend}
+      serial.port: ${run_dir}/arm_serial        # the serial_device's pty (backend serial)
+      serial.publish_joint_states: false        # the simulator publishes /joint_states
+
+  # The arm controller in the loop (--set arm_backend=serial): the reference firmware of docs/SERIAL_PROTOCOL.md
+  # on a pty (spray_arm_driver/serial_device_node.py); the driver's serial backend talks to it, and it forwards
+  # the commands it applies to the simulator (/arm/joint_velocity_cmd, stamped) and reports the simulator's
+  # /joint_states back: the whole serial path, the simulator's arm as its motors.
+  - name: serial_device
+    package: spray_arm_driver
+    executable: serial_device_hil
+    enabled: ${serial_device}
+    priority: {nice: -10}       # it is in the control loop
+    config: spray_arm_driver.config:SerialDeviceConfig
+    params_files: [pkg://spray_arm_driver/config/serial_device.yaml]
+    parameters:
+      link: ${run_dir}/arm_serial
 
   - name: planner
     package: spray_planner

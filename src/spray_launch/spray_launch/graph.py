@@ -16,6 +16,7 @@ A graph file:
       stop_arm_duration: 1.0        # s of zero commands (the guard's --duration ${stop_arm_duration})
       arm_guard: arm_guard          # the node that stops the arm when the launcher triggers it; null: none
       clean_shm: true               # at start: `fastdds shm clean` (segments of dead processes; live ones stay)
+      arm_backend: sim              # the driver's backend (${arm_backend}); serial: ${serial_device} is true
     nodes:
       - name: simulator             # ROS node name (-r __node:=name), log file name, params file key
         package: spray_sim          # with `executable`: ros2_ws/install/<package>/lib/<package>/<executable>
@@ -114,6 +115,7 @@ SETTINGS_DEFAULTS: dict = {
     "log_tail_lines": 20,  # last log lines shown when a node dies
     "compose": True,  # nodes naming a `container` run in it (one process); false: each node in its own
     "container_executor": "single_threaded",  # a container's executor: single_threaded | events (rclpy's)
+    "arm_backend": "sim",  # the driver's backend (${arm_backend}, checked as its parameter); "serial": ${serial_device}
 }
 
 NODE_KEYS = (
@@ -341,6 +343,7 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         raise LaunchError(f"{where}: 'nodes' must be a non-empty list")
     variables = dict(settings)
     variables["use_sim_time"] = settings["mode"] == "lockstep"
+    variables["serial_device"] = settings["arm_backend"] == "serial"  # the arm controller in the loop
     variables["run_dir"] = str(run_dir) if run_dir is not None else "<run_dir>"
     variables["graph_dir"] = str(Path(source).resolve().parent) if source is not None else os.getcwd()
     variables["root"] = os.environ.get("SPRAY_ROOT", str(Path.cwd()))
