@@ -320,7 +320,8 @@ def open_pty(link: str | None = None) -> tuple[int, str]:
         tmp = f"{link}.tmp{os.getpid()}"
         os.symlink(path, tmp)
         os.replace(tmp, link)  # atomic: a host waiting for the link never sees a half-made one
-    # the slave stays open here too, so the pty survives a host that closes and reopens it
+    # closed here: the host's open sets its own termios (pyserial: raw); until then reads give EIO (run_device)
+    os.close(slave)
     return master, path
 
 

@@ -77,9 +77,9 @@ class SerialDeviceNode(Node):
             return
         self.motors.set_state(q, qd)
 
-    def _report(self) -> None:
+    def _values(self) -> dict:
         d, st = self.device, self.device.parser.stats
-        values = dict(
+        return dict(
             state=d.state,
             commands_applied=d.commands_applied,
             commands_rejected=d.commands_rejected,
@@ -93,6 +93,9 @@ class SerialDeviceNode(Node):
             rx_old_seq=d.rx_seq.old,
             rx_lost=d.rx_seq.lost,
         )
+
+    def _report(self) -> None:
+        d, st, values = self.device, self.device.parser.stats, self._values()
         if st.dropped or d.rx_seq.old or d.rx_seq.lost:
             self.diag.warn("frames lost or dropped", **values)
         else:
@@ -102,6 +105,8 @@ class SerialDeviceNode(Node):
         self._stop.set()
         self._thread.join(timeout=1.0)
         self._report()
+        summary = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in self._values().items())
+        self.get_logger().info(f"device stopped: {summary}")
         if os.path.islink(self.config.link):
             os.unlink(self.config.link)
         os.close(self.fd)
