@@ -87,6 +87,8 @@ def main(argv=None) -> int:
         link = os.path.join(tmp, "arm_serial")
         device = start_device(link, args.state_rate)
         try:
+            measure(link, BAUDS[0], min(100, args.commands), args.rate)  # warm-up (imports, caches), discarded
+            print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
             for baud in BAUDS:
                 rtt, c = measure(link, baud, args.commands, args.rate)
                 wire = sp.wire_time_s(cmd_b + state_b, baud)

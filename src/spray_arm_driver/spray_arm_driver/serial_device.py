@@ -325,8 +325,36 @@ def open_pty(link: str | None = None) -> tuple[int, str]:
     return master, path
 
 
-def run_device(fd: int, device: ReferenceDevice, stop: Callable[[], bool], max_wait: float = 0.001) -> None:
-    """Serve the device on `fd` until stop(): read what arrives, answer, tick at least every `max_wait` s."""
+class LineNoise:
+    """Fault injection for tests and demos: one byte of every `every`-th outgoing frame flipped (a noisy line)."""
+
+    def __init__(self, every: int):
+        self.every = int(every)
+        self.frames = 0
+        self.corrupted = 0
+
+    def __call__(self, data: bytes) -> bytes:
+        out = bytearray()
+        for frame in data.split(b"\x00")[:-1]:
+            self.frames += 1
+            frame = bytearray(frame)
+            if self.every and self.frames % self.every == 0 and frame:
+                i = len(frame) // 2
+                frame[i] ^= 0x5A if frame[i] != 0x5A else 0xA5  # never 0x00: the frame stays one frame
+                self.corrupted += 1
+            out += frame + b"\x00"
+        return bytes(out)
+
+
+def run_device(
+    fd: int,
+    device: ReferenceDevice,
+    stop: Callable[[], bool],
+    max_wait: float = 0.001,
+    line: Callable[[bytes], bytes] | None = None,
+) -> None:
+    """Serve the device on `fd` until stop(): read what arrives, answer, tick at least every `max_wait` s;
+    `line`: what the line does to the bytes sent (LineNoise)."""
     while not stop():
         timeout = max(0.0, min(max_wait, device.next_deadline() - device.clock()))
         ready, _, _ = select.select([fd], [], [], timeout)
@@ -340,7 +368,7 @@ def run_device(fd: int, device: ReferenceDevice, stop: Callable[[], bool], max_w
             out += device.receive(data)
         out += device.tick()
         if out:
-            _write_all(fd, out)
+            _write_all(fd, line(out) if line is not None else out)
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -362,9 +390,10 @@ def main(argv=None) -> int:
     ap.add_argument("--link", help="symlink to the pty's path (the host's serial.port)")
     ap.add_argument("--watchdog", type=float, default=0.05, help="s without a command -> motors stopped")
     ap.add_argument("--state-rate", type=int, default=100, help="Hz of the joint-state stream")
+    ap.add_argument("--corrupt-every", type=int, default=0, help="flip a byte in every N-th frame sent (0: none)")
     args = ap.parse_args(argv)
-    if not 0.001 <= args.watchdog <= 60.0 or not 1 <= args.state_rate <= 5000:
-        ap.error("--watchdog in [0.001, 60] s, --state-rate in [1, 5000] Hz")
+    if not 0.001 <= args.watchdog <= 60.0 or not 1 <= args.state_rate <= 5000 or args.corrupt_every < 0:
+        ap.error("--watchdog in [0.001, 60] s, --state-rate in [1, 5000] Hz, --corrupt-every >= 0")
     stopped = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopped.append(True))
@@ -372,8 +401,16 @@ def main(argv=None) -> int:
     device = ReferenceDevice(SimulatedMotors(limits), limits, args.watchdog, args.state_rate)
     fd, path = open_pty(args.link)
     print(path, flush=True)
+    noise = LineNoise(args.corrupt_every)
     try:
-        run_device(fd, device, lambda: bool(stopped))
+        run_device(fd, device, lambda: bool(stopped), line=noise)
+        st = device.parser.stats
+        print(
+            f"device stopped: commands_applied {device.commands_applied}, rejected {device.commands_rejected}, "
+            f"watchdog_trips {device.watchdog_trips}, rx_dropped {st.dropped}, rx_old_seq {device.rx_seq.old}, "
+            f"rx_lost {device.rx_seq.lost}, corrupted_sent {noise.corrupted}",
+            flush=True,
+        )
     finally:
         if args.link and os.path.islink(args.link):
             os.unlink(args.link)
