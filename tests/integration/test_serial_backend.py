@@ -54,7 +54,7 @@ def test_lockstep_two_leaves_spray_through_the_serial_device(ros_domain, tmp_pat
     status = results["simulator_status"]
     assert status["lockstep_timeouts"] == 0, status
     control = (run_dir / "logs" / "control.log").read_text()
-    assert "backend 'serial'" in control and "device protocol 1, 4 joints, watchdog 150 ms" in control, control
+    assert "backend 'serial'" in control and "device protocol 1, 4 joints, watchdog 50 ms" in control, control
     device_log = (run_dir / "logs" / "serial_device.log").read_text()
     m = re.search(r"device stopped: (.*)", device_log)
     assert m, device_log
@@ -64,7 +64,7 @@ def test_lockstep_two_leaves_spray_through_the_serial_device(ros_domain, tmp_pat
     assert figures["forwarded"] == figures["commands_applied"], figures
     for key in ("commands_rejected", "rx_crc_errors", "rx_framing_errors", "rx_bad_frames", "rx_old_seq", "rx_lost"):
         assert figures[key] == 0, (key, figures)
-    assert figures["watchdog_trips"] == 0, figures  # (its watchdog: 150 ms of sim time in this graph, see there)
+    assert figures["watchdog_trips"] == 0, figures
 
 
 def test_realtime_driver_on_the_reference_device_publishes_its_joint_states_and_reports_losses(ros_domain, tmp_path):

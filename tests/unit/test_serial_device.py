@@ -17,6 +17,7 @@ from spray_arm_driver.serial_device import (
     ForwardedMotors,
     ReferenceDevice,
     SimulatedMotors,
+    causal_time,
     default_limits,
     open_pty,
     run_device,
@@ -242,3 +243,9 @@ def test_serial_device_yaml_lists_exactly_its_settings():
     driver = params_file_values(share / "driver.yaml", "velocity_driver")
     cfg = from_values(DriverNodeConfig, driver, ignore=("use_sim_time",))
     assert cfg.serial.port == "/dev/ttyACM0" and cfg.backend == "sim"
+
+
+def test_causal_time_follows_stamps_ahead_of_a_lagging_clock_but_boundedly():
+    assert causal_time(1_000_000_000, 0) == 1.0
+    assert causal_time(1_000_000_000, 1_066_000_000) == pytest.approx(1.066)  # /clock a frame or two behind
+    assert causal_time(1_000_000_000, 10**18) == pytest.approx(1.2)  # a bogus stamp: at most 0.2 s ahead

@@ -2,7 +2,7 @@
 
 A backend receives every command the driver publishes, in ACTIVE_JOINTS order, with the stamp of the twist it
 answers. The `sim` backend (`sim_backend.SimBackend`) publishes them on /arm/joint_velocity_cmd for the simulator;
-a serial (DSP) backend for the real arm will implement the same interface (see the package README).
+the `serial` backend (`serial_backend.SerialBackend`) sends them to the arm controller (docs/SERIAL_PROTOCOL.md).
 """
 
 from __future__ import annotations

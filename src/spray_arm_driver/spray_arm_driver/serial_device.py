@@ -132,13 +132,26 @@ class ForwardedMotors(Motors):
             self.stops += 1
 
 
+MAX_STAMP_LEAD_NS = 200_000_000  # a stamp leads the clock by at most this (else it would hold the watchdog)
+
+
+def causal_time(now_ns: int, stamp_ns: int) -> float:
+    """s: a clock `now_ns` that is not behind the stamp of the last command (in the same time base) it received,
+    bounded: a bogus stamp cannot stop the watchdog's time. For a device in the loop with a lockstep simulator,
+    whose view of /clock may lag the commands' stamps by a frame or two."""
+    return max(now_ns, min(stamp_ns, now_ns + MAX_STAMP_LEAD_NS)) * 1e-9
+
+
 def default_limits() -> tuple:
     """The arm's limits (spray_core.arm_model) as the device reports them in HELLO_ACK."""
     return tuple(sp.JointLimits(*map(float, v)) for v in zip(Q_MIN, Q_MAX, QD_MAX, QDD_MAX, strict=True))
 
 
 class ReferenceDevice:
-    """The firmware: bytes in (`receive`), bytes out (returned by `receive` and `tick`). `clock`: seconds."""
+    """The firmware: bytes in (`receive`), bytes out (returned by `receive` and `tick`). `clock`: the firmware's
+    time in s (watchdog, motors, timestamps); `pace_clock`: the line's, which paces the JOINT_STATE and STATUS
+    streams (default: `clock`; in the loop with a lockstep simulator the wall clock, so the device keeps talking
+    while sim time stands still)."""
 
     def __init__(
         self,
@@ -148,6 +161,7 @@ class ReferenceDevice:
         state_rate_hz: int = 100,
         clock: Callable[[], float] = time.monotonic,
         version: int = sp.PROTOCOL_VERSION,
+        pace_clock: Callable[[], float] | None = None,
     ):
         self.motors = motors
         self.limits = tuple(limits) if limits is not None else default_limits()
@@ -155,6 +169,7 @@ class ReferenceDevice:
         self.watchdog_s = float(watchdog_s)
         self.state_rate_hz = int(state_rate_hz)
         self.clock = clock
+        self.pace_clock = pace_clock or clock
         self.version = version
         self.parser = sp.FrameParser()
         self.rx_seq = sp.SequenceFilter()
@@ -206,7 +221,7 @@ class ReferenceDevice:
         flags |= 0 if self.session else sp.FLAG_NO_SESSION
         if bool(np.any(getattr(self.motors, "at_limit", False))):
             flags |= sp.FLAG_LIMIT
-        self._next_state_t = now + 1.0 / self.state_rate_hz
+        self._next_state_t = self.pace_clock() + 1.0 / self.state_rate_hz
         t_us = max(0, round((now - self._t0) * 1e6))
         return self._frame(
             sp.JointStateFrame,
@@ -269,13 +284,14 @@ class ReferenceDevice:
         if not sp.finite_velocities(msg.velocities):
             self.commands_rejected += 1
             return self._error(sp.ERR_NON_FINITE, msg.seq, "non-finite velocity: not applied")
+        self.last_stamp_ns = msg.stamp_ns
+        now = self.clock()  # (a clock that is never behind the stamps it has seen: serial_device_node)
         self.motors.apply(now, msg.stamp_ns, np.asarray(msg.velocities, dtype=float))
         if self.last_command_t is not None:
             self.max_command_gap = max(self.max_command_gap, now - self.last_command_t)
         self.commands_applied += 1
         self.last_command_seq = msg.seq
         self.last_command_t = now
-        self.last_stamp_ns = msg.stamp_ns
         if self.keep_applied:
             self.applied.append((msg.seq, msg.velocities))
             del self.applied[: -self.keep_applied]
@@ -296,18 +312,20 @@ class ReferenceDevice:
             self.state = sp.STATE_WATCHDOG
             self.watchdog_trips += 1
             out += self.status_frame()
-            self._next_status_t = now + STATUS_PERIOD_S
-        if now >= self._next_state_t:
+            self._next_status_t = self.pace_clock() + STATUS_PERIOD_S
+        pace = self.pace_clock()
+        if pace >= self._next_state_t:
             out += self.joint_state_frame(now)
-        if now >= self._next_status_t:
+        if pace >= self._next_status_t:
             out += self.status_frame()
-            self._next_status_t = now + STATUS_PERIOD_S
+            self._next_status_t = pace + STATUS_PERIOD_S
         return bytes(out)
 
-    def next_deadline(self) -> float:
+    def time_to_next(self) -> float:
+        """s until the next tick has something to do (the watchdog, a stream frame), on their own clocks."""
         running = self.state == sp.STATE_RUNNING and self.last_command_t is not None
-        wd = self.last_command_t + self.watchdog_s if running else math.inf
-        return min(self._next_state_t, self._next_status_t, wd)
+        wd = self.last_command_t + self.watchdog_s - self.clock() if running else math.inf
+        return min(min(self._next_state_t, self._next_status_t) - self.pace_clock(), wd)
 
 
 # ------------------------------------------------------------------------------------------------ the pty
@@ -356,7 +374,7 @@ def run_device(
     """Serve the device on `fd` until stop(): read what arrives, answer, tick at least every `max_wait` s;
     `line`: what the line does to the bytes sent (LineNoise)."""
     while not stop():
-        timeout = max(0.0, min(max_wait, device.next_deadline() - device.clock()))
+        timeout = max(0.0, min(max_wait, device.time_to_next()))
         ready, _, _ = select.select([fd], [], [], timeout)
         out = b""
         if ready:

@@ -6,8 +6,9 @@ docs/SERIAL_PROTOCOL.md to it as to the real controller. Each command the firmwa
 as sensor_msgs/JointState on /arm/joint_velocity_cmd (ACTIVE_JOINTS, velocity, header.stamp = the command frame's
 stamp_ns, so the lockstep acknowledgement and the latency model work as with the `sim` backend); the simulator's
 /joint_states are what the firmware reports in its JOINT_STATE frames. /joint_states keeps one publisher, the
-simulator. The firmware's clock is this node's (sim time in lockstep: the 50 ms watchdog does not trip while the
-simulator waits for the graph). The pty is served by a thread; the node only converts messages.
+simulator. The firmware's clock is this node's (sim time in lockstep: the watchdog does not trip while the
+simulator waits for the graph); its JOINT_STATE and STATUS streams are paced by the wall clock, so the line stays
+alive while sim time stands still. The pty is served by a thread; the node only converts messages.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -29,7 +31,7 @@ from spray_core.ros.node import spin_node
 from spray_core.ros.params import check_unknown_parameters, declare_config
 
 from .config import SerialDeviceConfig
-from .serial_device import ForwardedMotors, ReferenceDevice, default_limits, open_pty, run_device
+from .serial_device import ForwardedMotors, ReferenceDevice, causal_time, default_limits, open_pty, run_device
 
 NODE_NAME = "serial_device"
 
@@ -44,9 +46,17 @@ class SerialDeviceNode(Node):
         self.cmd_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
         limits = default_limits()
         self.motors = ForwardedMotors(limits, self._forward)
-        clock = self.get_clock()
+        # The firmware's time is the node's (sim time in lockstep), never behind the stamp of a command it has
+        # received: this node's /clock may lag a frame or two behind the simulator's (measured: commands arriving
+        # "100 ms" apart by it, 33 ms by their stamps), which alone would trip the watchdog. The line's pacing is
+        # the wall clock.
         self.device = ReferenceDevice(
-            self.motors, limits, cfg.watchdog, cfg.state_rate, clock=lambda: clock.now().nanoseconds * 1e-9
+            self.motors,
+            limits,
+            cfg.watchdog,
+            cfg.state_rate,
+            clock=self._device_time,
+            pace_clock=time.monotonic,
         )
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_joint_state, qos.SENSOR_QOS)
         self.fd, self.pty = open_pty(cfg.link)
@@ -55,6 +65,10 @@ class SerialDeviceNode(Node):
         self._thread.start()
         self.create_timer(1.0, self._report)
         self.get_logger().info(f"arm controller in the loop on {self.pty} (link {cfg.link}), motors: the simulator")
+
+    def _device_time(self) -> float:
+        device = getattr(self, "device", None)  # (called once while the device is being built)
+        return causal_time(self.get_clock().now().nanoseconds, device.last_stamp_ns if device is not None else 0)
 
     def _serve(self) -> None:
         try:

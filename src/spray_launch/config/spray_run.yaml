@@ -129,10 +129,6 @@ nodes:
     params_files: [pkg://spray_arm_driver/config/serial_device.yaml]
     parameters:
       link: ${run_dir}/arm_serial
-      # its clock is sim time, which in lockstep runs up to ~2.7 frames ahead of the commands' timeline (the
-      # simulator renders the next frame while the graph answers: 89 ms between two commands measured), so 50 ms
-      # tripped on that alone; the arm's own 50 ms watchdog is the simulator's, on the commands' timeline
-      watchdog: 0.15
 
   - name: planner
     package: spray_planner
