@@ -256,7 +256,7 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
 
 def test_unknown_backend_fails_at_startup(ros_domain, tmp_path):
     log = tmp_path / "driver.log"
-    proc = _driver(ros_domain, log, "-p", "backend:=serial")
+    proc = _driver(ros_domain, log, "-p", "backend:=no_such_backend")
     try:
         code = proc.wait(timeout=20.0)
     finally:
@@ -264,7 +264,7 @@ def test_unknown_backend_fails_at_startup(ros_domain, tmp_path):
             stop_process(proc)
     text = log.read_text()
     assert code == 2, text
-    assert "backend" in text and "'serial'" in text and "sim" in text
+    assert "backend" in text and "'no_such_backend'" in text and "sim" in text
 
 
 def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
