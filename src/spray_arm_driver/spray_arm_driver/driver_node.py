@@ -58,12 +58,13 @@ from spray_core.ros.params import ParameterError, Params, check_unknown_paramete
 
 from .config import DriverNodeConfig
 from .ros2_control_backend import Ros2ControlBackend
+from .serial_backend import SerialBackend
 from .sim_backend import SimBackend
 from .velocity_filter import DriverOutput, DriverStatus, VelocityDriver
 
 NODE_NAME = "velocity_driver"
 # by the names of config.BACKENDS (the parameter's choices)
-BACKENDS = {"sim": SimBackend, "ros2_control": Ros2ControlBackend}
+BACKENDS = {"sim": SimBackend, "ros2_control": Ros2ControlBackend, "serial": SerialBackend}
 
 LEVELS = {
     DriverStatus.OK: DiagnosticStatus.OK,
