@@ -123,7 +123,7 @@ def _bad_images(good: Image):
 
     data = bytes(good.data)
     return [
-        ("encoding", clone(encoding="yuv422"), ("encoding", "yuv422")),
+        ("encoding", clone(encoding="16UC1"), ("encoding", "16UC1")),
         ("mono8", clone(encoding="mono8", step=good.width), ("mono8",)),
         ("width", clone(width=good.width + 10), ("step",)),
         ("height", clone(height=good.height + 3), ("truncated",)),

@@ -23,12 +23,14 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
+from spray_core.lens import LensModel
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import (
     ImageFormatError,
     array_to_image,
     array_to_twist_stamped,
     camera_info_to_camera,
+    camera_info_to_lens,
     camera_to_camera_info,
     image_to_array,
     ns_to_stamp,
@@ -155,7 +157,12 @@ def test_array_to_image_accepts_non_contiguous_input():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        (dict(encoding="yuv422", width=2, height=2, step=4, data=[0] * 8), "encoding 'yuv422'"),
+        (dict(encoding="16UC1", width=2, height=2, step=4, data=[0] * 8), "encoding '16UC1'"),
+        (dict(encoding="yuv422", width=3, height=2, step=6, data=[0] * 12), "odd"),
+        (dict(encoding="yuv422_yuy2", width=2, height=2, step=3, data=[0] * 6), "smaller than width"),
+        (dict(encoding="yuv422", width=2, height=2, step=4, data=[0] * 7), "truncated"),
+        (dict(encoding="bayer_rggb8", width=4, height=3, step=4, data=[0] * 12), "odd"),
+        (dict(encoding="bayer_grbg8", width=4, height=2, step=4, data=[0] * 9), "disagrees"),
         (dict(encoding="rgb16", width=2, height=2, step=12, data=[0] * 24), "unsupported"),
         (dict(encoding="", width=2, height=2, step=6, data=[0] * 12), "unsupported"),
         (dict(encoding="rgb8", width=0, height=2, step=0, data=[]), "zero size"),
@@ -227,7 +234,11 @@ def _info(**kw):
         (dict(k=[-50.0, 0, 32.0, 0, 50.0, 24.0, 0, 0, 1.0]), "focal"),
         (dict(width=0), "non-positive size"),
         (dict(height=0), "non-positive size"),
-        (dict(d=[0.1, 0.0, 0.0, 0.0, 0.0]), "distortion"),
+        (dict(d=[0.1, 0.0, 0.0, 0.0]), "needs 5 coefficients"),
+        (dict(distortion_model="rational_polynomial", d=[0.1, 0.0, 0.0, 0.0, 0.0]), "needs 8 coefficients"),
+        (dict(distortion_model="equidistant", d=[0.1, 0.0, 0.0, 0.0]), "unsupported distortion model"),
+        (dict(d=[0.1, 0.0, 0.0, 0.0, 0.0], r=[2.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0]), "not a rotation"),
+        (dict(d=[0.1, 0.0, 0.0, 0.0, 0.0], p=[50.0, 1.0, 32.0, 0, 0, 50.0, 24.0, 0, 0, 0, 1.0, 0]), "skew"),
         (dict(d=[math.nan, 0.0, 0.0, 0.0, 0.0]), "non-finite"),
     ],
 )
@@ -236,9 +247,30 @@ def test_bad_camera_info_raises(kw, match):
         camera_info_to_camera(_info(**kw))
 
 
-def test_distortion_allowed_when_asked():
-    cam = camera_info_to_camera(_info(d=[0.1, 0.0, 0.0, 0.0, 0.0]), allow_distortion=True)
-    assert cam.fx == 50.0
+def test_distorted_camera_info_gives_the_rectified_camera_of_p():
+    info = _info(d=[-0.2, 0.05, 0.001, 0.0, 0.0])
+    info.p = [45.0, 0.0, 31.0, 0.0, 0.0, 46.0, 23.0, 0.0, 0.0, 0.0, 1.0, 0.0]  # camera_calibration's new matrix
+    lens = camera_info_to_lens(info)
+    assert not lens.is_ideal and lens.coefficients == (-0.2, 0.05, 0.001, 0.0, 0.0)
+    assert lens.camera == PinholeCamera(64, 48, 50.0, 50.0, 32.0, 24.0)
+    assert camera_info_to_camera(info) == PinholeCamera(64, 48, 45.0, 46.0, 31.0, 23.0)
+    info.p = [0.0] * 12  # P unset: the rectified image keeps K
+    assert camera_info_to_camera(info) == lens.camera
+    rational = _info(distortion_model="rational_polynomial", d=[0.1, 0.01, 0.0, 0.0, 0.0, 0.1, 0.01, 0.0])
+    assert camera_info_to_lens(rational).model == "rational_polynomial"
+    # zero D is no distortion whatever the model says (and an empty D too)
+    assert camera_info_to_lens(_info(distortion_model="equidistant", d=[0.0] * 4)).is_ideal
+    assert camera_info_to_lens(_info(d=[])).is_ideal
+
+
+def test_camera_info_with_a_lens_round_trips():
+    cam = PinholeCamera(64, 48, 50.0, 50.0, 32.0, 24.0)
+    lens = LensModel(cam, "rational_polynomial", (0.1, 0.01, 0.001, -0.001, 0.0, 0.05, 0.0, 0.0))
+    info = deserialize_message(serialize_message(camera_to_camera_info(cam, lens=lens)), CameraInfo)
+    assert info.distortion_model == "rational_polynomial" and len(info.d) == 8
+    assert camera_info_to_lens(info) == lens
+    with pytest.raises(InvalidInputError, match="another camera"):
+        camera_to_camera_info(PinholeCamera(64, 48, 60.0, 60.0, 32.0, 24.0), lens=lens)
 
 
 # Twists -------------------------------------------------------------------------------------------------

@@ -86,7 +86,8 @@ def encode_params(codec: str, jpeg_quality: int = 90, png_level: int = 3) -> lis
 
 def compress_image(msg, codec: str = "jpeg", jpeg_quality: int = 90, png_level: int = 3) -> CompressedImage:
     """sensor_msgs/Image (or a conversions.RawImage, read straight from CDR) -> sensor_msgs/CompressedImage with
-    the same header. ImageFormatError for a malformed image or an encoding other than rgb8/bgr8/mono8."""
+    the same header. A camera encoding (yuv422, bayer_*8) is stored as the RGB image_to_array makes of it and
+    named rgb8, so it decodes to that. ImageFormatError for a malformed image or an unsupported encoding."""
     params = encode_params(codec, jpeg_quality, png_level)
     pixels = image_to_array(msg)  # RGB or grey, whatever the message's encoding
     if pixels.ndim == 3:
@@ -96,7 +97,7 @@ def compress_image(msg, codec: str = "jpeg", jpeg_quality: int = 90, png_level: 
         raise ImageFormatError(f"{codec} encoding of a {msg.width}x{msg.height} {msg.encoding} image failed")
     out = CompressedImage()
     out.header = msg.header
-    out.format = format_string(msg.encoding, codec)
+    out.format = format_string(msg.encoding if msg.encoding in CHANNELS else "rgb8", codec)
     data = array.array("B")  # the field's native type: one memcpy (see conversions.array_to_image)
     data.frombytes(buf.tobytes())
     out.data = data

@@ -1,6 +1,7 @@
 """Conversions between ROS messages and the numpy / spray_core types the algorithm core works with.
 
-Images: `image_to_array` returns RGB (rgb8, bgr8) or grey (mono8) uint8 arrays and raises
+Images: `image_to_array` returns RGB (rgb8, bgr8, and what USB and machine-vision cameras publish: yuv422 = UYVY,
+yuv422_yuy2 = YUYV, the four bayer_*8 mosaics, demosaiced by OpenCV) or grey (mono8) uint8 arrays and raises
 `ImageFormatError` with a message that says what is wrong with a malformed image; `array_to_image` fills
 `sensor_msgs/Image` without a per-element Python loop (about 0.3-0.6 ms for a 1296x966 rgb8 frame; see
 scripts/bench_image_transport.py).
@@ -22,11 +23,23 @@ from std_msgs.msg import Header
 
 from ..camera import PinholeCamera
 from ..errors import InvalidInputError
+from ..lens import LensModel
 from ..transforms import quaternion_of
 
-# encoding -> channels; every supported encoding has 8-bit channels.
+# encoding -> channels of the encodings array_to_image writes (and image_to_array reads); 8-bit channels.
 CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1}
-SUPPORTED_ENCODINGS = tuple(CHANNELS)
+# Camera encodings image_to_array reads and converts to RGB: encoding -> (bytes per pixel, cv2 conversion code).
+# ROS names a Bayer mosaic by its top-left 2x2 cell, OpenCV by the second row's middle pair: ROS's bayer_rggb8
+# is OpenCV's BayerBG (cv_bridge's table; tests/unit/test_ros_conversions.py builds each mosaic from RGB).
+CAMERA_ENCODINGS = {
+    "yuv422": (2, cv2.COLOR_YUV2RGB_UYVY),  # ROS's yuv422 is U Y0 V Y1 (UYVY)
+    "yuv422_yuy2": (2, cv2.COLOR_YUV2RGB_YUY2),  # Y0 U Y1 V (YUYV)
+    "bayer_rggb8": (1, cv2.COLOR_BayerBG2RGB),
+    "bayer_bggr8": (1, cv2.COLOR_BayerRG2RGB),
+    "bayer_gbrg8": (1, cv2.COLOR_BayerGR2RGB),
+    "bayer_grbg8": (1, cv2.COLOR_BayerGB2RGB),
+}
+SUPPORTED_ENCODINGS = (*CHANNELS, *CAMERA_ENCODINGS)
 
 
 class ImageFormatError(ValueError):
@@ -72,24 +85,33 @@ def _as_stamp(stamp) -> Time:
 
 
 def image_to_array(msg: Image, copy: bool = False) -> np.ndarray:
-    """sensor_msgs/Image -> (H, W, 3) RGB uint8 (rgb8, bgr8) or (H, W) uint8 (mono8).
+    """sensor_msgs/Image -> (H, W, 3) RGB uint8 (rgb8, bgr8, yuv422, yuv422_yuy2, bayer_*8) or (H, W) uint8
+    (mono8).
 
     rgb8 and mono8 give a view of the message's buffer (no copy) unless `copy`; a `step` with row padding
-    is honoured (the padding is skipped, the view is then not C-contiguous). bgr8 is always returned as a
-    contiguous RGB copy. Raises ImageFormatError for an unsupported encoding, zero size, empty or truncated
-    data, a step smaller than width * channels, or a data length that disagrees with step * height.
+    is honoured (the padding is skipped, the view is then not C-contiguous). The other encodings are always
+    converted into a contiguous RGB copy. Raises ImageFormatError for an unsupported encoding, zero size, an odd
+    width (yuv422: two pixels share their chroma) or an odd width/height (Bayer: 2x2 cells), empty or truncated
+    data, a step smaller than width * bytes per pixel, or a data length that disagrees with step * height.
     """
     encoding = msg.encoding
-    if encoding not in CHANNELS:
+    if encoding in CHANNELS:
+        channels, conversion = CHANNELS[encoding], None
+    elif encoding in CAMERA_ENCODINGS:
+        channels, conversion = CAMERA_ENCODINGS[encoding]
+    else:
         raise ImageFormatError(f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
-    channels = CHANNELS[encoding]
     width, height, step = int(msg.width), int(msg.height), int(msg.step)
     if width <= 0 or height <= 0:
         raise ImageFormatError(f"image has zero size: {width}x{height} ({encoding})")
+    if encoding.startswith("yuv422") and width % 2:
+        raise ImageFormatError(f"{encoding} image width {width} is odd: pixel pairs share U and V")
+    if encoding.startswith("bayer") and (width % 2 or height % 2):
+        raise ImageFormatError(f"{encoding} image {width}x{height} has an odd side: the mosaic has 2x2 cells")
     row_bytes = width * channels
     if step < row_bytes:
         raise ImageFormatError(
-            f"image step {step} is smaller than width*channels = {width}*{channels} = {row_bytes} ({encoding})"
+            f"image step {step} is smaller than width*bytes per pixel = {width}*{channels} = {row_bytes} ({encoding})"
         )
     data = msg.data
     try:
@@ -109,6 +131,9 @@ def image_to_array(msg: Image, copy: bool = False) -> np.ndarray:
         )
     rows = buf.reshape(height, step)
     pixels = rows[:, :row_bytes]
+    if conversion is not None:
+        shape = (height, width, 2) if channels == 2 else (height, width)
+        return cv2.cvtColor(np.ascontiguousarray(pixels).reshape(shape), conversion)
     if channels == 3:
         out = pixels.reshape(height, width, 3)
         if encoding == "bgr8":  # OpenCV's SIMD swap: 0.15 ms for 1296x966, numpy's [..., ::-1] copy 4 ms
@@ -185,7 +210,7 @@ def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "
     encoding. `stamp`: builtin_interfaces/Time, rclpy Time or int nanoseconds.
     """
     if encoding not in CHANNELS:
-        raise ImageFormatError(f"unsupported image encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
+        raise ImageFormatError(f"unsupported encoding {encoding!r} for array_to_image (it writes {', '.join(CHANNELS)})")
     a = np.asarray(array_)
     if a.dtype != np.uint8:
         raise ImageFormatError(f"image array must be uint8, got {a.dtype}")
@@ -220,11 +245,14 @@ def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "
 # Cameras -------------------------------------------------------------------------------------------
 
 
-def camera_info_to_camera(msg: CameraInfo, allow_distortion: bool = False) -> PinholeCamera:
-    """sensor_msgs/CameraInfo -> PinholeCamera (spray_core.camera).
+def camera_info_to_lens(msg: CameraInfo) -> LensModel:
+    """sensor_msgs/CameraInfo -> LensModel (spray_core.lens): K, the distortion (plumb_bob with 5 coefficients,
+    rational_polynomial with 8; zero or empty D is no distortion, whatever the model), R and P's 3x3 (the ideal
+    camera a rectified image belongs to; K when P is all zero).
 
-    Raises InvalidInputError for a non-positive size, a zero (uncalibrated) or non-finite K, a K with skew, or
-    non-zero distortion coefficients (the core model has none) unless `allow_distortion`.
+    Raises InvalidInputError for a non-positive size, a zero (uncalibrated) or non-finite K, a K or P with skew,
+    non-finite D, a model other than those two with non-zero D, a D of the wrong length, or an R that is no
+    rotation.
     """
     width, height = int(msg.width), int(msg.height)
     if width <= 0 or height <= 0:
@@ -239,26 +267,43 @@ def camera_info_to_camera(msg: CameraInfo, allow_distortion: bool = False) -> Pi
     d = np.asarray(msg.d, dtype=float).reshape(-1)
     if not np.all(np.isfinite(d)):
         raise InvalidInputError(f"camera_info D has non-finite values: {d.tolist()}")
-    if not allow_distortion and np.any(d != 0.0):
-        raise InvalidInputError(
-            f"camera_info has distortion {msg.distortion_model!r} D={d.tolist()}; the pinhole model needs a "
-            "rectified image (zero D)"
-        )
-    return PinholeCamera.from_k(width, height, k)
+    camera = PinholeCamera.from_k(width, height, k)
+    if not np.any(d):
+        return LensModel(camera)  # no distortion: the image is used as it is, with K (R and P as published)
+    p = np.asarray(msg.p, dtype=float).reshape(-1)
+    rectified = None
+    if p.size == 12 and np.all(np.isfinite(p)) and np.any(p):
+        rectified = PinholeCamera.from_k(width, height, p.reshape(3, 4)[:, :3].reshape(-1))
+    try:
+        return LensModel(camera, msg.distortion_model, tuple(d.tolist()), tuple(msg.r), rectified)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"camera_info: {exc}") from exc
 
 
-def camera_to_camera_info(camera: PinholeCamera, stamp=None, frame_id: str = "") -> CameraInfo:
-    """PinholeCamera -> sensor_msgs/CameraInfo: plumb_bob with zero D, R = identity, P = [K | 0]."""
+def camera_info_to_camera(msg: CameraInfo) -> PinholeCamera:
+    """sensor_msgs/CameraInfo -> the PinholeCamera (spray_core.camera) the stack's features are in: K for a
+    camera without distortion, the rectified camera (P) for a distorted one, whose images the perception nodes
+    rectify (spray_core.lens.Rectifier) before they measure anything. Errors: `camera_info_to_lens`."""
+    return camera_info_to_lens(msg).rectified
+
+
+def camera_to_camera_info(camera: PinholeCamera, stamp=None, frame_id: str = "", lens: LensModel | None = None):
+    """PinholeCamera -> sensor_msgs/CameraInfo: plumb_bob with zero D, R = identity, P = [K | 0]; with `lens`
+    (whose camera is `camera`) its model, D, R and P = [rectified K | 0]."""
     msg = CameraInfo()
     msg.header.stamp = _as_stamp(stamp)
     msg.header.frame_id = frame_id
     msg.width = int(camera.width)
     msg.height = int(camera.height)
-    msg.distortion_model = "plumb_bob"
-    msg.d = [0.0] * 5
+    if lens is None:
+        lens = LensModel(camera)
+    elif lens.camera != camera:
+        raise InvalidInputError("camera_to_camera_info: the lens belongs to another camera")
+    msg.distortion_model = lens.model
+    msg.d = [float(v) for v in lens.coefficients]
     msg.k = [float(v) for v in camera.K.reshape(-1)]
-    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    msg.p = [float(v) for v in camera.P.reshape(-1)]
+    msg.r = [float(v) for v in lens.rotation]
+    msg.p = [float(v) for v in lens.rectified.P.reshape(-1)]
     return msg
 
 
