@@ -10,7 +10,8 @@ model) and the rectification that turns a distorted image into the ideal pinhole
   and costs about a millisecond for the hand camera.
 - `distorting_map`: the opposite direction, for a simulator that renders the ideal image and must show it
   through the lens: for each raw (distorted) pixel, the ideal pixel it sees (cv2.undistortPoints, iterated to
-  convergence, over the pixel grid). initUndistortRectifyMap's map goes the other way (rectified -> raw) and is the rectifier's.
+  convergence, over the pixel grid). initUndistortRectifyMap's map goes the other way (for each rectified pixel
+  the raw one) and is the rectifier's.
 """
 
 from __future__ import annotations

@@ -30,6 +30,7 @@ import numpy as np
 from spray_arm_driver.velocity_filter import VelocityDriver
 from spray_core.arm_model import ArmModel
 from spray_core.features import STATUS_OK
+from spray_core.lens import LensModel, Rectifier
 from spray_core.methods import METHODS
 from spray_core.robot import RobotGeometry
 from spray_launch.cli import add_override_argument
@@ -92,6 +93,8 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
     task = SprayTask(tcfg, robot_arm, hand_cam, pf, tool_yaw=robot_arm.tool_yaw_in_arm(q0))
     tracker = configs.moment_extractor.tracker()
     localizer = configs.scene_localizer.localizer(scenario.scene.camera)
+    # a distorting lens in the scenario: its images rectified as the perception nodes do (identity otherwise)
+    hand_rect, scene_rect = (Rectifier(c.lens or LensModel(c.camera)) for c in (scenario.hand, scenario.scene))
     spray_duration = configs.evaluator.spray_duration
     evaluator = SprayEvaluator(
         [(lf.leaf_id, lf.diameter, lf.desired_nozzle_height) for lf in sim.leaves], spray_duration
@@ -111,13 +114,13 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
             _, q_js, qd_js = sim.joint_state()
             driver.set_joint_state(t, q_js, stamp=t, qd=qd_js)  # as the driver node takes /joint_states
         if "scene" in due and simulator.sim.publish_scene_camera:
-            res = localizer.process(sim.render("scene"), t)
+            res = localizer.process(scene_rect.rectify(sim.render("scene")), t)
             task.update_crops([(c.track_id, c.position, c.diameter) for c in res.crops], t)
             if res.velocity.valid:
                 v_platform = np.array([res.velocity.velocity[0], res.velocity.velocity[1], 0.0])
         if "hand" in due:
             frames += 1
-            r = tracker.process(sim.render("hand"))
+            r = tracker.process(hand_rect.rectify(sim.render("hand")))
             obs = None
             if r.features is not None:
                 obs = FeatureObservation(t, int(r.status), r.features.vector(), float(r.enclosing_diameter))

@@ -72,6 +72,11 @@ cameras:
     ground_interpolation: nearest  # soil sampling: nearest (3x faster; the PSF smooths it) or linear
     psf_sigma: 0.7            # px, 3x3 Gaussian lens blur (replaced by the motion blur kernel when moving)
     ground_scale: 1           # 1: ground at full resolution; 2: half resolution + bilinear upscale (no PSF)
+    # Lens distortion (published in camera_info; the perception nodes rectify with it): plumb_bob with 5
+    # coefficients [k1, k2, p1, p2, k3] or rational_polynomial with 8 [k1, k2, p1, p2, k3, k4, k5, k6]; zeros: an
+    # ideal pinhole. E.g. a wide-angle USB camera: [-0.28, 0.09, 0.0012, -0.0008, -0.012].
+    distortion_model: plumb_bob
+    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
   scene:
     # Forward-looking scene camera on base_link, looking forward-down at the row 0.3-1.8 m ahead. Its mount is
     # spray_core/robot.yaml's scene_camera (above the row line, 0.70 m high, 45 deg down); override with
@@ -89,3 +94,5 @@ cameras:
     ground_interpolation: nearest
     psf_sigma: 0.7
     ground_scale: 2           # the ground at half resolution, upscaled bilinearly (3x cheaper at 1296x966)
+    distortion_model: plumb_bob   # as the hand camera's
+    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]

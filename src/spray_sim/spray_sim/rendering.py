@@ -8,7 +8,9 @@ Everything visible is planar, so every surface is drawn with one homography:
   rendered blob's moments match `spray_core.scene.projected_moments` (the ground truth);
 * pixel noise from a pre-computed Gaussian table (a random window per frame, saturating cv2.add/subtract);
 * motion blur: a short linear kernel along the image motion, during the exposure, of the point the optical
-  axis sees on the ground.
+  axis sees on the ground;
+* a lens with distortion (`DistortedRenderer`): the ideal image, rendered a margin larger, seen through the
+  lens (spray_core.lens.distorting_map, one cv2.remap), then the sensor noise.
 Images are RGB uint8 (H, W, 3).
 """
 
@@ -20,6 +22,7 @@ import numpy as np
 from spray_core import transforms as tf
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
+from spray_core.lens import LensModel, distorting_map, padded_camera
 from spray_core.scene import fill_polygons
 
 from .world import CropLeaf
@@ -334,6 +337,34 @@ class CameraRenderer:
             img = cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_REPLICATE)
         elif self.psf_sigma > 0 and self.ground_scale == 1:
             img = cv2.GaussianBlur(img, (3, 3), self.psf_sigma, borderType=cv2.BORDER_REPLICATE)
+        if noise:
+            self.noise.apply(img)
+        return img
+
+
+class DistortedRenderer:
+    """A camera with a distorting lens: renders the ideal pinhole image of `lens.camera`'s K, `pad` pixels larger
+    on every side (`make_inner(camera)` builds that CameraRenderer, without noise), warps it through the lens and
+    adds the sensor noise. `visible_leaves` stays in the ideal camera's pixels (the ground truth's geometry)."""
+
+    def __init__(self, lens: LensModel, make_inner, noise_sigma: float = 0.0, rng: np.random.Generator | None = None):
+        if lens.is_ideal:
+            raise InvalidInputError("DistortedRenderer needs a lens with distortion")
+        self.lens = lens
+        self.camera = lens.camera
+        self.map_x, self.map_y, self.pad = distorting_map(lens)
+        self.inner = make_inner(padded_camera(lens.rectified, self.pad))
+        self.geometry = make_inner(lens.rectified)  # culling and polygons in the unpadded ideal image
+        self.noise = NoiseTable(self.camera.height, self.camera.width, noise_sigma, rng or np.random.default_rng(0))
+
+    def visible_leaves(self, world_from_camera: np.ndarray) -> list[tuple[int, np.ndarray, float]]:
+        return self.geometry.visible_leaves(world_from_camera)
+
+    def render(
+        self, world_from_camera: np.ndarray, world_from_camera_start: np.ndarray | None = None, noise: bool = True
+    ) -> np.ndarray:
+        ideal = self.inner.render(world_from_camera, world_from_camera_start, noise=False)
+        img = cv2.remap(ideal, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         if noise:
             self.noise.apply(img)
         return img

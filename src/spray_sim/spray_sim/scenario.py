@@ -16,6 +16,7 @@ import yaml
 from spray_core import transforms as tf
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
+from spray_core.lens import LensModel
 from spray_core.robot import RobotGeometry, scene_camera_mount
 
 DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parent.parent / "config" / "default_scenario.yaml"
@@ -95,6 +96,11 @@ class CameraConfig:
     ground_interpolation: str = "nearest"  # soil texture sampling: nearest (then the PSF) or linear
     psf_sigma: float = 0.7  # px, Gaussian lens blur (3x3) when there is no motion blur; 0: off
     ground_scale: int = 1  # 2: ground at half resolution, upscaled (the upscale is the lens blur)
+    lens: LensModel | None = None  # distortion of the lens (published in camera_info); None: an ideal pinhole
+
+    @property
+    def distorted(self) -> bool:
+        return self.lens is not None and not self.lens.is_ideal
 
     @property
     def period_ns(self) -> int:
@@ -158,8 +164,16 @@ def _camera_config(cfg: dict, name: str, base_from_camera=None) -> CameraConfig:
     scale = int(cfg.get("ground_scale", 1))
     if scale not in (1, 2):
         raise InvalidInputError(f"camera {name!r}: ground_scale must be 1 or 2, got {scale}")
+    camera = _camera(cfg, name)
+    coefficients = cfg.get("distortion") or []
+    if not isinstance(coefficients, (list, tuple)):
+        raise InvalidInputError(f"camera {name!r}: distortion must be a list of coefficients, got {coefficients!r}")
+    try:
+        lens = LensModel(camera, str(cfg.get("distortion_model", "plumb_bob")), tuple(float(c) for c in coefficients))
+    except (InvalidInputError, TypeError, ValueError) as exc:
+        raise InvalidInputError(f"camera {name!r}: {exc}") from exc
     return CameraConfig(
-        _camera(cfg, name),
+        camera,
         rate,
         float(cfg["noise_sigma"]),
         float(cfg["exposure"]),
@@ -168,6 +182,7 @@ def _camera_config(cfg: dict, name: str, base_from_camera=None) -> CameraConfig:
         interp,
         psf,
         scale,
+        lens,
     )
 
 

@@ -25,8 +25,8 @@ from spray_core.moments import MomentFeatures, features_from_moments, polygon_mo
 
 from .arm_dynamics import ArmDynamics, ArmDynamicsConfig
 from .platform import PlatformMotion
-from .rendering import CameraRenderer, make_leaf_texture, make_soil_texture
-from .scenario import Scenario
+from .rendering import CameraRenderer, DistortedRenderer, make_leaf_texture, make_soil_texture
+from .scenario import CameraConfig, Scenario
 from .world import CropLeaf, SprayTruth, make_row, spray_truth
 
 EVENTS = ("joint_state", "hand", "scene", "truth")
@@ -78,6 +78,28 @@ class LeafFeatureTruth:
     fully_visible: bool  # every outline vertex inside the image
 
 
+def _camera_renderer(cfg: CameraConfig, soil, soil_res: float, leaves, textures, rng):
+    """The renderer of one camera: an ideal pinhole, or the ideal image seen through the lens's distortion."""
+
+    def make(camera, noise_sigma=0.0):
+        return CameraRenderer(
+            camera,
+            soil,
+            soil_res,
+            leaves,
+            textures,
+            noise_sigma,
+            rng,
+            cfg.ground_interpolation,
+            cfg.psf_sigma,
+            cfg.ground_scale,
+        )
+
+    if cfg.distorted:
+        return DistortedRenderer(cfg.lens, make, cfg.noise_sigma, rng)
+    return make(cfg.camera, cfg.noise_sigma)
+
+
 class Simulation:
     def __init__(self, scenario: Scenario, config: SimConfig | None = None, arm_model: ArmModel | None = None):
         self.scenario = scenario
@@ -110,33 +132,13 @@ class Simulation:
         hand, scene = scenario.hand, scenario.scene
         self.hand_renderer = self.scene_renderer = None
         if self.config.render_hand:
-            self.hand_renderer = CameraRenderer(
-                hand.camera,
-                soil,
-                res,
-                self.leaves,
-                textures,
-                hand.noise_sigma,
-                scenario.rng("hand_noise"),
-                hand.ground_interpolation,
-                hand.psf_sigma,
-                hand.ground_scale,
-            )
+            self.hand_renderer = _camera_renderer(hand, soil, res, self.leaves, textures, scenario.rng("hand_noise"))
         if self.config.publish_scene_camera:
             # The scene camera sees the ground from further away: a 2x coarser tile avoids aliasing.
             half = (soil.shape[1] // 2, soil.shape[0] // 2)
             soil_half = cv2.resize(soil, half, interpolation=cv2.INTER_AREA)
-            self.scene_renderer = CameraRenderer(
-                scene.camera,
-                soil_half,
-                2 * res,
-                self.leaves,
-                textures,
-                scene.noise_sigma,
-                scenario.rng("scene_noise"),
-                scene.ground_interpolation,
-                scene.psf_sigma,
-                scene.ground_scale,
+            self.scene_renderer = _camera_renderer(
+                scene, soil_half, 2 * res, self.leaves, textures, scenario.rng("scene_noise")
             )
 
     # --------------------------------------------------------------------------------------------- poses

@@ -58,8 +58,8 @@ def camera_messages(sim, which: str, img, stamp):
     """(camera_info, image) of a frame of the "hand" or "scene" camera."""
     frame = topics.HAND_CAMERA_OPTICAL if which == "hand" else topics.SCENE_CAMERA_OPTICAL
     msg = array_to_image(img, "rgb8", stamp=stamp, frame_id=frame)
-    cam = sim.scenario.hand.camera if which == "hand" else sim.scenario.scene.camera
-    return camera_to_camera_info(cam, stamp=stamp, frame_id=frame), msg
+    cfg = sim.scenario.hand if which == "hand" else sim.scenario.scene
+    return camera_to_camera_info(cfg.camera, stamp=stamp, frame_id=frame, lens=cfg.lens), msg
 
 
 def hand_feature_markers(features, stamp) -> MarkerArray:

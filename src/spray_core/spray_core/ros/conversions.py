@@ -210,7 +210,9 @@ def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "
     encoding. `stamp`: builtin_interfaces/Time, rclpy Time or int nanoseconds.
     """
     if encoding not in CHANNELS:
-        raise ImageFormatError(f"unsupported encoding {encoding!r} for array_to_image (it writes {', '.join(CHANNELS)})")
+        raise ImageFormatError(
+            f"unsupported encoding {encoding!r} for array_to_image (it writes {', '.join(CHANNELS)})"
+        )
     a = np.asarray(array_)
     if a.dtype != np.uint8:
         raise ImageFormatError(f"image array must be uint8, got {a.dtype}")
