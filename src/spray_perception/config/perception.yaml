@@ -8,6 +8,7 @@
 
 moment_extractor:
   ros__parameters:
+    image_transport: raw        # raw: sensor_msgs/Image on /hand_camera/image_raw | compressed: .../image_raw/compressed
     segmentation:
       min_threshold: 30.0       # ExG/2 floor (0..255): soil never reaches it, leaves do
       min_contrast: 25.0        # ExG/2 difference of the two Otsu classes below which the image holds no leaf
@@ -28,6 +29,7 @@ moment_extractor:
 
 scene_localizer:
   ros__parameters:
+    image_transport: raw        # raw: sensor_msgs/Image on /scene_camera/image_raw | compressed: .../image_raw/compressed
     segmentation:
       min_threshold: 30.0       # ExG/2 floor (0..255): soil never reaches it, leaves do
       min_contrast: 25.0        # ExG/2 difference of the two Otsu classes below which the image holds no leaf

@@ -17,9 +17,15 @@ from .blob_tracking import TargetTracker, TrackerConfig
 from .crop_localization import CropLocalizer, CropTrackerConfig
 from .segmentation import SegmentationConfig
 
+IMAGE_TRANSPORTS = ("raw", "compressed")
+_TRANSPORT_HELP = (
+    "raw: sensor_msgs/Image on the image topic; compressed: CompressedImage (jpeg, png) on <image>/compressed"
+)
+
 
 @dataclass(frozen=True)
 class MomentExtractorConfig:
+    image_transport: str = setting("raw", _TRANSPORT_HELP, choices=IMAGE_TRANSPORTS)
     segmentation: SegmentationConfig = group(SegmentationConfig)
     # the ROI is on in the node (scripts/bench_perception.py)
     tracking: TrackerConfig = group(TrackerConfig, defaults={"use_roi": True})
@@ -30,6 +36,7 @@ class MomentExtractorConfig:
 
 @dataclass(frozen=True)
 class SceneLocalizerConfig:
+    image_transport: str = setting("raw", _TRANSPORT_HELP, choices=IMAGE_TRANSPORTS)
     # half resolution: about 2x faster, crop positions still well under 10 mm
     segmentation: SegmentationConfig = group(SegmentationConfig, defaults={"scale": 2, "min_area": 80.0})
     canopy_height: float = setting(

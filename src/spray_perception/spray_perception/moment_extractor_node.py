@@ -33,7 +33,9 @@ class MomentExtractorNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_config(self, MomentExtractorConfig)
         self.p = Params(to_values(self.config))  # the same values by parameter name
-        self.intake = CameraIntake(self, "hand camera", topics.HAND_IMAGE, topics.HAND_INFO)
+        self.intake = CameraIntake(
+            self, "hand camera", topics.HAND_IMAGE, topics.HAND_INFO, transport=self.config.image_transport
+        )
         self.diag = DiagnosticsReporter(self, "features", publisher=self.intake.publisher)
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         self.tracker = self.config.tracker()
@@ -42,7 +44,7 @@ class MomentExtractorNode(Node):
         self.intake.subscribe_images(self.on_image, qos.LATEST_QOS)
         self.frames = 0
         self._warned_no_info = False
-        self.get_logger().info(f"moment extractor: {topics.HAND_IMAGE} -> {topics.FEATURES}")
+        self.get_logger().info(f"moment extractor: {self.intake.image_topic} -> {topics.FEATURES}")
 
     def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()

@@ -37,7 +37,9 @@ class SceneLocalizerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_config(self, SceneLocalizerConfig)
         self.p = p = Params(to_values(self.config))  # the same values by parameter name
-        self.intake = CameraIntake(self, "scene camera", topics.SCENE_IMAGE, topics.SCENE_INFO)
+        self.intake = CameraIntake(
+            self, "scene camera", topics.SCENE_IMAGE, topics.SCENE_INFO, transport=self.config.image_transport
+        )
         self.diag = DiagnosticsReporter(self, "localization", publisher=self.intake.publisher)
         check_unknown_parameters(self, p.names(), diagnostics=self.diag)
         # The camera's mounting comes from the robot's one geometry file, shared with the simulator and planner.
@@ -48,7 +50,9 @@ class SceneLocalizerNode(Node):
         self.create_subscription(CameraInfo, topics.SCENE_INFO, self.intake.on_info, qos.SENSOR_QOS)
         self.intake.subscribe_images(self.on_image, qos.SENSOR_QOS)
         self.frames = 0
-        self.get_logger().info(f"scene localizer: {topics.SCENE_IMAGE} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}")
+        self.get_logger().info(
+            f"scene localizer: {self.intake.image_topic} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}"
+        )
 
     def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()
