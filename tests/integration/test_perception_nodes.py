@@ -155,6 +155,7 @@ def _bad_infos(good: CameraInfo):
         ("K inf", clone(k=k_inf), ("non-finite",)),
         ("K zero", clone(k=[0.0] * 9), ("zeros",)),
         ("D NaN", clone(d=[math.nan] * 5), ("non-finite",)),
+        ("D length", clone(d=[0.1, 0.0, 0.0, 0.0]), ("needs 5 coefficients",)),
         ("zero width", clone(width=0), ("size",)),
     ]
 
@@ -535,3 +536,99 @@ def _quat_matrix(q) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+# Real cameras' inputs: compressed transport, camera encodings, a calibrated lens -----------------------------
+
+
+def _distorted_hand_frames(count: int):
+    """`count` frames of the simulator's renderer through a distorting hand lens, each with one fully visible leaf,
+    with their exact ideal-pinhole features (the ground truth), and the lens."""
+    from spray_sim import scenario, simulation
+
+    lens_over = {"cameras": {"hand": {"distortion": [-0.28, 0.09, 0.0012, -0.0008, -0.012]}}}
+    over = {
+        "row": {"num_leaves": 2, "first_leaf_x": 0.30},
+        "platform": {"jolts": {"enabled": False}, "speed_profile": {"type": "constant", "speed": 0.15}},
+        **lens_over,
+    }
+    sc = scenario.load_scenario(None, seed=3, overrides=over)
+    sim = simulation.Simulation(sc, simulation.SimConfig(publish_scene_camera=False))
+    frames = []
+    while sim.t < 2.0 and len(frames) < count:
+        _, events = sim.advance()
+        if "hand" not in events:
+            continue
+        truth = sim.hand_features_truth()
+        # the leaf passes 190 px left of the centre, where the lens moves it by many pixels; clear of the border
+        if len(truth) == 1 and truth[0].fully_visible and 150 < truth[0].features.yg < 340:
+            frames.append((sim.render("hand"), truth[0].features))
+    assert len(frames) == count, f"only {len(frames)} frames with one fully visible leaf clear of the border"
+    return frames, sc.hand.lens
+
+
+def _bayer_rggb(rgb: np.ndarray) -> Image:
+    """The ROS bayer_rggb8 mosaic of an RGB image (top-left cell R G / G B)."""
+    m = np.empty(rgb.shape[:2], np.uint8)
+    m[0::2, 0::2], m[0::2, 1::2] = rgb[0::2, 0::2, 0], rgb[0::2, 1::2, 1]
+    m[1::2, 0::2], m[1::2, 1::2] = rgb[1::2, 0::2, 1], rgb[1::2, 1::2, 2]
+    msg = Image(encoding="bayer_rggb8", width=rgb.shape[1], height=rgb.shape[0], step=rgb.shape[1])
+    msg.data = array.array("B", m.tobytes())
+    return msg
+
+
+@pytest.mark.parametrize("transport", ["compressed", "raw"])
+def test_moment_extractor_on_a_distorting_camera(ros_domain, tmp_path, transport):
+    """The moment extractor with `image_transport` compressed (PNG and JPEG frames of the simulator's renderer on
+    /hand_camera/image_raw/compressed) or raw (the same frames as a bayer_rggb8 mosaic), from a camera with a
+    plumb_bob lens whose camera_info carries D: the features agree with the ideal pinhole's exact ones."""
+    from sensor_msgs.msg import CompressedImage
+
+    from spray_core.ros.compressed_image import compress_image, compressed_topic
+
+    frames, lens = _distorted_hand_frames(4)
+    exe = _script("spray_perception", "moment_extractor")
+    if exe is None:
+        pytest.fail(f"moment_extractor console script not installed in {INSTALL} (run `make setup`)")
+    cmd = [str(exe), "--ros-args", "--params-file", str(PARAMS), "-p", f"image_transport:={transport}"]
+    proc = Proc(cmd, ros_domain, tmp_path / "moment_extractor.log")
+    h = Harness(ros_domain, f"camera_inputs_{transport}")
+    try:
+        features = {}
+        h.node.create_subscription(
+            spray_msgs.MomentFeatures, topics.FEATURES, lambda f: features.setdefault(_ns(f.header.stamp), f), 10
+        )
+        if transport == "compressed":
+            img_pub = h.node.create_publisher(CompressedImage, compressed_topic(topics.HAND_IMAGE), qos.SENSOR_QOS)
+        else:
+            img_pub = h.node.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS)
+        info_pub = h.node.create_publisher(CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS)
+        assert h.spin_until(lambda: img_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0, 20)
+        info = camera_to_camera_info(lens.camera, frame_id=topics.HAND_CAMERA_OPTICAL, lens=lens)
+        assert len(info.d) == 5 and any(info.d)
+        start = len(h.diagnostics)
+        info_pub.publish(info)
+        assert h.spin_until(lambda: _diag_since(h, start, DiagnosticStatus.OK[0], "rectified") is not None, 10.0), (
+            f"distorted camera_info not accepted: {[s.message for s in h.diagnostics[start:]]}\n{proc.output()}"
+        )
+        errors = []
+        for i, (rgb, truth) in enumerate(frames):
+            stamp = ns_to_stamp(1_000_000_000 + i * 33_000_000)
+            if transport == "compressed":
+                msg = compress_image(array_to_image(rgb, "rgb8", stamp=stamp), "png" if i % 2 else "jpeg")
+            else:
+                msg = _bayer_rggb(rgb)
+                msg.header.stamp = stamp
+            img_pub.publish(msg)
+            key = _ns(stamp)
+            assert h.spin_until(lambda k=key: k in features, 10.0), f"frame {i} unanswered:\n{proc.output()}"
+            f = features[key]
+            assert f.status == spray_msgs.MomentFeatures.STATUS_OK, (i, f.status)
+            errors.append((math.hypot(f.xg - truth.xg, f.yg - truth.yg), abs(f.size / truth.size - 1.0)))
+        worst_c, worst_s = np.max(errors, axis=0)
+        print(f"{transport}: max centroid error {worst_c:.2f} px, size {worst_s:.2%} over {len(errors)} frames")
+        assert worst_c < 2.0 and worst_s < 0.02, errors
+        assert proc.alive(), proc.output()
+    finally:
+        h.close()
+        proc.stop()
