@@ -5,9 +5,11 @@ model) and the rectification that turns a distorted image into the ideal pinhole
   the ideal camera `rectified` (CameraInfo's P[:3, :3]; K when P is unset) the features are computed in.
 - `Rectifier`: the image remap of a LensModel, its maps computed once (cv2.initUndistortRectifyMap: for each pixel
   of the rectified image the raw pixel it comes from), then one cv2.remap per frame. Chosen over undistorting the
-  blob's points (scripts/bench_undistortion.py measures both): the remap hands every consumer (segmentation, the
-  target tracker with its ROI and border rules, the crop detector, the soil's optical flow) the same ideal image,
-  and costs about a millisecond for the hand camera.
+  blob's outline and taking its polygon moments (scripts/bench_undistortion.py measures both: remap 1.4-2 ms a
+  hand frame, 7 ms a scene frame, against 0.6 ms for the outline; both within 0.2 px of the exact centroid): the
+  outline is cheaper, but the remap hands every consumer (segmentation, the target tracker with its ROI, border
+  rule and enclosing diameter, the crop detector, the soil's optical flow) the same ideal image, so none of them
+  needs a distorted variant.
 - `distorting_map`: the opposite direction, for a simulator that renders the ideal image and must show it
   through the lens: for each raw (distorted) pixel, the ideal pixel it sees (cv2.undistortPoints, iterated to
   convergence, over the pixel grid). initUndistortRectifyMap's map goes the other way (for each rectified pixel
