@@ -269,6 +269,36 @@ def test_lockstep_five_leaves_with_jolts_sprays_at_least_four_effectively(ros_do
     assert "summary: " in text and f"run directory: {run_dir}" in text
 
 
+def test_lockstep_two_leaves_through_distorting_lenses_still_sprays(ros_domain, tmp_path):
+    """Both simulated cameras behind a wide-angle plumb_bob lens (--scenario-set: the simulator renders through
+    it and publishes D in camera_info; the perception nodes rectify): both leaves are still sprayed."""
+    code, text, results, run_dir = spray_run(
+        tmp_path,
+        ros_domain,
+        "--leaves",
+        "2",
+        "--speed",
+        "0.12",
+        "--seed",
+        "2",
+        "--scenario-set",
+        "cameras.hand.distortion=[-0.28, 0.09, 0.0012, -0.0008, -0.012]",
+        "--scenario-set",
+        "cameras.scene.distortion=[-0.2, 0.05, 0.0, 0.0, 0.0]",
+    )
+    assert code == 0, text
+    assert results is not None and results["complete"], text
+    assert "-0.28" in (run_dir / "scenario.yaml").read_text()  # the lens reached the simulator
+    # ... its camera_info carried D, and both perception nodes rectified their images with it
+    for log, d in (("control.log", "D=[-0.28, 0.09"), ("scene_localizer.log", "D=[-0.2, 0.05")):
+        node_log = (run_dir / "logs" / log).read_text()
+        assert "images rectified" in node_log and d in node_log, node_log[-2000:]
+    assert results["summary"]["sprayed"] == 2, text
+    assert results["summary"]["worst_horizontal"] < 0.2, text
+    assert_safe(results, text)
+    assert results["simulator_status"]["lockstep_timeouts"] == 0, results["simulator_status"]
+
+
 @pytest.mark.parametrize("busy", [0, 1], ids=["as_it_is", "one_busy_process"])
 def test_realtime_short_run_of_the_full_graph(ros_domain, tmp_path, busy):
     # 3 leaves from 0.8 m, 0.45 m apart: about 14 s of sim time; three chances for the one spray asserted

@@ -91,8 +91,16 @@ class CameraIntake:
             self.rejected_infos += 1
             self.diag_info.error(f"camera_info rejected: {exc}", topic=self.info_topic, rejected=self.rejected_infos)
             return
+        was_rectifying = self.rectifier is not None
         self.rectifier = None if lens.is_ideal else Rectifier(lens)
         self.camera = camera = lens.rectified
+        if self.rectifier is not None or was_rectifying:  # say once per lens what the images go through
+            self.node.get_logger().info(
+                f"{self.info_topic}: {lens.model} D={list(lens.coefficients)}: images rectified to fx={camera.fx:g} "
+                f"fy={camera.fy:g} cx={camera.cx:g} cy={camera.cy:g}"
+                if self.rectifier is not None
+                else f"{self.info_topic}: no distortion any more, images used as they come"
+            )
         self._last_info_key = key
         self.diag_info.ok(
             "camera_info accepted" + ("" if lens.is_ideal else f", images rectified ({lens.model})"),
