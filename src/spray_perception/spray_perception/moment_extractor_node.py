@@ -3,6 +3,8 @@
 One message per image, with the image's header (stamp and frame kept end to end), including the explicit
 STATUS_NO_TARGET (also for an image that was rejected as malformed, so a lockstep simulator waiting for this
 topic is answered; /diagnostics says why) and STATUS_TOUCHES_BORDER. The logic is in blob_tracking.py.
+Images raw (rgb8, bgr8, yuv422, bayer) or, with `image_transport: compressed`, on /hand_camera/image_raw/compressed;
+a camera_info with distortion makes the intake rectify them first (node_common.CameraIntake).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Scene localizer node: /scene_camera/image_raw + camera_info -> spray_interfaces/CropArray on
 /perception/crops (frame base_link, stamp of the image) and geometry_msgs/TwistWithCovarianceStamped on
 /perception/platform_velocity (frame base_link, the platform's velocity over the ground). The logic is in
-crop_localization.py.
+crop_localization.py. Image transports, encodings and lens rectification: node_common.CameraIntake, as the
+moment extractor's.
 
 The camera's extrinsics (base_link -> scene_camera_optical) come from the robot's geometry file
 (`spray_core/robot.yaml`, section scene_camera; the parameter `robot_geometry` names another), the one place the
