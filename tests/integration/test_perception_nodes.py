@@ -632,3 +632,61 @@ def test_moment_extractor_on_a_distorting_camera(ros_domain, tmp_path, transport
     finally:
         h.close()
         proc.stop()
+
+
+def test_scene_localizer_on_compressed_frames_of_a_distorting_camera(ros_domain, tmp_path):
+    """The scene localizer with `image_transport: compressed`: PNG frames of the simulator's scene camera behind a
+    plumb_bob lens (camera_info with D) give crops within 10 mm of the leaves' true positions (flat leaves on the
+    canopy plane)."""
+    from sensor_msgs.msg import CompressedImage
+
+    from spray_core import transforms as tf
+    from spray_core.ros.compressed_image import compress_image, compressed_topic
+    from spray_sim import scenario, simulation
+
+    canopy = 0.125  # perception.yaml's canopy_height
+    over = {
+        "row": {"canopy_height": [canopy, canopy], "num_leaves": 4, "first_leaf_x": 0.8, "max_tilt": 0.0},
+        "platform": {"jolts": {"enabled": False}, "speed_profile": {"type": "constant", "speed": 0.2}},
+        "cameras": {"scene": {"distortion": [-0.2, 0.05, 0.0, 0.0, 0.0]}},
+    }
+    sc = scenario.load_scenario(None, seed=3, overrides=over)
+    sim = simulation.Simulation(sc, simulation.SimConfig(render_hand=False))
+    exe = _script("spray_perception", "scene_localizer")
+    if exe is None:
+        pytest.fail(f"scene_localizer console script not installed in {INSTALL} (run `make setup`)")
+    cmd = [str(exe), "--ros-args", "--params-file", str(PARAMS), "-p", "image_transport:=compressed"]
+    proc = Proc(cmd, ros_domain, tmp_path / "scene_localizer.log")
+    h = Harness(ros_domain, "camera_inputs_scene")
+    try:
+        crops = {}
+        h.node.create_subscription(
+            spray_msgs.CropArray, topics.CROPS, lambda m: crops.setdefault(_ns(m.header.stamp), m), 10
+        )
+        img_pub = h.node.create_publisher(CompressedImage, compressed_topic(topics.SCENE_IMAGE), qos.SENSOR_QOS)
+        info_pub = h.node.create_publisher(CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS)
+        assert h.spin_until(lambda: img_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0, 20)
+        info = camera_to_camera_info(sc.scene.camera, frame_id=topics.SCENE_CAMERA_OPTICAL, lens=sc.scene.lens)
+        errors = []
+        while sim.t < 1.5:
+            t_ns, events = sim.advance()
+            if "scene" not in events:
+                continue
+            stamp = ns_to_stamp(t_ns)
+            info.header.stamp = stamp
+            info_pub.publish(info)
+            img_pub.publish(compress_image(array_to_image(sim.render("scene"), "rgb8", stamp=stamp), "png"))
+            key = _ns(stamp)
+            assert h.spin_until(lambda k=key: k in crops, 15.0), f"scene frame at {sim.t:.2f} s unanswered"
+            base_from_world = tf.invert(sim.world_from_base())
+            truth = [tf.apply(base_from_world, lf.leaf.position) for lf in sim.leaves]
+            for c in crops[key].crops:
+                p = np.array([c.position.x, c.position.y])
+                errors.append(min(np.linalg.norm(p - q[:2]) for q in truth))
+        assert len(errors) >= 10, f"only {len(errors)} crop positions:\n{proc.output()}"
+        print(f"scene, compressed + rectified: {len(errors)} crops, max error {max(errors) * 1e3:.1f} mm")
+        assert max(errors) < 0.010, errors
+        assert "images rectified" in proc.output()
+    finally:
+        h.close()
+        proc.stop()

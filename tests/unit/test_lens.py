@@ -201,3 +201,23 @@ def test_scene_crops_of_a_distorting_camera_rectified_land_on_the_truth():
     assert len(errors["fixed"]) >= 20, msg
     assert e_fixed < 0.010, msg
     assert e_raw > 3 * np.median(errors["fixed"]), msg
+
+
+def test_the_simulators_camera_info_carries_the_lens_and_bad_lenses_fail_the_scenario():
+    from spray_core.ros.conversions import camera_info_to_lens, ns_to_stamp
+    from spray_sim.truth_messages import camera_messages
+
+    sc, sim = _sim("hand", PLUMB_BOB, {"row": {"num_leaves": 1}}, publish_scene_camera=False)
+    img = sim.render("hand")
+    assert img.shape == (480, 640, 3)
+    info, msg = camera_messages(sim, "hand", img, ns_to_stamp(5))
+    assert info.distortion_model == "plumb_bob" and tuple(info.d) == PLUMB_BOB
+    assert list(info.p) == [float(v) for v in sc.hand.camera.P.reshape(-1)]
+    assert camera_info_to_lens(info) == sc.hand.lens and (msg.width, msg.height) == (640, 480)
+    default = scenario.load_scenario(None, seed=3)
+    assert not default.hand.distorted and not default.scene.distorted  # today's runs are unchanged
+    with pytest.raises(InvalidInputError, match="camera 'hand': distortion model plumb_bob needs 5"):
+        scenario.load_scenario(None, seed=3, overrides={"cameras": {"hand": {"distortion": [0.1, 0.0]}}})
+    with pytest.raises(InvalidInputError, match="camera 'scene': unsupported distortion model 'fisheye'"):
+        over = {"cameras": {"scene": {"distortion_model": "fisheye", "distortion": [0.1, 0.0, 0.0, 0.0]}}}
+        scenario.load_scenario(None, seed=3, overrides=over)
