@@ -3,6 +3,8 @@
 One message per image, with the image's header (stamp and frame kept end to end), including the explicit
 STATUS_NO_TARGET (also for an image that was rejected as malformed, so a lockstep simulator waiting for this
 topic is answered; /diagnostics says why) and STATUS_TOUCHES_BORDER. The logic is in blob_tracking.py.
+Images raw (rgb8, bgr8, yuv422, bayer) or, with `image_transport: compressed`, on /hand_camera/image_raw/compressed;
+a camera_info with distortion makes the intake rectify them first (node_common.CameraIntake).
 """
 
 from __future__ import annotations
@@ -33,7 +35,9 @@ class MomentExtractorNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_config(self, MomentExtractorConfig)
         self.p = Params(to_values(self.config))  # the same values by parameter name
-        self.intake = CameraIntake(self, "hand camera", topics.HAND_IMAGE, topics.HAND_INFO)
+        self.intake = CameraIntake(
+            self, "hand camera", topics.HAND_IMAGE, topics.HAND_INFO, transport=self.config.image_transport
+        )
         self.diag = DiagnosticsReporter(self, "features", publisher=self.intake.publisher)
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         self.tracker = self.config.tracker()
@@ -42,7 +46,7 @@ class MomentExtractorNode(Node):
         self.intake.subscribe_images(self.on_image, qos.LATEST_QOS)
         self.frames = 0
         self._warned_no_info = False
-        self.get_logger().info(f"moment extractor: {topics.HAND_IMAGE} -> {topics.FEATURES}")
+        self.get_logger().info(f"moment extractor: {self.intake.image_topic} -> {topics.FEATURES}")
 
     def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()

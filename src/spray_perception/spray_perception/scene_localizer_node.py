@@ -1,7 +1,8 @@
 """Scene localizer node: /scene_camera/image_raw + camera_info -> spray_interfaces/CropArray on
 /perception/crops (frame base_link, stamp of the image) and geometry_msgs/TwistWithCovarianceStamped on
 /perception/platform_velocity (frame base_link, the platform's velocity over the ground). The logic is in
-crop_localization.py.
+crop_localization.py. Image transports, encodings and lens rectification: node_common.CameraIntake, as the
+moment extractor's.
 
 The camera's extrinsics (base_link -> scene_camera_optical) come from the robot's geometry file
 (`spray_core/robot.yaml`, section scene_camera; the parameter `robot_geometry` names another), the one place the
@@ -37,7 +38,9 @@ class SceneLocalizerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.config = declare_config(self, SceneLocalizerConfig)
         self.p = p = Params(to_values(self.config))  # the same values by parameter name
-        self.intake = CameraIntake(self, "scene camera", topics.SCENE_IMAGE, topics.SCENE_INFO)
+        self.intake = CameraIntake(
+            self, "scene camera", topics.SCENE_IMAGE, topics.SCENE_INFO, transport=self.config.image_transport
+        )
         self.diag = DiagnosticsReporter(self, "localization", publisher=self.intake.publisher)
         check_unknown_parameters(self, p.names(), diagnostics=self.diag)
         # The camera's mounting comes from the robot's one geometry file, shared with the simulator and planner.
@@ -48,7 +51,9 @@ class SceneLocalizerNode(Node):
         self.create_subscription(CameraInfo, topics.SCENE_INFO, self.intake.on_info, qos.SENSOR_QOS)
         self.intake.subscribe_images(self.on_image, qos.SENSOR_QOS)
         self.frames = 0
-        self.get_logger().info(f"scene localizer: {topics.SCENE_IMAGE} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}")
+        self.get_logger().info(
+            f"scene localizer: {self.intake.image_topic} -> {topics.CROPS}, {topics.PLATFORM_VELOCITY}"
+        )
 
     def on_image(self, msg: RawImage) -> None:
         t0 = time.perf_counter()
