@@ -579,3 +579,16 @@ def test_a_node_named_like_a_setting_takes_its_sub_key_overrides():
     raw = load_graph_file(SPRAY_RUN)
     g = build_graph(raw, source=SPRAY_RUN, overrides=["arm_guard.enabled=false", "arm_guard=arm_guard"])
     assert "arm_guard" in g.disabled and g.settings["arm_guard"] == "arm_guard"
+
+
+def test_the_arm_backend_reaches_the_driver_and_ros2_control_refuses_the_simulator():
+    raw = load_graph_file(SPRAY_RUN)
+    for backend in ("sim", "serial"):
+        g = build_graph(raw, source=SPRAY_RUN, overrides=[f"arm_backend={backend}"])
+        driver = next(n for n in g.nodes if n.name == "velocity_driver")
+        assert driver.parameters["backend"] == backend
+        assert ("serial_device" in {n.name for n in g.nodes}) == (backend == "serial")  # the device in the loop
+    with pytest.raises(LaunchError, match=r"arm_backend ros2_control .* not the simulator .*simulator.enabled=false"):
+        build_graph(raw, source=SPRAY_RUN, overrides=["arm_backend=ros2_control"])
+    g = build_graph(raw, source=SPRAY_RUN, overrides=["arm_backend=ros2_control", "simulator.enabled=false"])
+    assert next(n for n in g.nodes if n.name == "velocity_driver").parameters["backend"] == "ros2_control"

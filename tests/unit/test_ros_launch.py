@@ -117,7 +117,7 @@ def process_name(action):
 # ------------------------------------------------------------------------------------- expectations
 def expected_graph(mode, method, backend, record, run_dir, extra=()):
     """The graph as the project's launcher builds it from the same overrides for the same run directory."""
-    overrides = [f"mode={mode}", f"method={method}", f"record={record}", f"velocity_driver.backend={backend}"]
+    overrides = [f"mode={mode}", f"method={method}", f"record={record}", f"arm_backend={backend}"]
     return build_graph(load_graph_file(GRAPH_FILE), source=GRAPH_FILE, run_dir=run_dir, overrides=[*overrides, *extra])
 
 

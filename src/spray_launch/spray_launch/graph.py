@@ -361,6 +361,7 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         (nodes if spec.enabled else disabled).append(spec if spec.enabled else spec.name)
     if not nodes:
         raise LaunchError(f"{where}: every node is disabled")
+    _check_backend(settings["arm_backend"], nodes, where)
     names = {n.name for n in nodes} | set(disabled)
     for n in nodes:
         if n.container in names:
@@ -371,6 +372,19 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         if not settings["compose"]:
             n.container = None
     return Graph(settings=settings, nodes=nodes, source=Path(source) if source is not None else None, disabled=disabled)
+
+
+def _check_backend(backend: str, nodes: list, where: str) -> None:
+    """The simulator takes the driver's commands from the `sim` backend (or the serial device in the loop); a
+    ros2_control controller is a real arm's: with the simulator running, every frame would wait for commands that
+    never come. LaunchError then, before anything starts."""
+    simulators = [n.name for n in nodes if n.package == "spray_sim"]
+    if backend == "ros2_control" and simulators:
+        raise LaunchError(
+            f"{where}: arm_backend ros2_control drives a ros2_control controller, not the simulator "
+            f"({', '.join(simulators)}): disable it (--set {simulators[0]}.enabled=false) and run the robot's "
+            "controller_manager (docs/HARDWARE.md), or use arm_backend sim or serial with the simulator"
+        )
 
 
 def _lookup(name: str, variables: dict, label: str):

@@ -2,7 +2,7 @@
 
     ros2 launch spray_launch spray_run.launch.py                       # lockstep, potential_field, sim, recorded
     ros2 launch spray_launch spray_run.launch.py mode:=realtime method:=baseline record:=false
-    ros2 launch spray_launch spray_run.launch.py backend:=serial overrides:="velocity_driver.serial_port=/dev/ttyACM0"
+    ros2 launch spray_launch spray_run.launch.py backend:=serial
 
 The launch description is built at launch time from the project's graph file (`spray_run.yaml`, through
 spray_launch.graph, the same code as the project's launcher), so both start the same nodes with the same params
@@ -50,7 +50,7 @@ from .graph import (
 )
 from .supervisor import GUARD_TRIGGER, wrapper_command, write_container_spec
 
-DRIVER_NODE = "velocity_driver"  # the graph's node whose `backend` parameter the `backend` argument sets
+DRIVER_NODE = "velocity_driver"  # the graph's driver: its `backend` parameter is the graph's `arm_backend` setting
 RECORDER = ("spray_bag", "record")  # (package, executable) of the recorder that `ros2 bag record` replaces
 ROS2_BAG_NODE = "rosbag2_recorder"  # the node name of `ros2 bag record`
 BOOLS = ("true", "false")
@@ -89,7 +89,7 @@ def run_overrides(configurations: dict) -> list[str]:
         f"mode={values['mode']}",
         f"method={values['method']}",
         f"record={values['record']}",
-        f"{DRIVER_NODE}.backend={values['backend']}",
+        f"arm_backend={values['backend']}",  # the driver's backend and what comes with it (serial: the device)
         *extra,
     ]
 
