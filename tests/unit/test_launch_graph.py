@@ -417,7 +417,7 @@ def test_shipped_spray_run_graph_is_valid_and_complete():
     }
     assert {k: (v.package, v.executable) for k, v in by_name.items()} == expected
     assert g.settings["arm_guard"] == "arm_guard" and not by_name["arm_guard"].required
-    assert by_name["arm_guard"].args == ["--duration", "1.0"]  # ${stop_arm_duration}
+    assert by_name["arm_guard"].args[:2] == ["--duration", "1.0"]  # ${stop_arm_duration}
     # the world, the control chain and the arm stop first; the scene localizer after them; the rest normal
     assert {n.name: n.priority for n in g.nodes if n.priority} == {
         "arm_guard": {"nice": -10},
@@ -592,3 +592,14 @@ def test_the_arm_backend_reaches_the_driver_and_ros2_control_refuses_the_simulat
         build_graph(raw, source=SPRAY_RUN, overrides=["arm_backend=ros2_control"])
     g = build_graph(raw, source=SPRAY_RUN, overrides=["arm_backend=ros2_control", "simulator.enabled=false"])
     assert next(n for n in g.nodes if n.name == "velocity_driver").parameters["backend"] == "ros2_control"
+
+
+def test_the_arm_guard_stops_the_ros2_control_controller_the_driver_commands():
+    g = build_graph(load_graph_file(SPRAY_RUN), source=SPRAY_RUN)
+    guard = next(n for n in g.nodes if n.name == g.settings["arm_guard"])
+    args = list(guard.args)
+    topic = args[args.index("--ros2-control-topic") + 1]
+    joints = args[args.index("--ros2-control-joints") + 1].split(",")
+    driver_yaml = ROOT / "src" / "spray_arm_driver" / "config" / "driver.yaml"
+    r2c = yaml.safe_load(driver_yaml.read_text())["velocity_driver"]["ros__parameters"]["ros2_control"]
+    assert (topic, joints) == (r2c["command_topic"], list(r2c["joints"]))

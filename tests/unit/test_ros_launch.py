@@ -152,8 +152,10 @@ def check_generated(run_dir, spec, use_sim_time, record):
 REMAPS = ["scene_localizer.remappings={/perception/crops: /crops}", "planner.remappings={/spray/nozzle: /nozzle}"]
 # every mode with every method, recording on and off in turn, the backends in turn (each run of the launch
 # description takes about a second: the full product of the four would be minutes with three backends)
+# (ros2_control is a real arm's controller: the graph refuses it beside the simulator; test_without_the_simulator)
+SIM_BACKENDS = tuple(b for b in BACKENDS if b != "ros2_control")
 COMBINATIONS = [
-    (mode, method, BACKENDS[i % len(BACKENDS)], ("true", "false")[(i + j) % 2])
+    (mode, method, SIM_BACKENDS[i % len(SIM_BACKENDS)], ("true", "false")[(i + j) % 2])
     for i, (j, mode, method) in enumerate((j, m, x) for j, m in enumerate(MODES) for x in METHODS)
 ]
 
@@ -308,12 +310,19 @@ def test_ros2_bag_topic_options():
 
 
 def test_without_the_simulator(stubs, tmp_path):
-    # a real arm and cameras: the simulator (and the evaluator, which judges from its truth) left out, realtime
+    # a real arm behind ros2_control and real cameras: the simulator (and the evaluator, which judges from its
+    # truth) left out, realtime
     _, actions = generate(
-        {"mode": "realtime", "overrides": f"log_dir={tmp_path} simulator.enabled=false evaluator.enabled=false"}
+        {
+            "mode": "realtime",
+            "backend": "ros2_control",
+            "overrides": f"log_dir={tmp_path} simulator.enabled=false evaluator.enabled=false",
+        }
     )
     started = {process_name(a) for a in by_kind(actions, "Node") + by_kind(actions, "ExecuteProcess")}
     assert started == {"arm_guard", "recorder", "state_publisher", "control", "scene_localizer"}
     (run_dir,) = list(tmp_path.iterdir())
     params = yaml.safe_load(generated_file(run_dir, "scene_localizer").read_text())
     assert params["scene_localizer"]["ros__parameters"]["use_sim_time"] is False
+    driver = yaml.safe_load(generated_file(run_dir, "velocity_driver").read_text())
+    assert driver["velocity_driver"]["ros__parameters"]["backend"] == "ros2_control"

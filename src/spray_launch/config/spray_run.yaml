@@ -35,7 +35,10 @@ nodes:
     executable: arm_guard
     required: false             # losing it is reported (a death could then not stop the arm), the run goes on
     priority: {nice: -10}       # the stop must not wait for a busy machine
-    args: ["--duration", "${stop_arm_duration}"]
+    # also the zero command of the ros2_control controller (arm_backend ros2_control: it holds the last command,
+    # with no timeout of its own): the same topic and joints as driver.yaml's ros2_control block (a test checks)
+    args: ["--duration", "${stop_arm_duration}", "--ros2-control-topic", "/velocity_controller/commands",
+           "--ros2-control-joints", "waist,shoulder,elbow,wrist_roll"]
 
   # Early, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
   - name: recorder
