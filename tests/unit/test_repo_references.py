@@ -6,6 +6,7 @@ Markdown links to files that do not exist, and web links other than citations an
 DDS formats name. The design and the paper's summary are docs/DESIGN.md and docs/PAPER.md.
 """
 
+import collections
 import re
 import shutil
 import subprocess
@@ -105,3 +106,10 @@ def test_the_scan_finds_each_kind_of_outside_reference(tmp_path):
     lines = sorted(int(p.split(":")[1]) for p in found)
     assert lines == [1, 2, 4, 5, 6, 8], found
     assert any("MISSING.md" in p for p in found) and not any("#frames" in p for p in found)
+
+
+def test_no_two_test_files_share_a_name():
+    # pytest imports test files by their basename (rootdir import mode): a second test_x.py anywhere under tests/
+    # stops the whole run at collection ("import file mismatch")
+    names = collections.Counter(p.name for p in (ROOT / "tests").rglob("test_*.py"))
+    assert not [n for n, k in names.items() if k > 1]

@@ -8,7 +8,7 @@
 #   velocity_driver --ros-args --params-file driver.yaml -p backend:=ros2_control
 #
 # The driver's defaults (config/driver.yaml: ros2_control.command_topic = /velocity_controller/commands,
-# ros2_control.joints = the list below) match this file; tests/unit/test_driver_ros2_control.py checks it. If your
+# ros2_control.joints = the list below) match this file; tests/unit/test_ros2_control_backend.py checks it. If your
 # controller holds more joints or another order, give the driver the controller's `joints` list as it is.
 #
 # Behaviour to know (forward_command_controller, the base of JointGroupVelocityController): it writes the last

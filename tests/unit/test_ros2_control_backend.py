@@ -2,7 +2,7 @@
 configuration check at start, joint_state_broadcaster's /joint_states read by name, and the shipped controller YAML
 against our joint names and the driver's defaults.
 
-Run: scripts/run.sh python -m pytest tests/unit/test_driver_ros2_control.py -q
+Run: scripts/run.sh python -m pytest tests/unit/test_ros2_control_backend.py -q
 """
 
 from __future__ import annotations
