@@ -29,12 +29,12 @@ import argparse
 import math
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_system_default
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+
+from spray_core.ros.node import spin_node
 
 
 def _names(text: str) -> list[str]:
@@ -66,6 +66,14 @@ class Ros2ControlStandIn(Node):
         self.pub = self.create_publisher(JointState, "/joint_states", qos_profile_system_default)
         self.create_timer(self.period, self.update)
         self._last_t: float | None = None
+        print("standin ready", flush=True)
+
+    def on_shutdown(self) -> None:
+        print(
+            f"standin: {self.received} commands received, {self.dropped} dropped (non-finite), "
+            f"{self.size_errors} updates with a wrong-size command, {self.updates} updates",
+            flush=True,
+        )
 
     def on_command(self, msg: Float64MultiArray) -> None:
         self.received += 1
@@ -107,21 +115,9 @@ def main(argv=None) -> int:
     ap.add_argument("--initial", default="", help="initial positions, name=rad,...")
     ap.add_argument("--rate", type=float, default=125.0, help="Hz of the controller manager's update loop")
     args = ap.parse_args(argv)
-    rclpy.init()
-    node = Ros2ControlStandIn(args)
-    print("standin ready", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    print(
-        f"standin: {node.received} commands received, {node.dropped} dropped (non-finite), "
-        f"{node.size_errors} updates with a wrong-size command, {node.updates} updates",
-        flush=True,
-    )
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    # spin_node as every node: SIGTERM sets a flag instead of shutting the context under a running timer (rclpy's
+    # own handler did: "publisher's context is invalid" from the update loop), then the counts are said
+    return spin_node(lambda: Ros2ControlStandIn(args), executor_kind="single_threaded")
 
 
 if __name__ == "__main__":

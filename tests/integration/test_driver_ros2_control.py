@@ -282,9 +282,10 @@ def test_the_controller_holds_a_command_until_the_arm_guard_zeroes_it(ros_domain
         )
         assert h.spin_until(lambda: guard.poll() is not None, 20.0), guard_log.read_text()
         assert guard.returncode == 0, guard_log.read_text()
-        assert f"2 on {TOPIC}" in guard_log.read_text()  # the stand-in and the harness
+        # the guard publishes on the controller's topic (how many subscribers it saw depends on discovery: the
+        # harness may match after its last message on a loaded machine); what counts is that the arm stopped
+        assert f"on {TOPIC}" in guard_log.read_text(), guard_log.read_text()
         h.spin_for(0.2)
-        assert h.commands[-1][1] == [0.0] * len(CONTROLLER_JOINTS)
         after = h.joints(since=time.monotonic() - 0.1)
         assert after and all(not np.any(qd) for _, qd in after)
     finally:

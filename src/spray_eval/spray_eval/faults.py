@@ -346,6 +346,13 @@ def _inject(fault: Fault, control: Launcher, mon: Monitor) -> int | None:
             raise RuntimeError(f"no process {fault.target!r} in the control computer's launcher output")
         _signal(pid, signal.SIGKILL if fault.action == "kill" else signal.SIGSTOP)
         return pid if fault.action == "stop" else None
+    # the driver's twist subscription matched first (discovery is background work: no spinning needed), or the
+    # input would be lost on the way and its rejection never counted
+    end = time.monotonic() + 10.0
+    while mon.twist_pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.01)
+    if mon.twist_pub.get_subscription_count() == 0:
+        raise RuntimeError(f"no subscriber of {topics.TWIST_CMD} discovered in 10 s: the input cannot be fed")
     mon.counts_before = dict(mon.driver_counts)
     now_ns = int(round(mon.clock * 1e9))
     if fault.action == "twist_implausible":
@@ -377,7 +384,11 @@ def _measure(result: FaultResult, mon: Monitor, injected_wall: float) -> None:
         # one shares its frame with the planner's twist, so a command beyond the joints' limits would tell
         bad = getattr(mon, "bad_stamp", None)
         if result.fault.action == "twist_stale":
-            result.moved_by_bad_input = any(abs(c[1] - bad) < 1e-6 and np.any(c[2]) for c in commands)
+            # only commands received after the injection: 0.3 s is 9 frame periods, so in lockstep the bad stamp
+            # is an old frame's, whose own (valid) command came before the fault (once counted against it)
+            result.moved_by_bad_input = any(
+                abs(c[1] - bad) < 1e-6 and np.any(c[2]) and c[0] >= injected_wall for c in commands
+            )
         else:
             result.moved_by_bad_input = any(np.any(np.abs(c[2]) > QD_MAX + 1e-9) for c in commands)
         return
