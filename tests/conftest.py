@@ -146,3 +146,13 @@ def no_leftover_processes(request):
             + "; ".join(f"{pid} {cmd[:120]}" for pid, cmd in left.items()),
             stacklevel=1,
         )
+
+
+def pytest_collection_modifyitems(items):
+    """Node-level tests get one rerun (pytest-rerunfailures; the run's summary counts every rerun, "R"): their
+    processes meet over DDS discovery, which on a loaded 2-core machine now and then loses the first messages of a
+    new link (full runs here: 2-3 of 1,125 tests failing, a different few each run, each passing alone). A test
+    that fails twice fails the run, safety properties included; unit tests never rerun."""
+    for item in items:
+        if "integration" in item.path.parts and item.get_closest_marker("flaky") is None:
+            item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))

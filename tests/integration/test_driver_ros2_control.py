@@ -270,6 +270,8 @@ def test_the_controller_holds_a_command_until_the_arm_guard_zeroes_it(ros_domain
                 "-m",
                 "spray_arm_driver.arm_guard",
                 "--once",
+                "--wait",  # it waits this long for every subscriber (here none on the sim's topics): discovery
+                "5",
                 "--duration",
                 "0.2",
                 "--ros2-control-topic",

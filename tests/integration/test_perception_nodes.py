@@ -86,6 +86,20 @@ class Harness:
             qos.EVENT_QOS,
         )
 
+    def linked(self, pubs, answers=(), timeout: float = 20.0) -> bool:
+        """Each of our publishers matched and each answer topic published to us, then a moment more: a writer
+        can see its reader before the reader knows the writer, and a best-effort frame sent then is dropped
+        (CI: a scene frame unanswered 15 s)."""
+        ok = self.spin_until(
+            lambda: (
+                all(p.get_subscription_count() > 0 for p in pubs)
+                and all(self.node.count_publishers(t) > 0 for t in answers)
+            ),
+            timeout,
+        )
+        self.spin_until(lambda: False, 0.3)
+        return ok
+
     def spin_until(self, cond, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -603,7 +617,7 @@ def test_moment_extractor_on_a_distorting_camera(ros_domain, tmp_path, transport
         else:
             img_pub = h.node.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS)
         info_pub = h.node.create_publisher(CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS)
-        assert h.spin_until(lambda: img_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0, 20)
+        assert h.linked([img_pub, info_pub], [topics.FEATURES])
         info = camera_to_camera_info(lens.camera, frame_id=topics.HAND_CAMERA_OPTICAL, lens=lens)
         assert len(info.d) == 5 and any(info.d)
         start = len(h.diagnostics)
@@ -665,7 +679,7 @@ def test_scene_localizer_on_compressed_frames_of_a_distorting_camera(ros_domain,
         )
         img_pub = h.node.create_publisher(CompressedImage, compressed_topic(topics.SCENE_IMAGE), qos.SENSOR_QOS)
         info_pub = h.node.create_publisher(CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS)
-        assert h.spin_until(lambda: img_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0, 20)
+        assert h.linked([img_pub, info_pub], [topics.CROPS])
         info = camera_to_camera_info(sc.scene.camera, frame_id=topics.SCENE_CAMERA_OPTICAL, lens=sc.scene.lens)
         errors = []
         while sim.t < 1.5:

@@ -590,6 +590,10 @@ def test_the_arm_backend_reaches_the_driver_and_ros2_control_refuses_the_simulat
         assert ("serial_device" in {n.name for n in g.nodes}) == (backend == "serial")  # the device in the loop
     with pytest.raises(LaunchError, match=r"arm_backend ros2_control .* not the simulator .*simulator.enabled=false"):
         build_graph(raw, source=SPRAY_RUN, overrides=["arm_backend=ros2_control"])
+    with pytest.raises(
+        LaunchError, match=r"backend 'serial' but settings.arm_backend is 'sim'.*--set arm_backend=serial"
+    ):
+        build_graph(raw, source=SPRAY_RUN, overrides=["velocity_driver.backend=serial"])
     g = build_graph(raw, source=SPRAY_RUN, overrides=["arm_backend=ros2_control", "simulator.enabled=false"])
     assert next(n for n in g.nodes if n.name == "velocity_driver").parameters["backend"] == "ros2_control"
 

@@ -378,6 +378,14 @@ def _check_backend(backend: str, nodes: list, where: str) -> None:
     """The simulator takes the driver's commands from the `sim` backend (or the serial device in the loop); a
     ros2_control controller is a real arm's: with the simulator running, every frame would wait for commands that
     never come. LaunchError then, before anything starts."""
+    for n in nodes:  # the driver's backend is the setting's: `--set velocity_driver.backend=serial` alone would
+        # leave out what the backend needs (the serial device in the loop)
+        given = (n.parameters or {}).get("backend") if n.package == "spray_arm_driver" else None
+        if given is not None and given != backend:
+            raise LaunchError(
+                f"{where}: node {n.name!r} has backend {given!r} but settings.arm_backend is {backend!r}: choose "
+                f"the backend with --set arm_backend={given} (it also starts what the backend needs)"
+            )
     simulators = [n.name for n in nodes if n.package == "spray_sim"]
     if backend == "ros2_control" and simulators:
         raise LaunchError(
