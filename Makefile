@@ -22,7 +22,8 @@ paper-sim: setup
 spray-run: setup
 	$(RUN) python -m spray_eval.spray_run --out $(OUT)/runs $(SPRAY_RUN_ARGS)
 
-# The paper's Table 1 in simulation and beyond (both methods, four speed bands, 10 runs x 10 leaves per cell).
+# The paper's Table 1 in simulation and beyond (both methods, five speed bands, 10 runs x 10 leaves per cell, each
+# band's kinematic ceiling), and the robustness table (harder conditions, each alone; docs/RESULTS.md §11).
 bench: setup
 	$(RUN) python -m spray_eval.benchmark --out $(OUT)/bench
 

@@ -4,6 +4,7 @@ import csv
 import json
 import re
 
+import numpy as np
 import pytest
 
 from spray_eval import benchmark
@@ -55,6 +56,87 @@ def test_converge_times_and_reason_categories():
     assert benchmark.reason_category("") == ""
 
 
+def test_whole_view_times_start_at_the_first_s_star_of_the_last_target():
+    events = [
+        (2.0, "TARGET", 1, 4, ""),
+        (2.2, "PREPOSITION", 1, 4, "lost"),
+        (2.5, "TARGET", 1, 4, ""),
+        (3.25, "SPRAY", 1, 4, ""),
+        (4.0, "TARGET", 2, 5, ""),
+        (5.0, "ABORT", 2, 5, "timeout"),
+    ]
+    # (t, state, leaf, x, y, x*, y*): frames with the leaf wholly in view
+    path = [(2.1, "TARGET", 4, 0, 0, 0, 0), (2.6, "TARGET", 4, 300, 200, 330, 240), (2.9, "TARGET", 4, 0, 0, 0, 0)]
+    path += [(3.3, "SPRAY", 4, 0, 0, 0, 0), (4.1, "TARGET", 5, 0, 0, 0, 0)]
+    # leaf 4: from 2.6 (the first whole view of its last TARGET, not 2.1 before it was lost), 50 px from s* then;
+    # leaf 5 never sprayed
+    assert benchmark.whole_view_times(events, path) == {4: (pytest.approx(0.65), pytest.approx(50.0))}
+
+
+def test_the_braking_bound_is_the_time_of_a_full_stop_over_the_distance():
+    # 50 px at 0.126 m depth with f = 566 px: 11.1 mm; braking from √(2 a e) at 1.8 m/s² to rest takes √(2e/a)
+    e = 50 * 0.126 / 566
+    t = benchmark.braking_bound(50.0, 0.126, 566.0, 1.8)
+    assert t == pytest.approx(np.sqrt(2 * e / 1.8))
+    # by integration: v(0) = a t, decelerating at a, covers e exactly when it stops
+    dt, v, x = 1e-6, 1.8 * t, 0.0
+    while v > 0:
+        x, v = x + v * dt, v - 1.8 * dt
+    assert x == pytest.approx(e, rel=1e-3)
+
+
+def _row(condition, run, effective, band="0.10-0.15"):
+    return {
+        "method": "potential_field",
+        "condition": condition,
+        "band": band,
+        "run": run,
+        "speed": 0.12,
+        "effective": effective,
+        "horizontal": 0.05 if effective else float("nan"),
+        "height": 0.01 if effective else float("nan"),
+        "converge_time": 0.4,
+        "category": "" if effective else "off centroid",
+    }
+
+
+def test_robustness_compares_each_condition_with_the_default_on_the_same_runs():
+    rows = [_row("default", run, eff) for run, eff in ((0, 1), (0, 1), (1, 1), (1, 0), (2, 0), (2, 0))]
+    rows += [_row("harsh jolts", run, eff) for run, eff in ((0, 1), (0, 0), (1, 0), (1, 0))]
+    (c,) = benchmark.robustness_cells(rows, "potential_field", ["harsh jolts"], [(0.10, 0.15)], condition_runs=2)
+    # the default's runs 0 and 1 only (run 2 has no counterpart): 3 of 4 against 1 of 4
+    assert (c["default_effective"], c["default_leaves"], c["effective"], c["leaves"]) == (3, 4, 1, 4)
+    assert c["points_lost"] == pytest.approx(50.0)
+    assert c["reasons"] == {"off centroid": 3}
+    md = benchmark.robustness_markdown([c], {"robustness_method": "potential_field", "condition_runs": 2, "leaves": 2})
+    assert "| 100–150 | harsh jolts | 1/4 | 25.0 % | 75.0 % | +50.0 |" in md
+
+
+def test_the_ceiling_of_a_cell_is_the_sum_of_its_runs_and_bounds_the_efficiency():
+    rows = [_row("default", 0, 1), _row("default", 0, 1), _row("default", 1, 0), _row("default", 1, 1)]
+    results = [
+        {"spec": {"method": "potential_field", "band": (0.10, 0.15), "condition": "default"}, "ceiling": {0.0: 2}},
+        {"spec": {"method": "potential_field", "band": (0.10, 0.15), "condition": "default"}, "ceiling": {0.0: 1}},
+    ]
+    (c,) = benchmark.summarize_cells(rows, ["potential_field"], [(0.10, 0.15)], results)
+    assert (c["effective"], c["ceiling"]) == (3, 3)
+    assert c["ceiling_rate"] == pytest.approx(75.0) and c["efficiency"] == pytest.approx(1.0)
+
+
+@pytest.mark.slow  # builds the runs' rows (no closed loop)
+def test_run_ceiling_counts_the_leaves_a_perfect_controller_sprays_on_the_run_s_own_row():
+    """The ceiling of a run is the greedy schedule on its own leaves: all of them at a crawl, fewer as the
+    platform speeds up, and fewer still with time to converge; a condition's leaves are its own."""
+    slow = benchmark.make_specs(["potential_field"], [(0.10, 0.15)], 1, 6, 0, trace=False)[0]
+    fast = benchmark.make_specs(["potential_field"], [(0.70, 0.80)], 1, 6, 0, trace=False)[0]
+    c_slow, c_fast = benchmark.run_ceiling(slow), benchmark.run_ceiling(fast)
+    assert c_slow[0.0] == 6
+    assert c_fast[0.0] < 6 and c_fast[0.4] <= c_fast[0.2] <= c_fast[0.0]
+    small = benchmark.replace(slow, condition="small leaves", extra_scenario=benchmark.CONDITIONS["small leaves"][0])
+    diameters = [d for *_, d in benchmark._leaf_geometry(small)]
+    assert len(diameters) == 6 and all(0.020 <= d <= 0.035 for d in diameters)
+
+
 def test_malformed_bands_fail_clearly(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         benchmark.main(["--bands", "100-150", "--out", str(tmp_path / "b")])
@@ -72,7 +154,10 @@ def _pct(text):
 def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
     out = tmp_path / "bench"
     rc = benchmark.main(
-        ["--bands", "0.25-0.30", "--runs", "1", "--leaves", "3", "--out", str(out), "--jobs", "2", "--seed", "3"]
+        [
+            *("--bands", "0.25-0.30", "--runs", "1", "--leaves", "3", "--out", str(out), "--jobs", "2", "--seed", "3"),
+            *("--conditions", ""),
+        ]
     )
     assert rc == 0
     printed = capsys.readouterr().out
@@ -109,7 +194,12 @@ def test_small_cell_writes_a_consistent_table(tmp_path, capsys):
         assert cols[2] == f"{eff}/3"
         assert _pct(cols[3]) == pytest.approx(100 * eff / 3, abs=0.05)
         assert _pct(cols[3]) + _pct(cols[4]) == pytest.approx(100.0, abs=0.05)
-        assert (_pct(cols[5]), _pct(cols[6])) == {"baseline": (50.2, 49.8), "potential_field": (80.3, 19.7)}[m]
+        # the ceiling is the run's own (the same row for both methods), the efficiency effective / ceiling
+        ceiling = summary["cells"][0]["ceiling"]
+        assert c["ceiling"] == ceiling and 0 <= ceiling <= 3
+        assert _pct(cols[5]) == pytest.approx(100 * ceiling / 3, abs=0.5)
+        assert float(cols[6]) == pytest.approx(eff / ceiling, abs=0.005)
+        assert (_pct(cols[7]), _pct(cols[8])) == {"baseline": (50.2, 49.8), "potential_field": (80.3, 19.7)}[m]
         why = next(ln for ln in md.split("## Reasons")[1].splitlines() if ln.startswith(f"| 250–300 | {name} |"))
         counts = [int(n) for n in re.findall(r": (\d+)", why)]
         assert sum(counts) == 3 - eff

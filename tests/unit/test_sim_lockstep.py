@@ -21,6 +21,7 @@ from spray_sim.lockstep import (
     run_pipelined,
     startup_needs,
     startup_ready,
+    startup_wanted,
     wait_until,
 )
 
@@ -394,3 +395,17 @@ def test_wait_until_gives_up_after_the_timeout_or_a_stop():
     clock = FakeClock()
     assert not wait_until(lambda: True, 1.0, running=lambda: False, clock=clock, sleep=clock.sleep)
     assert clock.waits == []
+
+
+def test_free_run_waits_only_for_what_it_is_asked_and_never_for_an_image_subscriber():
+    """Free-run (no ack topics): nothing asked, no wait at all; observer nodes asked, a wait for them alone (a short
+    free run was over before a slow discovery had matched its observers)."""
+    nothing = startup_needs([], False, [])
+    assert not startup_wanted(nothing)
+    observed = startup_needs([], False, [], nodes=["state_publisher", "probe"])
+    assert startup_wanted(observed)
+    seen = {topics.JOINT_STATES: ["state_publisher", "probe"]}
+    assert startup_ready(observed, FakeGraph(subscribers=seen, image=False))
+    assert not startup_ready(observed, FakeGraph(subscribers={topics.JOINT_STATES: ["probe"]}, image=False))
+    # with ack topics the image subscriber is still awaited
+    assert startup_wanted(startup_needs([CMD], False, []))

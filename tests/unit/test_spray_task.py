@@ -104,6 +104,46 @@ def test_a_full_spray_releases_the_crop_as_sprayed(robot_arm):
     assert [o[:2] for o in task.outcomes] == [(1, "sprayed")]
 
 
+def test_a_spray_thrown_off_the_leaf_closes_the_nozzle_and_the_leaf_is_sprayed_anew(robot_arm):
+    """respray_px 20: a jolt that puts the centroid 30 px from s* mid-spray closes the nozzle at that frame and
+    sends the task back to TARGET; once the leaf is back under the nozzle a whole new spray follows, and the crop
+    is sprayed. After max_sprays a jolt no longer interrupts (the last spray runs its course); respray_px 0: the
+    spray goes on whatever the error."""
+    q = spray_pose_q(robot_arm, 0.10)
+
+    def run(jolt_frames, time_left=None, **cfg):
+        task = make_task(robot_arm, converge_frames=1, spray_duration=0.2, converge_rate_px=0.0, **cfg)
+        task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+        if time_left is not None:  # the crop's time left in its window (the platform here stands still: inf)
+            task.memory.time_left = lambda *args, **kwargs: time_left
+        t, log = 0.0, []
+        for k in range(40):
+            obs = matched_features(t)
+            if k in jolt_frames:
+                obs = _shifted(obs, (0.0, 30.0, 0.0))
+            d = task.step(t, obs, q, np.zeros(3))
+            log.append((k, d.state, d.nozzle_open))
+            assert d.nozzle_open == (d.state == SPRAY)
+            t += PERIOD
+        return task, log
+
+    task, log = run({3}, respray_px=20.0)
+    assert [s for k, s, _ in log[:4]] == [SPRAY, SPRAY, SPRAY, TARGET]  # closed on the jolted frame itself
+    assert not log[3][2]
+    assert log[4][1] == SPRAY and RELEASE in [s for _, s, _ in log]
+    assert task.crops[1].outcome == "sprayed"
+    # every spray interrupted while allowed (max_sprays 2: one re-spray), then the last one runs through its jolts
+    task, log = run({3, 5, 7}, respray_px=20.0, max_sprays=2)
+    assert [s for k, s, _ in log[:8]] == [SPRAY, SPRAY, SPRAY, TARGET, SPRAY, SPRAY, SPRAY, SPRAY]
+    # off: the spray is not interrupted
+    task, log = run({3}, respray_px=0.0)
+    assert [s for k, s, _ in log[:4]] == [SPRAY, SPRAY, SPRAY, SPRAY]
+    # without the time for another spray (0.6 s left < the 0.2 s spray + the 0.5 s hurry time): given up at once
+    task, log = run({3}, time_left=0.6, respray_px=20.0, min_window_time=0.0, acquire_deadline=0.0)
+    assert [s for k, s, _ in log[:3]] == [SPRAY, SPRAY, SPRAY] and not log[3][2]
+    assert task.crops[1].outcome == "aborted: off the leaf"
+
+
 @pytest.mark.parametrize("weight", [0.0, 0.7, 1.0])
 def test_s_star_blends_the_scene_and_the_eye_in_hand_diameter(robot_arm, weight):
     """The scene camera says the leaf is 15 % larger than it is; the hand camera, at the spray pose over the
@@ -292,6 +332,58 @@ def test_a_leaf_still_cut_by_the_border_is_met_by_the_rendezvous_not_the_servo(r
     d4 = first_sight().step(PERIOD, _shifted(whole, (0.0, -80.0, -60.0)), q, v_platform)
     assert d3.state in (TARGET, SPRAY) and d4.state == TARGET  # (s = s*: converged at once)
     assert np.linalg.norm(d3.twist[:3] - d4.twist[:3]) > 0.05
+
+
+def test_the_measured_aim_is_the_spray_pose_over_the_leaf_the_hand_camera_sees(robot_arm):
+    """Back-projected from the centroid pixel at the leaf's depth, lifted by k·d: projecting it back (without the
+    lift) gives the pixel again, and with s = s* at the spray pose it is the nozzle itself; carried on with the
+    crop's velocity over the latency and the features' age."""
+    task = make_task(robot_arm, latency=0.075)
+    q = spray_pose_q(robot_arm, 0.10)
+    obs = matched_features(1.0)
+    depth = CAMERA.fx * DIAMETER / obs.enclosing_diameter  # 2.8 d
+    still, v_platform = np.zeros(3), np.array([0.3, 0.0, 0.0])
+    aim = task.approach.measured_aim(obs.s, depth, DIAMETER, obs.stamp, 1.0, q, still)
+    np.testing.assert_allclose(aim, robot_arm.nozzle_in_base(q)[:3, 3], atol=1e-3)
+    shifted = obs.s + [25.0, -80.0, 0.0]
+    aim = task.approach.measured_aim(shifted, depth, DIAMETER, obs.stamp, 1.0, q, still)
+    leaf = aim - [0.0, 0.0, HEIGHT_FACTOR * DIAMETER]
+    p_cam = (np.linalg.inv(robot_arm.camera_in_base(q)) @ np.append(leaf, 1.0))[:3]
+    np.testing.assert_allclose(CAMERA.project(p_cam[None, :])[0], shifted[:2], atol=1e-6)
+    moved = task.approach.measured_aim(shifted, depth, DIAMETER, obs.stamp - 0.02, 1.0, q, v_platform)
+    np.testing.assert_allclose(moved - aim, -v_platform * (0.02 + 0.075), atol=1e-12)
+
+
+def test_the_rendezvous_goes_on_in_target_until_the_hand_over_then_the_servo_for_good(robot_arm):
+    """handover_px 20: a whole leaf 80 px from s* gets the rendezvous' twist towards the spray pose the hand
+    camera sees (nozzle closed, TARGET); once within 20 px the servo's, and from then on the servo's even if the
+    error grows again. Off (0): the servo from the first whole view."""
+    v_platform = np.array([0.275, 0.0, 0.0])
+    q = spray_pose_q(robot_arm, 0.10)
+
+    def task_in_view(**cfg):
+        task = make_task(robot_arm, min_window_time=0.0, acquire_deadline=0.0, **cfg)
+        task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+        return task
+
+    far = _shifted(matched_features(0.0), (0.0, -80.0, 0.0))
+    task = task_in_view(handover_px=20.0)
+    d = task.step(0.0, far, q, v_platform)
+    assert d.state == TARGET and not d.nozzle_open and task._handing_over and d.plan is None
+    depth = task.target.depth(far.enclosing_diameter)
+    aim = task.approach.measured_aim(far.s, depth, task.target.diameter, 0.0, 0.0, q, v_platform)
+    reference = task_in_view(handover_px=20.0)
+    reference.approach.sent, reference.approach.v_now = task.approach.sent.copy(), None
+    reference.approach.sent.pop()
+    np.testing.assert_allclose(d.twist, reference.approach.meet(aim, reference.crops[1], 0.0, q, v_platform))
+    servo_only = task_in_view(handover_px=0.0).step(0.0, far, q, v_platform)
+    assert servo_only.state == TARGET and np.linalg.norm(servo_only.twist[:3] - d.twist[:3]) > 0.01
+    # within 20 px: the servo takes over, for good
+    near = _shifted(matched_features(PERIOD), (0.0, -15.0, 0.0))
+    d = task.step(PERIOD, near, q, v_platform)
+    assert not task._handing_over and d.plan is not None  # the potential field's plan, made from here
+    d = task.step(2 * PERIOD, _shifted(matched_features(2 * PERIOD), (0.0, -80.0, 0.0)), q, v_platform)
+    assert not task._handing_over and d.state == TARGET
 
 
 # --------------------------------------------------------------------------------------------- bad input

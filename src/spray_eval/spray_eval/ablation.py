@@ -38,16 +38,9 @@ from .stats import paired_difference, wilson_interval
 DEFAULT_BANDS = ((0.10, 0.15), (0.25, 0.30))
 DEFAULT_GAINS = (4.0, 8.0, 12.0, 16.0)
 REFERENCE = BASELINE_FEEDFORWARD  # the paired differences are against (b)
-# name -> (scenario overrides, graph overrides): each changes one factor of the default scenario
-CONDITIONS = {
-    "harsh jolts": (
-        {"platform": {"jolts": {"spacing": [0.25, 0.5], "max_dz": 0.016, "max_pitch": 0.07, "max_roll": 0.07}}},
-        (),
-    ),
-    "latency +50 ms": ({}, ("simulator.command_latency=0.060",)),
-    "elongated leaves": ({"row": {"leaf_width_ratio": [0.30, 0.40]}}, ()),
-    "far off the row": ({"row": {"lateral_offset": [0.06, 0.08]}}, ()),
-}
+CONDITIONS = bm.CONDITIONS  # name -> (scenario overrides, graph overrides): one factor each
+# the conditions where the constraints should matter (RESULTS.md §8)
+DEFAULT_CONDITIONS = ("harsh jolts", "latency +50 ms", "elongated leaves", "far off the row")
 
 
 @dataclass(frozen=True)
@@ -67,15 +60,9 @@ class Variant:
 
 @dataclass
 class AblationSpec(bm.RunSpec):
-    """A benchmark run with the variant's own scenario overrides."""
+    """A benchmark run of a variant (its scenario overrides in `extra_scenario`)."""
 
     variant: str = ""
-    extra_scenario: dict = field(default_factory=dict)
-
-    def overrides(self) -> dict:
-        from spray_sim.scenario import merge_scenario
-
-        return merge_scenario(super().overrides(), self.extra_scenario)
 
 
 def parse_floats(text: str) -> list[float]:
@@ -95,7 +82,10 @@ def parse_names(text: str, known, what: str) -> list[str]:
 
 def specs_for(variant: Variant, bands, runs: int, leaves: int, base_seed: int) -> list[AblationSpec]:
     return [
-        AblationSpec(**{**vars(s), "trace": False}, variant=variant.label, extra_scenario=variant.scenario)
+        AblationSpec(
+            **{**vars(s), "trace": False, "condition": variant.condition, "extra_scenario": variant.scenario},
+            variant=variant.label,
+        )
         for s in bm.make_specs([variant.method], bands, runs, leaves, base_seed, trace=False)
     ]
 
@@ -262,7 +252,11 @@ def main(argv=None) -> int:
     ap.add_argument("--gains", default=",".join(f"{g:g}" for g in DEFAULT_GAINS), help="the sweep's servo gains λ")
     ap.add_argument("--sweep-runs", type=int, default=2, help="runs per band and gain in the sweep")
     ap.add_argument("--runs", type=int, default=5, help="runs per band in the comparison")
-    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="comma-separated ('' for none)")
+    ap.add_argument(
+        "--conditions",
+        default=",".join(DEFAULT_CONDITIONS),
+        help=f"comma-separated of {', '.join(CONDITIONS)} ('' for none)",
+    )
     ap.add_argument("--condition-band", default="0.25-0.30")
     ap.add_argument("--condition-runs", type=int, default=3)
     ap.add_argument("--leaves", type=int, default=10)

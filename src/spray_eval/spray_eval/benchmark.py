@@ -3,8 +3,8 @@
 Both methods (`baseline`: the image-moment method of ref. [6]; `potential_field`: the improved method) run the
 in-process closed loop (`closed_loop.run`, lockstep latency model, deterministic per seed) over rows of leaves in
 the default scenario (obstacles jolting the platform, noise, latency), at the paper's speed bands 100–150 and
-250–300 mm/s and, beyond the paper, 400–500 and 700–800 mm/s. Each cell (method, band) is `--runs` runs of
-`--leaves` leaves:
+250–300 mm/s and, beyond the paper, 330–370, 400–500 and 700–800 mm/s. Each cell (method, band) is `--runs` runs
+of `--leaves` leaves:
 
 - Seeds: run i of band [lo, hi] uses seed `run_seed(base, band, i)`, a hash (numpy SeedSequence) of the base seed,
   the band's limits in mm/s and i, so cells are independent, a cell's seeds do not depend on which other bands are
@@ -15,7 +15,14 @@ the default scenario (obstacles jolting the platform, noise, latency), at the pa
 - Effectiveness is `metrics.py`'s: one continuous spray of the whole 0.5 s with the spot within 0.1 d of the
   centroid and the nozzle height within 5 % of h all through it (sprays are not added up); a leaf never sprayed
   counts as ineffective. Time to converge per leaf: from the task's
-  last TARGET entry to its SPRAY entry (the servo's convergence, as `TaskConfig.target_timeout` counts it).
+  last TARGET entry to its SPRAY entry (the servo's convergence, as `TaskConfig.target_timeout` counts it), and
+  from the first frame with the leaf wholly in view (`whole_view_times`) with its braking bound (`braking_bound`).
+- Ceiling: per run, the leaves a perfect controller with this arm's limits could spray of the same row
+  (`run_ceiling`, spray_eval/kinematic_ceiling.py's greedy schedule); the table gives each band's ceiling and the
+  efficiency effective / ceiling.
+- Robustness: each of `--conditions` (CONDITIONS: harsher jolts, more actuation or sensing latency, smaller or
+  more elongated leaves; each changes one factor) on the first `--condition-runs` runs of `--condition-bands`,
+  the same seeds as the default's cells, in a table of its own with the points lost against the default.
 
 - Configuration: every value but the scenario's is the shipped graph's (`configuration.resolve`, the one the
   nodes get), with the launcher's `--set` overrides (`--set planner.servo_gain=12`); the method of a run is the
@@ -40,7 +47,7 @@ import os
 import re
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,9 +55,10 @@ import numpy as np
 from spray_core.methods import METHOD_LABELS, PAPER_METHODS
 from spray_core.methods import METHODS as KNOWN_METHODS
 from spray_launch.cli import add_override_argument
+from spray_planner.teach import spray_pose_from_file
 
 METHODS = PAPER_METHODS  # the default: the paper's two, in its order (--methods takes any of KNOWN_METHODS)
-DEFAULT_BANDS = ((0.10, 0.15), (0.25, 0.30), (0.40, 0.50), (0.70, 0.80))
+DEFAULT_BANDS = ((0.10, 0.15), (0.25, 0.30), (0.33, 0.37), (0.40, 0.50), (0.70, 0.80))
 # Table 1 of the paper: effective / ineffective rate (%) per method and speed band (m/s).
 PAPER = {
     ("baseline", (0.10, 0.15)): (82.7, 17.3),
@@ -59,6 +67,24 @@ PAPER = {
     ("potential_field", (0.25, 0.30)): (80.3, 19.7),
 }
 START_RAMP = 1.0  # s from rest to the run's speed (the default scenario's ramp)
+# Harder conditions, each changing one factor of the default scenario: name -> (scenario overrides, graph
+# overrides). The benchmark's robustness table runs ROBUSTNESS at ROBUSTNESS_BANDS; the ablation (ablation.py)
+# takes any of them.
+CONDITIONS = {
+    "harsh jolts": (  # twice as frequent, 1.6x the heave and 1.4x the pitch and roll of the default's
+        {"platform": {"jolts": {"spacing": [0.25, 0.5], "max_dz": 0.016, "max_pitch": 0.07, "max_roll": 0.07}}},
+        (),
+    ),
+    "latency +50 ms": ({}, ("simulator.command_latency=0.060",)),  # actuation: commands act 50 ms later
+    # sensing: each image shows the world 30 ms before its stamp (both cameras)
+    "sensing latency +30 ms": ({"cameras": {"hand": {"exposure_delay": 0.03}, "scene": {"exposure_delay": 0.03}}}, ()),
+    "small leaves": ({"row": {"diameter": [0.020, 0.035]}}, ()),  # the default's 30-60 mm
+    "elongated leaves": ({"row": {"leaf_width_ratio": [0.30, 0.40]}}, ()),  # the default's 0.55-0.75
+    "far off the row": ({"row": {"lateral_offset": [0.06, 0.08]}}, ()),
+}
+ROBUSTNESS = ("harsh jolts", "latency +50 ms", "sensing latency +30 ms", "small leaves", "elongated leaves")
+ROBUSTNESS_BANDS = ((0.10, 0.15), (0.25, 0.30))
+DEFAULT_CONDITION = "default"
 
 
 # m of travel of a run of n leaves, for the time estimate before the first run has finished: the default row's
@@ -69,6 +95,7 @@ def expected_run_length(leaves: int) -> float:
 
 CSV_FIELDS = (
     "method",
+    "condition",
     "band",
     "speed",
     "seed",
@@ -81,6 +108,9 @@ CSV_FIELDS = (
     "spray_time",
     "sprays",
     "converge_time",
+    "view_to_spray",
+    "view_error_px",
+    "view_bound",
     "category",
     "reason",
 )
@@ -156,12 +186,17 @@ class RunSpec:
     leaves: int
     scenario: str = ""
     trace: bool = False  # record the nozzle's and spot's paths (for the plot)
+    condition: str = DEFAULT_CONDITION  # a name of CONDITIONS, or the default scenario
+    extra_scenario: dict = field(default_factory=dict)  # the condition's scenario overrides
 
     def overrides(self) -> dict:
-        return {
+        from spray_sim.scenario import merge_scenario
+
+        run = {
             "row": {"num_leaves": int(self.leaves)},
             "platform": {"speed_profile": {"type": "ramps", "knots": [[0.0, 0.0], [START_RAMP, self.speed]]}},
         }
+        return merge_scenario(run, self.extra_scenario) if self.extra_scenario else run
 
 
 def converge_times(events) -> dict[int, float]:
@@ -175,6 +210,33 @@ def converge_times(events) -> dict[int, float]:
         elif state == "SPRAY" and leaf not in out and leaf in target_since:
             out[leaf] = float(t - target_since[leaf])
     return out
+
+
+def whole_view_times(events, image_path) -> dict[int, tuple[float, float]]:
+    """Per leaf id: (seconds from the first frame of its last TARGET with the leaf wholly in view to its first
+    SPRAY entry, the centroid's distance from s* in that frame, px). That frame is the first with an s* in
+    `closed_loop`'s image path: the end of the rendezvous (with `handover_px`, of its part on the scene camera's
+    prediction). The rest of the time to converge is the leaf sweeping into view, its blob cut by the border."""
+    target_since, spray_at = {}, {}
+    for t, state, _crop, leaf, _reason in events:
+        if leaf < 0:
+            continue
+        if state == "TARGET":
+            target_since[leaf] = t
+        elif state == "SPRAY" and leaf not in spray_at and leaf in target_since:
+            spray_at[leaf] = (target_since[leaf], t)
+    first: dict = {}
+    for t, state, leaf, x, y, xs, ys in image_path:
+        if state == "TARGET" and leaf in spray_at and spray_at[leaf][0] <= t <= spray_at[leaf][1]:
+            first.setdefault(leaf, (t, float(np.hypot(x - xs, y - ys))))
+    return {leaf: (float(spray_at[leaf][1] - t), err) for leaf, (t, err) in first.items()}
+
+
+def braking_bound(error_px: float, depth: float, fx: float, accel: float) -> float:
+    """The least time (s) in which any controller could bring a nozzle `error_px` from its aim to rest over it
+    with |acceleration| <= `accel` (m/s²): √(2e/a), e the error in m at the leaf's `depth` (m). Whatever the
+    relative velocity at the start, a rest-to-rest or braking move over e takes at least that long."""
+    return float(np.sqrt(2.0 * error_px * depth / fx / accel))
 
 
 def reason_category(reason: str) -> str:
@@ -238,12 +300,17 @@ def execute(spec: RunSpec, configs=None) -> dict:
         res = run(cfg, configs)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     conv = converge_times(res.events)
+    from_view = whole_view_times(res.events, res.image_path)
+    fx = configs.simulator.scenario().hand.camera.fx
+    k = spray_pose_from_file(configs.planner.taught_s_star_file).height_factor
+    accel = _arm_along_row(configs)[0]
     rows = []
     for lf in res.leaves:
         reason = lf["reason"]
         rows.append(
             {
                 "method": spec.method,
+                "condition": spec.condition,
                 "band": band_label(spec.band),
                 "speed": round(spec.speed, 4),
                 "seed": spec.seed,
@@ -256,6 +323,12 @@ def execute(spec: RunSpec, configs=None) -> dict:
                 "spray_time": round(lf["spray_time"], 3),
                 "sprays": lf["sprays"],
                 "converge_time": conv.get(lf["leaf_id"], float("nan")),
+                "view_to_spray": from_view.get(lf["leaf_id"], (float("nan"),))[0],
+                "view_error_px": from_view.get(lf["leaf_id"], (0.0, float("nan")))[1],
+                # the least time from that view, at the arm's acceleration along the row (its strongest)
+                "view_bound": braking_bound(
+                    from_view.get(lf["leaf_id"], (0.0, float("nan")))[1], k * lf["diameter"], fx, accel
+                ),
                 "category": reason_category(reason),
                 "reason": reason,
             }
@@ -263,6 +336,7 @@ def execute(spec: RunSpec, configs=None) -> dict:
     out = {
         "spec": asdict(spec),
         "rows": rows,
+        "ceiling": run_ceiling(spec, configs),
         "sim_time": res.sim_time,
         "wall_time": wall,
         "cpu_time": cpu,
@@ -294,6 +368,49 @@ def _leaf_geometry(spec: RunSpec, configs=None) -> list:
     )
     sim = Simulation(scenario, replace(simulator.sim, render_hand=False, publish_scene_camera=False))
     return [(lf.leaf_id, *map(float, lf.leaf.position[:3]), float(lf.diameter)) for lf in sim.leaves]
+
+
+CEILING_SETTLES = (0.0, 0.2, 0.4)  # s of convergence per leaf the kinematic ceiling is computed with
+
+
+def _arm_along_row(configs) -> tuple[float, float]:
+    """(m/s², m/s): the arm's acceleration and speed along the row, its waist's limits at the row's distance."""
+    from spray_core.arm_model import QD_MAX, QDD_MAX
+    from spray_core.robot import RobotGeometry
+
+    geometry = RobotGeometry.load(configs.planner.robot_geometry or None)
+    waist_to_row = abs(geometry.row_y - geometry.base_from_arm[1, 3])
+    return float(QDD_MAX[0] * waist_to_row), float(QD_MAX[0] * waist_to_row)
+
+
+def run_ceiling(spec: RunSpec, configs=None, settles=CEILING_SETTLES) -> dict[float, int]:
+    """{settle (s): leaves of this run's row a perfect controller could spray} on this arm: the greedy schedule of
+    `kinematic_ceiling.greedy_sprays` with the arm's limits along the row, perfect sensing and `settle` s to
+    converge per leaf, on the run's own leaves (its scenario, seed and speed)."""
+    from spray_core.arm_model import ArmModel
+    from spray_core.robot import RobotGeometry
+    from spray_planner.arm_bridge import ArmOnRobot
+
+    from . import configuration
+    from .kinematic_ceiling import ArmAlongRow, greedy_sprays
+
+    configs = configs or configuration.resolve()
+    geometry = RobotGeometry.load(configs.planner.robot_geometry or None)
+    robot_arm = ArmOnRobot(ArmModel(), geometry.base_from_arm)
+    tool_yaw = robot_arm.tool_yaw_in_arm(configs.simulator.scenario().initial_q)  # the heading the task holds
+    k = spray_pose_from_file(configs.planner.taught_s_star_file).height_factor  # the spray height, as the planner's
+    xs, stretch = [], []
+    for _, x, y, z, d in _leaf_geometry(spec, configs):
+        window = robot_arm.reachable_window(y, z + k * d, tool_yaw, configs.planner.task.joint_margin)
+        if window is not None:
+            # the start ramp leaves the platform v·ramp/2 behind a constant-speed start
+            xs.append(x + 0.5 * spec.speed * START_RAMP)
+            stretch.append(window)
+    if not xs:
+        return {settle: 0 for settle in settles}
+    lo, hi = float(np.median([w[0] for w in stretch])), float(np.median([w[1] for w in stretch]))
+    arm = ArmAlongRow(lo, hi, *_arm_along_row(configs))
+    return {settle: len(greedy_sprays(xs, spec.speed, arm, settle=settle)) for settle in settles}
 
 
 def _worker_init() -> None:
@@ -370,18 +487,37 @@ def cell_summary(rows: list[dict]) -> dict:
         "worst_height": _stat([r["height"] for r in sprayed], np.max),
         "mean_converge": _stat([r["converge_time"] for r in rows], np.mean),
         "worst_converge": _stat([r["converge_time"] for r in rows], np.max),
+        "mean_view_to_spray": _stat([r.get("view_to_spray", float("nan")) for r in rows], np.mean),
+        "mean_view_bound": _stat([r.get("view_bound", float("nan")) for r in rows], np.mean),
         "speeds": sorted({r["speed"] for r in rows}),
         "reasons": dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
     }
 
 
-def summarize_cells(rows, methods, bands) -> list[dict]:
+def summarize_cells(rows, methods, bands, results=(), condition=DEFAULT_CONDITION) -> list[dict]:
+    """One cell per (band, method) of `condition`; with the runs' `results`, each cell's kinematic ceiling
+    (instant convergence, the sum of its runs' `run_ceiling`) and the efficiency effective / ceiling."""
     cells = []
     for band in bands:
         for m in methods:
-            sel = [r for r in rows if r["method"] == m and r["band"] == band_label(band)]
-            c = {"method": m, "band": band_label(band), **cell_summary(sel)}
-            c["paper"] = PAPER.get((m, tuple(band)))
+            sel = [
+                r
+                for r in rows
+                if r["method"] == m and r["band"] == band_label(band) and r.get("condition", condition) == condition
+            ]
+            c = {"method": m, "band": band_label(band), "condition": condition, **cell_summary(sel)}
+            c["paper"] = PAPER.get((m, tuple(band))) if condition == DEFAULT_CONDITION else None
+            runs = [
+                r
+                for r in results
+                if r["spec"]["method"] == m
+                and tuple(r["spec"]["band"]) == tuple(band)
+                and r["spec"].get("condition", condition) == condition
+            ]
+            ceiling = sum(r["ceiling"][0.0] for r in runs if "ceiling" in r)
+            c["ceiling"] = ceiling if runs else None
+            c["ceiling_rate"] = 100.0 * ceiling / c["leaves"] if runs and c["leaves"] else float("nan")
+            c["efficiency"] = c["effective"] / ceiling if runs and ceiling else float("nan")
             cells.append(c)
     return cells
 
@@ -406,9 +542,12 @@ def markdown(cells, meta: dict) -> str:
         "",
         "## Effective spray rate (paper's Table 1 form)",
         "",
-        "| Speed (mm/s) | Method | Effective | Effective rate | Ineffective rate | Paper effective | "
-        "Paper ineffective |",
-        "|---|---|---|---|---|---|---|",
+        "Ceiling: what a perfect controller with this arm's limits could spray of the same rows (instant "
+        "convergence, `run_ceiling`); efficiency: effective / ceiling.",
+        "",
+        "| Speed (mm/s) | Method | Effective | Effective rate | Ineffective rate | Ceiling | Efficiency | "
+        "Paper effective | Paper ineffective |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
@@ -416,6 +555,7 @@ def markdown(cells, meta: dict) -> str:
         lines.append(
             f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['effective']}/{c['leaves']} | "
             f"{_f(c['effective_rate'], '.1f', ' %')} | {_f(c['ineffective_rate'], '.1f', ' %')} | "
+            f"{_f(c.get('ceiling_rate', math.nan), '.0f', ' %')} | {_f(c.get('efficiency', math.nan), '.2f')} | "
             f"{f'{p[0]:.1f} %' if p else '–'} | {f'{p[1]:.1f} %' if p else '–'} |"
         )
     lines += [
@@ -423,11 +563,15 @@ def markdown(cells, meta: dict) -> str:
         "## Errors and time to converge",
         "",
         "Max over each spray of |spot − centroid| / d and |height − h| / h (tolerances 0.10 d and 5 %), mean "
-        "and worst over the sprayed leaves; time from TARGET entry to SPRAY entry.",
+        "and worst over the sprayed leaves; time from TARGET entry (the leaf's first sight) to SPRAY entry, and "
+        "from the first frame with the leaf wholly in view (the rendezvous' end) to SPRAY entry; its braking "
+        "bound: √(2e/a), the least time any controller needs to come to rest over the leaf from that frame's "
+        "distance e (the centroid's error at the leaf's depth) with the arm's acceleration a along the row.",
         "",
         "| Speed (mm/s) | Method | Sprayed | Horizontal mean / d | Horizontal worst / d | Height mean / h | "
-        "Height worst / h | Converge mean (s) | Converge worst (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "Height worst / h | Converge mean (s) | Converge worst (s) | Whole view → spray mean (s) | "
+        "Its braking bound mean (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
@@ -435,7 +579,8 @@ def markdown(cells, meta: dict) -> str:
             f"| {band_mm(band)} | {METHOD_LABELS[c['method']]} | {c['sprayed']}/{c['leaves']} | "
             f"{_f(c['mean_horizontal'], '.3f')} | {_f(c['worst_horizontal'], '.3f')} | "
             f"{_f(100 * c['mean_height'], '.2f', ' %')} | {_f(100 * c['worst_height'], '.2f', ' %')} | "
-            f"{_f(c['mean_converge'], '.2f')} | {_f(c['worst_converge'], '.2f')} |"
+            f"{_f(c['mean_converge'], '.2f')} | {_f(c['worst_converge'], '.2f')} | "
+            f"{_f(c.get('mean_view_to_spray', math.nan), '.2f')} | {_f(c.get('mean_view_bound', math.nan), '.2f')} |"
         )
     lines += [
         "",
@@ -451,6 +596,62 @@ def markdown(cells, meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def robustness_cells(rows, method: str, conditions, bands, condition_runs: int) -> list[dict]:
+    """Per (band, condition): the condition's effective count beside the default's on the same runs (the first
+    `condition_runs` of the band: the same seeds, rows and speeds), and the difference in points."""
+    out = []
+    for band in bands:
+        base = [
+            r
+            for r in rows
+            if r["method"] == method
+            and r["band"] == band_label(band)
+            and r.get("condition") == DEFAULT_CONDITION
+            and r["run"] < condition_runs
+        ]
+        b = cell_summary(base)
+        for name in conditions:
+            sel = [
+                r for r in rows if r["method"] == method and r["band"] == band_label(band) and r["condition"] == name
+            ]
+            c = cell_summary(sel)
+            out.append(
+                {
+                    "band": band_label(band),
+                    "condition": name,
+                    "method": method,
+                    **c,
+                    "default_effective": b["effective"],
+                    "default_leaves": b["leaves"],
+                    "default_rate": b["effective_rate"],
+                    "points_lost": b["effective_rate"] - c["effective_rate"],
+                }
+            )
+    return out
+
+
+def robustness_markdown(cells, meta: dict) -> str:
+    lines = [
+        "",
+        f"## Robustness: harder conditions, each alone ({METHOD_LABELS[meta['robustness_method']]}, "
+        f"{meta['condition_runs']} runs × {meta['leaves']} leaves per cell, the default's first "
+        f"{meta['condition_runs']} runs' seeds)",
+        "",
+        "| Speed (mm/s) | Condition | Effective | Effective rate | Default, same runs | Points lost | "
+        "Converge mean (s) | Reasons of the ineffective |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        band = tuple(float(v) for v in c["band"].split("-"))
+        why = ", ".join(f"{k}: {v}" for k, v in c["reasons"].items()) or "–"
+        lines.append(
+            f"| {band_mm(band)} | {c['condition']} | {c['effective']}/{c['leaves']} | "
+            f"{_f(c['effective_rate'], '.1f', ' %')} | {_f(c['default_rate'], '.1f', ' %')} | "
+            f"{_f(c['points_lost'], '+.1f')} | {_f(c['mean_converge'], '.2f')} | {why} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def write_csv(rows, path: Path, fields=CSV_FIELDS) -> None:
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
@@ -460,7 +661,9 @@ def write_csv(rows, path: Path, fields=CSV_FIELDS) -> None:
                 {
                     k: (
                         f"{r[k]:.5f}"
-                        if isinstance(r[k], float) and k in ("horizontal", "height", "converge_time")
+                        if isinstance(r[k], float)
+                        and k
+                        in ("horizontal", "height", "converge_time", "view_to_spray", "view_error_px", "view_bound")
                         else r[k]
                     )
                     for k in fields
@@ -500,27 +703,72 @@ def main(argv=None) -> int:
         "from --methods); repeatable",
     )
     ap.add_argument("--graph", default="", help="graph file (default: spray_launch's spray_run.yaml)")
+    ap.add_argument(
+        "--conditions",
+        default=",".join(ROBUSTNESS),
+        help=f"harder conditions for the robustness table, comma-separated of {', '.join(CONDITIONS)} ('' for "
+        f"none; default: {', '.join(ROBUSTNESS)})",
+    )
+    ap.add_argument(
+        "--condition-bands",
+        type=_arg_type(parse_bands),
+        default=None,
+        help="speed bands of the robustness table, among --bands (default: those of 0.10-0.15,0.25-0.30 in --bands)",
+    )
+    ap.add_argument(
+        "--condition-runs", type=int, default=None, help="runs per robustness cell (default 5, at most --runs)"
+    )
     a = ap.parse_args(argv)
     if a.runs < 1 or a.leaves < 1 or a.jobs < 1:
         ap.error("--runs, --leaves and --jobs must be >= 1")
+    conditions = [x.strip() for x in a.conditions.split(",") if x.strip()]
+    unknown = [x for x in conditions if x not in CONDITIONS]
+    if unknown:
+        ap.error(f"--conditions: unknown {', '.join(unknown)} (known: {', '.join(CONDITIONS)})")
+    if a.condition_runs is None:
+        a.condition_runs = min(5, a.runs)
+    if a.condition_bands is None:
+        a.condition_bands = [b for b in ROBUSTNESS_BANDS if b in map(tuple, a.bands)]
+        if not a.condition_bands:
+            conditions = []  # none of the robustness bands asked for: no robustness table
+    robustness_method = "potential_field" if "potential_field" in a.methods else a.methods[0]
+    if conditions and not 1 <= a.condition_runs <= a.runs:
+        ap.error("--condition-runs must be within 1..--runs (the default's runs are its reference)")
+    if conditions and not set(map(tuple, a.condition_bands)) <= set(map(tuple, a.bands)):
+        ap.error("--condition-bands must be among --bands (the default's cells are their reference)")
     if a.scenario and not Path(a.scenario).is_file():
         ap.error(f"--scenario {a.scenario}: no such file")
     from . import configuration
 
     try:  # once, here: the workers get the resolved configurations (and a bad override fails before any run)
-        configs = {m: configuration.resolve([*a.overrides, f"method={m}"], a.graph or None) for m in a.methods}
+        configs = {
+            (m, DEFAULT_CONDITION): configuration.resolve([*a.overrides, f"method={m}"], a.graph or None)
+            for m in a.methods
+        }
+        for name in conditions:
+            configs[(robustness_method, name)] = configuration.resolve(
+                [*a.overrides, *CONDITIONS[name][1], f"method={robustness_method}"], a.graph or None
+            )
     except ValueError as exc:  # LaunchError, ConfigError
         ap.error(f"invalid configuration: {exc}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
 
     specs = make_specs(a.methods, a.bands, a.runs, a.leaves, a.seed, a.scenario, trace=not a.no_plots)
+    for name in conditions:
+        specs += [
+            replace(s, condition=name, extra_scenario=CONDITIONS[name][0])
+            for s in make_specs(
+                [robustness_method], a.condition_bands, a.condition_runs, a.leaves, a.seed, a.scenario, trace=False
+            )
+        ]
     # Longest runs (slowest speeds) first, so the last runs to finish are short ones.
     order = sorted(specs, key=lambda s: s.speed)
     total = len(specs)
     run_length = expected_run_length(a.leaves)
     print(
-        f"spray benchmark: {len(a.methods)} methods × {len(a.bands)} bands × {a.runs} runs × {a.leaves} leaves "
+        f"spray benchmark: {len(a.methods)} methods × {len(a.bands)} bands × {a.runs} runs × {a.leaves} leaves, "
+        f"{len(conditions)} conditions × {len(a.condition_bands)} bands × {a.condition_runs} runs "
         f"= {total} runs, {a.jobs} jobs; about {sum(estimated_sim_time(s, run_length) for s in specs):.0f} s of "
         f"sim time (rough: {run_length:.1f} m per run)",
         flush=True,
@@ -534,12 +782,14 @@ def main(argv=None) -> int:
     def on_result(r):
         nonlocal done_sim
         s = RunSpec(**{**r["spec"], "band": tuple(r["spec"]["band"])})
-        pending.remove(next(p for p in pending if (p.method, p.band, p.run) == (s.method, s.band, s.run)))
+        pending.remove(
+            next(p for p in pending if (p.method, p.band, p.run, p.condition) == (s.method, s.band, s.run, s.condition))
+        )
         results.append(r)
         rows.extend(r["rows"])
         done_sim += r["sim_time"]
         lengths.append(s.speed * (r["sim_time"] - START_RAMP / 2))
-        key = (s.method, band_label(s.band))
+        key = (s.method, band_label(s.band), s.condition)
         e, n = tally.get(key, (0, 0))
         eff = sum(x["effective"] for x in r["rows"])
         tally[key] = (e + eff, n + len(r["rows"]))
@@ -548,7 +798,8 @@ def main(argv=None) -> int:
         eta = elapsed / done_sim * left_sim
         e, n = tally[key]
         print(
-            f"[{len(results):>3}/{total}] {s.method:<15} {band_label(s.band)} run {s.run:>2} seed {s.seed:>10} "
+            f"[{len(results):>3}/{total}] {s.method:<15} {band_label(s.band)} "
+            f"{'' if s.condition == DEFAULT_CONDITION else s.condition + ' '}run {s.run:>2} seed {s.seed:>10} "
             f"v={s.speed:.3f} m/s: {eff}/{len(r['rows'])} effective, sim {r['sim_time']:.1f} s in "
             f"{r['wall_time']:.1f} s ({r['cpu_time']:.1f} s CPU) | cell {e}/{n} ({100 * e / n:.0f} %) | "
             f"{elapsed:.0f} s elapsed, "
@@ -556,11 +807,12 @@ def main(argv=None) -> int:
             flush=True,
         )
 
-    run_all([(s, configs[s.method]) for s in order], a.jobs, on_result)
+    run_all([(s, configs[(s.method, s.condition)]) for s in order], a.jobs, on_result)
     wall = time.perf_counter() - t0
 
     rows.sort(key=_sort_key)
-    cells = summarize_cells(rows, a.methods, a.bands)
+    cells = summarize_cells(rows, a.methods, a.bands, results)
+    robust = robustness_cells(rows, robustness_method, conditions, a.condition_bands, a.condition_runs)
     meta = {
         "runs": a.runs,
         "leaves": a.leaves,
@@ -574,13 +826,18 @@ def main(argv=None) -> int:
         "cpu_time": sum(r["cpu_time"] for r in results),
         "command": "python -m spray_eval.benchmark " + " ".join(sys.argv[1:] if argv is None else argv),
         "overrides": list(a.overrides),
-        "settings": {m: c.values() for m, c in configs.items()},
+        "settings": {f"{m}/{cond}": c.values() for (m, cond), c in configs.items()},
+        "conditions": {
+            name: {"scenario": CONDITIONS[name][0], "graph": list(CONDITIONS[name][1])} for name in conditions
+        },
+        "condition_runs": a.condition_runs,
+        "robustness_method": robustness_method,
     }
-    md = markdown(cells, meta)
+    md = markdown(cells, meta) + (robustness_markdown(robust, meta) if robust else "")
     (out / "table.md").write_text(md)
     write_csv(rows, out / "leaves.csv")
     with open(out / "summary.json", "w") as f:
-        json.dump({"meta": meta, "cells": cells}, f, indent=1, default=float)
+        json.dump({"meta": meta, "cells": cells, "robustness": robust}, f, indent=1, default=float)
     print()
     print(md)
     if not a.no_plots:

@@ -25,7 +25,7 @@ planner:
     converge_frames: 1  # consecutive frames within the tolerances to spray
     converge_rate_px: 4.0  # ... with the centroid moving less than this per frame, px (0: not checked)
     rendezvous_accel: 1.2  # its braking, m/s² (the arm reaches ~1.8 m/s² along the row)
-    rendezvous_gain: 6.0  # its linear zone near the aim, 1/s
+    rendezvous_gain: 12.0  # its linear zone near the aim, 1/s
     latency: 0.075  # frame to command effect, s: the rendezvous predicts the nozzle that far ahead (0: off)
     joint_margin: 0.05  # reachable window: joints this far inside their range, rad
     preposition_speed: 0.6  # pre-positioning speed bound, m/s
@@ -37,6 +37,8 @@ planner:
     # only with features at most 0.1 s old; the watchdog runs every 0.02 s)
     max_features_age: 0.0666667  # features answering a frame older than this are not planned on, s (two frames)
     future_stamp_tolerance: 0.05  # a stamp may lie this far ahead of the node clock before the message is rejected, s
+    handover_px: 20.0  # the rendezvous, aimed from the eye-in-hand view, goes on while the centroid is further than this from s*, px (0: the servo from the first whole view)
+    respray_px: 18.0  # during a spray, a centroid further than this from s* closes the nozzle and the leaf is sprayed anew, px (0: never)
     measure_latency: true  # the rendezvous predicts with the measured frame -> effect latency (`latency` until then)
     robot_geometry: ""  # robot.yaml to use (empty: spray_core's)
     taught_s_star_file: ""  # taught s* YAML (spray_teach_teleop; spray_planner/teach.py); "": the computed s* (2.8 d)

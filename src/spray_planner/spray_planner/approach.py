@@ -79,10 +79,25 @@ class Approach:
         is awaited at its front, and the sqrt law itself starts the arm backwards when the crop is v²/2a away:
         it is up to the crop's speed as the crop reaches it. Returned as a camera twist (the tool only
         translates)."""
+        lift = np.array([0.0, 0.0, self.crops.height_factor * crop.diameter])
+        return self.meet(crop.predicted(t + self.latency, v_platform) + lift, crop, t, q, v_platform)
+
+    def measured_aim(self, s, depth: float, diameter: float, stamp: float, t: float, q, v_platform) -> np.ndarray:
+        """The spray pose (base_link, m) `latency` s ahead, from the eye-in-hand camera's view of the leaf: its
+        centroid pixel `s[:2]` back-projected at `depth` (the camera looks straight down at a flat leaf, so the
+        leaf lies at that optical depth), `height_factor`·`diameter` above it, carried on with the crop's
+        velocity. More exact than the scene camera's prediction (its few mm along the row are 20-40 px here)."""
+        cam = self.camera
+        p_cam = np.array([(s[0] - cam.cx) * depth / cam.fx, (s[1] - cam.cy) * depth / cam.fy, depth, 1.0])
+        centroid = (self.robot_arm.camera_in_base(q) @ p_cam)[:3]
+        lift = np.array([0.0, 0.0, self.crops.height_factor * diameter])
+        return centroid + lift - np.asarray(v_platform, dtype=float) * (t - stamp + self.latency)
+
+    def meet(self, aim: np.ndarray, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
+        """The camera twist of the rendezvous towards `aim` (base_link, where the nozzle must be `latency` s from
+        now), capped by `crop`'s reachable window; see `twist`."""
         cfg = self.cfg
         v_crop = -np.asarray(v_platform, dtype=float)
-        lift = np.array([0.0, 0.0, self.crops.height_factor * crop.diameter])
-        aim = crop.predicted(t + self.latency, v_platform) + lift
         nozzle = self.robot_arm.nozzle_in_base(q)[:3, 3] + self.in_flight(t)
         err = aim - nozzle
         dist = float(np.linalg.norm(err))

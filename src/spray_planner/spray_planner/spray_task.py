@@ -1,8 +1,9 @@
 """The spray task as an explicit state machine (no ROS): which crop, pre-position, target, spray, release.
 
     IDLE ──crop ahead──▶ PREPOSITION ──leaf in view──▶ TARGET ──converged──▶ SPRAY ──0.5 s──▶ RELEASE ─▶ next
-                          ▲      │                        │  │                 │
-                          └lost──┘◀────────lost───────────┘  └timeout/left──▶ ABORT ◀──lost/left──┘
+                          ▲      │                        │  │  ▲              │ │
+                          └lost──┘◀────────lost───────────┘  │  └─off the leaf─┘ │
+                                                             └timeout/left──▶ ABORT ◀──lost/left──┘
 
 One handler per state (`SprayTask._handlers`); the step itself only checks the inputs and the rule common to every
 state with a crop (one whose spray pose has left the reachable window is aborted). The handlers compose three
@@ -15,6 +16,10 @@ targeting rules (`targeting.Targeting`: s* for the leaf and the test that starts
 A crop is started only with `min_window_time` left in its reachable window, and one still not in view with less
 than `acquire_deadline` left is skipped ("skipped: cannot be finished in the window"), so that at high platform
 speeds the arm goes for the next crop in time instead of chasing one it cannot finish and missing both.
+
+In TARGET the rendezvous goes on, aimed from the eye-in-hand view, until the leaf is within `handover_px` of s*
+(then the servo); a spray thrown off the leaf by a jolt (`respray_px`) closes the nozzle and the leaf is
+converged on and sprayed anew, up to `max_sprays` sprays (PLANNER_DECISIONS.md §9.10-9.11).
 
 Every step returns a `Decision`: the camera twist to command, whether the nozzle is open, the state and the
 reason for it, so a run can be audited. The nozzle is open only in SPRAY, and only while the features of the
@@ -35,9 +40,9 @@ from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORD
 from .approach import Approach
 from .arm_bridge import ArmOnRobot
 from .crop_memory import CropMemory, Crops
-from .potential_field import PotentialFieldParams
+from .potential_field import PotentialFieldParams, feature_error
 from .servo import ServoOutput, VisualServo
-from .targeting import COMPUTED_POSE, SprayPose, Targeting
+from .targeting import COMPUTED_POSE, HEIGHT_TOLERANCE, SprayPose, Targeting
 from .task_config import TaskConfig
 
 
@@ -157,6 +162,8 @@ class SprayTask:
         self._state_since = 0.0
         self._last_valid = -np.inf
         self._spray_start = None
+        self._handing_over = False  # TARGET still on the rendezvous (`_hand_over`)
+        self._sprays = 0  # sprays of the current crop cut short as off the leaf (`_off_the_leaf`)
         self.input_errors = 0  # feature observations rejected by FeatureObservation.check
         self.last_input_error = ""
         self._handlers = {
@@ -256,7 +263,7 @@ class SprayTask:
         """The current crop is done (sprayed, aborted or skipped): its outcome recorded, its servo and targeting
         dropped."""
         self.memory.finish(self.crop_id, outcome, t)
-        self.servo, self._spray_start = None, None
+        self.servo, self._spray_start, self._sprays = None, None, 0
         self.target = Targeting(self.cfg, self.camera, self.pose)
 
     def _left_window(self, f: _Frame, crop: CropMemory) -> bool:
@@ -325,6 +332,7 @@ class SprayTask:
         if f.usable and self.approach.in_view(crop, f.features.s, f.t, f.q, f.v_platform):
             self.servo = VisualServo(self.camera, self.cfg.method, self.cfg.servo_gain, self.pf_params)
             self.target.good_frames = 0
+            self._handing_over = self.cfg.handover_px > 0
             s = f.features.s
             self._enter(TARGET, f"crop {crop.crop_id} in view at ({s[0]:.0f}, {s[1]:.0f})", f.t, f.events)
             return self._target(f, crop)
@@ -344,6 +352,8 @@ class SprayTask:
             # wholly in view (PLANNER_DECISIONS.md §9.7).
             return self._decide(f, crop.crop_id, self.approach.twist(crop, f.t, f.q, f.v_platform))
         servoing = self._servo(f, crop)
+        if self._handing_over:
+            servoing = self._hand_over(f, crop, servoing)
         time_left = self.memory.time_left(crop, f.t, f.v_platform, f.q)
         why = self.target.ready(f.features.s, servoing.s_star, time_left)
         if why is not None and time_left < self.cfg.spray_duration + 0.05:
@@ -359,6 +369,27 @@ class SprayTask:
             self._finish("aborted: timeout", f.t)
             return self._decide(f, crop.crop_id, servoing.v_t)
         return self._decide(f, crop.crop_id, servoing=servoing)
+
+    def _hand_over(self, f: _Frame, crop: CropMemory, servoing: _Servoing) -> _Servoing:
+        """While the leaf's centroid is further than `handover_px` from s*, the rendezvous goes on (time-optimal,
+        braking in time), aimed at the spray pose the eye-in-hand camera sees rather than the scene camera's
+        prediction; then, for good, the visual servo, with a plan made from there."""
+        err = feature_error(f.features.s, servoing.s_star)
+        if np.max(np.abs(err[:2])) <= self.cfg.handover_px:
+            self._handing_over = False
+            self.servo.reset()  # its plan started from the first view: plan anew from here
+            return self._servo(f, crop, servoing.s_star)
+        aim = self.approach.measured_aim(
+            f.features.s,
+            self.target.depth(f.features.enclosing_diameter),
+            self.target.diameter,
+            f.features.stamp,
+            f.t,
+            f.q,
+            f.v_platform,
+        )
+        twist = self.approach.meet(aim, crop, f.t, f.q, f.v_platform)
+        return _Servoing(ServoOutput(twist, servoing.s_star, False, None), servoing.s_star, servoing.v_t)
 
     def _gap(self, f: _Frame, crop: CropMemory) -> Decision:
         """TARGET without usable features: a short gap keeps moving with the crop, nozzle closed; after
@@ -378,7 +409,33 @@ class SprayTask:
             self._enter(ABORT, "target lost during the spray: nozzle closed", f.t, f.events)
             self._finish("aborted: lost target", f.t)
             return self._decide(f, crop.crop_id)
-        return self._spraying(f, crop, self._servo(f, crop))
+        servoing = self._servo(f, crop)
+        off = self._off_the_leaf(f, servoing)
+        if off is not None:
+            # A jolt has thrown the spot off the leaf: this spray cannot be effective any more, so the nozzle
+            # closes (no chemical on the soil) and the leaf is converged on and sprayed anew while its window
+            # allows; an effective spray is one whole spray on target, whatever came before it. Without the time
+            # for another spray the arm goes for the next crop at once.
+            if self.memory.time_left(crop, f.t, f.v_platform, f.q) < self.cfg.spray_duration + self.cfg.hurry_time:
+                self._enter(ABORT, f"spray off the leaf ({off}), no time for another: nozzle closed", f.t, f.events)
+                self._finish("aborted: off the leaf", f.t)
+                return self._next_crop(f)
+            self._sprays += 1
+            self.target.good_frames = 0
+            self._enter(TARGET, f"spray off the leaf ({off}): nozzle closed, converging anew", f.t, f.events)
+            return self._decide(f, crop.crop_id, servoing=servoing)
+        return self._spraying(f, crop, servoing)
+
+    def _off_the_leaf(self, f: _Frame, servoing: _Servoing) -> str | None:
+        """Why this SPRAY frame shows the spot off the leaf (the centroid further than `respray_px` from s*, or
+        the size, i.e. the height, off by more than the height tolerance), or None; never once the crop has had
+        `max_sprays` sprays."""
+        if self.cfg.respray_px <= 0 or self._sprays + 1 >= self.cfg.max_sprays:
+            return None
+        err = feature_error(f.features.s, servoing.s_star)
+        if np.max(np.abs(err[:2])) <= self.cfg.respray_px and abs(err[2]) <= HEIGHT_TOLERANCE * servoing.s_star[2]:
+            return None
+        return f"error {err[0]:+.1f}, {err[1]:+.1f} px, size {err[2]:+.1f} px"
 
     def _spraying(self, f: _Frame, crop: CropMemory, servoing: _Servoing) -> Decision:
         """The nozzle open for `spray_duration`, then RELEASE: the crop is sprayed."""
@@ -388,12 +445,14 @@ class SprayTask:
             return self._decide(f, crop.crop_id, servoing=servoing)
         return self._decide(f, crop.crop_id, servoing=servoing, nozzle_open=True)
 
-    def _servo(self, f: _Frame, crop: CropMemory) -> _Servoing:
+    def _servo(self, f: _Frame, crop: CropMemory, s_star=None) -> _Servoing:
         """The visual servo's twist on the leaf's (valid) features towards its s*, the crop's velocity fed
-        forward."""
+        forward. `s_star`: this frame's, when already computed (its computation averages the leaf's shape over
+        its first frames: once per frame)."""
         s, enclosing = f.features.s, f.features.enclosing_diameter
         T_cam = self.robot_arm.camera_in_base(f.q)
-        s_star = self.target.s_star(s, enclosing, crop.diameter, T_cam[2, 3] - crop.position[2])
+        if s_star is None:
+            s_star = self.target.s_star(s, enclosing, crop.diameter, T_cam[2, 3] - crop.position[2])
         depth = self.target.depth(enclosing)
         v_c = np.zeros(3) if f.v_camera is None else np.asarray(f.v_camera, dtype=float)[:3]
         v_t = T_cam[:3, :3].T @ -f.v_platform

@@ -263,8 +263,16 @@ def startup_needs(
     )
 
 
+def startup_wanted(needs: StartupNeeds) -> bool:
+    """Whether the first frame waits for anything: ack topics (then an image subscriber too), the recorder, the
+    observer nodes or the links. Free-run without any of them starts at once."""
+    return bool(needs.acks or needs.wait_for_recorder or needs.observers or needs.links)
+
+
 def startup_ready(needs: StartupNeeds, graph: StartupGraph, bad_acks: Iterable[str] = ()) -> bool:
-    """Whether the graph is ready for the first frame; `bad_acks`: ack topics whose type cannot acknowledge."""
+    """Whether the graph is ready for the first frame; `bad_acks`: ack topics whose type cannot acknowledge. An
+    image subscriber is awaited only with ack topics (a lockstep loop answers the images); free-run waits only for
+    what it was asked to."""
     ready = all(graph.count_publishers(t) > 0 for t in needs.acks)
     if needs.wait_for_recorder:
         # A recording must hold the whole run: its first frame included.
@@ -278,7 +286,7 @@ def startup_ready(needs: StartupNeeds, graph: StartupGraph, bad_acks: Iterable[s
     bad = set(bad_acks)
     raw = [t for t in needs.acks if t != needs.control_topic and t not in bad]
     ready = ready and all(graph.raw_ack_matched(t) for t in raw)
-    return ready and graph.image_subscribed()
+    return ready and (not needs.acks or graph.image_subscribed())
 
 
 def wait_until(

@@ -49,7 +49,16 @@ from tf2_msgs.msg import TFMessage
 from . import truth_messages as tm
 from .commands import CommandTiming, joint_velocities
 from .config import SimulatorConfig
-from .lockstep import RECORDER_MISSES, AckGate, ack_topics, run_pipelined, startup_needs, startup_ready, wait_until
+from .lockstep import (
+    RECORDER_MISSES,
+    AckGate,
+    ack_topics,
+    run_pipelined,
+    startup_needs,
+    startup_ready,
+    startup_wanted,
+    wait_until,
+)
 from .nozzle import NozzleValve
 from .pacing import RealtimePacer, RenderLead, next_action
 from .ros_io import CommandReader, NodeGraph, Outbox, RawAckSubscriptions, SceneWorker
@@ -191,9 +200,9 @@ class SimulatorNode(Node):
         self.gate.ack(topic, stamp_ns)
 
     def _wait_startup(self) -> None:
-        """Lockstep: wait until the ack topics have publishers and the hand image a subscriber (bounded)."""
-        if not self.gate.frame_topics:
-            return
+        """Lockstep: wait until the ack topics have publishers and the hand image a subscriber, and for the
+        recorder, the nodes and the links asked for (bounded); free-run (no ack topics) only for the latter: a
+        short free-run would otherwise be over before a slow discovery has matched its observers."""
         p = self.p
         needs = startup_needs(
             self.gate.topics,
@@ -204,6 +213,8 @@ class SimulatorNode(Node):
             p.startup_wait_for_nodes,
             p.startup_wait_for_topics,
         )
+        if not startup_wanted(needs):
+            return
         graph = NodeGraph(self, self.raw_acks, self.pub_hand)
         if not wait_until(lambda: startup_ready(needs, graph, self.raw_acks.bad), p.startup_timeout, self.running):
             self.ack_diag.warn("startup: ack publishers or image subscribers still missing; starting anyway")
