@@ -33,7 +33,7 @@ def _band(label: str) -> tuple[float, float]:
 
 def plot_rates(cells: list[dict], paper: dict, path) -> Path:
     """Effective rate (%) against the band's mid speed (mm/s) per method, the band as a horizontal bar; the
-    paper's figures as hollow markers."""
+    paper's figures as hollow markers; the bands' kinematic ceiling (the cells' `ceiling_rate`) dotted."""
     fig, ax = plt.subplots(figsize=(10, 4.8), layout="constrained")
     for m in dict.fromkeys(c["method"] for c in cells):
         sel = sorted((c for c in cells if c["method"] == m), key=lambda c: _band(c["band"]))
@@ -56,6 +56,18 @@ def plot_rates(cells: list[dict], paper: dict, path) -> Path:
                 color=COLORS.get(m),
                 label=f"{LABELS.get(m, m)} (paper, Table 1)",
             )
+    # the kinematic ceiling of the bands (the same rows for every method): what no controller on this arm exceeds
+    ceiling = {c["band"]: c["ceiling_rate"] for c in cells if c.get("ceiling") is not None}
+    if ceiling:
+        bands = sorted(ceiling, key=_band)
+        ax.plot(
+            [1000 * np.mean(_band(b)) for b in bands],
+            [ceiling[b] for b in bands],
+            ls=":",
+            marker="^",
+            color="0.4",
+            label="kinematic ceiling (this arm, instant convergence)",
+        )
     ax.set_xlabel("speed of the robot along the row (mm/s; horizontal bar: the speed band of the runs)")
     ax.set_ylabel("effective sprays (% of the leaves)")
     ax.set_ylim(-3, 103)  # fixed: a rate, compared between methods and with the paper
