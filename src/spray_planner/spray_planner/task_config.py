@@ -88,8 +88,6 @@ class TaskConfig:
     rendezvous_accel: float = setting(1.2, "braking of the rendezvous", unit="m/s²", range=(0.1, 10.0))
     # 12 with the hand-over (§9.10): the rendezvous then converges on the leaf itself; 6 before
     rendezvous_gain: float = setting(12.0, "linear zone of the rendezvous near its aim", unit="1/s", range=(0.1, 50.0))
-    # the measured latency (`measured_latency`, set by the shell: the frame -> command time plus the driver's
-    # measured command -> effect delay) once there is one; `latency` until then
     # The rendezvous goes on in TARGET, aimed by the eye-in-hand camera's view of the leaf, while the centroid is
     # further than this from s*; the servo then converges the rest (PLANNER_DECISIONS.md §9.10)
     handover_px: float = setting(
@@ -108,6 +106,8 @@ class TaskConfig:
         range=(0.0, 500.0),
     )
     max_sprays: int = 3  # sprays per crop, the ones cut short by `respray_px` included
+    # the measured latency (`measured_latency`, set by the shell: the frame -> command time plus the driver's
+    # measured command -> effect delay) once there is one; `latency` until then
     measure_latency: bool = setting(
         True, "use the measured frame -> effect latency for the rendezvous' prediction (`latency` until there is one)"
     )
