@@ -199,8 +199,8 @@ class RunSpec:
         return merge_scenario(run, self.extra_scenario) if self.extra_scenario else run
 
 
-def converge_times(events) -> dict[int, float]:
-    """Per leaf id: seconds from the last TARGET entry to the first SPRAY entry (leaves that reached SPRAY)."""
+def _first_sprays(events) -> dict[int, tuple[float, float]]:
+    """Per leaf id that reached SPRAY: (its last TARGET entry before its first SPRAY entry, that SPRAY entry)."""
     target_since, out = {}, {}
     for t, state, _crop, leaf, _reason in events:
         if leaf < 0:
@@ -208,8 +208,13 @@ def converge_times(events) -> dict[int, float]:
         if state == "TARGET":
             target_since[leaf] = t
         elif state == "SPRAY" and leaf not in out and leaf in target_since:
-            out[leaf] = float(t - target_since[leaf])
+            out[leaf] = (target_since[leaf], t)
     return out
+
+
+def converge_times(events) -> dict[int, float]:
+    """Per leaf id: seconds from the last TARGET entry to the first SPRAY entry (leaves that reached SPRAY)."""
+    return {leaf: float(sprayed - since) for leaf, (since, sprayed) in _first_sprays(events).items()}
 
 
 def whole_view_times(events, image_path) -> dict[int, tuple[float, float]]:
@@ -217,14 +222,7 @@ def whole_view_times(events, image_path) -> dict[int, tuple[float, float]]:
     SPRAY entry, the centroid's distance from s* in that frame, px). That frame is the first with an s* in
     `closed_loop`'s image path: the end of the rendezvous (with `handover_px`, of its part on the scene camera's
     prediction). The rest of the time to converge is the leaf sweeping into view, its blob cut by the border."""
-    target_since, spray_at = {}, {}
-    for t, state, _crop, leaf, _reason in events:
-        if leaf < 0:
-            continue
-        if state == "TARGET":
-            target_since[leaf] = t
-        elif state == "SPRAY" and leaf not in spray_at and leaf in target_since:
-            spray_at[leaf] = (target_since[leaf], t)
+    spray_at = _first_sprays(events)
     first: dict = {}
     for t, state, leaf, x, y, xs, ys in image_path:
         if state == "TARGET" and leaf in spray_at and spray_at[leaf][0] <= t <= spray_at[leaf][1]:
