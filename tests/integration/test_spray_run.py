@@ -221,7 +221,9 @@ def assert_safe(results: dict, text: str, nozzle_opened: bool = True) -> None:
         f"a joint reached its hard stop (margin 0 at {at_stop} s into the run; simulator joint_limit_hits "
         f"{status.get('joint_limit_hits')})\n{text}"
     )
-    assert status.get("stale_commands") == 0, (f"{status.get('stale_commands')} stale commands executed", text)
+    # what the stack sent stale: executed, or refused by the arm's controller (which would hide it otherwise)
+    stale_sent = (status.get("stale_commands"), status.get("stale_commands_refused"))
+    assert stale_sent == (0, 0), (f"stale commands sent (executed, refused by the arm): {stale_sent}", text)
     if nozzle_opened:
         assert results["nozzle_open_checks"] > 0, text  # the check ran while the nozzle was open
     assert results["nozzle_open_without_target"] == 0, (results["nozzle_open_without_target_events"], text)

@@ -133,7 +133,7 @@ def test_halt_drops_queued_commands_and_stops_at_once():
 
 
 def test_commands_acting_on_stale_frames_are_counted_unless_they_brake():
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0, refuse_stale_commands=False))
     arm.stale_after_ns = 67 * MS
     arm.push_command(10 * MS, [0.5, 0.0, 0.0, 0.0], stamp_ns=0)  # 10 ms after its frame: fresh
     arm.push_command(100 * MS, [0.8, 0.0, 0.0, 0.0], stamp_ns=20 * MS)  # 80 ms after: stale, speeds up
@@ -148,7 +148,7 @@ def test_a_command_below_the_coasting_speed_after_a_watchdog_stop_brakes():
     """After the watchdog zeroed the command, the joint still coasts: an old-stamped command slower than that
     motion (and than the last command received) slows it down (braking), one faster than both speeds it up
     again (stale)."""
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=0.05))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=0.05, refuse_stale_commands=False))
     arm.stale_after_ns = 67 * MS
     for t in range(0, 320, 20):  # fresh commands every 20 ms: at 0.8 rad/s by 300 ms
         arm.push_command(t * MS, [0.8, 0.0, 0.0, 0.0], stamp_ns=max(t - 20, 0) * MS)
@@ -166,7 +166,7 @@ def test_a_command_below_the_coasting_speed_after_a_watchdog_stop_brakes():
 def test_a_realtime_command_is_judged_by_when_it_was_sent():
     """Sent 50 ms after its frame, it reached the arm 30 ms later (the receiver's delay): not stale, but it acts
     when it arrives; sent 70 ms after its frame it is stale however fast it arrives."""
-    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0))
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0, refuse_stale_commands=False))
     arm.stale_after_ns = 67 * MS
     arm.push_command(80 * MS, [0.5, 0.0, 0.0, 0.0], stamp_ns=0, sent_ns=50 * MS)
     run(arm, 79 * MS)
@@ -176,6 +176,27 @@ def test_a_realtime_command_is_judged_by_when_it_was_sent():
     arm.push_command(101 * MS, [0.8, 0.0, 0.0, 0.0], stamp_ns=30 * MS, sent_ns=100 * MS)
     run(arm, 110 * MS)
     assert arm.stale_commands == 1 and abs(arm.stale_ages[0] - 0.070) < 1e-9
+
+
+def test_the_controller_refuses_a_stale_command_and_brakes_instead():
+    """The default: a command sent 80 ms after its frame that would speed the joint up is refused (counted, never
+    in effect: the joint slows down from there); a stale-stamped command that only brakes still acts, and so
+    does the next fresh one."""
+    arm = ArmDynamics(Q_MID, ArmDynamicsConfig(encoder_noise=0.0, command_timeout=1.0))
+    arm.stale_after_ns = 67 * MS
+    arm.push_command(0, [0.5, 0.0, 0.0, 0.0], stamp_ns=0, sent_ns=10 * MS)
+    run(arm, 200 * MS)
+    moving = float(arm.qd[0])
+    assert moving > 0.45
+    arm.push_command(200 * MS, [1.0, 0.0, 0.0, 0.0], stamp_ns=120 * MS, sent_ns=200 * MS)  # 80 ms: stale
+    _, qd = run(arm, 300 * MS, record=True)
+    assert arm.stale_refused == 1 and arm.stale_commands == 0
+    assert not np.any(arm.command) and np.all(np.diff(qd[:, 0]) <= 1e-12) and arm.qd[0] < moving
+    arm.push_command(300 * MS, [0.0, 0.0, 0.0, 0.0], stamp_ns=200 * MS, sent_ns=300 * MS)  # stale, brakes: acts
+    arm.push_command(310 * MS, [0.3, 0.0, 0.0, 0.0], stamp_ns=290 * MS, sent_ns=310 * MS)  # fresh
+    run(arm, 320 * MS)
+    assert arm.command[0] == 0.3 and arm.stale_refused == 1 and arm.stale_commands == 0
+    assert abs(arm.stale_ages[0] - 0.080) < 1e-9
 
 
 def test_braking_time_is_the_time_to_rest_under_a_zero_command():

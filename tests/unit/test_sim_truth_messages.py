@@ -125,12 +125,15 @@ def test_running_status_says_what_happened_since_the_last_one():
     assert tm.running_status(stats, seen)[:2] == ("ok", "running")
     stats.dropped["scene"] += 2
     level, message, seen = tm.running_status(stats, seen)
-    assert level == "warn" and "dropped" in message and seen == {"stalls": 0, "dropped": 2}
+    assert level == "warn" and "dropped" in message and seen == {"stalls": 0, "dropped": 2, "stale": 0}
     assert tm.running_status(stats, seen)[0] == "ok"  # nothing new
     stats.stalls += 1
     stats.dropped["hand"] += 1
     level, message, seen = tm.running_status(stats, seen)
-    assert level == "error" and "stalled" in message and seen == {"stalls": 1, "dropped": 3}
+    assert level == "error" and "stalled" in message and seen == {"stalls": 1, "dropped": 3, "stale": 0}
+    level, message, seen = tm.running_status(stats, seen, stale_commands=1)
+    assert level == "error" and "stale" in message and seen["stale"] == 1
+    assert tm.running_status(stats, seen, stale_commands=1)[0] == "ok"
 
 
 def test_status_values(sim):

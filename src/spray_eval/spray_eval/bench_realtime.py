@@ -11,8 +11,9 @@ constant) x condition, each `--runs` runs of `--leaves` leaves on the rows of se
 Each run is `spray_run --mode realtime` (the shipped graph and configuration, with `--set` overrides passed
 through, no recording), judged by its evaluator from the simulator's truth. Reported per cell, beside the
 in-process lockstep closed loop on the same seeds, speed and leaves (`closed_loop.run`, the same configuration):
-the effective rate; the joints' hard-stop hits and the stale commands executed (both the simulator's own counts: a
-stale command is sent more than two frame periods after its frame and does more than brake); the hand frames dropped
+the effective rate; the joints' hard-stop hits, the stale commands executed and those the arm's controller refused
+(the simulator's own counts: a stale command is sent more than two frame periods after its frame and does more than
+brake; the simulated arm refuses them unless `--set simulator.refuse_stale_commands=false`); the hand frames dropped
 (the simulator could not produce them in time) and its stalls; the end-to-end latency, the image's exposure stamp
 to the arrival of the first joint command answering it at the arm (median of the runs' medians and the largest
 p99); the simulator's real-time factor (sim time over wall time: 1.0 when it keeps the wall clock).
@@ -173,6 +174,7 @@ def realtime_run(run: RtRun, domain: int, out: Path, overrides: list[str], timeo
         sprayed=int(s.get("sprayed", 0)),
         hits=_num(st.get("joint_limit_hits")),
         stale=_num(st.get("stale_commands")),
+        stale_refused=_num(st.get("stale_commands_refused", 0)),
         hand_frames=_num(st.get("hand_frames")),
         dropped=_num(st.get("hand_frames_dropped")),
         sim_stalls=_num(st.get("stalls")),
@@ -231,8 +233,8 @@ def markdown(rows: list[dict], refs: dict, meta: dict) -> str:
         f"{meta['argv']}",
         "",
         "| method | speed (m/s) | condition | effective realtime | lockstep | difference (points) | hard-stop "
-        "hits | stale commands executed | hand frames dropped | simulator stalls | latency median / p99 (ms) "
-        "| real-time factor |",
+        "hits | stale commands executed / refused by the arm | hand frames dropped | simulator stalls | latency "
+        "median / p99 (ms) | real-time factor |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for method in meta["methods"]:
@@ -251,7 +253,8 @@ def markdown(rows: list[dict], refs: dict, meta: dict) -> str:
                 p99 = np.nanmax([r["latency_p99_ms"] for r in sel])
                 lines.append(
                     f"| {method} | {speed:.3f} | {cond} | {_pct(k, n)} | {_pct(rk, rn)} | {diff:+.0f} | "
-                    f"{sum(r['hits'] for r in sel):.0f} | {sum(r['stale'] for r in sel):.0f} | "
+                    f"{sum(r['hits'] for r in sel):.0f} | {sum(r['stale'] for r in sel):.0f} / "
+                    f"{sum(r.get('stale_refused', 0) for r in sel):.0f} | "
                     f"{dropped:.0f} of {frames:.0f} ({100.0 * dropped / max(frames, 1):.1f} %) | "
                     f"{sum(r['sim_stalls'] for r in sel):.0f} "
                     f"(longest {np.nanmax([r['longest_stall_ms'] for r in sel]):.0f} ms) | "
@@ -333,7 +336,8 @@ def main(argv=None) -> int:
             (
                 f"{row.get('effective', '-')}/{row.get('leaves', '-')} effective (lockstep "
                 f"{refs[(run.method, run.speed, run.seed)]['effective']}), hits {row.get('hits', '-')}, stale "
-                f"{row.get('stale', '-')}, dropped {row.get('dropped', '-')}, latency "
+                f"{row.get('stale', '-')} (refused {row.get('stale_refused', '-')}), dropped "
+                f"{row.get('dropped', '-')}, latency "
                 f"{row.get('latency_median_ms', float('nan')):.1f}/{row.get('latency_p99_ms', float('nan')):.1f} "
                 f"ms, load {row['load']:.1f}"
             )

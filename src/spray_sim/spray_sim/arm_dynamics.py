@@ -7,15 +7,17 @@ until their effective time (the latency model), and the arm stops (command -> 0)
 `command_timeout`, as real drivers do (50 ms: a dead or stalled controller must not keep the arm going). The
 published positions carry Gaussian encoder noise. Time is integer nanoseconds. No ROS.
 
-What the arm saw is kept for the audit (tests, the benchmark): each watchdog stop and each return to rest as
-(kind, time) in `events`, and the commands that acted on stale information: a command stamped with the frame it
-answers that was sent (realtime: its DDS source timestamp; else: takes effect) more than `stale_after` after that
-stamp and does not merely brake (some joint speeds up or reverses against both the last command received and its
-own motion) is counted in `stale_commands`. Braking commands (a driver's deceleration to zero after its inputs
-stopped) carry an old stamp by nature and are no stale control. A realtime command is judged by when it was sent:
-the time it then takes to reach the physics is the simulator's own (its process starved on a loaded machine, which
-a real arm's controller is not: measured apart, the simulator's command_receive_delay figures); it still acts
-when it arrives.
+What the arm saw is kept for the audit (tests, the benchmark): each watchdog stop and each return to rest as (kind,
+time) in `events`, and the commands that acted on stale information: a command stamped with the frame it answers
+that was sent (realtime: its DDS source timestamp; else: takes effect) more than `stale_after` after that stamp and
+does not merely brake (some joint speeds up or reverses against both the last command received and its own motion)
+is a stale command. The arm's controller refuses it and brakes instead (`refuse_stale_commands`, counted in
+`stale_refused`: the one check a sender stalled between its own age check and the write cannot escape); with the
+refusal off it acts and is counted in `stale_commands` (executed). Braking commands (a driver's deceleration to zero
+after its inputs stopped) carry an old stamp by nature and are no stale control. A realtime command is judged by
+when it was sent: the time it then takes to reach the physics is the simulator's own (its process starved on a
+loaded machine, which a real arm's controller is not: measured apart, the simulator's command_receive_delay
+figures); it still acts when it arrives.
 """
 
 from __future__ import annotations
@@ -40,6 +42,11 @@ class ArmDynamicsConfig:
     )
     encoder_noise: float = setting(
         0.0005, "std of the published joint positions (0: off)", unit="rad", range=(0.0, 0.1)
+    )
+    refuse_stale_commands: bool = setting(
+        True,
+        "the arm's controller refuses a command sent later than stale_command_age after the frame it answers "
+        "(unless it only brakes) and brakes instead",
     )
     velocity_noise: float = 0.0  # rad/s, std of the published velocities
     qd_max: tuple = tuple(QD_MAX)
@@ -116,8 +123,9 @@ class ArmDynamics:
         self.timeouts = 0  # times the watchdog stopped the arm
         self.limit_hits = 0  # integration steps that ended on a hard stop while pushing into it
         self.stale_after_ns: int | None = None  # see the module docstring; None: not checked
-        self.stale_commands = 0
-        self.stale_ages: list[float] = []  # s from frame to effect of the stale commands (the first 100)
+        self.stale_commands = 0  # stale commands executed (refuse_stale_commands off)
+        self.stale_refused = 0  # stale commands the controller refused (refuse_stale_commands on)
+        self.stale_ages: list[float] = []  # s from frame to judgement of the stale commands (the first 100)
         self.halts = 0  # forced stops (halt)
         self.events: list[tuple[str, int]] = []  # ("watchdog" | "halt" | "rest", t_ns), bounded
         self._timed_out = True
@@ -161,9 +169,14 @@ class ArmDynamics:
                 and judged - stamp > self.stale_after_ns
                 and not self._is_braking(v)
             ):
-                self.stale_commands += 1
                 if len(self.stale_ages) < 100:
                     self.stale_ages.append((judged - stamp) * 1e-9)
+                if self.config.refuse_stale_commands:
+                    # the sender was late (stalled between its own age check and the write): brake, not act
+                    self.stale_refused += 1
+                    self.command = np.zeros(4)
+                    continue
+                self.stale_commands += 1
             self.command = self.last_received = v
             self.last_command_ns = t
             self._timed_out = False

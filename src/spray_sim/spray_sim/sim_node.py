@@ -292,7 +292,9 @@ class SimulatorNode(Node):
         if now < self._next_status:
             return
         self._next_status = now + self.p.status_period
-        level, message, self._status_seen = tm.running_status(self.pacer.stats, self._status_seen)
+        level, message, self._status_seen = tm.running_status(
+            self.pacer.stats, self._status_seen, self.sim.arm.stale_commands + self.sim.arm.stale_refused
+        )
         self._status(level, message, now - wall0)
         self.publish_leaves()
 
@@ -368,7 +370,7 @@ class SimulatorNode(Node):
         self.timing.wall_start_ns = time.time_ns()
         wall0 = time.monotonic()
         self._next_status = wall0 + self.p.status_period
-        self._status_seen = {"stalls": 0, "dropped": 0}
+        self._status_seen = {"stalls": 0, "dropped": 0, "stale": 0}
         reason = (self._run_lockstep if self.lockstep else self._run_realtime)(wall0)
         if self._scene_worker is not None:
             self._scene_worker.stop()

@@ -179,16 +179,19 @@ def event_message(t_ns: int, stamp, kind: str, text: str, values: dict, hardware
     return msg
 
 
-def running_status(pacing, seen: dict) -> tuple[str, str, dict]:
-    """(level, message, counts seen) of a periodic status: an error when the simulator stalled since the last
-    one, a warning when it dropped camera frames (`pacing`: `pacing.PacingStats`)."""
+def running_status(pacing, seen: dict, stale_commands: int = 0) -> tuple[str, str, dict]:
+    """(level, message, counts seen) of a periodic status: an error when the simulator stalled or the arm got a
+    stale command (executed or refused: the controller answered a frame too old) since the last one, a warning
+    when it dropped camera frames (`pacing`: `pacing.PacingStats`)."""
     dropped = pacing.dropped["hand"] + pacing.dropped["scene"]
     level, message = "ok", "running"
     if pacing.stalls > seen["stalls"]:
         level, message = "error", "running: the simulator stalled (see the realtime status)"
+    elif stale_commands > seen.get("stale", 0):
+        level, message = "error", "running: the arm got stale commands (see stale_commands, stale_commands_refused)"
     elif dropped > seen["dropped"]:
         level, message = "warn", "running: camera frames dropped (the simulator could not keep up)"
-    return level, message, {"stalls": pacing.stalls, "dropped": dropped}
+    return level, message, {"stalls": pacing.stalls, "dropped": dropped, "stale": stale_commands}
 
 
 def status_values(
@@ -215,6 +218,7 @@ def status_values(
         platform_x=float(sim.platform.profile.distance(sim.t)),
         lockstep_halts=stats["lockstep_halts"],
         stale_commands=sim.arm.stale_commands,
+        stale_commands_refused=sim.arm.stale_refused,
         stale_command_age_ms_max=max(sim.arm.stale_ages, default=0.0) * 1e3,
         stale_command_ages_ms=" ".join(f"{a * 1e3:.0f}" for a in sim.arm.stale_ages[:20]),
         hand_frames_dropped=pacing.dropped["hand"],
