@@ -4,9 +4,10 @@ the shipped graph composes them) fed by a player from a recorded run; publicatio
 the first joint command answering it.
 
     scripts/run.sh python scripts/measure_chain_latency.py [--bag out/runs/<run>/bag] [--seconds 20]
-        [--rounds 2] [--set planner.servo_gain=12 ...] [--domain 94]
+        [--rounds 2] [--set planner.servo_gain=12 ...] [--domain 94] [--hand-encodings rgb8,bayer_rggb8]
 
-Without --bag a short lockstep spray run is recorded first (3 leaves; the hand camera, its camera_info, the joint
+Without --bag a short lockstep spray run is recorded first, one per `--hand-encodings` (rgb8, the shipped camera;
+bayer_rggb8, a machine-vision camera's raw mosaic: a third of the bytes; rounds alternate between them) (3 leaves; the hand camera, its camera_info, the joint
 states, the crops and the platform velocity are what the chain reads). The chain runs under the shipped launcher
 (`scripts/launch.py`, realtime mode, every node but the control chain disabled), as in the realtime graph. The
 player is this script: `--window` s of the bag held in memory (decompressing the bag's chunks, camera frames of
@@ -64,8 +65,9 @@ PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
 TARGETS = {"median_ms": 3.0, "p99_ms": 10.0}
 
 
-def record_bag(out: Path, domain: int) -> Path:
-    """A short lockstep spray run with every topic recorded; returns its bag directory."""
+def record_bag(out: Path, domain: int, hand_encoding: str = "rgb8") -> Path:
+    """A short lockstep spray run with every topic recorded (the hand camera in `hand_encoding`); returns its bag
+    directory."""
     argv = [
         sys.executable,
         "-m",
@@ -83,6 +85,8 @@ def record_bag(out: Path, domain: int) -> Path:
         "row.first_leaf_x=0.7",
         "--set",  # raw images: the chain is fed the recorded sensor_msgs/Image bytes (the graph records JPEG)
         "record_options.images=[--image-format, raw]",
+        "--set",
+        f"simulator.hand_encoding={hand_encoding}",
     ]
     subprocess.run(argv, env=child_env(domain), check=True, capture_output=True, text=True, timeout=600)
     bags = sorted(out.glob("*_spray_run*/bag"))
@@ -291,47 +295,68 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=float, default=8.0, help="s of the bag held in memory and looped")
     ap.add_argument("--domain", type=int, default=94)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="launcher override")
+    ap.add_argument(
+        "--hand-encodings",
+        default="rgb8",
+        help="comma-separated hand camera encodings (rgb8, bayer_rggb8): a bag recorded with each (unless --bag), "
+        "their rounds alternated, each summarised and the ratio of medians to the first",
+    )
     args = ap.parse_args(argv)
+    encodings = [e.strip() for e in args.hand_encodings.split(",") if e.strip()]
+    if args.bag and len(encodings) > 1:
+        ap.error("--bag holds one encoding: give it alone, or record (no --bag) to compare --hand-encodings")
     work = Path(tempfile.mkdtemp(prefix="chain_latency_"))
-    bag = Path(args.bag) if args.bag else record_bag(work / "recorded", args.domain)
-    window = load_window(bag, args.window)
-    print(
-        f"measure_chain_latency: bag {bag} ({len(window)} messages over {args.window:g} s, looped), "
-        f"{args.rounds} rounds x {args.seconds:g} s",
-        flush=True,
-    )
-    pooled, images, unanswered, cpus, loads = [], 0, 0, [], [os.getloadavg()[0]]
+    bags = {e: Path(args.bag) if args.bag else record_bag(work / f"recorded_{e}", args.domain, e) for e in encodings}
+    windows = {e: load_window(b, args.window) for e, b in bags.items()}
+    for e, b in bags.items():
+        print(
+            f"measure_chain_latency: hand camera {e}: bag {b} ({len(windows[e])} messages over {args.window:g} s, "
+            f"looped), {args.rounds} rounds x {args.seconds:g} s",
+            flush=True,
+        )
+    pooled = {e: [] for e in encodings}
+    images, unanswered, cpus = dict.fromkeys(encodings, 0), dict.fromkeys(encodings, 0), {e: [] for e in encodings}
+    loads = [os.getloadavg()[0]]
     for r in range(args.rounds):
-        res = one_round(bag, window, args.seconds, args.domain, work / f"round{r}", args.set)
-        pooled += res["latency_ms"]
-        images += res["images"]
-        unanswered += res["unanswered"]
-        cpus.append(res["cpu"])
-        loads.append(os.getloadavg()[0])
-        lat = np.array(res["latency_ms"])
-        stages = ", ".join(f"{k} {np.median(v):.2f}/{np.percentile(v, 99):.2f}" for k, v in res["stages"].items() if v)
+        for e in encodings:
+            res = one_round(bags[e], windows[e], args.seconds, args.domain, work / f"round{r}_{e}", args.set)
+            pooled[e] += res["latency_ms"]
+            images[e] += res["images"]
+            unanswered[e] += res["unanswered"]
+            cpus[e].append(res["cpu"])
+            loads.append(os.getloadavg()[0])
+            lat = np.array(res["latency_ms"])
+            stages = ", ".join(
+                f"{k} {np.median(v):.2f}/{np.percentile(v, 99):.2f}" for k, v in res["stages"].items() if v
+            )
+            print(
+                f"  round {r + 1} ({e}): {len(lat)} frames, median {np.median(lat):.2f} ms, p99 "
+                f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s; "
+                f"stages (median/p99 ms): {stages}",
+                flush=True,
+            )
+            print(
+                "    driver statuses: "
+                + "; ".join(f"{n} x {s} {r}" for (s, r), n in sorted(res["statuses"].items(), key=lambda kv: -kv[1])),
+                flush=True,
+            )
+    medians = {}
+    for e in encodings:
+        lat = np.array(pooled[e])
+        med, p99 = float(np.median(lat)), float(np.percentile(lat, 99))
+        medians[e] = med
         print(
-            f"  round {r + 1}: {len(lat)} frames, median {np.median(lat):.2f} ms, p99 "
-            f"{np.percentile(lat, 99):.2f} ms, {res['unanswered']} unanswered, chain CPU {res['cpu']:.2f} s/s; "
-            f"stages (median/p99 ms): {stages}",
-            flush=True,
+            f"chain alone, hand camera {e} (publication of the hand image -> joint command): median {med:.2f} ms, "
+            f"p99 {p99:.2f} ms, max {lat.max():.2f} ms over {len(lat)} frames ({unanswered[e]} of {images[e]} "
+            f"unanswered); chain CPU {np.nanmean(cpus[e]):.2f} s/s; load average {min(loads):.1f}-{max(loads):.1f} "
+            "(2 cores)"
         )
         print(
-            "    driver statuses: "
-            + "; ".join(f"{n} x {s} {r}" for (s, r), n in sorted(res["statuses"].items(), key=lambda kv: -kv[1])),
-            flush=True,
+            f"  targets: median <= {TARGETS['median_ms']} ms {'met' if med <= TARGETS['median_ms'] else 'NOT met'}, "
+            f"p99 <= {TARGETS['p99_ms']} ms {'met' if p99 <= TARGETS['p99_ms'] else 'NOT met'}"
         )
-    lat = np.array(pooled)
-    med, p99 = float(np.median(lat)), float(np.percentile(lat, 99))
-    print(
-        f"chain alone (publication of the hand image -> joint command): median {med:.2f} ms, p99 {p99:.2f} ms, "
-        f"max {lat.max():.2f} ms over {len(lat)} frames ({unanswered} of {images} unanswered); chain CPU "
-        f"{np.nanmean(cpus):.2f} s/s; load average {min(loads):.1f}-{max(loads):.1f} (2 cores)"
-    )
-    print(
-        f"targets: median <= {TARGETS['median_ms']} ms {'met' if med <= TARGETS['median_ms'] else 'NOT met'}, "
-        f"p99 <= {TARGETS['p99_ms']} ms {'met' if p99 <= TARGETS['p99_ms'] else 'NOT met'}"
-    )
+    for e in encodings[1:]:
+        print(f"ratio of medians {e} / {encodings[0]}: {medians[e] / medians[encodings[0]]:.2f}")
     return 0
 
 

@@ -12,7 +12,7 @@ import pytest
 from sensor_msgs.msg import Image
 
 from spray_core.ros.compressed_image import compress_image, decompress_image
-from spray_core.ros.conversions import image_to_array
+from spray_core.ros.conversions import ImageFormatError, array_to_image, image_to_array
 
 RNG = np.random.default_rng(7)
 
@@ -96,6 +96,20 @@ def test_bayer_recovers_the_colours(pattern):
     inner = (slice(2, -2), slice(2, -2))  # demosaicing guesses at the border
     err = np.abs(out[inner] - rgb[inner].astype(int))
     assert err.max() <= 2, f"bayer_{pattern}8: max error {err.max()} (a wrong pattern swaps channels: ~150)"
+
+
+@pytest.mark.parametrize("pattern", ["rggb", "bggr", "gbrg", "grbg"])
+def test_array_to_image_writes_the_bayer_mosaic(pattern):
+    """What the simulator's hand camera sends with `hand_encoding: bayer_rggb8`: the mosaic of the definition
+    above, a byte per pixel; odd sizes and grey input are refused."""
+    rgb = RNG.integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    msg = array_to_image(rgb, f"bayer_{pattern}8", stamp=5, frame_id="cam")
+    assert (msg.encoding, msg.width, msg.height, msg.step, msg.header.frame_id) == (f"bayer_{pattern}8", 8, 6, 8, "cam")
+    np.testing.assert_array_equal(np.frombuffer(msg.data, np.uint8).reshape(6, 8), mosaic(rgb, pattern))
+    with pytest.raises(ImageFormatError, match="even"):
+        array_to_image(rgb[:5], f"bayer_{pattern}8")
+    with pytest.raises(ImageFormatError, match="RGB"):
+        array_to_image(rgb[:, :, 0], f"bayer_{pattern}8")
 
 
 @pytest.mark.parametrize("encoding", ["yuv422", "bayer_rggb8"])

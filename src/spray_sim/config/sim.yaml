@@ -34,5 +34,6 @@ simulator:
     pixel_noise: true              # Gaussian, sigma from the scenario
     motion_blur: true              # along the camera motion during the exposure
     publish_scene_camera: true     # false: the scene camera is not even rendered
+    hand_encoding: rgb8            # rgb8 | bayer_rggb8 (a third of the bytes to send; the extractor demosaics)
     opencv_threads: 2              # cv2 threads for rendering (2 measured faster than 1 in lockstep)
     status_period: 1.0             # wall s

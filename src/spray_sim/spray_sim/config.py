@@ -81,6 +81,11 @@ class SimulatorConfig:
         unit="s",
         range=(0.001, 10.0),
     )
+    hand_encoding: str = setting(
+        "rgb8",
+        "the hand camera's image encoding (bayer_rggb8: a machine-vision camera's raw mosaic, a third of the bytes)",
+        choices=("rgb8", "bayer_rggb8"),
+    )
     opencv_threads: int = setting(2, "cv2.setNumThreads for rendering (0: OpenCV's default)", range=(0, 16))
     status_period: float = setting(1.0, "wall time between /diagnostics status reports", unit="s", range=(0.05, 60.0))
 

@@ -258,7 +258,7 @@ class SimulatorNode(Node):
         t0 = time.perf_counter()
         with self._cond:  # the commands queued so far are in the image
             img = self.sim.render_hand_ahead(t_ns)
-        info, msg = tm.camera_messages(self.sim, "hand", img, self._stamp(t_ns))
+        info, msg = tm.camera_messages(self.sim, "hand", img, self._stamp(t_ns), self.p.hand_encoding)
         self._ahead = (t_ns, (serialize_message(info), serialize_message(msg)))
         self.render_lead.record((time.perf_counter() - t0) * 1e3)
 
@@ -267,7 +267,7 @@ class SimulatorNode(Node):
         if which == "hand" and ahead is not None and ahead[0] == self.sim.t_ns:
             info, msg = ahead[1]
         else:
-            info, msg = tm.camera_messages(self.sim, which, self.sim.render(which), stamp)
+            info, msg = tm.camera_messages(self.sim, which, self.sim.render(which), stamp, self.p.hand_encoding)
         # camera_info first: a node that needs the intrinsics to use an image then has them when it arrives.
         hand = which == "hand"
         self.outbox.emit(self.pub_hand_info if hand else self.pub_scene_info, info)

@@ -54,10 +54,11 @@ def odom_transform(sim, stamp) -> TFMessage:
     return TFMessage(transforms=[transform_stamped(sim.world_from_base(), topics.ODOM, topics.BASE_LINK, stamp)])
 
 
-def camera_messages(sim, which: str, img, stamp):
-    """(camera_info, image) of a frame of the "hand" or "scene" camera."""
+def camera_messages(sim, which: str, img, stamp, hand_encoding: str = "rgb8"):
+    """(camera_info, image) of a frame of the "hand" or "scene" camera (the hand camera's in `hand_encoding`;
+    the scene camera's rgb8)."""
     frame = topics.HAND_CAMERA_OPTICAL if which == "hand" else topics.SCENE_CAMERA_OPTICAL
-    msg = array_to_image(img, "rgb8", stamp=stamp, frame_id=frame)
+    msg = array_to_image(img, hand_encoding if which == "hand" else "rgb8", stamp=stamp, frame_id=frame)
     cfg = sim.scenario.hand if which == "hand" else sim.scenario.scene
     return camera_to_camera_info(cfg.camera, stamp=stamp, frame_id=frame, lens=cfg.lens), msg
 

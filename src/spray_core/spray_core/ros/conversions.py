@@ -40,6 +40,7 @@ CAMERA_ENCODINGS = {
     "bayer_grbg8": (1, cv2.COLOR_BayerGB2RGB),
 }
 SUPPORTED_ENCODINGS = (*CHANNELS, *CAMERA_ENCODINGS)
+BAYER_WRITTEN = tuple(e for e in CAMERA_ENCODINGS if e.startswith("bayer_"))  # array_to_image writes them too
 
 
 class ImageFormatError(ValueError):
@@ -203,15 +204,18 @@ def parse_image_cdr(data) -> RawImage:
 
 
 def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "") -> Image:
-    """(H, W, 3) RGB uint8 (rgb8, bgr8) or (H, W) / (H, W, 1) uint8 (mono8) -> sensor_msgs/Image.
+    """(H, W, 3) RGB uint8 (rgb8, bgr8, bayer_*8) or (H, W) / (H, W, 1) uint8 (mono8) -> sensor_msgs/Image.
 
     The message has no row padding. The array is always RGB for the colour encodings: with "bgr8" the
-    channels are swapped into the message, so `image_to_array(array_to_image(a, e))` equals `a` for every
-    encoding. `stamp`: builtin_interfaces/Time, rclpy Time or int nanoseconds.
+    channels are swapped into the message, so `image_to_array(array_to_image(a, e))` equals `a` for rgb8, bgr8
+    and mono8 (a Bayer mosaic keeps one channel per pixel: reading it back demosaics). `stamp`:
+    builtin_interfaces/Time, rclpy Time or int nanoseconds.
     """
+    if encoding in BAYER_WRITTEN:
+        return _bayer_image(np.asarray(array_), encoding, stamp, frame_id)
     if encoding not in CHANNELS:
         raise ImageFormatError(
-            f"unsupported encoding {encoding!r} for array_to_image (it writes {', '.join(CHANNELS)})"
+            f"unsupported encoding {encoding!r} for array_to_image (it writes {', '.join((*CHANNELS, *BAYER_WRITTEN))})"
         )
     a = np.asarray(array_)
     if a.dtype != np.uint8:
@@ -241,6 +245,24 @@ def array_to_image(array_, encoding: str = "rgb8", stamp=None, frame_id: str = "
     data = array.array("B")
     data.frombytes(memoryview(a).cast("B"))
     msg.data = data
+    return msg
+
+
+def _bayer_image(rgb: np.ndarray, encoding: str, stamp, frame_id: str) -> Image:
+    """(H, W, 3) RGB uint8 with even H and W -> the Bayer mosaic `encoding` (what a colour machine-vision camera
+    sends: one byte per pixel, a third of rgb8's), each pixel keeping the one channel of its filter."""
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ImageFormatError(f"{encoding} is written from an (H, W, 3) uint8 RGB array, got {rgb.dtype} {rgb.shape}")
+    height, width = rgb.shape[:2]
+    if height == 0 or width == 0 or height % 2 or width % 2:
+        raise ImageFormatError(f"{encoding} needs an even, non-zero width and height, got {width}x{height}")
+    pattern = encoding[len("bayer_") : len("bayer_") + 4]  # the top-left 2x2 cell, row by row
+    mosaic = np.empty((height, width), np.uint8)
+    for k, colour in enumerate(pattern):
+        dy, dx = divmod(k, 2)
+        mosaic[dy::2, dx::2] = rgb[dy::2, dx::2, "rgb".index(colour)]
+    msg = array_to_image(mosaic, "mono8", stamp=stamp, frame_id=frame_id)
+    msg.encoding = encoding
     return msg
 
 
