@@ -7,18 +7,18 @@ the first joint command answering it.
         [--rounds 2] [--set planner.servo_gain=12 ...] [--domain 94] [--hand-encodings rgb8,bayer_rggb8]
 
 Without --bag a short lockstep spray run is recorded first, one per `--hand-encodings` (rgb8, the shipped camera;
-bayer_rggb8, a machine-vision camera's raw mosaic: a third of the bytes; rounds alternate between them) (3 leaves; the hand camera, its camera_info, the joint
-states, the crops and the platform velocity are what the chain reads). The chain runs under the shipped launcher
-(`scripts/launch.py`, realtime mode, every node but the control chain disabled), as in the realtime graph. The
-player is this script: `--window` s of the bag held in memory (decompressing the bag's chunks, camera frames of
-both cameras, while playing held the replay to 6 frames a second), paced by the messages' own stamps (sim time;
-the recorder's log time runs at the recording's real-time factor) and published with every stamp moved to the wall
-clock (the window looped, shifted by its length each time, so time only goes forward), as the realtime simulator
-stamps them. The player notes the wall time at which it published each hand image (keyed by its stamp); a probe
-in this process subscribes to the small messages only: the features, the twists, the joint commands (their DDS
-reception times). Rounds run a fresh chain each (its own launcher); the figures pool the rounds. The bag's joint
-states do not answer this chain's commands (open loop), but the chain does what it does on the robot: segment,
-plan, map.
+bayer_rggb8, a machine-vision camera's raw mosaic: a third of the bytes; rounds alternate between them) (3 leaves;
+the hand camera, its camera_info, the joint states, the crops and the platform velocity are what the chain reads).
+The chain runs under the shipped launcher (`scripts/launch.py`, realtime mode, every node but the control chain
+disabled), as in the realtime graph. The player is this script: `--window` s of the bag held in memory
+(decompressing the bag's chunks, camera frames of both cameras, while playing held the replay to 6 frames a second),
+paced by the messages' own stamps (sim time; the recorder's log time runs at the recording's real-time factor) and
+published with every stamp moved to the wall clock (the window looped, shifted by its length each time, so time only
+goes forward), as the realtime simulator stamps them. The player notes the wall time at which it published each hand
+image (keyed by its stamp); a probe in this process subscribes to the small messages only: the features, the twists,
+the joint commands (their DDS reception times). Rounds run a fresh chain each (its own launcher); the figures pool
+the rounds. The bag's joint states do not answer this chain's commands (open loop), but the chain does what it does
+on the robot: segment, plan, map.
 
 Printed: median, p99 and max of publication -> command, per stage (publication -> features -> twist -> command),
 the frames without an answer, the CPU of the chain's process, and the load average (2 shared cores: compare the
