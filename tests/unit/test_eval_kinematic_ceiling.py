@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from spray_eval.kinematic_ceiling import ArmAlongRow, greedy_sprays, rest_to_rest_time
+from spray_eval.kinematic_ceiling import (
+    ArmAlongRow,
+    arms_in_a_line,
+    greedy_assignment,
+    greedy_sprays,
+    rest_to_rest_time,
+)
 
 
 def test_rest_to_rest_time_bang_bang_and_trapezoid():
@@ -33,3 +39,39 @@ def test_settling_time_costs_leaves_and_bad_input_is_refused():
     assert len(greedy_sprays(xs, 0.3, arm, settle=0.6)) < len(greedy_sprays(xs, 0.3, arm))
     with pytest.raises(ValueError):
         greedy_sprays(xs, 0.0, arm)
+
+
+def test_two_arms_in_a_line_take_the_leaves_one_arm_must_skip():
+    """The row of the every-other-leaf case above (7 leaves 0.4 m apart at 0.5 m/s, the last one too late for
+    the front arm's stretch): one arm sprays leaves 0, 2, 4; a second arm behind it takes the ones the first
+    cannot reach in time, the two alternating (0, 2, 4 front; 1, 3, 5 rear)."""
+    arm = ArmAlongRow(x_min=-0.25, x_max=0.25, accel=2.0, speed=0.6)
+    xs = np.arange(0.3, 3.0, 0.4)
+    layout = arms_in_a_line(arm, 2)
+    assert [(a.x_min, a.x_max) for a in layout] == [(-0.25, 0.25), (-0.75, -0.25)]
+    one = greedy_sprays(xs, 0.5, arm)
+    assert one == [0, 2, 4]
+    assert greedy_assignment(xs, 0.5, layout) == [(0, 0), (1, 1), (2, 0), (3, 1), (4, 0), (5, 1)]
+    # with one arm greedy_assignment is greedy_sprays
+    assert [i for i, _ in greedy_assignment(xs, 0.5, [arm])] == one
+    # more arms never spray fewer leaves (random rows)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        row = np.sort(rng.uniform(0.3, 6.0, 12))
+        counts = [len(greedy_assignment(row, 0.75, arms_in_a_line(arm, n))) for n in (1, 2, 3)]
+        assert counts[0] <= counts[1] <= counts[2]
+
+
+def test_a_leaf_goes_to_the_arm_with_the_most_time_to_spare():
+    """A lone leaf: both arms would spray it as it enters their stretch, with the same time to spare, and the tie
+    goes to the front arm (the one it meets first). A leaf right behind it: the front arm, busy with the first
+    and then moving, would have less time to spare than the idle rear arm, which takes it."""
+    arm = ArmAlongRow(x_min=-0.25, x_max=0.25, accel=2.0, speed=0.6)
+    front, rear = arms_in_a_line(arm, 2, gap=0.1)
+    assert rear.x_max == pytest.approx(-0.35) and rear.x_min == pytest.approx(-0.85)
+    assert greedy_assignment([0.5], 0.5, [front, rear]) == [(0, 0)]
+    assert greedy_assignment([0.5, 0.7], 0.5, [front, rear]) == [(0, 0), (1, 1)]
+    with pytest.raises(ValueError):
+        arms_in_a_line(arm, 0)
+    with pytest.raises(ValueError):
+        greedy_assignment([0.5], 0.5, [])

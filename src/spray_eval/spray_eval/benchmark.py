@@ -381,16 +381,19 @@ def _arm_along_row(configs) -> tuple[float, float]:
     return float(QDD_MAX[0] * waist_to_row), float(QD_MAX[0] * waist_to_row)
 
 
-def run_ceiling(spec: RunSpec, configs=None, settles=CEILING_SETTLES) -> dict[float, int]:
-    """{settle (s): leaves of this run's row a perfect controller could spray} on this arm: the greedy schedule of
-    `kinematic_ceiling.greedy_sprays` with the arm's limits along the row, perfect sensing and `settle` s to
-    converge per leaf, on the run's own leaves (its scenario, seed and speed)."""
+def run_ceiling(
+    spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int = 1, gap: float = 0.0
+) -> dict[float, int]:
+    """{settle (s): leaves of this run's row a perfect controller could spray} on this arm (or `arms` of them in a
+    line, their stretches `gap` m apart): the greedy schedule of `kinematic_ceiling.greedy_assignment` with the
+    arm's limits along the row, perfect sensing and `settle` s to converge per leaf, on the run's own leaves (its
+    scenario, seed and speed)."""
     from spray_core.arm_model import ArmModel
     from spray_core.robot import RobotGeometry
     from spray_planner.arm_bridge import ArmOnRobot
 
     from . import configuration
-    from .kinematic_ceiling import ArmAlongRow, greedy_sprays
+    from .kinematic_ceiling import ArmAlongRow, arms_in_a_line, greedy_assignment
 
     configs = configs or configuration.resolve()
     geometry = RobotGeometry.load(configs.planner.robot_geometry or None)
@@ -407,8 +410,8 @@ def run_ceiling(spec: RunSpec, configs=None, settles=CEILING_SETTLES) -> dict[fl
     if not xs:
         return {settle: 0 for settle in settles}
     lo, hi = float(np.median([w[0] for w in stretch])), float(np.median([w[1] for w in stretch]))
-    arm = ArmAlongRow(lo, hi, *_arm_along_row(configs))
-    return {settle: len(greedy_sprays(xs, spec.speed, arm, settle=settle)) for settle in settles}
+    layout = arms_in_a_line(ArmAlongRow(lo, hi, *_arm_along_row(configs)), arms, gap)
+    return {settle: len(greedy_assignment(xs, spec.speed, layout, settle=settle)) for settle in settles}
 
 
 def _worker_init() -> None:

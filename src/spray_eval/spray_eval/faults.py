@@ -199,6 +199,10 @@ class Monitor(Node):
             except (KeyError, ValueError):
                 pass
 
+    def command_count(self) -> int:
+        with self.lock:
+            return len(self.commands)
+
     def nozzle_open(self) -> bool:
         with self.lock:
             states = [k for k, _ in self.events if k in ("nozzle_open", "nozzle_closed")]
@@ -294,6 +298,15 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
                 ex.spin_once(timeout_sec=0.01)
             return cond()
 
+        # the driver's commands reaching the monitor first: the spray can start before its subscription matched
+        # the control computer's driver (discovery under load), and a fault injected then has no last valid
+        # command to measure from (seen: only the arm guard's zero commands recorded)
+        if not spin_until(lambda: mon.command_count() > 0, timeout):
+            raise RuntimeError(
+                "the monitor never received a joint command\n"
+                + "".join(control.lines[-30:])
+                + "".join(robot.lines[-30:])
+            )
         if not spin_until(mon.nozzle_open, timeout):
             raise RuntimeError(
                 "the nozzle never opened: no spray to inject the fault into\n"
