@@ -25,8 +25,10 @@ The figures (sim time):
   next frame.
 A hung process that comes back (SIGCONT) before the arm was at rest ends the braking early: the figure is then the
 time to its first command acting ("resumed"), within the same bound.
-A fault after which the arm need not stop (an input rejected, the run going on) reports whether it went on and
-whether the rejected input ever moved the arm.
+A fault after which the arm need not stop (an input rejected, the run going on) reports whether it went on (the
+driver commanding motion for a later frame) and whether the rejected input ever moved the arm. The driver keeps
+only the newest twist, so the planner's next one can supersede the input before the driver reads it: the input is
+fed again until the driver's status counts it (how often is in the table).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ FRAME = 1.0 / 30.0
 LATENCY = FRAME + 0.010  # the lockstep latency model: a command acts a frame + 10 ms after its frame
 SPRAY_DELAY = 0.15  # s of sim time after the nozzle opened at which the fault is injected
 TARGET_S = 0.05
+INPUT_SENDS = 10  # an input fault's twist fed at most this often (run_fault: the driver keeps the newest twist)
 
 
 @dataclass(frozen=True)
@@ -105,6 +108,7 @@ class FaultResult:
     went_on: bool | None = None  # faults that need no stop: the arm kept being commanded
     rejected: bool | None = None  # ... the driver counted the bad input (rejected or late)
     moved_by_bad_input: bool | None = None  # ... a command carried the bad input's stamp and moved the arm
+    input_sends: int = 1  # ... times the input was fed until the driver counted it (INPUT_SENDS at most)
     launcher_report: list = field(default_factory=list)
     notes: list = field(default_factory=list)
 
@@ -198,6 +202,16 @@ class Monitor(Node):
                 self.driver_counts[key] = max(self.driver_counts.get(key, 0), int(values[key]))
             except (KeyError, ValueError):
                 pass
+
+    def input_counted(self) -> bool:
+        """The driver's status counts a rejected or late twist more than before the input was fed."""
+        before = getattr(self, "counts_before", {})
+        return any(self.driver_counts.get(k, 0) > before.get(k, 0) for k in ("rejected_twists", "late_twists"))
+
+    def moving_command_after(self, wall: float, stamp: float) -> bool:
+        """A command received after `wall` (monotonic s), answering a frame after `stamp` (sim s), that moves."""
+        with self.lock:
+            return any(c[0] >= wall and c[1] > stamp and np.any(c[2]) for c in self.commands)
 
     def command_count(self) -> int:
         with self.lock:
@@ -307,6 +321,11 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
                 + "".join(control.lines[-30:])
                 + "".join(robot.lines[-30:])
             )
+        if not fault.stops_arm:
+            # an input fed to the driver: its subscription matched both ways before the spray, not just before the
+            # injection (a sample sent while the reader has not yet matched the writer is dropped: seen)
+            spin_until(lambda: _driver_matched(mon), 10.0)
+            spin_until(lambda: False, 0.5)
         if not spin_until(mon.nozzle_open, timeout):
             raise RuntimeError(
                 "the nozzle never opened: no spray to inject the fault into\n"
@@ -319,12 +338,22 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
         injected_wall = time.monotonic()
         stopped_pid = _inject(fault, control, mon)
         result = FaultResult(fault, injected_at, nozzle_at_fault)
+        if not fault.stops_arm:
+            # the driver keeps only the newest twist (depth 1: after a stall it goes to the newest frame), so the
+            # planner's next twist can supersede the input before the driver reads it (seen): fed again, the
+            # same message, until the driver's status counts it (at most INPUT_SENDS times)
+            while not spin_until(mon.input_counted, 0.2) and result.input_sends < INPUT_SENDS:
+                mon.twist_pub.publish(mon.bad_input)
+                result.input_sends += 1
         if fault.action == "stop":
             spin_until(lambda: False, fault.stop_s)
             if stopped_pid:
                 _signal(stopped_pid, signal.SIGCONT)
             stopped_pid = None
-        spin_until(lambda: _stopped(mon, injected_at), 15.0)
+        if fault.stops_arm:
+            spin_until(lambda: _stopped(mon, injected_at), 15.0)
+        else:  # the run going on: the driver commanding motion for a frame after the fault
+            spin_until(lambda: mon.moving_command_after(injected_wall, injected_at), 15.0)
         spin_until(lambda: False, 1.0)  # what follows the stop: the rest, the launcher's report
         _measure(result, mon, injected_wall)
     finally:
@@ -359,22 +388,31 @@ def _inject(fault: Fault, control: Launcher, mon: Monitor) -> int | None:
             raise RuntimeError(f"no process {fault.target!r} in the control computer's launcher output")
         _signal(pid, signal.SIGKILL if fault.action == "kill" else signal.SIGSTOP)
         return pid if fault.action == "stop" else None
-    # the driver's twist subscription matched first (discovery is background work: no spinning needed), or the
-    # input would be lost on the way and its rejection never counted
-    end = time.monotonic() + 10.0
-    while mon.twist_pub.get_subscription_count() == 0 and time.monotonic() < end:
-        time.sleep(0.01)
-    if mon.twist_pub.get_subscription_count() == 0:
-        raise RuntimeError(f"no subscriber of {topics.TWIST_CMD} discovered in 10 s: the input cannot be fed")
+    # the driver's twist subscription matched (run_fault waited for it before the spray), or the input would be
+    # lost on the way and its rejection never counted. Not any subscriber: the simulator's lockstep acks read the
+    # twists too, and one matched reader was seen to be that one alone
+    if not _driver_matched(mon):
+        raise RuntimeError(f"the driver's {topics.TWIST_CMD} subscription not matched in 10 s: the input cannot be fed")
     mon.counts_before = dict(mon.driver_counts)
     now_ns = int(round(mon.clock * 1e9))
     if fault.action == "twist_implausible":
         twist, stamp = np.array([1e6, 0.0, 0.0, 0.0, 0.0, 0.0]), now_ns
     else:  # twist_stale: a plausible, large twist answering a frame 0.3 s old
         twist, stamp = np.array([0.3, 0.3, 0.0, 0.0, 0.0, 0.0]), now_ns - 300_000_000
-    mon.twist_pub.publish(array_to_twist_stamped(twist, ns_to_stamp(stamp), topics.HAND_CAMERA_OPTICAL))
+    mon.bad_input = array_to_twist_stamped(twist, ns_to_stamp(stamp), topics.HAND_CAMERA_OPTICAL)
+    mon.twist_pub.publish(mon.bad_input)
     mon.bad_stamp = stamp * 1e-9
     return None
+
+
+def _driver_matched(mon: Monitor) -> bool:
+    """The driver subscribes the twists, and every subscription the graph lists is matched by the monitor's
+    publisher."""
+    infos = mon.get_subscriptions_info_by_topic(topics.TWIST_CMD)
+    from spray_arm_driver.driver_node import NODE_NAME as DRIVER
+
+    has_driver = any(i.node_name == DRIVER for i in infos)
+    return has_driver and mon.twist_pub.get_subscription_count() >= len(infos)
 
 
 def _stopped(mon: Monitor, after: float) -> bool:
@@ -389,10 +427,10 @@ def _measure(result: FaultResult, mon: Monitor, injected_wall: float) -> None:
         events, joints, commands = list(mon.events), list(mon.joints), list(mon.commands)
     t0 = result.injected_at
     if not result.fault.stops_arm:
-        later = [c for c in commands if c[0] > injected_wall + 0.5]
-        result.went_on = bool(later) and any(np.any(c[2]) for c in later)
-        before, after = getattr(mon, "counts_before", {}), mon.driver_counts
-        result.rejected = any(after.get(k, 0) > before.get(k, 0) for k in ("rejected_twists", "late_twists"))
+        # the driver went on commanding motion for frames after the fault (mid-spray it tracks the leaf for
+        # 0.35 s more; after that the arm may rest until the next leaf, or the row may be done)
+        result.went_on = mon.moving_command_after(injected_wall, t0)
+        result.rejected = mon.input_counted()
         # the stale twist's stamp is its own (no other message answers that frame any more); the implausible
         # one shares its frame with the planner's twist, so a command beyond the joints' limits would tell
         bad = getattr(mon, "bad_stamp", None)
@@ -448,6 +486,8 @@ def format_table(results: list[FaultResult]) -> str:
         else:
             dec = "no stop needed: " + ("the run went on" if r.went_on else "the run STOPPED")
             rest, noz = "–", "(spraying went on)" if r.nozzle_open_at_fault else "–"
+            if r.input_sends > 1:  # superseded by the planner's newer twist before the driver read it
+                dec += f"; fed {r.input_sends} times"
             if r.moved_by_bad_input:
                 dec += "; the input MOVED the arm"
         report = "; ".join(re.sub(r"^\[launch\] ", "", ln) for ln in r.launcher_report[:1])[:90] or "–"
