@@ -571,6 +571,18 @@ def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_
         ):
             launcher.wait_for(rf"\[{name}\] {pattern}", 25.0, spin)
             children[name] = int(launcher.wait_for(rf"started {name} \(pid (\d+)\)", 1.0).group(1))
+        # the guard's publishers discovered and matched with ours before the kill, beside the commander's (a loaded
+        # machine's discovery takes seconds; the other guard tests wait the same way; this test needed a rerun
+        # in full suites, its failure unseen)
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and not (
+            listener.count_publishers(topics.JOINT_VELOCITY_CMD) >= 2 and listener.count_publishers(topics.NOZZLE)
+        ):
+            spin(0.05)
+        assert listener.count_publishers(topics.JOINT_VELOCITY_CMD) >= 2 and listener.count_publishers(topics.NOZZLE), (
+            f"the arm guard's publishers were not discovered in 15 s:\n{launcher.text}"
+        )
+        spin(0.5)
         end = time.monotonic() + 10.0
         while time.monotonic() < end and len(listener.velocity) < 50:
             spin(0.05)
