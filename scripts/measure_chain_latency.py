@@ -59,7 +59,13 @@ from spray_interfaces.msg import MomentFeatures
 from spray_sim.lockstep import cdr_header_stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
-CHAIN_INPUTS = [topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES, topics.CROPS, topics.PLATFORM_VELOCITY]
+CHAIN_INPUTS = [
+    topics.ROOT.HAND_IMAGE,
+    topics.ROOT.HAND_INFO,
+    topics.ROOT.JOINT_STATES,
+    topics.CROPS,
+    topics.PLATFORM_VELOCITY,
+]
 OTHERS_OFF = ["simulator", "scene_localizer", "evaluator", "arm_guard"]
 PROBE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 TARGETS = {"median_ms": 3.0, "p99_ms": 10.0}
@@ -104,13 +110,13 @@ class Probe(Node):
         self.stages: dict[str, dict[int, int]] = {"features": {}, "twist": {}, "command": {}}
         self.commands = self.stages["command"]  # image stamp -> first reception (ns, wall)
         for stage, (topic, cls) in {
-            "features": (topics.FEATURES, MomentFeatures),
-            "twist": (topics.TWIST_CMD, TwistStamped),
-            "command": (topics.JOINT_VELOCITY_CMD, JointState),
+            "features": (topics.ROOT.FEATURES, MomentFeatures),
+            "twist": (topics.ROOT.TWIST_CMD, TwistStamped),
+            "command": (topics.ROOT.JOINT_VELOCITY_CMD, JointState),
         }.items():
             self.create_subscription(cls, topic, self._sink(stage), PROBE_QOS, raw=True)
         self.statuses: collections.Counter = collections.Counter()  # the driver's status and reason, in short
-        self.create_subscription(DiagnosticStatus, topics.DRIVER_STATUS, self._on_status, PROBE_QOS)
+        self.create_subscription(DiagnosticStatus, topics.ROOT.DRIVER_STATUS, self._on_status, PROBE_QOS)
 
     def _on_status(self, msg) -> None:
         reason = next((kv.value for kv in msg.values if kv.key == "reason"), "")
@@ -144,7 +150,7 @@ def load_window(bag_path: Path, seconds: float) -> list[tuple[int, str, bytes]]:
         for m in bag.messages([t for t in CHAIN_INPUTS if t != topics.CLOCK]):
             stamp = cdr_header_stamp_ns(bytes(m.data))
             if first is None:
-                if m.topic != topics.HAND_IMAGE:
+                if m.topic != topics.ROOT.HAND_IMAGE:
                     continue
                 first = stamp
             if stamp < first:
@@ -188,7 +194,7 @@ class Replay(threading.Thread):
                     return
                 msg = restamped(data, wall0 + shift)  # wall-clock stamps: the chain runs as in the realtime graph
                 self.publishers[topic].publish(msg)
-                if topic == topics.HAND_IMAGE:
+                if topic == topics.ROOT.HAND_IMAGE:
                     self.published[cdr_header_stamp_ns(msg)] = time.time_ns()
             loop += 1
 
@@ -227,8 +233,8 @@ def one_round(bag: Path, window: list, seconds: float, domain: int, log_dir: Pat
         player = BagPlayer(node, bag, PlayOptions(topics=CHAIN_INPUTS))  # its publishers: the recorded QoS
         end = time.monotonic() + 60.0
         while time.monotonic() < end and not (
-            player.wait_for_subscribers(0.1, [topics.HAND_IMAGE])
-            and node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0
+            player.wait_for_subscribers(0.1, [topics.ROOT.HAND_IMAGE])
+            and node.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) > 0
         ):
             ex.spin_once(timeout_sec=0.05)
         time.sleep(1.0)  # let every link match

@@ -65,10 +65,10 @@ from spray_sim.lockstep import cdr_header_stamp_ns
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "scripts" / "launch.py"
 STAGE_TOPICS = {
-    "image": (topics.HAND_IMAGE, Image),
-    "features": (topics.FEATURES, MomentFeatures),
-    "twist": (topics.TWIST_CMD, TwistStamped),
-    "command": (topics.JOINT_VELOCITY_CMD, JointState),
+    "image": (topics.ROOT.HAND_IMAGE, Image),
+    "features": (topics.ROOT.FEATURES, MomentFeatures),
+    "twist": (topics.ROOT.TWIST_CMD, TwistStamped),
+    "command": (topics.ROOT.JOINT_VELOCITY_CMD, JointState),
 }
 # Reliable like the graph's publishers (a best-effort probe would see fewer images than the nodes do), deep
 # enough that the probe never drops a stage while it is busy.
@@ -87,7 +87,7 @@ class Probe(Node):
         self.states: collections.Counter = collections.Counter()
         for stage, (topic, cls) in STAGE_TOPICS.items():
             self.create_subscription(cls, topic, self._sink(stage), PROBE_QOS, raw=True)
-        self.create_subscription(SprayTaskState, topics.TASK_STATE, self._on_state, PROBE_QOS, raw=True)
+        self.create_subscription(SprayTaskState, topics.ROOT.TASK_STATE, self._on_state, PROBE_QOS, raw=True)
 
     def _sink(self, stage: str):
         def on_message(data, info):

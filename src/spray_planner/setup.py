@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             "planner = spray_planner.planner_node:main",
             "spray_teach_teleop = spray_planner.teach_node:main",
+            "crop_scheduler = spray_planner.scheduler_node:main",
         ]
     },
 )

@@ -140,8 +140,8 @@ class Streamer:
         self.pubs = {
             "scene": n.create_publisher(Image, topics.SCENE_IMAGE, qos.SENSOR_QOS),
             "scene_info": n.create_publisher(CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS),
-            "hand": n.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS),
-            "joints": n.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS),
+            "hand": n.create_publisher(Image, topics.ROOT.HAND_IMAGE, qos.SENSOR_QOS),
+            "joints": n.create_publisher(JointState, topics.ROOT.JOINT_STATES, qos.SENSOR_QOS),
             "truth_joints": n.create_publisher(JointState, topics.truth_topic("joint_states"), 10),
             "diag": n.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
         }

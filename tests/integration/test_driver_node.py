@@ -77,13 +77,13 @@ class Harness:
         self.twist_frame = CAMERA_FRAME
         self._k = 0
         n = self.node
-        n.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self._on_cmd, qos.COMMAND_QOS)
+        n.create_subscription(JointState, topics.ROOT.JOINT_VELOCITY_CMD, self._on_cmd, qos.COMMAND_QOS)
         n.create_subscription(DiagnosticStatus, DRIVER_STATUS, self.statuses.append, qos.COMMAND_QOS)
         n.create_subscription(
             DiagnosticArray, topics.DIAGNOSTICS, lambda m: self.diagnostics.extend(m.status), qos.EVENT_QOS
         )
-        self.pub_js = n.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
-        self.pub_twist = n.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
+        self.pub_js = n.create_publisher(JointState, topics.ROOT.JOINT_STATES, qos.SENSOR_QOS)
+        self.pub_twist = n.create_publisher(TwistStamped, topics.ROOT.TWIST_CMD, qos.COMMAND_QOS)
         if joint_states:
             n.create_timer(0.01, self._publish_joint_state)
         n.create_timer(1.0 / 30.0, self._publish_twist)
@@ -179,7 +179,8 @@ def test_driver_follows_twists_propagates_stamps_stops_and_rejects_nan(driver_an
     expected = twist_to_joint_velocities(ArmModel().reduced_camera_jacobian(Q), TWIST[[0, 1, 2, 5]], QD_MAX).qd
     assert h.spin_until(
         lambda: (
-            h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0 and h.node.count_subscribers(topics.TWIST_CMD) > 0
+            h.node.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) > 0
+            and h.node.count_subscribers(topics.ROOT.TWIST_CMD) > 0
         ),
         15.0,
     ), log.read_text()
@@ -291,7 +292,7 @@ def test_lockstep_with_the_simulator_under_sim_time(ros_domain, tmp_path):
         if len(frames) < stop_at:
             pending.append((time.monotonic() + (0.3 if len(frames) == pause_at else 0.0), stamp))
 
-    h.node.create_subscription(Image, topics.HAND_IMAGE, on_image, qos.SENSOR_QOS)
+    h.node.create_subscription(Image, topics.ROOT.HAND_IMAGE, on_image, qos.SENSOR_QOS)
     env = child_env(domain, PYTHONUNBUFFERED=1)
     driver_log, sim_log = tmp_path / "driver.log", tmp_path / "sim.log"
     driver = subprocess.Popen(
@@ -388,7 +389,8 @@ def test_after_a_stall_the_queued_twists_of_old_frames_are_not_executed(make_dri
     proc, h, log = make_driver_and_harness()  # the shipped bounds
     assert h.spin_until(
         lambda: (
-            h.node.count_publishers(topics.JOINT_VELOCITY_CMD) > 0 and h.node.count_subscribers(topics.TWIST_CMD) > 0
+            h.node.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) > 0
+            and h.node.count_subscribers(topics.ROOT.TWIST_CMD) > 0
         ),
         15.0,
     ), log.read_text()

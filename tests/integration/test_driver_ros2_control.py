@@ -67,10 +67,10 @@ class Harness:
             Float64MultiArray, TOPIC, lambda m: self.commands.append((time.monotonic(), list(m.data))), qos.AUDIT_QOS
         )
         n.create_subscription(
-            JointState, topics.JOINT_STATES, lambda m: self.states.append((time.monotonic(), m)), qos.AUDIT_QOS
+            JointState, topics.ROOT.JOINT_STATES, lambda m: self.states.append((time.monotonic(), m)), qos.AUDIT_QOS
         )
-        n.create_subscription(DiagnosticStatus, topics.DRIVER_STATUS, self.statuses.append, qos.COMMAND_QOS)
-        self.pub_twist = n.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
+        n.create_subscription(DiagnosticStatus, topics.ROOT.DRIVER_STATUS, self.statuses.append, qos.COMMAND_QOS)
+        self.pub_twist = n.create_publisher(TwistStamped, topics.ROOT.TWIST_CMD, qos.COMMAND_QOS)
         n.create_timer(1.0 / 30.0, self._publish_twist)
 
     def _publish_twist(self) -> None:

@@ -181,13 +181,13 @@ def write_graph(tmp_path: Path, nodes: list, guard: bool = True, **settings) -> 
 class StopListener(Node):
     """The arm's commands as received: joint velocities and nozzle (on `nozzle_topic`)."""
 
-    def __init__(self, context, nozzle_topic: str = topics.NOZZLE):
+    def __init__(self, context, nozzle_topic: str = topics.ROOT.NOZZLE):
         super().__init__("launch_test_listener", context=context)
         self.velocity: list[JointState] = []
         self.nozzle: list[Bool] = []
         # deep: a test that spins slowly (a loaded machine) must not lose commands to a 100 Hz flood (seen: the
         # guard's stop pushed out of a depth-10 history by the commander's last 1.96 rad/s commands)
-        self.create_subscription(JointState, topics.JOINT_VELOCITY_CMD, self.velocity.append, qos.AUDIT_QOS)
+        self.create_subscription(JointState, topics.ROOT.JOINT_VELOCITY_CMD, self.velocity.append, qos.AUDIT_QOS)
         self.create_subscription(Bool, nozzle_topic, self.nozzle.append, qos.AUDIT_QOS)
 
 
@@ -240,12 +240,12 @@ def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_do
         # had the guard send its whole stop to 0 subscribers)
         end = time.monotonic() + 15.0
         while time.monotonic() < end and not (
-            listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE)
+            listener.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.ROOT.NOZZLE)
         ):
             spin(0.05)
-        assert listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE), (
-            f"the arm guard's publishers were not discovered in 15 s:\n{launcher.text}"
-        )
+        assert listener.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) and listener.count_publishers(
+            topics.ROOT.NOZZLE
+        ), f"the arm guard's publishers were not discovered in 15 s:\n{launcher.text}"
 
         # the required node dies: the arm is stopped, the rest shut down, exit code 1
         os.kill(pids["alpha"], signal.SIGKILL)
@@ -336,7 +336,7 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
                 "container": "control",
                 "params_files": ["pkg://spray_planner/config/planner.yaml"],
                 "parameters": {"method": "${method}"},
-                "remappings": {topics.NOZZLE: "/test/nozzle"},
+                "remappings": {topics.ROOT.NOZZLE: "/test/nozzle"},
             },
             {
                 "name": "velocity_driver",
@@ -420,9 +420,14 @@ class TimedListener(StopListener):
         self.velocity_t: list[float] = []
         self.nozzle_t: list[float] = []
         self.create_subscription(
-            JointState, topics.JOINT_VELOCITY_CMD, lambda m: self.velocity_t.append(time.monotonic()), qos.AUDIT_QOS
+            JointState,
+            topics.ROOT.JOINT_VELOCITY_CMD,
+            lambda m: self.velocity_t.append(time.monotonic()),
+            qos.AUDIT_QOS,
         )
-        self.create_subscription(Bool, topics.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()), qos.AUDIT_QOS)
+        self.create_subscription(
+            Bool, topics.ROOT.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()), qos.AUDIT_QOS
+        )
 
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
@@ -461,12 +466,12 @@ def test_a_death_stops_the_arm_at_once(tmp_path, ros_domain, mode):
         pid = int(launcher.wait_for(r"started alpha \(pid (\d+)\)", 1.0).group(1))
         end = time.monotonic() + 10.0  # the guard's publishers matched with ours (long before any death)
         while time.monotonic() < end and not (
-            listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE)
+            listener.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.ROOT.NOZZLE)
         ):
             spin(0.05)
-        assert listener.count_publishers(topics.JOINT_VELOCITY_CMD) and listener.count_publishers(topics.NOZZLE), (
-            f"the arm guard's publishers were not discovered in 10 s:\n{launcher.text}"
-        )
+        assert listener.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) and listener.count_publishers(
+            topics.ROOT.NOZZLE
+        ), f"the arm guard's publishers were not discovered in 10 s:\n{launcher.text}"
         spin(0.5)
         assert not listener.velocity and not listener.nozzle, "the guard published before any death"
         launcher.descendants |= descendants(launcher.proc.pid)
@@ -528,7 +533,7 @@ for sig in (signal.SIGINT, signal.SIGTERM):
     signal.signal(sig, lambda s, f: stop.append(s))
 rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
 node = Node("commander")
-pub = node.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
+pub = node.create_publisher(JointState, topics.ROOT.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
 print("commander up", flush=True)
 while not stop:  # a driver that goes on commanding the arm at 1.96 rad/s
     pub.publish(JointState(name=list(ACTIVE_JOINTS), velocity=[1.96, 0.0, 0.0, 0.0]))
@@ -576,12 +581,13 @@ def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_
         # in full suites, its failure unseen)
         end = time.monotonic() + 15.0
         while time.monotonic() < end and not (
-            listener.count_publishers(topics.JOINT_VELOCITY_CMD) >= 2 and listener.count_publishers(topics.NOZZLE)
+            listener.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) >= 2
+            and listener.count_publishers(topics.ROOT.NOZZLE)
         ):
             spin(0.05)
-        assert listener.count_publishers(topics.JOINT_VELOCITY_CMD) >= 2 and listener.count_publishers(topics.NOZZLE), (
-            f"the arm guard's publishers were not discovered in 15 s:\n{launcher.text}"
-        )
+        assert listener.count_publishers(topics.ROOT.JOINT_VELOCITY_CMD) >= 2 and listener.count_publishers(
+            topics.ROOT.NOZZLE
+        ), f"the arm guard's publishers were not discovered in 15 s:\n{launcher.text}"
         spin(0.5)
         end = time.monotonic() + 10.0
         while time.monotonic() < end and len(listener.velocity) < 50:
@@ -645,7 +651,7 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
                 "required": False,
                 "pass_ros_args": False,
                 "shutdown_timeout": 30.0,
-                "args": ["-o", "${run_dir}/bag", "--topics", "/cam", topics.JOINT_STATES],
+                "args": ["-o", "${run_dir}/bag", "--topics", "/cam", topics.ROOT.JOINT_STATES],
             },
             {"name": "alpha", "program": "dummy.py"},
         ],
@@ -660,7 +666,7 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     pub_img = node.create_publisher(Image, "/cam", qos.SENSOR_QOS)
-    pub_js = node.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+    pub_js = node.create_publisher(JointState, topics.ROOT.JOINT_STATES, qos.SENSOR_QOS)
     img = Image(
         height=480,
         width=640,
@@ -683,7 +689,7 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
 
     try:
         launcher.wait_for(r"\[recorder\] .*subscribed to /cam", 30.0, stream)
-        launcher.wait_for(rf"\[recorder\] .*subscribed to {topics.JOINT_STATES}", 10.0, stream)
+        launcher.wait_for(rf"\[recorder\] .*subscribed to {topics.ROOT.JOINT_STATES}", 10.0, stream)
         stream(2.0)
         launcher.proc.send_signal(signal.SIGINT)
         stream(1.0)
@@ -713,7 +719,7 @@ def test_two_stop_requests_still_close_a_valid_bag(tmp_path, ros_domain):
         counts = {}
         for _, channel, _ in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    assert counts.get("/cam", 0) > 10 and counts.get(topics.JOINT_STATES, 0) > 50, counts
+    assert counts.get("/cam", 0) > 10 and counts.get(topics.ROOT.JOINT_STATES, 0) > 50, counts
     info = subprocess.run(
         [sys.executable, "-m", "spray_bag.cli", "info", "--json", str(bag)],
         capture_output=True,

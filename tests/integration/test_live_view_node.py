@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SIM_YAML = ROOT / "src" / "spray_sim" / "config" / "sim.yaml"
 LIVE_YAML = ROOT / "src" / "spray_live_view" / "config" / "live_view.yaml"
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
-HAND_JPEG = topics.HAND_IMAGE + "/compressed"
+HAND_JPEG = topics.ROOT.HAND_IMAGE + "/compressed"
 HAND_RATE = 5.0  # Hz, the live view's limit in this test (the camera: 30)
 TF_CHILD = "live_view_test_frame"
 
@@ -183,14 +183,14 @@ def test_server_is_read_only(live):
     async def run():
         ws = await connect(live["port"])
         try:
-            info, channels = await handshake(ws, [HAND_JPEG, topics.JOINT_STATES])
+            info, channels = await handshake(ws, [HAND_JPEG, topics.ROOT.JOINT_STATES])
             # a client channel toward the nozzle: refused, the server has no clientPublish
             await ws.send(
                 json.dumps(
                     {
                         "op": "advertise",
                         "channels": [
-                            {"id": 1, "topic": topics.NOZZLE, "encoding": "cdr", "schemaName": "std_msgs/msg/Bool"}
+                            {"id": 1, "topic": topics.ROOT.NOZZLE, "encoding": "cdr", "schemaName": "std_msgs/msg/Bool"}
                         ],
                     }
                 )
@@ -206,9 +206,9 @@ def test_server_is_read_only(live):
     info, channels, status = asyncio.run(run())
     assert info["capabilities"] == ["time"], info
     assert "clientPublish" in status["message"] and status["level"] == 2, status
-    assert channels[topics.JOINT_STATES]["schemaEncoding"] == "ros2msg"
-    assert channels[topics.JOINT_STATES]["schema"].startswith("# This is a message that holds data")
-    for raw in (topics.HAND_IMAGE, topics.SCENE_IMAGE, topics.JOINT_VELOCITY_CMD):
+    assert channels[topics.ROOT.JOINT_STATES]["schemaEncoding"] == "ros2msg"
+    assert channels[topics.ROOT.JOINT_STATES]["schema"].startswith("# This is a message that holds data")
+    for raw in (topics.ROOT.HAND_IMAGE, topics.SCENE_IMAGE, topics.ROOT.JOINT_VELOCITY_CMD):
         assert raw not in channels
     probe = live["probe"]
     deadline = time.monotonic() + 15.0
@@ -224,9 +224,9 @@ def test_server_is_read_only(live):
 
 
 def test_hand_jpeg_and_joint_states_decode(live):
-    want = [HAND_JPEG, topics.JOINT_STATES]
+    want = [HAND_JPEG, topics.ROOT.JOINT_STATES]
     got, channels = asyncio.run(
-        receive(live["port"], want, lambda g: len(g[HAND_JPEG]) >= 12 and g[topics.JOINT_STATES])
+        receive(live["port"], want, lambda g: len(g[HAND_JPEG]) >= 12 and g[topics.ROOT.JOINT_STATES])
     )
     assert channels[HAND_JPEG]["schemaName"] == "sensor_msgs/msg/CompressedImage"
     assert len(got[HAND_JPEG]) >= 12, {t: len(v) for t, v in got.items()}
@@ -241,7 +241,7 @@ def test_hand_jpeg_and_joint_states_decode(live):
     window = arrivals[-1] - arrivals[1]
     print(f"hand JPEG frames: {len(arrivals) - 1} in {window:.2f} s, limit {HAND_RATE} Hz")
     assert len(arrivals) - 1 <= HAND_RATE * window + 2 + 1  # + 1: arrival jitter of the link itself
-    js = deserialize_message(got[topics.JOINT_STATES][0][2], JointState)
+    js = deserialize_message(got[topics.ROOT.JOINT_STATES][0][2], JointState)
     assert list(js.name) == list(ACTIVE_JOINTS) and len(js.position) == len(ACTIVE_JOINTS)
 
 
@@ -298,7 +298,9 @@ def listening_addresses(port: int) -> list[str]:
 
 def test_listens_on_loopback_only(live):
     port = live["port"]
-    asyncio.run(receive(port, [topics.JOINT_STATES], lambda g: g[topics.JOINT_STATES], timeout=20.0))  # it is up
+    asyncio.run(
+        receive(port, [topics.ROOT.JOINT_STATES], lambda g: g[topics.ROOT.JOINT_STATES], timeout=20.0)
+    )  # it is up
     assert listening_addresses(port) == ["0100007F"], listening_addresses(port)  # 127.0.0.1, nothing else
     addr = non_loopback_address()
     if addr is None:

@@ -256,7 +256,7 @@ def test_moment_extractor_rejects_bad_input_and_keeps_running(ros_domain, tmp_pa
     h = Harness(domain, "bad_input_hand")
     try:
         features = []
-        h.node.create_subscription(spray_msgs.MomentFeatures, topics.FEATURES, features.append, qos.COMMAND_QOS)
+        h.node.create_subscription(spray_msgs.MomentFeatures, topics.ROOT.FEATURES, features.append, qos.COMMAND_QOS)
         cam = syn.hand_camera()
         pose = syn.down_looking_pose(0.0, 0.0, 0.3)
         leaf = Leaf(leaf_outline(0.05, np.random.default_rng(1)), np.array([0.01, -0.01, 0.0]))
@@ -276,8 +276,8 @@ def test_moment_extractor_rejects_bad_input_and_keeps_running(ros_domain, tmp_pa
         _run_bad_input_sequence(
             h,
             proc,
-            topics.HAND_IMAGE,
-            topics.HAND_INFO,
+            topics.ROOT.HAND_IMAGE,
+            topics.ROOT.HAND_INFO,
             good,
             info,
             answered,
@@ -410,7 +410,7 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
         features, crops, vels, hand_truth, poses, twists, leaves = {}, [], [], {}, {}, {}, []
         h.node.create_subscription(
             spray_msgs.MomentFeatures,
-            topics.FEATURES,
+            topics.ROOT.FEATURES,
             lambda m: features.__setitem__(_ns(m.header.stamp), m),
             qos.AUDIT_QOS,
         )
@@ -462,7 +462,7 @@ def test_lockstep_with_simulator_accuracy_against_truth(ros_domain, tmp_path):
         for script in ("moment_extractor", "scene_localizer"):
             procs.append(_start_node(tmp_path, script, domain))
         assert h.spin_until(
-            lambda: h.node.count_publishers(topics.FEATURES) > 0 and h.node.count_publishers(topics.CROPS) > 0,
+            lambda: h.node.count_publishers(topics.ROOT.FEATURES) > 0 and h.node.count_publishers(topics.CROPS) > 0,
             20.0,
         )
         sim = Proc([str(sim_exe), "--ros-args", "--params-file", str(sim_params)], domain, tmp_path / "sim.log")
@@ -610,14 +610,14 @@ def test_moment_extractor_on_a_distorting_camera(ros_domain, tmp_path, transport
     try:
         features = {}
         h.node.create_subscription(
-            spray_msgs.MomentFeatures, topics.FEATURES, lambda f: features.setdefault(_ns(f.header.stamp), f), 10
+            spray_msgs.MomentFeatures, topics.ROOT.FEATURES, lambda f: features.setdefault(_ns(f.header.stamp), f), 10
         )
         if transport == "compressed":
-            img_pub = h.node.create_publisher(CompressedImage, compressed_topic(topics.HAND_IMAGE), qos.SENSOR_QOS)
+            img_pub = h.node.create_publisher(CompressedImage, compressed_topic(topics.ROOT.HAND_IMAGE), qos.SENSOR_QOS)
         else:
-            img_pub = h.node.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS)
-        info_pub = h.node.create_publisher(CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS)
-        assert h.linked([img_pub, info_pub], [topics.FEATURES])
+            img_pub = h.node.create_publisher(Image, topics.ROOT.HAND_IMAGE, qos.SENSOR_QOS)
+        info_pub = h.node.create_publisher(CameraInfo, topics.ROOT.HAND_INFO, qos.SENSOR_QOS)
+        assert h.linked([img_pub, info_pub], [topics.ROOT.FEATURES])
         info = camera_to_camera_info(lens.camera, frame_id=topics.HAND_CAMERA_OPTICAL, lens=lens)
         assert len(info.d) == 5 and any(info.d)
         start = len(h.diagnostics)

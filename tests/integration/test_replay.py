@@ -82,22 +82,22 @@ LAUNCH = ROOT / "scripts" / "launch.py"
 LIVE_DOMAIN = REPLAY_DOMAIN = -1  # set by the test from the ros_domains fixture (tests/conftest.py)
 RATE = 0.5  # replay at half the recorded pace: room for the nodes on a shared 2-core machine
 REPLAYED = [
-    topics.HAND_IMAGE,
-    topics.HAND_INFO,
+    topics.ROOT.HAND_IMAGE,
+    topics.ROOT.HAND_INFO,
     topics.SCENE_IMAGE,
     topics.SCENE_INFO,
-    topics.JOINT_STATES,
+    topics.ROOT.JOINT_STATES,
     topics.CLOCK,
 ]
 NODES = ("moment_extractor", "scene_localizer", "planner")
 OUTPUTS = {  # topic -> message class, the outputs compared
-    topics.FEATURES: MomentFeatures,
+    topics.ROOT.FEATURES: MomentFeatures,
     topics.CROPS: CropArray,
     topics.PLATFORM_VELOCITY: TwistWithCovarianceStamped,
-    topics.TWIST_CMD: TwistStamped,
-    topics.NOZZLE: Bool,
-    topics.TASK_STATE: SprayTaskState,
-    topics.PATH: PathMsg,
+    topics.ROOT.TWIST_CMD: TwistStamped,
+    topics.ROOT.NOZZLE: Bool,
+    topics.ROOT.TASK_STATE: SprayTaskState,
+    topics.ROOT.PATH: PathMsg,
 }
 # Every output arrives: reliable, and a deep history so nothing is overwritten while the test is busy.
 DEEP = AUDIT_QOS
@@ -123,11 +123,11 @@ DRAINED_BYTES = 64_000  # bag growth over 2 s below which the recorder has writt
 GATE = "/replay_test/start_gate"  # an extra lockstep ack topic: holds the simulator until the recorder is ready
 SIM_TOPICS = (
     topics.CLOCK,
-    topics.HAND_IMAGE,
-    topics.HAND_INFO,
+    topics.ROOT.HAND_IMAGE,
+    topics.ROOT.HAND_INFO,
     topics.SCENE_IMAGE,
     topics.SCENE_INFO,
-    topics.JOINT_STATES,
+    topics.ROOT.JOINT_STATES,
 )
 
 
@@ -144,7 +144,7 @@ def record_live_run(tmp: Path) -> Path:
     scenario = tmp / "scenario.yaml"
     scenario.write_text(yaml.safe_dump({"row": {"first_leaf_x": 0.5}}))
     log_dir = tmp / "runs"
-    acks = f"[{topics.JOINT_VELOCITY_CMD}, {GATE}]"
+    acks = f"[{topics.ROOT.JOINT_VELOCITY_CMD}, {GATE}]"
     argv = [
         sys.executable,
         str(LAUNCH),
@@ -280,7 +280,7 @@ def bag_head_complete(bag_path: Path) -> bool:
     """True when the bag holds the run from its first frame: the first hand image, scene image and joint state
     are those of sim time 0."""
     first = {}
-    classes = {topics.HAND_IMAGE: Image, topics.SCENE_IMAGE: Image, topics.JOINT_STATES: JointState}
+    classes = {topics.ROOT.HAND_IMAGE: Image, topics.SCENE_IMAGE: Image, topics.ROOT.JOINT_STATES: JointState}
     with Bag(bag_path) as bag:
         for m in bag.messages(list(classes)):
             if m.topic not in first:
@@ -394,11 +394,11 @@ def replay(run_dir: Path, bag: Path, tmp: Path, n_images: int, prime: dict) -> d
             t: p.get_subscription_count() for t, p in player.publishers.items()
         }
         need = {
-            topics.HAND_IMAGE: 1,
-            topics.HAND_INFO: 2,
+            topics.ROOT.HAND_IMAGE: 1,
+            topics.ROOT.HAND_INFO: 2,
             topics.SCENE_IMAGE: 1,
             topics.SCENE_INFO: 1,
-            topics.JOINT_STATES: 1,
+            topics.ROOT.JOINT_STATES: 1,
             topics.CLOCK: 3,
         }
         deadline = time.monotonic() + 20.0
@@ -409,7 +409,7 @@ def replay(run_dir: Path, bag: Path, tmp: Path, n_images: int, prime: dict) -> d
             # messages, its subscription not yet matched): the planner and this collector read the
             # perception outputs
             inner_ok = all(
-                node.count_subscribers(t) >= 2 for t in (topics.FEATURES, topics.CROPS, topics.PLATFORM_VELOCITY)
+                node.count_subscribers(t) >= 2 for t in (topics.ROOT.FEATURES, topics.CROPS, topics.PLATFORM_VELOCITY)
             )
             if subs_ok and pubs_ok and inner_ok:
                 break
@@ -431,7 +431,7 @@ def replay(run_dir: Path, bag: Path, tmp: Path, n_images: int, prime: dict) -> d
         played = dict(player.published)
         # the last frame's answer may still be on its way
         deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and len(node.snapshot()[topics.TWIST_CMD]) < n_images:
+        while time.monotonic() < deadline and len(node.snapshot()[topics.ROOT.TWIST_CMD]) < n_images:
             time.sleep(0.05)
         time.sleep(0.5)
         got = node.snapshot()
@@ -655,11 +655,11 @@ def test_replay_reproduces_the_recorded_run(tmp_path, ros_domains):
 def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     """Replay the live run of `run_dir` (launch.yaml, bag/) and compare (usable on a kept run directory too)."""
     bag_path = run_dir / "bag"
-    rec = read_topics(bag_path, {**OUTPUTS, topics.HAND_IMAGE: Image, topics.JOINT_STATES: JointState})
-    images = [m for _, m in rec[topics.HAND_IMAGE]]
+    rec = read_topics(bag_path, {**OUTPUTS, topics.ROOT.HAND_IMAGE: Image, topics.ROOT.JOINT_STATES: JointState})
+    images = [m for _, m in rec[topics.ROOT.HAND_IMAGE]]
     assert len(images) > 100, f"only {len(images)} images recorded"
     # The frames the bag holds with their joint states (all but the last one or two when the recorder drained).
-    t_complete = max(stamp_to_ns(m.header.stamp) for _, m in rec[topics.JOINT_STATES])
+    t_complete = max(stamp_to_ns(m.header.stamp) for _, m in rec[topics.ROOT.JOINT_STATES])
     image_stamps = sorted(stamp_to_ns(m.header.stamp) for m in images)
     window = [s for s in image_stamps if s <= t_complete]
     print(
@@ -675,7 +675,7 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     # out of the replay below anyway).
     prime = {}
     with Bag(bag_path) as bag:
-        for m in bag.messages([topics.HAND_INFO, topics.SCENE_INFO]):
+        for m in bag.messages([topics.ROOT.HAND_INFO, topics.SCENE_INFO]):
             prime.setdefault(m.topic, m.data)
     answered = {stamp_to_ns(m.header.stamp) for _, m in rec[topics.CROPS]}
     replayed, dropped = replay_bag(bag_path, tmp_path / "replay_bag", answered)
@@ -688,7 +688,7 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     got = replay(run_dir, replayed, tmp_path, len(images), prime)
 
     # features: every replayed image answered once, identical to the recorded answer
-    live_f, rep_f = by_stamp(m for _, m in rec[topics.FEATURES]), by_stamp(got[topics.FEATURES])
+    live_f, rep_f = by_stamp(m for _, m in rec[topics.ROOT.FEATURES]), by_stamp(got[topics.ROOT.FEATURES])
     assert set(image_stamps) <= set(rep_f), f"{len(set(image_stamps) - set(rep_f))} images got no features"
     assert set(window) <= set(live_f)
     check_features(live_f, rep_f, window)
@@ -703,13 +703,16 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     check_velocity(live_v, rep_v, scene_stamps)
 
     # twists: one per image, same stamps; values of the servo frames within the tolerance
-    live_t, rep_t = by_stamp((m for _, m in rec[topics.TWIST_CMD]), unique=False), by_stamp(got[topics.TWIST_CMD])
+    live_t, rep_t = (
+        by_stamp((m for _, m in rec[topics.ROOT.TWIST_CMD]), unique=False),
+        by_stamp(got[topics.ROOT.TWIST_CMD]),
+    )
     assert set(window) <= set(live_t) and set(image_stamps) <= set(rep_t)
-    live_s, rep_s = by_stamp(m for _, m in rec[topics.TASK_STATE]), by_stamp(got[topics.TASK_STATE])
+    live_s, rep_s = by_stamp(m for _, m in rec[topics.ROOT.TASK_STATE]), by_stamp(got[topics.ROOT.TASK_STATE])
     assert set(window) <= set(live_s) and set(image_stamps) <= set(rep_s)
     plan_stamps = (
-        [stamp_to_ns(m.header.stamp) for _, m in rec[topics.PATH]],
-        [stamp_to_ns(m.header.stamp) for m in got[topics.PATH]],
+        [stamp_to_ns(m.header.stamp) for _, m in rec[topics.ROOT.PATH]],
+        [stamp_to_ns(m.header.stamp) for m in got[topics.ROOT.PATH]],
     )
     check_twists(
         live_t,
@@ -742,8 +745,8 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
     # the nozzle (std_msgs/Bool, no stamp): one command per answered frame, as the task state of that frame says,
     # plus the planner's refreshes of an open nozzle and its wall-clock watchdog closures (features late by >
     # features_timeout wall s: a loaded machine), which are no answer to a frame and are counted apart
-    n_live = match_nozzle([m.data for _, m in rec[topics.NOZZLE]], [live_s[s].nozzle_open for s in window])
-    n_rep = match_nozzle([m.data for m in got[topics.NOZZLE]], [rep_s[s].nozzle_open for s in window])
+    n_live = match_nozzle([m.data for _, m in rec[topics.ROOT.NOZZLE]], [live_s[s].nozzle_open for s in window])
+    n_rep = match_nozzle([m.data for m in got[topics.ROOT.NOZZLE]], [rep_s[s].nozzle_open for s in window])
     print(f"nozzle: watchdog closures live {n_live}, replay {n_rep}")
     live_open = [live_s[s].nozzle_open for s in window]
     assert collapse(live_open) == collapse(rep_s[s].nozzle_open for s in window) and True in live_open

@@ -103,14 +103,14 @@ def test_realtime_driver_on_the_reference_device_publishes_its_joint_states_and_
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     states, links = [], []
-    node.create_subscription(JointState, topics.JOINT_STATES, states.append, qos.SENSOR_QOS)
+    node.create_subscription(JointState, topics.ROOT.JOINT_STATES, states.append, qos.SENSOR_QOS)
     node.create_subscription(
         DiagnosticArray,
         topics.DIAGNOSTICS,
         lambda m: links.extend(s for s in m.status if s.name == "velocity_driver: serial link"),
         qos.EVENT_QOS,
     )
-    pub = node.create_publisher(TwistStamped, topics.TWIST_CMD, qos.COMMAND_QOS)
+    pub = node.create_publisher(TwistStamped, topics.ROOT.TWIST_CMD, qos.COMMAND_QOS)
 
     def twist():
         stamp = time.time_ns() - 5_000_000

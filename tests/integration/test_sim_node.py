@@ -71,7 +71,7 @@ class Recorder(Node):
         self.velocity = [0.0] * 4 if velocity is None else list(velocity)
         # a planner that opens the nozzle with its first `nozzle_frames` answers, then goes silent about it
         self.nozzle_frames = nozzle_frames
-        self.nozzle_pub = self.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
+        self.nozzle_pub = self.create_publisher(Bool, topics.ROOT.NOZZLE, qos.COMMAND_QOS)
         # a second acknowledgement topic of another type with a header (read raw by the simulator), and one
         # without a header, which cannot acknowledge anything
         self.twist_ack = self.create_publisher(TwistStamped, "/sim_test/twist_ack", qos.COMMAND_QOS)
@@ -79,14 +79,14 @@ class Recorder(Node):
         self.msgs = Messages()
         self.ack = ack
         self.bad_command_at = bad_command_at
-        self.cmd_pub = self.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
-        self.create_subscription(Image, topics.HAND_IMAGE, self._on_hand, qos.SENSOR_QOS)
+        self.cmd_pub = self.create_publisher(JointState, topics.ROOT.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
+        self.create_subscription(Image, topics.ROOT.HAND_IMAGE, self._on_hand, qos.SENSOR_QOS)
         subs = [
             (Image, topics.SCENE_IMAGE, qos.SENSOR_QOS),
-            (CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS),
+            (CameraInfo, topics.ROOT.HAND_INFO, qos.SENSOR_QOS),
             (CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS),
             # deep: the rate is checked on what arrives, and this test's process is slow on a busy machine
-            (JointState, topics.JOINT_STATES, qos.AUDIT_QOS),
+            (JointState, topics.ROOT.JOINT_STATES, qos.AUDIT_QOS),
             (Clock, topics.CLOCK, qos.CLOCK_QOS),
             (DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
             (DiagnosticArray, topics.truth_topic("events"), qos.AUDIT_QOS),
@@ -103,10 +103,10 @@ class Recorder(Node):
             self.msgs.published[topic][stamp_to_ns(msg.header.stamp)] = info["source_timestamp"]
 
     def _on_hand(self, msg: Image, info):
-        self._record(topics.HAND_IMAGE, msg, info)
+        self._record(topics.ROOT.HAND_IMAGE, msg, info)
         if not self.ack:
             return
-        n = len(self.msgs[topics.HAND_IMAGE])
+        n = len(self.msgs[topics.ROOT.HAND_IMAGE])
         if n > self.silent_after:
             return
         if n == self.future_at:
@@ -222,7 +222,7 @@ def test_clock_advances_to_the_end(lockstep_run):
 def test_images_have_the_right_size_encoding_and_sim_rate(lockstep_run):
     _, _, msgs = lockstep_run
     for topic, (w, h, rate, frame) in {
-        topics.HAND_IMAGE: (640, 480, 30.0, topics.HAND_CAMERA_OPTICAL),
+        topics.ROOT.HAND_IMAGE: (640, 480, 30.0, topics.HAND_CAMERA_OPTICAL),
         topics.SCENE_IMAGE: (1296, 966, 10.0, topics.SCENE_CAMERA_OPTICAL),
     }.items():
         images = [m for _, m in msgs[topic]]
@@ -234,7 +234,7 @@ def test_images_have_the_right_size_encoding_and_sim_rate(lockstep_run):
         assert np.allclose(periods, 1.0 / rate, atol=1e-6)
         img = np.frombuffer(images[-1].data, np.uint8).reshape(h, w, 3)
         assert img.std() > 5.0  # a rendered scene, not a blank frame
-    info = msgs[topics.HAND_INFO][0][1]
+    info = msgs[topics.ROOT.HAND_INFO][0][1]
     assert info.width == 640 and info.k[0] == pytest.approx(566.0) and info.k[2] == pytest.approx(319.5)
 
 
@@ -242,7 +242,7 @@ def test_the_hand_image_leaves_before_the_scene_image_and_the_truth_of_its_insta
     """The control loop's input first: at an instant with a hand frame, a scene frame and the truth, the hand
     image is published (DDS source timestamp) before the scene image and the truth (sim_node._build_event)."""
     pub = lockstep_run[2].published
-    hand, scene, truth = (pub[t] for t in (topics.HAND_IMAGE, topics.SCENE_IMAGE, topics.truth_topic("base_pose")))
+    hand, scene, truth = (pub[t] for t in (topics.ROOT.HAND_IMAGE, topics.SCENE_IMAGE, topics.truth_topic("base_pose")))
     both = sorted(set(hand) & set(scene) & set(truth))
     assert len(both) >= 20, f"only {len(both)} instants with a hand frame, a scene frame and the truth"
     assert all(hand[s] < scene[s] and hand[s] < truth[s] for s in both), [
@@ -252,11 +252,11 @@ def test_the_hand_image_leaves_before_the_scene_image_and_the_truth_of_its_insta
 
 def test_joint_states_at_least_100_hz_sim_time(lockstep_run):
     _, _, msgs = lockstep_run
-    st = stamps(msgs, topics.JOINT_STATES)
+    st = stamps(msgs, topics.ROOT.JOINT_STATES)
     span = (st[-1] - st[0]) * 1e-9
     assert span > 2.9
     assert (len(st) - 1) / span >= 100.0
-    m = msgs[topics.JOINT_STATES][-1][1]
+    m = msgs[topics.ROOT.JOINT_STATES][-1][1]
     assert tuple(m.name) == ACTIVE_JOINTS and len(m.position) == 4 and len(m.velocity) == 4
 
 
@@ -318,7 +318,7 @@ def test_startup_waits_for_the_named_observers(ros_domain, observer, waits):
     assert code == 0, output
     warned = any("startup" in m for m, _ in diag_values(msgs, "lockstep"))
     assert warned == waits, (observer, diag_values(msgs, "lockstep"))
-    assert len(msgs[topics.HAND_IMAGE]) >= 14  # the run happened either way
+    assert len(msgs[topics.ROOT.HAND_IMAGE]) >= 14  # the run happened either way
 
 
 def test_lockstep_is_deterministic_with_image_driven_commands(ros_domain):
@@ -375,10 +375,10 @@ def test_realtime_mode_runs_on_the_wall_clock(ros_domain):
     code, output, msgs = run_simulator(ros_domain, params, ack=False, timeout=30.0)
     assert code == 0, output
     assert not msgs[topics.CLOCK]
-    st = stamps(msgs, topics.HAND_IMAGE)
+    st = stamps(msgs, topics.ROOT.HAND_IMAGE)
     assert len(st) >= 30
     assert abs(st[0] - t0) < 20e9  # wall-clock stamps
-    wall = np.array([t for t, _ in msgs[topics.HAND_IMAGE]])
+    wall = np.array([t for t, _ in msgs[topics.ROOT.HAND_IMAGE]])
     # sim time follows the wall clock: the stamps advance as fast as the frames arrive
     assert (st[-1] - st[0]) * 1e-9 == pytest.approx(wall[-1] - wall[0], abs=0.3)
     assert not msgs[topics.SCENE_IMAGE]
@@ -449,7 +449,7 @@ def test_realtime_keeps_the_wall_clock_through_a_stall_of_its_own_process(ros_do
     state = {"stopped": None}
 
     def stall(proc, recorder):
-        if state["stopped"] is None and len(recorder.msgs[topics.HAND_IMAGE]) >= 30:  # a second into the run
+        if state["stopped"] is None and len(recorder.msgs[topics.ROOT.HAND_IMAGE]) >= 30:  # a second into the run
             proc.send_signal(signal.SIGSTOP)
             state["stopped"] = time.monotonic()
         elif state["stopped"] and state["stopped"] > 0 and time.monotonic() - state["stopped"] > 0.4:
@@ -468,6 +468,6 @@ def test_realtime_keeps_the_wall_clock_through_a_stall_of_its_own_process(ros_do
     assert errors, diag_values(msgs, ": realtime")
     levels = [st.level for _, arr in msgs[topics.DIAGNOSTICS] for st in arr.status if st.name.endswith(": realtime")]
     assert DiagnosticStatus.ERROR in levels
-    st = stamps(msgs, topics.HAND_IMAGE)
+    st = stamps(msgs, topics.ROOT.HAND_IMAGE)
     gaps = np.diff(st) * 1e-9
     assert gaps.max() > 0.35, gaps.max()  # the frames of the stall were never rendered: no backlog of old frames

@@ -76,9 +76,9 @@ def test_evaluator_node_on_synthetic_messages_writes_results_at_the_end_and_on_s
         "error": node.create_publisher(Vector3Stamped, T("spray_error"), deep),
         "joints": node.create_publisher(JointState, T("joint_states"), deep),
         "pose": node.create_publisher(PoseStamped, T("base_pose"), deep),
-        "features": node.create_publisher(MomentFeatures, topics.FEATURES, deep),
-        "nozzle": node.create_publisher(Bool, topics.NOZZLE, deep),
-        "state": node.create_publisher(SprayTaskState, topics.TASK_STATE, deep),
+        "features": node.create_publisher(MomentFeatures, topics.ROOT.FEATURES, deep),
+        "nozzle": node.create_publisher(Bool, topics.ROOT.NOZZLE, deep),
+        "state": node.create_publisher(SprayTaskState, topics.ROOT.TASK_STATE, deep),
         "diag": node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, deep),
     }
     leaves = {0: (1.2, -0.32, 0.10, 0.04), 1: (1.7, -0.36, 0.15, 0.05)}
@@ -300,6 +300,33 @@ def test_lockstep_two_leaves_through_distorting_lenses_still_sprays(ros_domain, 
     assert_safe(results, text)
     # (lockstep timeouts are not judged here: rectifying both cameras adds 10-20 ms a frame, which a loaded
     # machine turned into 3 timeouts once; the lens's effect is what this test is about)
+
+
+def test_lockstep_two_arms_share_the_row_and_both_spray(ros_domain, tmp_path):
+    """Two arms in a line (robot_two_arms.yaml): each chain in its arm's namespace, the crop scheduler sharing the
+    scene camera's crops out; at 0.45 m/s the front arm alone cannot keep up (the closed loop, same seed: 5 of 6
+    with both arms, the rear one spraying 2). Both arms spray, every arm is safe, each crop went to one arm."""
+    code, text, results, run_dir = spray_run(
+        tmp_path,
+        ros_domain,
+        *("--leaves", "6", "--speed", "0.45", "--seed", "1", "--set", "robot_geometry=robot_two_arms.yaml"),
+        timeout=400.0,
+    )
+    assert code == 0, text
+    assert results is not None and results["complete"], text
+    assert set(results["arms"]) == {"arm_front", "arm_rear"}, text
+    by_arm = {
+        name: sum(1 for lf in results["leaves"] if lf["effective"] and lf["arm"] == name) for name in results["arms"]
+    }
+    assert by_arm["arm_front"] >= 1 and by_arm["arm_rear"] >= 1, (by_arm, text)
+    assert results["summary"]["effective"] >= 4, text  # the closed loop: 5
+    for name, doc in results["arms"].items():  # each arm's own truth: joints, stale commands, nozzle
+        assert_safe({**doc, "simulator_status": results["simulator_status"]}, f"{name}:\n{text}")
+    assert results["simulator_status"]["arms"] == 2 and results["simulator_status"]["lockstep_timeouts"] == 0
+    # the scheduler's audit: every crop to one arm at a time, the decisions with their reasons
+    log = (run_dir / "logs" / "crop_scheduler.log").read_text()
+    assert "-> arm_front" in log and "-> arm_rear" in log and "conflict" not in log, log[-3000:]
+    assert "by arm_rear" in text  # the report names the arm of each spray
 
 
 @pytest.mark.parametrize("busy", [0, 1], ids=["as_it_is", "one_busy_process"])

@@ -66,7 +66,7 @@ class Probe(Node):
         for msg_type, topic, profile in (
             (TFMessage, topics.TF, qos.AUDIT_QOS),
             (TFMessage, topics.TF_STATIC, qos.TF_STATIC_QOS),
-            (JointState, topics.JOINT_STATES, qos.AUDIT_QOS),
+            (JointState, topics.ROOT.JOINT_STATES, qos.AUDIT_QOS),
             (PoseStamped, topics.truth_topic("base_pose"), qos.AUDIT_QOS),
             (DiagnosticArray, topics.DIAGNOSTICS, qos.EVENT_QOS),
         ):
@@ -131,7 +131,7 @@ def run(module_ros_domain):
         out["sim_code"] = procs["sim"].poll()
         out["msgs"] = {k: list(v) for k, v in probe.msgs.items()}  # the run's, before the test's own input
         # bad input: a joint state whose names and positions disagree is refused with an ERROR on /diagnostics
-        bad_pub = probe.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+        bad_pub = probe.create_publisher(JointState, topics.ROOT.JOINT_STATES, qos.SENSOR_QOS)
         spin_until(executor, lambda: False, 0.5)  # matched
 
         def refused():
@@ -199,7 +199,7 @@ def test_tf_static_holds_the_fixed_joints_with_robot_yamls_mounts(run):
 def test_tf_carries_the_arm_for_each_joint_state_with_its_stamp(run):
     msgs = run["msgs"]
     static = static_edges(msgs[topics.TF_STATIC][0])
-    joints = {stamp_to_ns(m.header.stamp): np.array(m.position) for m in msgs[topics.JOINT_STATES]}
+    joints = {stamp_to_ns(m.header.stamp): np.array(m.position) for m in msgs[topics.ROOT.JOINT_STATES]}
     arm = [m for m in msgs[topics.TF] if m.transforms and m.transforms[0].child_frame_id != topics.BASE_LINK]
     assert len(joints) > 100 and len(arm) > 20, (len(joints), len(arm))
     model = ArmModel()
@@ -218,7 +218,7 @@ def test_tf_carries_the_arm_for_each_joint_state_with_its_stamp(run):
                 T, at = T_parent @ T, parent
             R, p = model.frame_pose(q, frame)
             assert np.allclose(T, base_from_arm @ tf.make_transform(R, p), atol=1e-9), (frame, q)
-    assert tuple(msgs[topics.JOINT_STATES][0].name) == ACTIVE_JOINTS
+    assert tuple(msgs[topics.ROOT.JOINT_STATES][0].name) == ACTIVE_JOINTS
 
 
 def test_tf_carries_odom_to_base_link_from_the_simulator(run):
@@ -229,7 +229,7 @@ def test_tf_carries_odom_to_base_link_from_the_simulator(run):
         for t in m.transforms
         if (t.header.frame_id, t.child_frame_id) == (topics.ODOM, topics.BASE_LINK)
     }
-    joint_stamps = {stamp_to_ns(m.header.stamp) for m in msgs[topics.JOINT_STATES]}
+    joint_stamps = {stamp_to_ns(m.header.stamp) for m in msgs[topics.ROOT.JOINT_STATES]}
     assert set(odom) == joint_stamps  # with every joint state, its stamp
     truth = {stamp_to_ns(m.header.stamp): pose_matrix(m.pose) for m in msgs[topics.truth_topic("base_pose")]}
     common = sorted(set(odom) & set(truth))

@@ -13,6 +13,8 @@ from spray_launch.graph import build_graph, load_graph_file, resolve_params_file
 def shipped_files(node_name: str) -> list:
     path = find_graph(DEFAULT_GRAPH)
     graph = build_graph(load_graph_file(path), source=path)
+    if node_name in graph.disabled:  # a node of several arms only (the crop scheduler)
+        graph = build_graph(load_graph_file(path), source=path, overrides=["robot_geometry=robot_two_arms.yaml"])
     spec = graph.node(node_name)
     return [resolve_params_file(f, graph.settings, path.parent) for f in spec.params_files]
 

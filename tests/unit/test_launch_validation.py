@@ -136,9 +136,14 @@ def test_the_launcher_registry_gives_the_classes_the_closed_loop_resolves_with()
     from spray_eval.configuration import NODE_CONFIGS
     from spray_launch.validation import load_config_class
 
-    g = shipped()
+    one, two = shipped(), shipped("robot_geometry=robot_two_arms.yaml")  # the crop scheduler: several arms only
     for name, cls in NODE_CONFIGS.items():
+        g = two if name in one.disabled else one
         assert load_config_class(config_reference(g.node(name))) is cls, name
+
+
+def test_the_two_arm_graph_is_valid():
+    assert validate_parameters(shipped("robot_geometry=robot_two_arms.yaml")) == []
 
 
 def test_supervisor_prepare_refuses_bad_parameters_before_writing_anything(tmp_path):

@@ -112,25 +112,27 @@ def test_channels_are_unique_and_never_raw_images_or_the_joint_command():
     names = streams.channel_topics()
     assert len(names) == len(set(names))
     assert not set(streams.NOT_SERVED) & set(names)
-    assert {topics.HAND_IMAGE + "/compressed", topics.SCENE_IMAGE + "/compressed"} <= set(names)
-    assert {topics.TF, topics.TF_STATIC, topics.ROBOT_DESCRIPTION, topics.JOINT_STATES, topics.PATH} <= set(names)
+    assert {topics.ROOT.HAND_IMAGE + "/compressed", topics.SCENE_IMAGE + "/compressed"} <= set(names)
+    assert {topics.TF, topics.TF_STATIC, topics.ROBOT_DESCRIPTION, topics.ROOT.JOINT_STATES, topics.ROOT.PATH} <= set(
+        names
+    )
     with pytest.raises(ValueError, match="twice"):
         streams.channel_topics(forwards=streams.FORWARDS + (streams.FORWARDS[0],))
 
 
 def test_ros_inputs_follow_the_watched_channels():
     assert streams.ros_inputs([]) == set()
-    assert streams.ros_inputs([topics.HAND_IMAGE + "/compressed"]) == {topics.HAND_IMAGE}
-    assert streams.ros_inputs([streams.HAND_OVERLAY]) == {topics.FEATURES, topics.IMAGE_WAYPOINTS}
-    assert streams.ros_inputs([streams.SPRAY_MARKERS, topics.JOINT_STATES]) == {
+    assert streams.ros_inputs([topics.ROOT.HAND_IMAGE + "/compressed"]) == {topics.ROOT.HAND_IMAGE}
+    assert streams.ros_inputs([streams.HAND_OVERLAY]) == {topics.ROOT.FEATURES, topics.ROOT.IMAGE_WAYPOINTS}
+    assert streams.ros_inputs([streams.SPRAY_MARKERS, topics.ROOT.JOINT_STATES]) == {
         topics.truth_topic("nozzle"),
         topics.truth_topic("spray_spot"),
-        topics.NOZZLE,
-        topics.JOINT_STATES,
+        topics.ROOT.NOZZLE,
+        topics.ROOT.JOINT_STATES,
     }
     assert streams.ros_inputs(["/not/a/channel"]) == set()
     every = streams.ros_inputs(streams.channel_topics())
-    assert not every & {topics.JOINT_VELOCITY_CMD}
+    assert not every & {topics.ROOT.JOINT_VELOCITY_CMD}
     for topic in every:  # every input has a type
         assert streams.ros_type(topic).count("/") == 2
     with pytest.raises(KeyError):

@@ -291,3 +291,34 @@ def test_simulator_odometry_message_is_its_platform_pose(sim):
     x, y, z, w = t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z, t.transform.rotation.w
     assert np.allclose([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z], T[:3, 3])
     assert np.allclose((x, y, z, w), tf.quaternion_of(T[:3, :3]))
+
+
+def test_two_arms_each_under_its_prefix_match_the_simulators_arms():
+    """robot_two_arms.yaml: every arm frame and joint under its arm's prefix, one tree from base_link; each arm's
+    /tf chain (its joints, prefixed) equals the simulator's own camera and nozzle poses of that arm."""
+    two = KinematicTree.from_urdf(load_robot_urdf(robot_geometry="robot_two_arms.yaml"))
+    sim2 = Simulation(
+        load_scenario(
+            None,
+            0,
+            {"soil": {"tile_size": 512}, "row": {"num_leaves": 3}, "arm": {"robot_geometry": "robot_two_arms.yaml"}},
+        ),
+        SimConfig(publish_scene_camera=False, render_hand=False),
+    )
+    assert two.root == topics.BASE_LINK
+    for arm in ("arm_front", "arm_rear"):
+        assert {f"{arm}/{j}" for j in (*ACTIVE_JOINTS, PASSIVE_JOINT)} <= set(two.movable_joints)
+        assert topics.arm_frame(f"{arm}/", topics.NOZZLE_LINK) in two.links
+    assert topics.NOZZLE_LINK not in two.links and topics.SCENE_CAMERA_OPTICAL in two.links  # shared frames stay
+    rng = np.random.default_rng(5)
+    for k, arm in enumerate(("arm_front", "arm_rear")):
+        q = random_q(rng)
+        known = {j[len(arm) + 1 :] for j in two.movable_joints if j.startswith(arm + "/")}
+        positions = {f"{arm}/{n}": v for n, v in joint_positions(ACTIVE_JOINTS, q, known).items()}
+        edges = {c: (p, T) for p, c, T in two.fixed_transforms() + two.moving_transforms(positions)}
+        for frame, pose in (
+            (topics.HAND_CAMERA_OPTICAL, sim2.hand_camera_pose),
+            (topics.NOZZLE_LINK, sim2.nozzle_pose),
+        ):
+            got = sim2.world_from_base(0.0) @ lookup(edges, topics.arm_frame(f"{arm}/", frame))
+            assert np.allclose(got, pose(0.0, q, arm=k), atol=1e-10), (arm, frame)

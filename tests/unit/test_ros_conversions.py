@@ -300,11 +300,27 @@ def test_twist_errors():
 
 
 def test_topic_names_match_the_architecture_page():
-    assert topics.HAND_IMAGE == "/hand_camera/image_raw" and topics.SCENE_INFO == "/scene_camera/camera_info"
-    assert topics.TWIST_CMD == "/servo/twist_cmd" and topics.JOINT_VELOCITY_CMD == "/arm/joint_velocity_cmd"
+    # an arm's own topics are relative (its namespace moves them), the robot's shared ones absolute
+    assert topics.HAND_IMAGE == "hand_camera/image_raw" and topics.SCENE_INFO == "/scene_camera/camera_info"
+    assert topics.TWIST_CMD == "servo/twist_cmd" and topics.JOINT_VELOCITY_CMD == "arm/joint_velocity_cmd"
+    assert topics.CROPS == "/perception/crops" and topics.ARM_CROPS == "perception/crops"
+    assert topics.arm_topic("", topics.HAND_IMAGE) == "/hand_camera/image_raw"
+    assert topics.arm_topic("/", topics.JOINT_STATES) == "/joint_states"
+    assert (
+        topics.ArmTopics("/arm_rear/").TWIST_CMD
+        == "/arm_rear/servo/twist_cmd"
+        == topics.arm_topic("arm_rear", topics.TWIST_CMD)
+    )
+    assert topics.ROOT.HAND_IMAGE == "/hand_camera/image_raw"
+    assert topics.arm_topic("/arm_rear", topics.ARM_CROPS) == "/arm_rear/perception/crops"
+    assert topics.arm_topic("arm_rear", topics.CLOCK) == "/clock"  # shared: unchanged
+    assert topics.arm_frame("arm_rear/", topics.NOZZLE_LINK) == "arm_rear/nozzle_link"
+    assert topics.arm_frame("arm_rear/", topics.BASE_LINK) == "base_link"
     assert topics.TRUTH_PREFIX == "/sim/truth" and topics.truth_topic("leaves") == "/sim/truth/leaves"
-    assert all(t.startswith("/") for t in topics.ALL_TOPICS)
-    assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 19
+    shared = {topics.CLOCK, topics.SCENE_IMAGE, topics.SCENE_INFO, topics.CROPS, topics.PLATFORM_VELOCITY}
+    shared |= {topics.SCHEDULER_DECISIONS, topics.ROBOT_DESCRIPTION, topics.TF, topics.TF_STATIC, topics.DIAGNOSTICS}
+    assert {t for t in topics.ALL_TOPICS if t.startswith("/")} == shared
+    assert len(set(topics.ALL_TOPICS)) == len(topics.ALL_TOPICS) == 21
     assert topics.ALL_FRAMES == (
         "odom",
         "base_link",
@@ -317,7 +333,9 @@ def test_topic_names_match_the_architecture_page():
     )
     with open(os.path.join(os.path.dirname(__file__), "..", "..", "docs", "ARCHITECTURE.md")) as f:
         page = f.read()
-    for name in topics.ALL_TOPICS + topics.ALL_FRAMES:
+    for name in topics.ALL_TOPICS:
+        assert f"`{topics.arm_topic('', name)}`" in page, name
+    for name in topics.ALL_FRAMES:
         assert f"`{name}`" in page, name
 
 

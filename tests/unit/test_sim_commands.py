@@ -25,7 +25,7 @@ class FakeSim:
         self.t_ns = t_ns
         self.pushed = []
 
-    def push_command(self, stamp_ns, velocity, effective_ns=None, sent_ns=None):
+    def push_command(self, stamp_ns, velocity, effective_ns=None, sent_ns=None, arm=0):
         if effective_ns is None:
             effective_ns = latency(stamp_ns)
         self.pushed.append((stamp_ns, list(velocity), effective_ns, sent_ns))

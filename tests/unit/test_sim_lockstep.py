@@ -25,7 +25,7 @@ from spray_sim.lockstep import (
     wait_until,
 )
 
-CMD = topics.JOINT_VELOCITY_CMD
+CMD = topics.ROOT.JOINT_VELOCITY_CMD
 REC = "/recorder/progress"
 CROPS = "/perception/crops"
 
@@ -366,14 +366,14 @@ def test_startup_waits_for_the_recorder_observers_and_links():
         nodes=["evaluator", ""],
         links=["/perception/features", ""],
     )
-    assert needs.recorded == (topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES)
+    assert needs.recorded == (topics.CLOCK, topics.ROOT.HAND_IMAGE, topics.ROOT.HAND_INFO, topics.ROOT.JOINT_STATES)
     assert needs.observers == ("evaluator",) and needs.links == ("/perception/features",)
     assert needs.watched == needs.recorded + ("/sim/truth/nozzle",)
     recorded = {t: ["rec"] for t in needs.recorded}
     ready = dict(recorded, **{"/sim/truth/nozzle": ["evaluator"], "/perception/features": ["planner"]})
     graph = FakeGraph(publishers=[CMD, "/perception/features"], subscribers=ready)
     assert startup_ready(needs, graph)
-    for missing in (topics.JOINT_STATES, "/sim/truth/nozzle", "/perception/features"):
+    for missing in (topics.ROOT.JOINT_STATES, "/sim/truth/nozzle", "/perception/features"):
         subs = dict(ready)
         del subs[missing]
         assert not startup_ready(needs, FakeGraph(publishers=[CMD, "/perception/features"], subscribers=subs))
@@ -404,8 +404,8 @@ def test_free_run_waits_only_for_what_it_is_asked_and_never_for_an_image_subscri
     assert not startup_wanted(nothing)
     observed = startup_needs([], False, [], nodes=["state_publisher", "probe"])
     assert startup_wanted(observed)
-    seen = {topics.JOINT_STATES: ["state_publisher", "probe"]}
+    seen = {topics.ROOT.JOINT_STATES: ["state_publisher", "probe"]}
     assert startup_ready(observed, FakeGraph(subscribers=seen, image=False))
-    assert not startup_ready(observed, FakeGraph(subscribers={topics.JOINT_STATES: ["probe"]}, image=False))
+    assert not startup_ready(observed, FakeGraph(subscribers={topics.ROOT.JOINT_STATES: ["probe"]}, image=False))
     # with ack topics the image subscriber is still awaited
     assert startup_wanted(startup_needs([CMD], False, []))

@@ -60,6 +60,12 @@ def _parser() -> argparse.ArgumentParser:
         help="also zero this JointGroupVelocityController commands topic (std_msgs/Float64MultiArray)",
     )
     ap.add_argument("--ros2-control-joints", default="", help="that controller's joints, comma separated (one 0 each)")
+    ap.add_argument(
+        "--arm-namespaces",
+        default="",
+        help="a robot of several arms: the arms' namespaces, comma separated (/arm_front,/arm_rear): each arm "
+        "stopped on its own topics (default: the node's namespace, one arm)",
+    )
     return ap
 
 
@@ -102,6 +108,24 @@ def _controller_stops(node, topic: str, zero):
     return [pub], lambda: pub.publish(msg)
 
 
+def _arm_publishers(node, namespaces: str):
+    """The zero-command and nozzle publishers of every arm: one guard stops every arm (a death anywhere stops
+    them all; the launcher triggers one guard). `namespaces`: comma separated, '' = the node's own (one arm)."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool
+
+    from spray_core.ros import qos, topics
+
+    names = [n.strip() for n in namespaces.split(",") if n.strip()] or [None]
+
+    def topic(ns, name):
+        return name if ns is None else topics.arm_topic(ns, name)
+
+    vel = [node.create_publisher(JointState, topic(ns, topics.JOINT_VELOCITY_CMD), qos.COMMAND_QOS) for ns in names]
+    noz = [node.create_publisher(Bool, topic(ns, topics.NOZZLE), qos.COMMAND_QOS) for ns in names]
+    return vel, noz
+
+
 def _subscribers(pubs) -> str:
     return ", ".join(f"{pub.get_subscription_count()} on {pub.topic_name}" for pub in pubs)
 
@@ -125,14 +149,12 @@ def main(argv=None) -> int:
     from std_msgs.msg import Bool
 
     from spray_core.arm_model import ACTIVE_JOINTS
-    from spray_core.ros import qos, topics
 
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = Node("arm_guard")
-    vel_pub = node.create_publisher(JointState, topics.JOINT_VELOCITY_CMD, qos.COMMAND_QOS)
-    noz_pub = node.create_publisher(Bool, topics.NOZZLE, qos.COMMAND_QOS)
+    vel_pubs, noz_pubs = _arm_publishers(node, args.arm_namespaces)
     extra, publish_controller_stop = _controller_stops(node, args.ros2_control_topic, ctl_zero)
-    pubs = [vel_pub, noz_pub, *extra]
+    pubs = [*vel_pubs, *noz_pubs, *extra]
     executor = SingleThreadedExecutor()
     executor.add_node(node)
 
@@ -149,8 +171,8 @@ def main(argv=None) -> int:
     def publish_stop() -> None:
         msg = JointState(name=names, velocity=[0.0] * len(names))
         msg.header.stamp = node.get_clock().now().to_msg()
-        vel_pub.publish(msg)
-        noz_pub.publish(Bool(data=False))
+        stops = [(pub, msg) for pub in vel_pubs] + [(pub, Bool(data=False)) for pub in noz_pubs]
+        _ = [pub.publish(m) for pub, m in stops]  # every arm's zero velocity and closed nozzle
         publish_controller_stop()
 
     def stop_arm(trigger_t: float, why: str) -> bool:
@@ -186,8 +208,9 @@ def main(argv=None) -> int:
             stop_arm(time.monotonic(), "--once")
             return 0
         say(
-            f"{READY}: SIGUSR1 stops the arm ({len(names)} joints on {topics.JOINT_VELOCITY_CMD}, "
-            f"{topics.NOZZLE}; stamps in {clock}); publishing nothing until then"
+            f"{READY}: SIGUSR1 stops the arm ({len(names)} joints on "
+            f"{', '.join(p.topic_name for p in vel_pubs)}, {', '.join(p.topic_name for p in noz_pubs)}; stamps in "
+            f"{clock}); publishing nothing until then"
         )
         while True:
             info = signal.sigwaitinfo({TRIGGER, *ENDS})

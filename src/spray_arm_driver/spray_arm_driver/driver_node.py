@@ -98,7 +98,9 @@ class VelocityDriverNode(Node):
         self.diag_twist = DiagnosticsReporter(self, "twist input", publisher=self.diag.publisher)
         self.diag_js = DiagnosticsReporter(self, "joint state input", publisher=self.diag.publisher)
         check_unknown_parameters(self, p.names(), diagnostics=self.diag)
-        self.core = VelocityDriver(self.config.driver)
+        # its arm's frames: the last name of its namespace as prefix (/arm_rear: arm_rear/hand_camera_optical)
+        arm = self.get_namespace().strip("/").rsplit("/", 1)[-1]
+        self.core = VelocityDriver(self.config.driver, frame_prefix=f"{arm}/" if arm else "")
         self.joint_reader = JointStateReader(ACTIVE_JOINTS)
         self.backend = make_backend(p.backend, self)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.DRIVER_STATUS, qos.COMMAND_QOS)

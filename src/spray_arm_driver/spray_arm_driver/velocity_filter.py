@@ -72,7 +72,6 @@ from spray_core.errors import InvalidInputError, StaleInputError
 from .kinematics import twist_to_joint_velocities
 
 # A twist with an empty frame_id is taken as given in the camera frame (planners that leave the header empty).
-ACCEPTED_FRAMES = (CAMERA_FRAME, "")
 _ZERO_TOL = 1e-12
 
 
@@ -271,7 +270,9 @@ def rate_limit(qd_prev: np.ndarray, target: np.ndarray, qdd_max: np.ndarray, h: 
 class VelocityDriver:
     """Holds the last twist and joint state; `step(t)` returns the next command (see the module docstring)."""
 
-    def __init__(self, config: DriverConfig | None = None, arm: ArmModel | None = None):
+    def __init__(self, config: DriverConfig | None = None, arm: ArmModel | None = None, frame_prefix: str = ""):
+        # its arm's camera frame (several arms: with the arm's prefix, arm_rear/hand_camera_optical), or ''
+        self.accepted_frames = (frame_prefix + CAMERA_FRAME, "")
         self.config = config or DriverConfig()
         cfg = self.config
         self.arm = arm or ArmModel()
@@ -370,9 +371,10 @@ class VelocityDriver:
         if stamp_ns is not None:
             self.stamp_ns = int(stamp_ns)
         try:
-            if frame_id not in ACCEPTED_FRAMES:
+            if frame_id not in self.accepted_frames:
                 raise InvalidInputError(
-                    f"twist in frame {frame_id!r}: the driver takes twists in {CAMERA_FRAME!r} (or '' for it)"
+                    f"twist in frame {frame_id!r}: the driver takes twists in {self.accepted_frames[0]!r} "
+                    "(or '' for it)"
                 )
             v = np.asarray(twist, dtype=float).reshape(-1)
             if v.size != 6:

@@ -7,8 +7,10 @@
   rgb8 scene frames (3.76 MB each) in flight at once (Fast DDS' default segment is 512 KB, smaller than one
   frame), plus UDPv4 for discovery and for other hosts. useBuiltinTransports=false so that exactly these two are
   used (the builtin set would add a second SHM transport with the default segment).
-  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (env.sh) still applies on top: rmw_fastrtps then drops the multicast
-  discovery locators and adds 127.0.0.1 as an initial peer, whatever this file says.
+  ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (env.sh, and the launcher's default settings.discovery_range) still
+  applies on top: rmw_fastrtps then drops the multicast discovery locators and adds 127.0.0.1 as an initial peer,
+  whatever this file says (and, seen with rmw_fastrtps 8.4.3, transports of its own beside these). A robot of
+  several computers runs with SUBNET and its peers (docs/MULTI_HOST.md).
 
   Not set here, on purpose:
   - Data sharing (zero copy) only works for bounded ("plain") types with loaned samples; sensor_msgs/Image is
@@ -34,6 +36,13 @@
       <transport_descriptor>
         <transport_id>spray_udpv4</transport_id>
         <type>UDPv4</type>
+        <!-- other computers: a 921,600-byte hand frame is ~15 datagrams, a scene frame ~60; the kernel's default
+             receive buffer dropped 10-14k datagrams a run between two hosts (resends: 1.3x the traffic, p99 2-2.7x
+             one host's); 4 MiB dropped none (docs/MULTI_HOST.md) -->
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
+        <!-- discovery reaches up to 32 participants per peer address (ROS_STATIC_PEERS), not the default 4 -->
+        <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
 

@@ -101,6 +101,9 @@ ARM_MOUNT_HEIGHT = 0.38
 REACH_RADIUS = (0.29, 0.33)  # m, horizontal distance of the nozzle from the waist axis
 REACH_HEIGHT = (0.13, 0.42)  # m, nozzle above ground (arm_base_link at ARM_MOUNT_HEIGHT)
 REACH_AZIMUTH = (-1.55, 0.35)  # rad, atan2(y, x) of the nozzle in arm_base_link
+# m, no frame of the arm gets further from the waist axis over the joint ranges (0.437 m sampled, the nozzle's;
+# tested): two arms whose waist axes are 2 x this apart can never touch
+ARM_HORIZONTAL_EXTENT = 0.45
 
 # Next to this file both in the source tree and when installed (setup.py ships urdf/*.urdf as package_data).
 URDF_PATH = Path(__file__).resolve().parent / "urdf" / "spray_arm.urdf"

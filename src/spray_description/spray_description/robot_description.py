@@ -10,6 +10,10 @@ the same file instead of repeating its numbers.
 Frames added: base_link -> arm_base_link (joint `arm_mount_joint`), base_link -> scene_camera_link (REP-103 camera
 body, x along the optical axis; `scene_camera_joint`) -> scene_camera_optical (`scene_camera_optical_joint`, the
 standard body -> optical rotation, as the arm's hand camera).
+
+Several arms (a robot file with `arms`): the arm's URDF once per arm, every link and joint of it named with the
+arm's prefix (`arm_rear/arm_base_link`, `arm_rear/waist`: robot_state_publisher's frame_prefix, and unique joint
+names in the one description), each mounted on base_link by `<prefix>arm_mount_joint`.
 """
 
 from __future__ import annotations
@@ -59,9 +63,12 @@ def compose_urdf(arm_urdf: str, geometry: RobotGeometry) -> str:
     robot = ET.Element("robot", name=ROBOT_NAME)
     robot.append(ET.Comment(" Composed by spray_description.robot_description from the arm's URDF and robot.yaml "))
     ET.SubElement(robot, "link", name=topics.BASE_LINK)
-    _fixed_joint(robot, "arm_mount_joint", topics.BASE_LINK, topics.ARM_BASE_LINK, geometry.base_from_arm)
-    for el in arm:
-        robot.append(el)
+    for mount in geometry.arms:
+        prefix = mount.frame_prefix
+        arm_base = topics.arm_frame(prefix, topics.ARM_BASE_LINK)
+        _fixed_joint(robot, f"{prefix}arm_mount_joint", topics.BASE_LINK, arm_base, mount.base_from_arm)
+        for el in arm:
+            robot.append(_prefixed(el, prefix) if prefix else el)
     # The scene camera's body frame looks along the optical axis; the optical frame is the standard rotation of it.
     base_from_optical = geometry.base_from_scene_camera
     body_from_optical = tf.make_transform(tf.OPTICAL_FROM_BODY.T)
@@ -74,6 +81,21 @@ def compose_urdf(arm_urdf: str, geometry: RobotGeometry) -> str:
     )
     ET.indent(robot, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def _prefixed(element: ET.Element, prefix: str) -> ET.Element:
+    """A copy of an arm URDF element (link, joint, comment) with its link and joint names prefixed."""
+    import copy
+
+    el = copy.deepcopy(element)
+    if el.tag in ("link", "joint"):
+        el.set("name", prefix + el.get("name"))
+    for ref in el.iter():
+        if ref.tag in ("parent", "child") and ref.get("link"):
+            ref.set("link", prefix + ref.get("link"))
+        elif ref.tag == "mimic" and ref.get("joint"):
+            ref.set("joint", prefix + ref.get("joint"))
+    return el
 
 
 def load_robot_urdf(urdf_file: str = "", robot_geometry: str = "") -> str:

@@ -16,6 +16,7 @@ from std_msgs.msg import String
 
 from spray_core.config import to_values
 from spray_core.errors import InvalidInputError
+from spray_core.robot import RobotGeometry
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import transform_stamped
 from spray_core.ros.diagnostics import DiagnosticsReporter
@@ -51,7 +52,16 @@ class StatePublisherNode(Node):
         stamp = self.get_clock().now().to_msg()
         fixed = self.tree.fixed_transforms()
         self.pub_static.publish(TFMessage(transforms=[transform_stamped(T, p, c, stamp) for p, c, T in fixed]))
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_joint_state, qos.SENSOR_QOS)
+        # each arm's joint states (in its namespace; one arm: /joint_states), its joints named with its prefix
+        self.arms = RobotGeometry.load(self.config.robot_geometry or None).arms
+        for mount in self.arms:
+            topic = topics.arm_topic(mount.namespace, topics.JOINT_STATES)
+            self.create_subscription(
+                JointState,
+                topic,
+                lambda msg, prefix=mount.frame_prefix: self.on_joint_state(msg, prefix),
+                qos.SENSOR_QOS,
+            )
         self.states = 0
         self.diag.ok("running", links=len(self.tree.links), fixed_joints=len(fixed), movable_joints=len(self.known))
         self.get_logger().info(
@@ -60,9 +70,11 @@ class StatePublisherNode(Node):
             f"{topics.JOINT_STATES} -> {topics.TF}"
         )
 
-    def on_joint_state(self, msg: JointState) -> None:
+    def on_joint_state(self, msg: JointState, prefix: str = "") -> None:
         try:
-            positions = joint_positions(msg.name, msg.position, self.known)
+            # the arm's own joint names (its URDF's), then prefixed as the composed description has them
+            known = {j[len(prefix) :] for j in self.known if j.startswith(prefix)} if prefix else self.known
+            positions = {prefix + k: v for k, v in joint_positions(msg.name, msg.position, known).items()}
         except InvalidInputError as exc:
             self.diag.error(f"joint state rejected: {exc}")
             return

@@ -9,3 +9,4 @@ evaluator:
     features_max_age: 0.1        # s: the nozzle may be open only while the latest features are this fresh
     nozzle_reaction: 0.1         # s the planner may take to close the nozzle after the features went bad
     nozzle_latency: 0.043333     # s: a nozzle decision answering the frame stamped t acts at t + this (1/30 + 0.010)
+    robot_geometry: ""           # robot file: each of its arms judged on its own truth, results merged ("": one arm)

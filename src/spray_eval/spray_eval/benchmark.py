@@ -202,7 +202,7 @@ class RunSpec:
 def _first_sprays(events) -> dict[int, tuple[float, float]]:
     """Per leaf id that reached SPRAY: (its last TARGET entry before its first SPRAY entry, that SPRAY entry)."""
     target_since, out = {}, {}
-    for t, state, _crop, leaf, _reason in events:
+    for t, state, _crop, leaf, _reason, *_arm in events:
         if leaf < 0:
             continue
         if state == "TARGET":
@@ -284,6 +284,8 @@ def _tracing(trace: list):
 def execute(spec: RunSpec, configs=None) -> dict:
     """One run: its per-leaf rows, converge times, times, and (if asked) the trace. `configs`: the resolved
     configuration of its method (default: the shipped graph's with `method` = the spec's)."""
+    from spray_core.robot import RobotGeometry
+
     from . import configuration
     from .closed_loop import LoopConfig, run
 
@@ -335,6 +337,7 @@ def execute(spec: RunSpec, configs=None) -> dict:
         "spec": asdict(spec),
         "rows": rows,
         "ceiling": run_ceiling(spec, configs),
+        "arms": len(RobotGeometry.load(configs.planner.robot_geometry or None).arms),
         "sim_time": res.sim_time,
         "wall_time": wall,
         "cpu_time": cpu,
@@ -382,12 +385,12 @@ def _arm_along_row(configs) -> tuple[float, float]:
 
 
 def run_ceiling(
-    spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int = 1, gap: float = 0.0
+    spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int | None = None, gap: float = 0.0
 ) -> dict[float, int]:
     """{settle (s): leaves of this run's row a perfect controller could spray} on this arm (or `arms` of them in a
-    line, their stretches `gap` m apart): the greedy schedule of `kinematic_ceiling.greedy_assignment` with the
-    arm's limits along the row, perfect sensing and `settle` s to converge per leaf, on the run's own leaves (its
-    scenario, seed and speed)."""
+    line, their stretches `gap` m apart; None: the arms of the planner's robot file, as mounted): the greedy
+    schedule of `kinematic_ceiling.greedy_assignment` with the arm's limits along the row, perfect sensing and
+    `settle` s to converge per leaf, on the run's own leaves (its scenario, seed and speed)."""
     from spray_core.arm_model import ArmModel
     from spray_core.robot import RobotGeometry
     from spray_planner.arm_bridge import ArmOnRobot
@@ -410,6 +413,10 @@ def run_ceiling(
     if not xs:
         return {settle: 0 for settle in settles}
     lo, hi = float(np.median([w[0] for w in stretch])), float(np.median([w[1] for w in stretch]))
+    if arms is None:  # the robot's own layout: its arms one behind the other (front first), as mounted
+        mounts = [float(a.base_from_arm[0, 3]) for a in geometry.arms]
+        arms = len(mounts)
+        gap = float(np.mean(-np.diff(mounts))) - (hi - lo) if arms > 1 else 0.0
     layout = arms_in_a_line(ArmAlongRow(lo, hi, *_arm_along_row(configs)), arms, gap)
     return {settle: len(greedy_assignment(xs, spec.speed, layout, settle=settle)) for settle in settles}
 

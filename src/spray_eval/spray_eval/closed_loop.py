@@ -35,6 +35,7 @@ from spray_core.methods import METHODS
 from spray_core.robot import RobotGeometry
 from spray_launch.cli import add_override_argument
 from spray_planner.arm_bridge import ArmOnRobot
+from spray_planner.crop_scheduler import CropScheduler, SchedulerArm, SeenCrop, stretch_from_window
 from spray_planner.spray_task import FeatureObservation, SprayTask
 from spray_planner.teach import spray_pose_from_file
 from spray_sim.config import SimulatorConfig
@@ -78,28 +79,149 @@ class LoopResult:
     constraints: dict = field(default_factory=dict)  # ConstraintWatch's counts, and the arm's hard-stop hits
 
 
+@dataclass
+class _ArmLoop:
+    """One arm's chain in the loop: the planner's task, the moment extractor's tracker, the driver, its valve."""
+
+    index: int
+    name: str
+    robot_arm: ArmOnRobot
+    task: SprayTask
+    tracker: object
+    driver: VelocityDriver
+    valve: NozzleValve
+    watch: ConstraintWatch
+
+    def hand_frame(self, sim: Simulation, t: float, t_ns: int, rect: Rectifier, v_platform):
+        """This arm's hand frame through its chain, as the nodes run it: the moment extractor's features, the
+        planner's step, the driver's joint command and the nozzle back into the simulator. (decision, observation)."""
+        task, driver = self.task, self.driver
+        r = self.tracker.process(rect.rectify(sim.render("hand", arm=self.index)))
+        obs = None
+        if r.features is not None:
+            obs = FeatureObservation(t, int(r.status), r.features.vector(), float(r.enclosing_diameter))
+        elif r.status is not None:
+            obs = FeatureObservation(t, int(r.status), np.zeros(3), 0.0)
+        _, q, qd = sim.joint_state(self.index)
+        J = self.robot_arm.arm.reduced_camera_jacobian(q, reference="camera")
+        if driver.delay is not None and driver.delay.measured:  # as the planner node: the frame -> command
+            task.measured_latency = driver.effect_delay()[0]  # time (0 in lockstep) + the driver's delay
+        d = task.step(t, obs, q, v_platform, (J @ qd)[:3])
+        self.watch.frame(
+            d.state in ("TARGET", "SPRAY"),
+            obs is not None and obs.status == STATUS_OK,
+            self.robot_arm.arm.limit_margins(q)[:3],
+        )
+        twist6 = np.zeros(6)
+        twist6[:3] = d.twist[:3]
+        driver.set_twist(t, twist6, stamp_ns=t_ns)
+        effective = sim.push_command(t_ns, driver.step(t).qd, arm=self.index)
+        self.valve.command(bool(d.nozzle_open), effective)
+        return d, obs
+
+
+def _arm_loops(sim: Simulation, scenario: Scenario, configs: NodeConfigs, simulator: SimulatorConfig) -> list:
+    """Each arm's chain, built as its nodes build theirs: the planner's geometry file (its `robot_geometry`, the arm
+    of its namespace), not the scenario's mount: they agree unless one is edited."""
+    planner = configs.planner
+    geometry = RobotGeometry.load(planner.robot_geometry or None)
+    names = [a.name for a in sim.arms]
+    if list(geometry.arm_names) != names:
+        raise ValueError(
+            f"the planner's robot file has the arms {list(geometry.arm_names)}, the simulator's {names}: "
+            "give both the same robot_geometry"
+        )
+    hand_cam = scenario.hand.camera
+    pf = planner.field_params(hand_cam)
+    loops = []
+    for k, name in enumerate(names):
+        robot_arm = ArmOnRobot(ArmModel(), geometry.arm(name).base_from_arm)
+        task = SprayTask(
+            planner.task,
+            robot_arm,
+            hand_cam,
+            pf,
+            tool_yaw=robot_arm.tool_yaw_in_arm(scenario.arms[k].initial_q),
+            pose=spray_pose_from_file(planner.taught_s_star_file),  # the planner node's, from the same parameter
+        )
+        loops.append(
+            _ArmLoop(
+                k,
+                name,
+                robot_arm,
+                task,
+                configs.moment_extractor.tracker(),
+                VelocityDriver(configs.velocity_driver.driver, robot_arm.arm),
+                NozzleValve(simulator.nozzle_timeout),
+                ConstraintWatch(pf.joint_band),
+            )
+        )
+    return loops
+
+
+def _scheduler(arms: list, configs: NodeConfigs) -> CropScheduler:
+    """The crop scheduler's core as its node builds it: each arm's stretch from its kinematics (the node's joint
+    margin and default diameter, the spray height of the taught pose), the node's settings."""
+    cs = configs.crop_scheduler
+    return CropScheduler(
+        [
+            SchedulerArm(
+                a.name,
+                stretch_from_window(
+                    a.robot_arm.base_from_arm, cs.joint_margin, a.task.memory.height_factor, cs.default_diameter
+                ),
+                cs.schedule.arm_accel,
+                cs.schedule.arm_speed,
+            )
+            for a in arms
+        ],
+        cs.schedule,
+    )
+
+
+def _share_crops(arms: list, scheduler, crops: list, t: float, speed: float | None, last: dict) -> None:
+    """The scene camera's crops to the planners: all to the one arm, or, as the scheduler node, each arm its whole
+    share: the crops in view as seen, the others (`last`: each crop's last sighting) predicted to now."""
+    if scheduler is None:
+        arms[0].task.update_crops(crops, t)
+        return
+    scheduler.update(t, [SeenCrop(int(i), *map(float, p), float(d)) for i, p, d in crops], speed)
+    now = {int(c[0]): c for c in crops}
+    last.update(now)
+    for a in arms:
+        share = [
+            now[c] if c in now else (c, scheduler.position_at(c, t), last[c][2])
+            for c in scheduler.assigned(a.name)
+            if c in now or c in last
+        ]
+        a.task.update_crops(share, t, complete=True)  # a crop that left the share went to another arm
+
+
+def _record_event(a: _ArmLoop, event, t: float, sim: Simulation, v_platform, crop_to_leaf: dict, scheduler) -> tuple:
+    """A decision of an arm's task for the run's record (t, state, crop, leaf, reason, arm); the crop's leaf from the
+    truth the first time a decision names it; the scheduler told, as the node is by the arm's task state."""
+    state, reason, crop_id = event
+    if crop_id >= 0 and crop_id not in crop_to_leaf and crop_id in a.task.crops:
+        p_world = sim.world_from_base() @ np.append(a.task.crops[crop_id].predicted(t, v_platform), 1)
+        crop_to_leaf[crop_id] = min(
+            sim.leaves, key=lambda lf: np.linalg.norm(lf.leaf.position[:2] - p_world[:2])
+        ).leaf_id
+    if scheduler is not None:
+        scheduler.report(a.name, t, state, crop_id, reason)
+    return (round(t, 4), state, crop_id, crop_to_leaf.get(crop_id, -1), reason, a.name)
+
+
 def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progress=None) -> LoopResult:
-    """One closed-loop run of `cfg`'s scenario with the nodes' configurations (default: the shipped graph's)."""
+    """One closed-loop run of `cfg`'s scenario with the nodes' configurations (default: the shipped graph's).
+
+    Several arms (the robot file of `robot_geometry`): one chain per arm, the scene camera's crops shared out by
+    the crop scheduler's core (`spray_planner.crop_scheduler`) as the graph's scheduler node does."""
     cfg = cfg or LoopConfig()
     configs = configs or configuration.resolve()
     simulator, scenario = loop_scenario(cfg, configs.simulator)
     sim = Simulation(scenario, simulator.sim)
-    hand_cam = scenario.hand.camera
-    planner = configs.planner
-    # the planner's own geometry file (as the node), not the scenario's mount: they agree unless one is edited
-    robot_arm = ArmOnRobot(ArmModel(), RobotGeometry.load(planner.robot_geometry or None).base_from_arm)
-    pf = planner.field_params(hand_cam)
-    tcfg = planner.task
-    q0 = scenario.initial_q
-    task = SprayTask(
-        tcfg,
-        robot_arm,
-        hand_cam,
-        pf,
-        tool_yaw=robot_arm.tool_yaw_in_arm(q0),
-        pose=spray_pose_from_file(planner.taught_s_star_file),  # the planner node's, from the same parameter
-    )
-    tracker = configs.moment_extractor.tracker()
+    arms = _arm_loops(sim, scenario, configs, simulator)
+    scheduler = _scheduler(arms, configs) if len(arms) > 1 else None
     localizer = configs.scene_localizer.localizer(scenario.scene.camera)
     # a distorting lens in the scenario: its images rectified as the perception nodes do (identity otherwise)
     hand_rect, scene_rect = (Rectifier(c.lens or LensModel(c.camera)) for c in (scenario.hand, scenario.scene))
@@ -107,69 +229,48 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
     evaluator = SprayEvaluator(
         [(lf.leaf_id, lf.diameter, lf.desired_nozzle_height) for lf in sim.leaves], spray_duration
     )
-    watch = ConstraintWatch(pf.joint_band)
-    driver = VelocityDriver(configs.velocity_driver.driver, robot_arm.arm)
     v_platform = np.zeros(3)
     image_path: list = []
-    valve = NozzleValve(simulator.nozzle_timeout)
-    events, crop_to_leaf = [], {}
+    events, crop_to_leaf, last_sighting = [], {}, {}
     frames, t_wall = 0, time.perf_counter()
     while sim.finished() is None:
         t_ns, due = sim.advance()
         t = t_ns * 1e-9
-        sim.nozzle_open = valve.update(t_ns)
+        for a in arms:
+            sim.arms[a.index].nozzle_open = a.valve.update(t_ns)
         if "joint_state" in due:
-            _, q_js, qd_js = sim.joint_state()
-            driver.set_joint_state(t, q_js, stamp=t, qd=qd_js)  # as the driver node takes /joint_states
+            for a in arms:
+                _, q_js, qd_js = sim.joint_state(a.index)
+                a.driver.set_joint_state(t, q_js, stamp=t, qd=qd_js)  # as the driver node takes /joint_states
         if "scene" in due and simulator.sim.publish_scene_camera:
             res = localizer.process(scene_rect.rectify(sim.render("scene")), t)
-            task.update_crops([(c.track_id, c.position, c.diameter) for c in res.crops], t)
+            crops = [(c.track_id, c.position, c.diameter) for c in res.crops]
             if res.velocity.valid:
                 v_platform = np.array([res.velocity.velocity[0], res.velocity.velocity[1], 0.0])
+            speed = float(v_platform[0]) if res.velocity.valid else None
+            _share_crops(arms, scheduler, crops, t, speed, last_sighting)
         if "hand" in due:
             frames += 1
-            r = tracker.process(hand_rect.rectify(sim.render("hand")))
-            obs = None
-            if r.features is not None:
-                obs = FeatureObservation(t, int(r.status), r.features.vector(), float(r.enclosing_diameter))
-            elif r.status is not None:
-                obs = FeatureObservation(t, int(r.status), np.zeros(3), 0.0)
-            _, q, qd = sim.joint_state()
-            J = robot_arm.arm.reduced_camera_jacobian(q, reference="camera")
-            if driver.delay is not None and driver.delay.measured:  # as the planner node: the frame -> command
-                task.measured_latency = driver.effect_delay()[0]  # time (0 in lockstep) + the driver's delay
-            d = task.step(t, obs, q, v_platform, (J @ qd)[:3])
-            watch.frame(
-                d.state in ("TARGET", "SPRAY"),
-                obs is not None and obs.status == STATUS_OK,
-                robot_arm.arm.limit_margins(q)[:3],
-            )
-            if d.s_star is not None and obs is not None and obs.enclosing_diameter > 0:
+        for a in arms if "hand" in due else ():
+            d, obs = a.hand_frame(sim, t, t_ns, hand_rect, v_platform)
+            if a.index == 0 and d.s_star is not None and obs is not None and obs.enclosing_diameter > 0:
                 image_path.append((round(t, 4), d.state, d.crop_id, *map(float, obs.s[:2]), *map(float, d.s_star[:2])))
-            for state, reason, crop_id in d.events:
-                if crop_id >= 0 and crop_id not in crop_to_leaf and crop_id in task.crops:
-                    p_world = sim.world_from_base() @ np.append(task.crops[crop_id].predicted(t, v_platform), 1)
-                    crop_to_leaf[crop_id] = min(
-                        sim.leaves, key=lambda lf: np.linalg.norm(lf.leaf.position[:2] - p_world[:2])
-                    ).leaf_id
-                events.append((round(t, 4), state, crop_id, crop_to_leaf.get(crop_id, -1), reason))
+            for event in d.events:
+                events.append(_record_event(a, event, t, sim, v_platform, crop_to_leaf, scheduler))
                 if progress:
-                    progress(f"t={t:6.2f} s  {state:<11} crop {crop_id:>3}  {reason}")
-            twist6 = np.zeros(6)
-            twist6[:3] = d.twist[:3]
-            driver.set_twist(t, twist6, stamp_ns=t_ns)
-            effective = sim.push_command(t_ns, driver.step(t).qd)
-            valve.command(bool(d.nozzle_open), effective)
+                    state, reason, crop_id = event
+                    progress(f"t={t:6.2f} s  {a.name + ' ' if a.name else ''}{state:<11} crop {crop_id:>3}  {reason}")
         if "truth" in due:
-            st = sim.spray()
-            evaluator.sample(
-                t, sim.nozzle_open, st.leaf_id, st.relative_distance if st.valid else np.inf, st.relative_height_error
-            )
+            for k, arm in enumerate(sim.arms):
+                st = sim.spray(k)
+                distance = st.relative_distance if st.valid else np.inf
+                evaluator.sample(t, arm.nozzle_open, st.leaf_id, distance, st.relative_height_error, nozzle=k)
     reasons = {}
-    for crop_id, outcome, _ in task.outcomes:
-        leaf = crop_to_leaf.get(crop_id)
-        if leaf is not None and outcome != "sprayed":
-            reasons[leaf] = outcome
+    outcomes = [(crop_to_leaf.get(c), outcome) for a in arms for c, outcome, _ in a.task.outcomes]
+    sprayed = {leaf for leaf, outcome in outcomes if outcome == "sprayed"}
+    for leaf, outcome in outcomes:  # a leaf one arm missed and another sprayed (re-assigned) has no reason
+        if leaf is not None and outcome != "sprayed" and leaf not in sprayed:
+            reasons.setdefault(leaf, outcome)
     results = evaluator.results(reasons)
     image_path = [(t, state, crop_to_leaf.get(c, -1), *rest) for t, state, c, *rest in image_path]
     return LoopResult(
@@ -182,10 +283,10 @@ def run(cfg: LoopConfig | None = None, configs: NodeConfigs | None = None, progr
         image_path,
         {**replace(configs, simulator=simulator).values(), "overrides": list(configs.overrides)},
         {
-            "fov_losses": watch.fov_losses,
-            "joint_approaches": watch.joint_approaches,
-            "min_joint_margin": watch.min_joint_margin,
-            "hard_stop_hits": sim.arm.limit_hits,
+            "fov_losses": sum(a.watch.fov_losses for a in arms),
+            "joint_approaches": sum(a.watch.joint_approaches for a in arms),
+            "min_joint_margin": min(a.watch.min_joint_margin for a in arms),
+            "hard_stop_hits": sum(arm.dynamics.limit_hits for arm in sim.arms),
         },
     )
 

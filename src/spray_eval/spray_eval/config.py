@@ -29,6 +29,7 @@ class EvaluatorConfig:
     nozzle_latency: float = setting(
         NOZZLE_LATENCY, "a nozzle command answering the frame stamped t acts at t + this", unit="s", range=(0.0, 1.0)
     )
+    robot_geometry: str = setting("", "robot file of the arms judged ('': spray_core's robot.yaml, one arm)")
 
     def evaluation(self) -> RunEvaluation:
         return RunEvaluation(self.spray_duration, self.features_max_age, self.nozzle_reaction, self.nozzle_latency)

@@ -32,7 +32,7 @@ from spray_launch.cli import DEFAULT_GRAPH, find_graph
 from spray_launch.graph import build_graph, load_graph_file, node_parameter_values
 from spray_launch.validation import RCL_PARAMETERS  # rclpy's own parameters on every node
 from spray_perception.config import MomentExtractorConfig, SceneLocalizerConfig
-from spray_planner.config import PlannerConfig
+from spray_planner.config import CropSchedulerConfig, PlannerConfig
 from spray_sim.config import SimulatorConfig
 
 from .config import EvaluatorConfig
@@ -45,7 +45,10 @@ NODE_CONFIGS = {
     "planner": PlannerConfig,
     "velocity_driver": DriverNodeConfig,
     "evaluator": EvaluatorConfig,
+    "crop_scheduler": CropSchedulerConfig,
 }
+# nodes the graph leaves out unless it needs them (the crop scheduler: several arms only); left out, their defaults
+OPTIONAL_NODES = ("crop_scheduler",)
 
 
 @dataclass(frozen=True)
@@ -58,12 +61,22 @@ class NodeConfigs:
     planner: PlannerConfig
     velocity_driver: DriverNodeConfig
     evaluator: EvaluatorConfig
+    crop_scheduler: CropSchedulerConfig = CropSchedulerConfig()
     overrides: tuple = ()  # the --set items it was resolved with
     graph_file: str = ""
 
     def values(self) -> dict:
         """node name -> {parameter name: value}: every setting of every node."""
         return {f.name: to_values(getattr(self, f.name)) for f in fields(self) if f.name in NODE_CONFIGS}
+
+
+def _first_copy(graph, name: str) -> str:
+    """The graph's node `name`, or, on a robot of several arms, its first arm's copy (every copy has the same
+    parameters: they differ in namespace only)."""
+    names = [n.name for n in graph.nodes]
+    if name in names:
+        return name
+    return next((n.name for n in graph.nodes if n.namespace and n.node_name == name), name)
 
 
 def resolve(overrides: Iterable = (), graph_file: str | Path | None = None, run_dir=None) -> NodeConfigs:
@@ -80,7 +93,10 @@ def resolve(overrides: Iterable = (), graph_file: str | Path | None = None, run_
         )
     configs = {}
     for name, cls in NODE_CONFIGS.items():
-        values = node_parameter_values(graph, name)
+        if name in OPTIONAL_NODES and name in graph.disabled:
+            configs[name] = cls()
+            continue
+        values = node_parameter_values(graph, _first_copy(graph, name))
         configs[name] = from_values(cls, values, where=f"node {name!r} of {path.name}", ignore=RCL_PARAMETERS)
     return NodeConfigs(
         **configs,

@@ -31,6 +31,7 @@ from std_msgs.msg import Bool
 from visualization_msgs.msg import MarkerArray
 
 from spray_core.config import to_values
+from spray_core.robot import RobotGeometry
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import stamp_to_sec
 from spray_core.ros.diagnostics import DiagnosticsReporter
@@ -39,7 +40,7 @@ from spray_core.ros.params import Params, check_unknown_parameters, declare_conf
 from spray_interfaces.msg import CropArray, MomentFeatures, SprayTaskState
 
 from .config import EvaluatorConfig
-from .run_evaluation import LeafInfo, parse_leaf_text, quaternion_matrix
+from .run_evaluation import LeafInfo, best_leaf_rows, merge_arm_results, parse_leaf_text, quaternion_matrix
 
 NODE_NAME = "evaluator"
 # The evaluator is no lockstep ack: on a busy machine it may fall behind for a moment and must not lose a sample.
@@ -65,18 +66,26 @@ class EvaluatorNode(Node):
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         self.out_dir = Path(self.p.output_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.ev = self.config.evaluation()
+        # each arm judged on its own: its truth (the first arm's under /sim/truth, another's under
+        # /sim/truth/<arm>), its nozzle, task and features; the row, the platform and the crops are every arm's
+        arms = RobotGeometry.load(self.p.robot_geometry or None).arms
+        self.arm_names = [a.name for a in arms]
+        self.evs = [self.config.evaluation() for _ in arms]
+        self.ev = self.evs[0]
         T = topics.truth_topic
         sub = self.create_subscription
         sub(MarkerArray, T("leaves"), self.on_leaves, qos.LATCHED_QOS)
-        sub(PointStamped, T("spray_target"), self.on_target, AUDIT_QOS)
-        sub(Vector3Stamped, T("spray_error"), self.on_error, AUDIT_QOS)
-        sub(JointState, T("joint_states"), self.on_joints, AUDIT_QOS)
         sub(PoseStamped, T("base_pose"), self.on_base_pose, AUDIT_QOS)
-        sub(Bool, topics.NOZZLE, self.on_nozzle, AUDIT_QOS)
-        sub(SprayTaskState, topics.TASK_STATE, self.on_task_state, AUDIT_QOS)
-        sub(MomentFeatures, topics.FEATURES, self.on_features, AUDIT_QOS)
         sub(CropArray, topics.CROPS, self.on_crops, AUDIT_QOS)
+        for k, (arm, ev) in enumerate(zip(arms, self.evs, strict=True)):
+            truth = (lambda name: T(name)) if k == 0 else (lambda name, a=arm.name: T(f"{a}/{name}"))
+            at = topics.ArmTopics(arm.namespace)
+            sub(PointStamped, truth("spray_target"), lambda m, ev=ev: self.on_target(m, ev), AUDIT_QOS)
+            sub(Vector3Stamped, truth("spray_error"), lambda m, ev=ev: self.on_error(m, ev), AUDIT_QOS)
+            sub(JointState, truth("joint_states"), lambda m, ev=ev: self.on_joints(m, ev), AUDIT_QOS)
+            sub(Bool, at.NOZZLE, lambda m, ev=ev: self.on_nozzle(m, ev), AUDIT_QOS)
+            sub(SprayTaskState, at.TASK_STATE, lambda m, ev=ev: self.on_task_state(m, ev), AUDIT_QOS)
+            sub(MomentFeatures, at.FEATURES, lambda m, ev=ev: self.on_features(m, ev), AUDIT_QOS)
         sub(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics, AUDIT_QOS)
         self.written = 0
         self.progress_path = self.out_dir / PROGRESS_FILE
@@ -101,19 +110,20 @@ class EvaluatorNode(Node):
         except ValueError as exc:
             self._bad("bad leaf marker", exc)
             return
-        if self.ev.set_leaves(leaves):
+        fresh = [ev.set_leaves(leaves) for ev in self.evs]  # every arm judges the same row
+        if fresh[0]:
             self.get_logger().info(f"row of {len(leaves)} leaves received")
 
-    def on_target(self, msg: PointStamped) -> None:
+    def on_target(self, msg: PointStamped, ev=None) -> None:
         p = msg.point
-        self.ev.spray_target(stamp_to_sec(msg.header.stamp), (p.x, p.y, p.z))
+        (ev or self.ev).spray_target(stamp_to_sec(msg.header.stamp), (p.x, p.y, p.z))
 
-    def on_error(self, msg: Vector3Stamped) -> None:
-        self.ev.spray_error(stamp_to_sec(msg.header.stamp), msg.vector.y, msg.vector.z)
+    def on_error(self, msg: Vector3Stamped, ev=None) -> None:
+        (ev or self.ev).spray_error(stamp_to_sec(msg.header.stamp), msg.vector.y, msg.vector.z)
 
-    def on_joints(self, msg: JointState) -> None:
+    def on_joints(self, msg: JointState, ev=None) -> None:
         try:
-            self.ev.joint_state(stamp_to_sec(msg.header.stamp), msg.name, list(msg.position))
+            (ev or self.ev).joint_state(stamp_to_sec(msg.header.stamp), msg.name, list(msg.position))
         except ValueError as exc:
             self._bad("bad true joint state", exc)
 
@@ -126,23 +136,24 @@ class EvaluatorNode(Node):
             self._bad("bad base pose", exc)
             return
         T[:3, 3] = (p.x, p.y, p.z)
-        self.ev.base_pose(stamp_to_sec(msg.header.stamp), T)
+        for ev in self.evs:
+            ev.base_pose(stamp_to_sec(msg.header.stamp), T)
 
-    def on_nozzle(self, msg: Bool) -> None:
-        self.ev.nozzle(bool(msg.data))
+    def on_nozzle(self, msg: Bool, ev=None) -> None:
+        (ev or self.ev).nozzle(bool(msg.data))
 
-    def on_task_state(self, msg: SprayTaskState) -> None:
-        self.ev.task_state(
+    def on_task_state(self, msg: SprayTaskState, ev=None) -> None:
+        (ev or self.ev).task_state(
             stamp_to_sec(msg.header.stamp), msg.state, msg.reason, int(msg.crop_id), bool(msg.nozzle_open)
         )
 
-    def on_features(self, msg: MomentFeatures) -> None:
-        self.ev.features(stamp_to_sec(msg.header.stamp), msg.status == MomentFeatures.STATUS_OK)
+    def on_features(self, msg: MomentFeatures, ev=None) -> None:
+        (ev or self.ev).features(stamp_to_sec(msg.header.stamp), msg.status == MomentFeatures.STATUS_OK)
 
     def on_crops(self, msg: CropArray) -> None:
-        self.ev.crops(
-            stamp_to_sec(msg.header.stamp), [(c.id, (c.position.x, c.position.y, c.position.z)) for c in msg.crops]
-        )
+        crops = [(c.id, (c.position.x, c.position.y, c.position.z)) for c in msg.crops]
+        for ev in self.evs:
+            ev.crops(stamp_to_sec(msg.header.stamp), crops)
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -156,7 +167,8 @@ class EvaluatorNode(Node):
                     values[kv.key] = kv.value
                 else:  # "nan" (a figure not measured in this mode) is legal here, and null in results.json
                     values[kv.key] = number if math.isfinite(number) else None
-            self.ev.simulator_diagnostics(st.message, values)
+            for ev in self.evs:
+                ev.simulator_diagnostics(st.message, values)
             if st.message.startswith("finished"):
                 self.write("simulator finished")
 
@@ -180,8 +192,9 @@ class EvaluatorNode(Node):
 
     def report_progress(self) -> None:
         """Newly settled leaves and the run's progress into the progress file and on /diagnostics."""
-        settled = self.ev.settled_leaves()
-        records = self._leaf_records(self.ev.leaf_rows(), settled) if set(settled) - self.reported else []
+        # several arms: a leaf is settled when every arm has judged it (another may still spray it)
+        settled = sorted(set.intersection(*(set(ev.settled_leaves()) for ev in self.evs)))
+        records = self._leaf_records(self._leaf_rows(), settled) if set(settled) - self.reported else []
         progress = {"sim_time": self.sim_time(), "judged": len(self.reported), "leaves": len(self.ev.leaves)}
         records.append({"progress": progress})
         try:
@@ -190,9 +203,21 @@ class EvaluatorNode(Node):
             self.diag.error(f"cannot write {self.progress_path}: {exc}")
         self.diag.ok(f"{progress['judged']}/{progress['leaves']} leaves judged", **progress)
 
+    def _leaf_rows(self) -> list[dict]:
+        if len(self.evs) == 1:
+            return self.ev.leaf_rows()
+        docs = {name: {"leaves": ev.leaf_rows()} for name, ev in zip(self.arm_names, self.evs, strict=True)}
+        return best_leaf_rows(docs)
+
+    def results(self) -> dict:
+        """results.json: the one arm's document, or the arms' merged (`run_evaluation.merge_arm_results`)."""
+        if len(self.evs) == 1:
+            return self.ev.results()
+        return merge_arm_results({name: ev.results() for name, ev in zip(self.arm_names, self.evs, strict=True)})
+
     def write(self, why: str) -> Path:
         path = self.out_dir / RESULTS_FILE
-        res = self.ev.results()
+        res = self.results()
         write_json_atomic(path, res)
         final = self._leaf_records(res["leaves"], [r["id"] for r in res["leaves"]])  # all final now
         if final:

@@ -42,6 +42,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -224,15 +225,29 @@ class Monitor(Node):
 
 
 class Launcher:
-    """One scripts/launch.py process; its console lines kept; the pid of each of its children parsed from them."""
+    """One scripts/launch.py process; its console lines kept; the pid of each of its children parsed from them.
 
-    def __init__(self, overrides: list[str], domain: int, log_dir: Path):
-        argv = [sys.executable, str(_launch_script()), "--set", f"domain_id={domain}", "--set", f"log_dir={log_dir}"]
+    `env`: the launcher's environment (default `child_env(domain)`: localhost discovery, the shipped profile);
+    `prefix`: a command the launcher runs under, e.g. `["ip", "netns", "exec", "ns"]` (spray_eval.multi_host: a
+    host per network namespace; it must exec the launcher, so that `proc` is the launcher itself)."""
+
+    def __init__(
+        self, overrides: list[str], domain: int, log_dir: Path, env: dict | None = None, prefix: Sequence[str] = ()
+    ):
+        argv = [
+            *prefix,
+            sys.executable,
+            str(_launch_script()),
+            "--set",
+            f"domain_id={domain}",
+            "--set",
+            f"log_dir={log_dir}",
+        ]
         for o in overrides:
             argv += ["--set", o]
         self.proc = subprocess.Popen(
             argv,
-            env=child_env(domain),
+            env=child_env(domain) if env is None else env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,

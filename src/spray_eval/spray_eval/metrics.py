@@ -59,33 +59,37 @@ class LeafSpray:
 
 class SprayEvaluator:
     """Feed it truth samples in time order: (t, nozzle open?, leaf id the spray line meets, |spot − centroid|/d,
-    (nozzle height − h)/h); it attributes each open interval to that leaf."""
+    (nozzle height − h)/h); it attributes each open interval to that leaf. Several nozzles (one per arm): each
+    sample names its `nozzle`, whose intervals are followed on their own (two arms never share a leaf at once)."""
 
     def __init__(self, leaves, spray_duration: float = 0.5):
         """leaves: iterable of (leaf_id, diameter d, desired nozzle height h)."""
         self.leaves = {int(i): LeafSpray(int(i), float(d), float(h)) for i, d, h in leaves}
         self.spray_duration = spray_duration
-        self._last_t = None
-        self._open_leaf = None
+        self._last_t: dict = {}  # per nozzle: the time of its last sample
+        self._open_leaf: dict = {}  # per nozzle: the leaf its open spray meets, or None
+        self._spray: dict = {}  # per nozzle: its open Spray of that leaf
 
-    def sample(self, t: float, nozzle_open: bool, leaf_id: int, horizontal: float, height: float) -> None:
-        if self._open_leaf is not None and self._last_t is not None:  # the previous sample held until now
-            dt = max(0.0, t - self._last_t)
-            leaf = self.leaves[self._open_leaf]
-            leaf.spray_log[-1].duration += dt
-            leaf.spray_time += dt
-        self._last_t = t
+    def sample(
+        self, t: float, nozzle_open: bool, leaf_id: int, horizontal: float, height: float, nozzle: int = 0
+    ) -> None:
+        open_leaf, last_t = self._open_leaf.get(nozzle), self._last_t.get(nozzle)
+        if open_leaf is not None and last_t is not None:  # the previous sample held until now
+            dt = max(0.0, t - last_t)
+            self._spray[nozzle].duration += dt
+            self.leaves[open_leaf].spray_time += dt
+        self._last_t[nozzle] = t
         leaf = self.leaves.get(int(leaf_id)) if nozzle_open else None
         if leaf is None:  # closed, or the spray line meets no leaf: any spray ends here
-            self._open_leaf = None
+            self._open_leaf[nozzle] = None
             return
-        if self._open_leaf != leaf.leaf_id:
+        if open_leaf != leaf.leaf_id:
             leaf.sprays += 1
             leaf.spray_log.append(Spray())
-            self._open_leaf = leaf.leaf_id
+            self._open_leaf[nozzle], self._spray[nozzle] = leaf.leaf_id, leaf.spray_log[-1]
         horizontal = abs(horizontal) if np.isfinite(horizontal) else np.inf
         height = abs(height) if np.isfinite(height) else np.inf
-        spray = leaf.spray_log[-1]
+        spray = self._spray[nozzle]
         spray.max_horizontal = max(spray.max_horizontal, horizontal)
         spray.max_height = max(spray.max_height, height)
         leaf.samples += 1

@@ -551,6 +551,57 @@ class RunEvaluation:
         }
 
 
+def best_leaf_rows(docs: dict) -> list[dict]:
+    """Each leaf's row as the arm that did best on it judged it ({arm: {"leaves": rows}}): effective, else sprayed,
+    else the longest spray, else the arm that said why not; with that arm's name ("arm", None if none sprayed it)."""
+    best: dict = {}
+    for name, doc in docs.items():
+        for leaf in doc["leaves"]:
+            rank = (leaf["effective"], leaf["sprayed"], leaf["longest_spray"], leaf["reason"] != "never sprayed")
+            if leaf["id"] not in best or rank > best[leaf["id"]][0]:
+                best[leaf["id"]] = (rank, {**leaf, "arm": name if leaf["sprayed"] else None})
+    return [row for _, row in sorted(best.values(), key=lambda item: item[1]["id"])]
+
+
+def merge_arm_results(docs: dict) -> dict:
+    """results.json of a robot of several arms from each arm's `RunEvaluation.results()` ({arm name: document},
+    front first): each leaf as the arm that did best on it saw it (effective, else sprayed, else the longest spray,
+    else the arm that said why not), with that arm's name; the summary over those rows; the safety figures over
+    every arm (nozzle open without a target summed, the least joint margin); each arm's own document under "arms"."""
+    names = list(docs)
+    leaves = best_leaf_rows(docs)
+    sprayed = [lf for lf in leaves if lf["sprayed"]]
+    n, eff = len(leaves), sum(bool(lf["effective"]) for lf in leaves)
+
+    def stat(key, fn):
+        vals = [lf[key] for lf in sprayed if lf[key] is not None]
+        return float(fn(vals)) if vals else None
+
+    summary = {
+        "leaves": n,
+        "effective": eff,
+        "effective_rate": eff / n if n else None,
+        "sprayed": len(sprayed),
+        "mean_horizontal": stat("max_horizontal", np.mean),
+        "worst_horizontal": stat("max_horizontal", np.max),
+        "mean_height": stat("max_height", np.mean),
+        "worst_height": stat("max_height", np.max),
+    }
+    margins = [d["min_joint_margin"] for d in docs.values() if d["min_joint_margin"] is not None]
+    first = docs[names[0]]
+    return {
+        **first,
+        "complete": all(d["complete"] for d in docs.values()),
+        "leaves": leaves,
+        "summary": summary,
+        "min_joint_margin": min(margins) if margins else None,
+        "joint_samples_out_of_range": sum(d["joint_samples_out_of_range"] for d in docs.values()),
+        "nozzle_open_without_target": sum(d["nozzle_open_without_target"] for d in docs.values()),
+        "nozzle_open_without_target_samples": sum(d["nozzle_open_without_target_samples"] for d in docs.values()),
+        "arms": docs,
+    }
+
+
 def _num(v):
     """JSON-safe number: inf/nan -> None."""
     if isinstance(v, float) and not math.isfinite(v):

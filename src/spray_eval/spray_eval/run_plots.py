@@ -94,8 +94,8 @@ def read_nozzle_track(bag_dir) -> dict:
     is_open = False
     with Bag(bag_dir) as bag:
         t0 = None
-        for m in bag.messages([NOZZLE_TRUTH, topics.NOZZLE]):
-            if m.topic == topics.NOZZLE:
+        for m in bag.messages([NOZZLE_TRUTH, topics.ROOT.NOZZLE]):
+            if m.topic == topics.ROOT.NOZZLE:
                 is_open = bool(deserialize_message(m.data, Bool).data)
                 continue
             p = deserialize_message(m.data, PointStamped).point

@@ -89,7 +89,7 @@ def leaf_line(lf: dict) -> str:
     return (
         f"leaf {lf['id']:>2}: {'sprayed    ' if lf.get('sprayed') else 'not sprayed'} "
         f"{lf.get('spray_time', 0.0):.2f} s  horizontal {h} d  height {z} h  {verdict:<11}  "
-        f"{lf.get('reason', '')}"
+        f"{'by ' + lf['arm'] + '  ' if lf.get('arm') else ''}{lf.get('reason', '')}"
     ).rstrip()
 
 

@@ -25,6 +25,15 @@ settings:
   arm_guard: arm_guard          # the node below; the launcher triggers it (SIGUSR1) the moment a required node dies
   live_view: false              # true: the live view (Foxglove WebSocket on 127.0.0.1:8765, read-only)
   arm_backend: sim              # the driver's backend; serial: through the arm controller in the loop (serial_device)
+  # the robot file: '' is spray_core's robot.yaml (one arm, every topic in the root namespace); robot_two_arms.yaml
+  # carries two: the nodes marked per_arm run once per arm in its namespace (/arm_front/planner, ...), the crop
+  # scheduler shares the crops out between them
+  robot_geometry: ""
+  local_arms: null              # the arms whose chains this computer runs (null: all); a computer per arm: [arm_rear]
+  # DDS discovery: LOCALHOST keeps the graph on this computer (nothing outside it can reach the arm's topics); a
+  # robot of several computers: SUBNET with the others' addresses in static_peers (docs/MULTI_HOST.md)
+  discovery_range: LOCALHOST
+  static_peers: []
 
 nodes:
   # Stops the arm (zero joint velocities, nozzle closed) when the launcher sees a required node die: started first,
@@ -38,7 +47,8 @@ nodes:
     # also the zero command of the ros2_control controller (arm_backend ros2_control: it holds the last command,
     # with no timeout of its own): the same topic and joints as driver.yaml's ros2_control block (a test checks)
     args: ["--duration", "${stop_arm_duration}", "--ros2-control-topic", "/velocity_controller/commands",
-           "--ros2-control-joints", "waist,shoulder,elbow,wrist_roll"]
+           "--ros2-control-joints", "waist,shoulder,elbow,wrist_roll",
+           "--arm-namespaces", "${arm_namespaces}"]   # several arms: one guard stops them all
 
   # Early, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
   - name: recorder
@@ -68,6 +78,7 @@ nodes:
     required: false             # losing the evaluation is reported, the run goes on
     parameters:
       output_dir: ${run_dir}
+      robot_geometry: ${robot_geometry}   # several arms: each judged on its own truth, the results merged
     outputs: {results: "${run_dir}/results.json"}
 
   # The robot's description for viewers and the bag (spray_description): /robot_description, /tf_static and the
@@ -78,6 +89,8 @@ nodes:
     executable: state_publisher
     params_files: [pkg://spray_description/config/state_publisher.yaml]
     required: false             # viewers lose the arm's frames, the run goes on
+    parameters:
+      robot_geometry: ${robot_geometry}
 
   # Priorities (where permitted; else the node runs at the normal one and the launcher says so): the world and the
   # control chain before anything else on the machine (the realtime benchmark: docs/RESULTS.md §5), the scene
@@ -89,6 +102,7 @@ nodes:
     params_files: [pkg://spray_sim/config/sim.yaml]
     parameters:
       mode: ${mode}
+      robot_geometry: ${robot_geometry}   # every arm of the robot file, each with its hand camera
       use_sim_time: false       # it publishes /clock in lockstep; its own clock stays the wall clock
       startup_wait_for_recorder: ${record}   # the bag then holds the run from its first frame
       # ... and each frame waits for the bag to hold it (the recorder's progress): in lockstep the recording then
@@ -97,7 +111,8 @@ nodes:
       startup_wait_for_nodes: ["evaluator"]  # ... and the evaluator judges it from its first frame
       # the chain that answers a frame connected inside too: a first frame's features or twist sent before
       # their subscriber matched are lost, and the frame times out (seen under load)
-      startup_wait_for_topics: ["/perception/features", "/servo/twist_cmd"]
+      # (relative names: each arm's; lockstep_ack_topics in sim.yaml likewise)
+      startup_wait_for_topics: ["perception/features", "servo/twist_cmd"]
       lockstep_scene_ack_topics: ["/perception/crops"]   # wait for the scene localizer too: no frame dropped
     exit_ends_run: true         # exit 0 when the row is done: the run is complete
 
@@ -107,16 +122,18 @@ nodes:
   # one in the container). Listed downstream first: the single-threaded executor serves ready callbacks in node
   # order, so with it the driver answers a twist before the extractor starts on the next image. The scene
   # localizer stays out: its scene frames (tens of ms of work each) would hold up the chain.
+  # per_arm: one copy per arm of the robot file, in the arm's namespace (one arm: the root namespace, as listed)
   - name: velocity_driver
     package: spray_arm_driver
     executable: velocity_driver
+    per_arm: true
     priority: {nice: -10}       # the container takes its members' highest
     component: spray_arm_driver.driver_node:VelocityDriverNode
     container: control
     params_files: [pkg://spray_arm_driver/config/driver.yaml]   # its use_sim_time is replaced by the mode's
     parameters:
       backend: ${arm_backend}
-      serial.port: ${run_dir}/arm_serial        # the serial_device's pty (backend serial)
+      serial.port: ${run_dir}/arm_serial${arm}  # the serial_device's pty (backend serial)
       serial.publish_joint_states: false        # the simulator publishes /joint_states
 
   # The arm controller in the loop (--set arm_backend=serial): the reference firmware of docs/SERIAL_PROTOCOL.md
@@ -126,25 +143,29 @@ nodes:
   - name: serial_device
     package: spray_arm_driver
     executable: serial_device_hil
+    per_arm: true
     enabled: ${serial_device}
     priority: {nice: -10}       # it is in the control loop
     config: spray_arm_driver.config:SerialDeviceConfig
     params_files: [pkg://spray_arm_driver/config/serial_device.yaml]
     parameters:
-      link: ${run_dir}/arm_serial
+      link: ${run_dir}/arm_serial${arm}
 
   - name: planner
     package: spray_planner
     executable: planner
+    per_arm: true
     component: spray_planner.planner_node:PlannerNode
     container: control
     params_files: [pkg://spray_planner/config/planner.yaml]
     parameters:
       method: ${method}
+      robot_geometry: ${robot_geometry}   # its arm: the one of its namespace
 
   - name: moment_extractor
     package: spray_perception
     executable: moment_extractor
+    per_arm: true
     component: spray_perception.moment_extractor_node:MomentExtractorNode
     container: control
     params_files: [pkg://spray_perception/config/perception.yaml]
@@ -154,6 +175,18 @@ nodes:
     executable: scene_localizer
     priority: {nice: -5}
     params_files: [pkg://spray_perception/config/perception.yaml]
+    parameters:
+      robot_geometry: ${robot_geometry}
+
+  # Several arms: shares the scene camera's crops out (/perception/crops -> <arm>/perception/crops), each to the
+  # arm with the most time to spare, and says why on /scheduler/decisions (spray_planner/scheduler_node.py).
+  - name: crop_scheduler
+    package: spray_planner
+    executable: crop_scheduler
+    enabled: ${several_arms}
+    params_files: [pkg://spray_planner/config/crop_scheduler.yaml]
+    parameters:
+      robot_geometry: ${robot_geometry}
 
   # The live view (spray_live_view): the graph over the Foxglove WebSocket protocol, read-only (no client
   # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port). Off unless --set live_view=true; at the

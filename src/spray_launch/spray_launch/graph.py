@@ -75,6 +75,7 @@ in-process loop run with the same ones.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import re
 import sys
@@ -116,7 +117,16 @@ SETTINGS_DEFAULTS: dict = {
     "compose": True,  # nodes naming a `container` run in it (one process); false: each node in its own
     "container_executor": "single_threaded",  # a container's executor: single_threaded | events (rclpy's)
     "arm_backend": "sim",  # the driver's backend (${arm_backend}, checked as its parameter); "serial": ${serial_device}
+    # the robot file ('': spray_core's robot.yaml, one arm): its arms give the `per_arm` nodes, ${robot_geometry}
+    "robot_geometry": "",
+    # the arms whose per_arm nodes this launcher starts (null: every arm): a computer per arm runs its own
+    "local_arms": None,
+    # DDS discovery of every node (ROS_AUTOMATIC_DISCOVERY_RANGE): LOCALHOST keeps the graph on this computer
+    # (secure by default); SUBNET for a robot of several computers, with their addresses in static_peers
+    "discovery_range": "LOCALHOST",
+    "static_peers": [],  # ROS_STATIC_PEERS: the other computers (addresses or host names), [] to leave it unset
 }
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 
 NODE_KEYS = (
     "name",
@@ -141,6 +151,7 @@ NODE_KEYS = (
     "shutdown_timeout",
     "priority",
     "config",
+    "per_arm",
 )
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -174,6 +185,17 @@ class NodeSpec:
     shutdown_timeout: float | None = None  # s it gets after SIGINT, then after SIGTERM (None: the setting's)
     priority: dict | None = None  # {"nice": n} or {"policy": "fifo"|"rr", "priority": p} (None: inherited)
     config: str | None = None  # "module:Class" of its typed configuration (None: spray_launch.validation's registry)
+    namespace: str = ""  # a per_arm node on a robot of several arms: the arm's ("/arm_rear"); "": the root
+    ros_name: str = ""  # its ROS node name when it differs from `name` (per-arm copies: `planner` in /arm_rear)
+
+    @property
+    def node_name(self) -> str:
+        """The ROS node name (`name` is the graph's: unique, also for the per-arm copies)."""
+        return self.ros_name or self.name
+
+    @property
+    def fully_qualified_name(self) -> str:
+        return f"{self.namespace}/{self.node_name}"
 
 
 @dataclass
@@ -323,7 +345,22 @@ def validate_settings(given: dict | None, source: str) -> dict:
         raise LaunchError(f"{source}: settings.arm_guard must be a node name or null, got {s['arm_guard']!r}")
     if not isinstance(s["log_dir"], str) or not s["log_dir"]:
         raise LaunchError(f"{source}: settings.log_dir must be a non-empty path")
+    _validate_network_settings(s, source)
     return s
+
+
+def _validate_network_settings(s: dict, source: str) -> None:
+    """The settings of a robot of several computers: discovery range, static peers, the arms run here."""
+    if s["discovery_range"] not in DISCOVERY_RANGES:
+        raise LaunchError(
+            f"{source}: settings.discovery_range must be one of {list(DISCOVERY_RANGES)}, got {s['discovery_range']!r}"
+        )
+    peers = s["static_peers"]
+    if not isinstance(peers, list) or not all(isinstance(p, str) and p and ";" not in p for p in peers):
+        raise LaunchError(f"{source}: settings.static_peers must be a list of addresses, got {peers!r}")
+    local = s["local_arms"]
+    if local is not None and (not isinstance(local, list) or not all(isinstance(a, str) for a in local)):
+        raise LaunchError(f"{source}: settings.local_arms must be a list of arm names or null, got {local!r}")
 
 
 def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
@@ -347,18 +384,34 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
     variables["run_dir"] = str(run_dir) if run_dir is not None else "<run_dir>"
     variables["graph_dir"] = str(Path(source).resolve().parent) if source is not None else os.getcwd()
     variables["root"] = os.environ.get("SPRAY_ROOT", str(Path.cwd()))
+    arms = robot_arms(settings["robot_geometry"], where)
+    unknown = sorted(set(settings["local_arms"] or []) - set(arms))
+    if unknown:
+        raise LaunchError(f"{where}: settings.local_arms names no arm of the robot file: {unknown} (arms {list(arms)})")
+    variables["several_arms"] = len(arms) > 1
+    variables["arm_namespaces"] = ",".join(f"/{a}" for a in arms if a)  # '' with one arm
     nodes, disabled, seen = [], [], set()
     for i, n in enumerate(nodes_raw):
         if not isinstance(n, dict):
             raise LaunchError(f"{where}: nodes[{i}] must be a mapping")
         label = f"{where}: node {n.get('name', f'#{i}')!r}"
         _check_keys(n, NODE_KEYS, label)
-        spec = _node_spec(n, variables, label)
-        _check_composable(spec, label)
-        if spec.name in seen:
-            raise LaunchError(f"{where}: two nodes are named {spec.name!r}")
-        seen.add(spec.name)
-        (nodes if spec.enabled else disabled).append(spec if spec.enabled else spec.name)
+        per_arm = n.get("per_arm", False)
+        if not isinstance(per_arm, bool):
+            raise LaunchError(f"{label}: per_arm must be true or false, got {per_arm!r}")
+        for arm in arms if per_arm else ("",):
+            if per_arm and arm and settings["local_arms"] is not None and arm not in settings["local_arms"]:
+                continue  # another computer's arm
+            spec = _node_spec(n, {**variables, "arm": arm, "arm_namespace": f"/{arm}" if arm else ""}, label)
+            if arm:  # one copy per arm, in the arm's namespace; names kept unique for logs, params and containers
+                spec.namespace, spec.ros_name, spec.name = f"/{arm}", spec.name, f"{arm}_{spec.name}"
+                if spec.container:
+                    spec.container = f"{arm}_{spec.container}"
+            _check_composable(spec, label)
+            if spec.name in seen:
+                raise LaunchError(f"{where}: two nodes are named {spec.name!r}")
+            seen.add(spec.name)
+            (nodes if spec.enabled else disabled).append(spec if spec.enabled else spec.name)
     if not nodes:
         raise LaunchError(f"{where}: every node is disabled")
     _check_backend(settings["arm_backend"], nodes, where)
@@ -372,6 +425,17 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         if not settings["compose"]:
             n.container = None
     return Graph(settings=settings, nodes=nodes, source=Path(source) if source is not None else None, disabled=disabled)
+
+
+def robot_arms(robot_geometry: str, where: str) -> tuple[str, ...]:
+    """The arm names of the robot file (('',): one arm in the root namespace); LaunchError for a bad file."""
+    from spray_core.errors import InvalidInputError
+    from spray_core.robot import RobotGeometry
+
+    try:
+        return RobotGeometry.load(robot_geometry or None).arm_names
+    except InvalidInputError as exc:
+        raise LaunchError(f"{where}: settings.robot_geometry: {exc}") from exc
 
 
 def _check_backend(backend: str, nodes: list, where: str) -> None:
@@ -733,6 +797,16 @@ def resolve_programs(graph: Graph, ament_prefix_path: str | None = None) -> list
                     raise LaunchError(f"program {n.program!r} not found ({path})")
                 program = [python, str(path)]
             files = [resolve_params_file(f, graph.settings, graph_dir, ament_prefix_path) for f in n.params_files]
+            if n.namespace and n.pass_ros_args:
+                # a params file's `planner:` entry is the root namespace's (rcl matches the fully qualified name):
+                # a per-arm copy gets its files' values in its generated file instead, under its own name
+                merged: dict = {}
+                for f in files:
+                    merged.update(params_file_values(f, n.node_name, required=False))
+                merged.update(flatten_parameters(n.parameters))
+                # as the generated file would: the node's own use_sim_time, else the mode's (over the files')
+                merged["use_sim_time"] = n.parameters.get("use_sim_time", graph.use_sim_time)
+                n, files = dataclasses.replace(n, parameters=merged), []
             out.append(ResolvedNode(n, program, files))
         except LaunchError as exc:
             errors.append(f"node {n.name!r}: {exc}")
@@ -750,8 +824,10 @@ def node_parameters(spec: NodeSpec, use_sim_time: bool) -> dict:
 
 
 def params_document(spec: NodeSpec, use_sim_time: bool) -> dict:
-    """The generated params file's content, standard ROS 2 layout: {node_name: {ros__parameters: {...}}}."""
-    return {spec.name: {"ros__parameters": node_parameters(spec, use_sim_time)}}
+    """The generated params file's content, standard ROS 2 layout: {node_name: {ros__parameters: {...}}} (a
+    per-arm copy: keyed by its fully qualified name, /arm_rear/planner)."""
+    key = spec.fully_qualified_name if spec.namespace else spec.name
+    return {key: {"ros__parameters": node_parameters(spec, use_sim_time)}}
 
 
 def write_params_file(spec: NodeSpec, use_sim_time: bool, directory) -> Path:
@@ -783,7 +859,7 @@ def node_parameter_values(graph: Graph, node_name: str, ament_prefix_path: str |
 
     def from_file(path) -> dict:
         try:
-            return params_file_values(path, spec.name, required=False)
+            return params_file_values(path, spec.node_name, required=False)
         except ConfigError as exc:
             raise LaunchError(f"node {node_name!r}: {exc}") from exc
 
@@ -791,7 +867,7 @@ def node_parameter_values(graph: Graph, node_name: str, ament_prefix_path: str |
     for ref in spec.params_files:
         values.update(from_file(resolve_params_file(ref, graph.settings, graph_dir, ament_prefix_path)))
     generated = yaml.safe_load(yaml.safe_dump(params_document(spec, graph.use_sim_time), sort_keys=False))
-    values.update(flatten_parameters(generated[spec.name]["ros__parameters"] or {}))
+    values.update(flatten_parameters(next(iter(generated.values()))["ros__parameters"] or {}))
     args = spec.ros_args
     for i, arg in enumerate(args[:-1]):
         if arg == "--params-file":
@@ -801,7 +877,7 @@ def node_parameter_values(graph: Graph, node_name: str, ament_prefix_path: str |
             if not sep:
                 raise LaunchError(f"node {node_name!r}: ros_args {arg} {args[i + 1]!r} is not name:=value")
             target, _, name = rule.rpartition(":")  # `node:name:=value` is for that node only
-            if not target or target.strip("/") == spec.name:
+            if not target or target.strip("/") in (spec.node_name, spec.fully_qualified_name.strip("/")):
                 values[name] = yaml.safe_load(text) if text.strip() else ""
     return values
 
@@ -812,7 +888,9 @@ def command_line(node: ResolvedNode, generated_params: Path | None) -> list[str]
     spec = node.spec
     if not spec.pass_ros_args:  # not a ROS program: its own arguments only
         return [*node.program, *spec.args]
-    argv = [*node.program, *spec.args, "--ros-args", "-r", f"__node:={spec.name}"]
+    argv = [*node.program, *spec.args, "--ros-args", "-r", f"__node:={spec.node_name}"]
+    if spec.namespace:
+        argv += ["-r", f"__ns:={spec.namespace}"]
     for f in node.params_files:
         argv += ["--params-file", str(f)]
     if generated_params is not None:

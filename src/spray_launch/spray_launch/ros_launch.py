@@ -191,7 +191,7 @@ class _Builder:
             return self.bag_action(node)
         guard = spec.name == self.s["arm_guard"]
         common = {
-            "name": spec.name,
+            "name": spec.node_name if spec.executable and spec.pass_ros_args else spec.name,
             "output": "screen",
             "additional_env": dict(spec.env),
             "prefix": prefix(spec.priority, self.parent, guard),
@@ -202,6 +202,7 @@ class _Builder:
             action = self.launch_ros.actions.Node(
                 package=spec.package,
                 executable=spec.executable,
+                namespace=spec.namespace or None,  # a per-arm copy: its arm's (its name is then spec.node_name)
                 arguments=list(spec.args),
                 parameters=[str(f) for f in node.params_files] + [str(params[spec.name])],
                 remappings=list(spec.remappings),
@@ -252,11 +253,11 @@ class _Builder:
         la = self.launch
         env = [
             la.actions.SetEnvironmentVariable("ROS_DOMAIN_ID", str(self.s["domain_id"])),
-            # the project's localhost default (a real robot on a network sets its own range)
-            la.actions.SetEnvironmentVariable(
-                "ROS_AUTOMATIC_DISCOVERY_RANGE", os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            ),
+            # the graph file's range (LOCALHOST by default; a robot of several computers sets SUBNET and its peers)
+            la.actions.SetEnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", self.s["discovery_range"]),
         ]
+        if self.s["static_peers"]:
+            env.append(la.actions.SetEnvironmentVariable("ROS_STATIC_PEERS", ";".join(self.s["static_peers"])))
         profile = fastdds_profile()
         if profile:
             env.append(la.actions.SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", profile))

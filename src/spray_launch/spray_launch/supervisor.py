@@ -312,7 +312,14 @@ class Supervisor:
 
     # ---------------------------------------------------------------------------------------- start
     def _env(self, extra: dict) -> dict:
-        env = child_env(domain_id=self.s["domain_id"])
+        # discovery as the graph file says (LOCALHOST by default: nothing beyond this computer), peers if given
+        peers = ";".join(self.s["static_peers"]) or None
+        env = child_env(
+            domain_id=self.s["domain_id"],
+            localhost=False,
+            ROS_AUTOMATIC_DISCOVERY_RANGE=self.s["discovery_range"],
+            **({"ROS_STATIC_PEERS": peers} if peers else {}),
+        )
         env.setdefault("PYTHONUNBUFFERED", "1")  # log lines as they come, not at exit
         env.update(extra)
         return env

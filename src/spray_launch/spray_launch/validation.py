@@ -28,6 +28,7 @@ CONFIG_CLASSES = {
     "spray_sim/simulator": "spray_sim.config:SimulatorConfig",
     "spray_arm_driver/velocity_driver": "spray_arm_driver.config:DriverNodeConfig",
     "spray_planner/planner": "spray_planner.config:PlannerConfig",
+    "spray_planner/crop_scheduler": "spray_planner.config:CropSchedulerConfig",
     "spray_perception/moment_extractor": "spray_perception.config:MomentExtractorConfig",
     "spray_perception/scene_localizer": "spray_perception.config:SceneLocalizerConfig",
     "spray_eval/spray_evaluator": "spray_eval.config:EvaluatorConfig",

@@ -25,7 +25,7 @@ from . import streams
 
 LAYOUT_FILE = Path(__file__).resolve().parents[1] / "layouts" / "spray_layout.json"
 
-HAND_JPEG = topics.HAND_IMAGE + "/compressed"
+HAND_JPEG = topics.ROOT.HAND_IMAGE + "/compressed"
 SCENE_JPEG = topics.SCENE_IMAGE + "/compressed"
 
 
@@ -53,14 +53,14 @@ def panel_configs() -> dict[str, dict]:
             topics.ROBOT_DESCRIPTION: fl.BaseRendererUrdfTopicSettings(visible=True, control_mode="transforms"),
             topics.truth_topic("leaves"): _visible(),
             streams.SPRAY_MARKERS: _visible(),
-            topics.PATH: fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.004),
+            topics.ROOT.PATH: fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.004),
             HAND_JPEG: _visible(),
         },
     )
     hand = fl.ImageConfig(
         image_mode=fl.ImageModeConfig(
             image_topic=HAND_JPEG,
-            calibration_topic=topics.HAND_INFO,
+            calibration_topic=topics.ROOT.HAND_INFO,
             annotations={streams.HAND_OVERLAY: fl.ImageAnnotationSettings(visible=True)},
         ),
         synchronize=False,  # the overlay of a frame may come a moment after it
@@ -84,7 +84,7 @@ def panel_configs() -> dict[str, dict]:
     )
     joints = fl.PlotConfig(
         paths=[
-            _series(f"{topics.JOINT_STATES}.position[{i}]", name, color)
+            _series(f"{topics.ROOT.JOINT_STATES}.position[{i}]", name, color)
             for i, (name, color) in enumerate(
                 [("q1 (rad)", "#e6194b"), ("q2 (rad)", "#3cb44b"), ("q3 (rad)", "#4363d8"), ("q4 (rad)", "#f58231")]
             )
@@ -96,7 +96,7 @@ def panel_configs() -> dict[str, dict]:
     task = fl.StateTransitionsConfig(
         paths=[
             fl.StateTransitionsSeries(
-                value=f"{topics.TASK_STATE}.state", label="spray task", timestamp_method="headerStamp"
+                value=f"{topics.ROOT.TASK_STATE}.state", label="spray task", timestamp_method="headerStamp"
             )
         ],
     )

@@ -367,11 +367,11 @@ class LiveViewNode(Node):
 
     # Derived channels: which input feeds which handler (the message deserialized).
     DERIVED_INPUTS = {
-        topics.FEATURES: "on_features",
-        topics.IMAGE_WAYPOINTS: "on_waypoints",
+        topics.ROOT.FEATURES: "on_features",
+        topics.ROOT.IMAGE_WAYPOINTS: "on_waypoints",
         topics.truth_topic("nozzle"): "on_nozzle_point",
         topics.truth_topic("spray_spot"): "on_spot",
-        topics.NOZZLE: "on_nozzle",
+        topics.ROOT.NOZZLE: "on_nozzle",
     }
 
     def on_features(self, msg: MomentFeatures) -> None:

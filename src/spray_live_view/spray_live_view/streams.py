@@ -62,18 +62,18 @@ class Derived:
 
 
 FORWARDS = (
-    Forward(topics.HAND_INFO, "sensor_msgs/msg/CameraInfo", "view"),
+    Forward(topics.ROOT.HAND_INFO, "sensor_msgs/msg/CameraInfo", "view"),
     Forward(topics.SCENE_INFO, "sensor_msgs/msg/CameraInfo", "view"),
-    Forward(topics.JOINT_STATES, "sensor_msgs/msg/JointState", "view"),
-    Forward(topics.FEATURES, "spray_interfaces/msg/MomentFeatures", "reliable"),
+    Forward(topics.ROOT.JOINT_STATES, "sensor_msgs/msg/JointState", "view"),
+    Forward(topics.ROOT.FEATURES, "spray_interfaces/msg/MomentFeatures", "reliable"),
     Forward(topics.CROPS, "spray_interfaces/msg/CropArray", "reliable"),
     Forward(topics.PLATFORM_VELOCITY, "geometry_msgs/msg/TwistWithCovarianceStamped", "reliable"),
-    Forward(topics.TWIST_CMD, "geometry_msgs/msg/TwistStamped", "reliable"),
-    Forward(topics.NOZZLE, "std_msgs/msg/Bool", "reliable"),
-    Forward(topics.DRIVER_STATUS, "diagnostic_msgs/msg/DiagnosticStatus", "reliable"),
-    Forward(topics.PATH, "nav_msgs/msg/Path", "latched"),
-    Forward(topics.IMAGE_WAYPOINTS, "geometry_msgs/msg/PolygonStamped", "latched"),
-    Forward(topics.TASK_STATE, "spray_interfaces/msg/SprayTaskState", "events"),
+    Forward(topics.ROOT.TWIST_CMD, "geometry_msgs/msg/TwistStamped", "reliable"),
+    Forward(topics.ROOT.NOZZLE, "std_msgs/msg/Bool", "reliable"),
+    Forward(topics.ROOT.DRIVER_STATUS, "diagnostic_msgs/msg/DiagnosticStatus", "reliable"),
+    Forward(topics.ROOT.PATH, "nav_msgs/msg/Path", "latched"),
+    Forward(topics.ROOT.IMAGE_WAYPOINTS, "geometry_msgs/msg/PolygonStamped", "latched"),
+    Forward(topics.ROOT.TASK_STATE, "spray_interfaces/msg/SprayTaskState", "events"),
     Forward(topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", "events"),
     Forward(topics.truth_topic("leaves"), "visualization_msgs/msg/MarkerArray", "latched"),
     Forward(topics.truth_topic("nozzle"), "geometry_msgs/msg/PointStamped", "reliable"),
@@ -83,21 +83,21 @@ FORWARDS = (
     Forward(topics.TF_STATIC, "tf2_msgs/msg/TFMessage", "latched"),
     Forward(topics.ROBOT_DESCRIPTION, "std_msgs/msg/String", "latched"),
 )
-HAND = ImageStream(topics.HAND_IMAGE, "hand")
+HAND = ImageStream(topics.ROOT.HAND_IMAGE, "hand")
 SCENE = ImageStream(topics.SCENE_IMAGE, "scene")
 IMAGES = (HAND, SCENE)
 DERIVED = (
-    Derived(HAND_OVERLAY, "foxglove.ImageAnnotations", (topics.FEATURES, topics.IMAGE_WAYPOINTS)),
-    Derived(FEATURE_ERROR, "geometry_msgs/msg/Vector3Stamped", (topics.FEATURES, topics.IMAGE_WAYPOINTS)),
+    Derived(HAND_OVERLAY, "foxglove.ImageAnnotations", (topics.ROOT.FEATURES, topics.ROOT.IMAGE_WAYPOINTS)),
+    Derived(FEATURE_ERROR, "geometry_msgs/msg/Vector3Stamped", (topics.ROOT.FEATURES, topics.ROOT.IMAGE_WAYPOINTS)),
     Derived(
         SPRAY_MARKERS,
         "visualization_msgs/msg/MarkerArray",
-        (topics.truth_topic("nozzle"), topics.truth_topic("spray_spot"), topics.NOZZLE),
+        (topics.truth_topic("nozzle"), topics.truth_topic("spray_spot"), topics.ROOT.NOZZLE),
     ),
 )
 # What the live view never subscribes: the raw images (compressed instead) and the commands it would only
 # mirror back (the joint velocity command; the nozzle and twist are shown, read-only).
-NOT_SERVED = (topics.HAND_IMAGE, topics.SCENE_IMAGE, topics.JOINT_VELOCITY_CMD)
+NOT_SERVED = (topics.ROOT.HAND_IMAGE, topics.SCENE_IMAGE, topics.ROOT.JOINT_VELOCITY_CMD)
 
 # ROS types of the inputs that are not forwarded themselves (the images).
 INPUT_TYPES = {s.source: "sensor_msgs/msg/Image" for s in IMAGES}

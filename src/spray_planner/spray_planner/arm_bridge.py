@@ -10,7 +10,8 @@ from spray_core.arm_model import CAMERA_FRAME, NOZZLE_FRAME, Q_MAX, Q_MIN, ArmMo
 
 from .potential_field import ArmInterface
 
-# base_link x of the reachable-window sweep, m (5 mm steps)
+# base_link x of the reachable-window sweep, m (5 mm steps), from the arm's mount x (a rear arm's stretch lies
+# behind the first arm's)
 WINDOW_SWEEP_X = np.arange(-0.6, 0.8, 0.005)
 
 
@@ -61,7 +62,7 @@ class ArmOnRobot:
     def _window_uncached(self, y_mm: int, z_mm: int, yaw_mrad: int, margin_mrad: int):
         # One vectorized IK over the whole sweep: a crop's estimate moves by millimetres, so this runs for
         # nearly every new estimate (280 scalar IKs took ~40 ms, a stall of the planner's control step).
-        xs = WINDOW_SWEEP_X
+        xs = WINDOW_SWEEP_X + self.base_from_arm[0, 3]
         points = np.column_stack([xs, np.full_like(xs, y_mm / 1e3), np.full_like(xs, z_mm / 1e3)])
         q = self.arm.inverse_kinematics_many(tf.apply(self.arm_from_base, points), yaw_mrad / 1e3)
         ok = ~np.isnan(q[:, 0])  # NaN rows: out of reach

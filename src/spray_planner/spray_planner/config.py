@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 from spray_core.camera import PinholeCamera
 from spray_core.config import group, setting
 
+from .crop_scheduler import SchedulerSettings
 from .potential_field import PotentialFieldParams
 from .task_config import TaskConfig
 
@@ -97,4 +98,31 @@ class TeachConfig:
         "auto",
         "keys from: auto (a terminal if stdin is one), terminal (single key presses) or lines",
         choices=("auto", "terminal", "lines"),
+    )
+
+
+@dataclass(frozen=True)
+class CropSchedulerConfig:
+    """The crop scheduler node's settings (spray_planner/scheduler_node.py): the assignment rule's
+    (`crop_scheduler.SchedulerSettings`, flattened) and the node's own (the arms' reach as the planner reckons it,
+    the platform velocity's freshness, the robot file)."""
+
+    schedule: SchedulerSettings = group(SchedulerSettings, prefix="")
+    joint_margin: float = setting(
+        0.05, "reachable stretch: every joint this far inside its range (the planner's)", unit="rad", range=(0.0, 0.5)
+    )
+    default_diameter: float = setting(
+        0.045, "leaf diameter when the scene camera gives none (the planner's)", unit="m", range=(0.001, 0.5)
+    )
+    velocity_timeout: float = setting(
+        0.5,
+        "crops stamped this long after the last platform velocity get no decision (velocity stale)",
+        unit="s",
+        range=(0.01, 10.0),
+    )
+    robot_geometry: str = setting(
+        "", "robot file with the arms (arms:; '': spray_core's robot.yaml, one arm, which the scheduler refuses)"
+    )
+    taught_s_star_file: str = setting(
+        "", "taught s* YAML whose spray height the arms' stretches are computed at ('': the computed, 2.8 d)"
     )

@@ -18,6 +18,8 @@ from .arm_bridge import ArmOnRobot
 from .targeting import HEIGHT_FACTOR
 from .task_config import TaskConfig
 
+REASSIGNED = "re-assigned to another arm"  # the outcome of a crop the crop scheduler gave to another arm
+
 
 @dataclass
 class CropMemory:
@@ -41,8 +43,19 @@ class Crops:
         self.by_id: dict[int, CropMemory] = {}
         self.outcomes: list = []  # (crop_id, outcome, t)
 
-    def update(self, crops, stamp: float) -> None:
-        """crops: iterable of (id, position (3, base_link), diameter) seen by the scene camera at `stamp`."""
+    def update(self, crops, stamp: float, complete: bool = False) -> None:
+        """crops: iterable of (id, position (3, base_link), diameter) seen by the scene camera at `stamp`.
+
+        `complete`: the list is every crop this arm is to spray (the crop scheduler's share, on a robot of several
+        arms), so a remembered crop still to do that is missing from it went to another arm: it is finished
+        (REASSIGNED) and never selected again. Off for the scene camera's own list, which holds only the crops in
+        view."""
+        crops = list(crops)
+        if complete:
+            listed = {int(c[0]) for c in crops}
+            for cid, mem in self.by_id.items():
+                if mem.outcome is None and cid not in listed:
+                    self.finish(cid, REASSIGNED, stamp)
         for cid, pos, diam in crops:
             pos = np.asarray(pos, dtype=float)
             if not np.all(np.isfinite(pos)):

@@ -61,7 +61,13 @@ class PlannerNode(Node):
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         p = self.p
         self.geometry = RobotGeometry.load(p.robot_geometry or None)
-        self.robot_arm = ArmOnRobot(ArmModel(), self.geometry.base_from_arm)
+        # its arm: on a robot of several arms, the one its namespace names (/arm_rear/planner: arm_rear), whose
+        # crops come from the crop scheduler, complete (a crop missing from them went to another arm)
+        several = len(self.geometry.arms) > 1
+        self.arm = self.geometry.arm(self.get_namespace().strip("/").split("/")[-1] if several else "")
+        self.crops_complete = several
+        self.camera_frame = topics.arm_frame(self.arm.frame_prefix, topics.HAND_CAMERA_OPTICAL)  # its twists' frame
+        self.robot_arm = ArmOnRobot(ArmModel(), self.arm.base_from_arm)
         self.task_config = self.config.task
         try:  # a bad file refuses the start (exit 2), said on /diagnostics too
             self.pose = spray_pose_from_file(p.taught_s_star_file)
@@ -95,7 +101,7 @@ class PlannerNode(Node):
         self.pub_waypoints = self.create_publisher(PolygonStamped, topics.IMAGE_WAYPOINTS, qos.PATH_QOS)
         self._next_plan_preview = -float("inf")
         self.create_subscription(MomentFeatures, topics.FEATURES, self.on_features, qos.LATEST_QOS)
-        self.create_subscription(CropArray, topics.CROPS, self.on_crops, qos.COMMAND_QOS)
+        self.create_subscription(CropArray, topics.ARM_CROPS, self.on_crops, qos.COMMAND_QOS)
         self.create_subscription(
             TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, self.on_velocity, qos.COMMAND_QOS
         )
@@ -177,6 +183,7 @@ class PlannerNode(Node):
         self.task.update_crops(
             [(c.id, (c.position.x, c.position.y, c.position.z), c.diameter) for c in msg.crops],
             stamp_to_sec(msg.header.stamp),
+            complete=self.crops_complete,
         )
 
     def _ensure_task(self) -> bool:
@@ -257,15 +264,19 @@ class PlannerNode(Node):
         v[: min(3, len(twist))] = np.asarray(twist)[:3]
         if len(twist) > 3:
             v[5] = twist[3]
-        self.pub_twist.publish(array_to_twist_stamped(v, stamp, topics.HAND_CAMERA_OPTICAL))
+        self.pub_twist.publish(array_to_twist_stamped(v, stamp, self.camera_frame))
         self.pub_nozzle.publish(Bool(data=bool(nozzle_open)))
         self.nozzle_open = bool(nozzle_open)
 
     def _publish_state(self, stamp, d) -> None:
-        msg = SprayTaskState(state=str(d.state), reason=d.reason, crop_id=int(d.crop_id), nozzle_open=d.nozzle_open)
-        msg.header.stamp = stamp
-        msg.header.frame_id = topics.BASE_LINK
-        self.pub_state.publish(msg)
+        """The frame's task state; a state the step passed through on the way (an ABORT, a skip) goes out first,
+        so the audit (and the crop scheduler, which re-assigns a crop an arm gave up) sees every decision."""
+        passed = [(state, reason, crop_id, False) for state, reason, crop_id in d.events[:-1]]
+        for state, reason, crop_id, nozzle_open in [*passed, (d.state, d.reason, d.crop_id, d.nozzle_open)]:
+            msg = SprayTaskState(state=str(state), reason=reason, crop_id=int(crop_id), nozzle_open=bool(nozzle_open))
+            msg.header.stamp = stamp
+            msg.header.frame_id = topics.BASE_LINK
+            self.pub_state.publish(msg)
 
     def _wants_plan(self, t: float) -> bool:
         """Whether a new plan (frame time t) is published: someone listens, and the last one is at least
@@ -295,7 +306,7 @@ class PlannerNode(Node):
             path.poses.append(pose)
         self.pub_path.publish(path)
         wp = PolygonStamped()
-        wp.header.stamp, wp.header.frame_id = stamp, topics.HAND_CAMERA_OPTICAL
+        wp.header.stamp, wp.header.frame_id = stamp, self.camera_frame
         wp.polygon.points = [Point32(x=float(s[0]), y=float(s[1]), z=float(s[2])) for s in plan.waypoints[:n]]
         self.pub_waypoints.publish(wp)
 
@@ -315,9 +326,7 @@ class PlannerNode(Node):
 
     def on_shutdown(self) -> None:
         self.pub_nozzle.publish(Bool(data=False))
-        self.pub_twist.publish(
-            array_to_twist_stamped(np.zeros(6), self.get_clock().now().to_msg(), topics.HAND_CAMERA_OPTICAL)
-        )
+        self.pub_twist.publish(array_to_twist_stamped(np.zeros(6), self.get_clock().now().to_msg(), self.camera_frame))
 
 
 def main(args=None) -> int:

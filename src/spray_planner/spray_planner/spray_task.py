@@ -39,7 +39,7 @@ from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORD
 
 from .approach import Approach
 from .arm_bridge import ArmOnRobot
-from .crop_memory import CropMemory, Crops
+from .crop_memory import REASSIGNED, CropMemory, Crops
 from .potential_field import PotentialFieldParams, feature_error
 from .servo import ServoOutput, VisualServo
 from .targeting import COMPUTED_POSE, HEIGHT_TOLERANCE, SprayPose, Targeting
@@ -198,9 +198,11 @@ class SprayTask:
     def measured_latency(self, value: float | None) -> None:
         self.approach.measured_latency = value
 
-    def update_crops(self, crops, stamp: float) -> None:
-        """crops: iterable of (id, position (3, base_link), diameter) seen by the scene camera at `stamp`."""
-        self.memory.update(crops, stamp)
+    def update_crops(self, crops, stamp: float, complete: bool = False) -> None:
+        """crops: iterable of (id, position (3, base_link), diameter) seen by the scene camera at `stamp`;
+        `complete`: the crop scheduler's whole share for this arm (`Crops.update`): a crop missing from it went to
+        another arm, and the current one is aborted at the next step."""
+        self.memory.update(crops, stamp, complete)
 
     def fail(self, t: float, reason: str) -> Decision:
         """Planning failed for this frame (an error in the cores): the crop is aborted, the nozzle closed, the arm
@@ -238,6 +240,10 @@ class SprayTask:
         if f.usable:
             self._last_valid = t
         crop = self.crops.get(self.crop_id)
+        if crop is not None and self.state in ACTIVE and crop.outcome == REASSIGNED:
+            self._enter(ABORT, "crop re-assigned to another arm", f.t, f.events)
+            self._finish(REASSIGNED, f.t)
+            crop = None
         if crop is not None and self.state in ACTIVE and self._left_window(f, crop):
             crop = None
         return self._handlers[self.state](f, crop)

@@ -54,6 +54,9 @@ arm:
   # top looking forward; or give initial_q: [q1, q2, q3, q4].
   ready_x: 0.15
   ready_height: 0.28
+  # the robot file of the arms the robot carries ('': spray_core/robot.yaml, one arm); robot_two_arms.yaml (in
+  # spray_core's package folder, or a path) carries two, each ready at ready_x from its own mount
+  robot_geometry: ""
 
 cameras:
   hand:

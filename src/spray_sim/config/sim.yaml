@@ -7,9 +7,10 @@ simulator:
     scenario_file: ""              # "" = config/default_scenario.yaml of this package
     seed: 0                        # of the scenario, jolts and noise
     num_leaves: 0                  # 0 = the scenario's row.num_leaves
+    robot_geometry: ""             # robot file of the arms ("": the scenario's; robot_two_arms.yaml: two arms)
     max_sim_time: 0.0              # s, 0 = until the platform passed the last leaf
     end_margin: 0.3                # m past the last leaf
-    lockstep_ack_topics: ["/arm/joint_velocity_cmd"]   # [""] = free-run
+    lockstep_ack_topics: ["arm/joint_velocity_cmd"]   # relative: every arm's; [""] = free-run
     lockstep_scene_ack_topics: [""]   # e.g. ["/perception/crops"]: wait for the scene localizer's answer too
     lockstep_timeout: 1.0          # wall s per frame
     startup_wait_for_recorder: false   # the launcher sets it when it records: the bag then holds the first frame

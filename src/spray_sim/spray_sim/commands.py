@@ -112,15 +112,17 @@ class CommandTiming:
             raise InvalidInputError(f"stamp {stamp_ns * 1e-9:.3f} s lies in the future: it answers no frame")
 
     # ------------------------------------------------------------------------------------- acting
-    def push(self, sim, velocity, stamp_ns: int, received_wall_ns: int, sent_wall_ns: int | None = None) -> bool:
+    def push(
+        self, sim, velocity, stamp_ns: int, received_wall_ns: int, sent_wall_ns: int | None = None, arm: int = 0
+    ) -> bool:
         """Check a joint command's stamp and queue it on `sim` (a `Simulation`) to act when the rules say;
         returns whether it acts late (after the physics' present). InvalidInputError (nothing queued) for a
         stamp beyond `stamp_bound_ns`."""
         stamp_sim = self.check_command_stamp(stamp_ns, sim.t_ns)
         if self.lockstep:
-            return sim.push_command(stamp_sim, velocity) < sim.t_ns
+            return sim.push_command(stamp_sim, velocity, arm=arm) < sim.t_ns
         effective, sent_sim, late = self.realtime_command(stamp_ns, received_wall_ns, sent_wall_ns, sim.t_ns)
-        sim.push_command(stamp_sim, velocity, effective_ns=effective, sent_ns=sent_sim)
+        sim.push_command(stamp_sim, velocity, effective_ns=effective, sent_ns=sent_sim, arm=arm)
         return late
 
     def realtime_command(

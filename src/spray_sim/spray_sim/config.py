@@ -26,8 +26,12 @@ class SimulatorConfig:
     scenario_file: str = setting("", "scenario YAML ('': the package's config/default_scenario.yaml)")
     seed: int = setting(0, "random seed of the scenario, jolts and noise", range=(0, 2**31 - 1))
     num_leaves: int = setting(0, "leaves in the row (0: the scenario's row.num_leaves)", range=(0, 10000))
+    robot_geometry: str = setting(
+        "", "robot file of the arms ('': the scenario's arm.robot_geometry; robot_two_arms.yaml: two arms)"
+    )
     lockstep_ack_topics: tuple = setting(
-        (topics.JOINT_VELOCITY_CMD,), "topics whose header.stamp acknowledges a hand frame ([''] = free-run)"
+        (topics.JOINT_VELOCITY_CMD,),
+        "topics whose header.stamp acknowledges a hand frame (a relative name: every arm's; [''] = free-run)",
     )
     lockstep_scene_ack_topics: tuple = setting(
         ("",),
@@ -92,6 +96,8 @@ class SimulatorConfig:
     def scenario(self, overrides: dict | None = None) -> Scenario:
         """The scenario this configuration runs: `scenario_file` with `seed`, `num_leaves` (> 0: the row's number
         of leaves), then the nested `overrides` (the closed loop's speed profile, ...) merged over it."""
-        over = {"row": {"num_leaves": int(self.num_leaves)}} if self.num_leaves > 0 else {}
+        over: dict = {"row": {"num_leaves": int(self.num_leaves)}} if self.num_leaves > 0 else {}
+        if self.robot_geometry:
+            over["arm"] = {"robot_geometry": self.robot_geometry}
         over = merge_scenario(over, overrides or {})
         return load_scenario(self.scenario_file or None, int(self.seed), over or None)

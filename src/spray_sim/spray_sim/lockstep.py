@@ -98,7 +98,7 @@ class AckGate:
         frame_topics: Iterable[str],
         scene_topics: Iterable[str] = (),
         *,
-        control_topic: str,
+        control_topic: str | Iterable[str],
         recorder_topic: str = "",
         cond: threading.Condition | None = None,
         clock: Callable[[], float] = time.monotonic,
@@ -106,7 +106,8 @@ class AckGate:
     ):
         self.frame_topics = list(frame_topics)  # owe an ack of each hand frame ([]: free-run)
         self.scene_topics = list(scene_topics)  # owe an ack of the newest published scene frame
-        self.control_topic = control_topic
+        # the joint command topics (several arms: one each), read from the commands themselves
+        self.control_topics = (control_topic,) if isinstance(control_topic, str) else tuple(control_topic)
         self.recorder_topic = recorder_topic  # '' when the recorder's progress is not waited for
         self.cond = cond or threading.Condition()
         self.latest: dict[str, int] = dict.fromkeys(self.frame_topics + self.scene_topics, -1)
@@ -175,7 +176,7 @@ class AckGate:
                     dropped, self.recorder_topic = self.recorder_topic, ""
             else:
                 self.recorder_misses = 0
-        return Timeout(missing, self.control_topic in frame, dropped)
+        return Timeout(missing, any(t in frame for t in self.control_topics), dropped)
 
 
 def run_pipelined(
@@ -227,7 +228,7 @@ class StartupNeeds:
     """What the first lockstep frame waits for (at most startup_timeout)."""
 
     acks: tuple[str, ...]  # every ack topic needs a publisher; those read raw, their subscription matched
-    control_topic: str  # the ack topic read from the commands themselves (not raw)
+    control_topic: str | tuple  # the ack topic(s) read from the commands themselves (not raw): one per arm
     recorded: tuple[str, ...] = ()  # with wait_for_recorder: each needs a subscription of recorder_node
     wait_for_recorder: bool = False
     recorder_node: str = ""
@@ -244,16 +245,18 @@ def startup_needs(
     recorder_node: str = "",
     nodes=(),
     links=(),
+    arm_namespaces=("",),
 ) -> StartupNeeds:
     """The start-up handshake of the parameters: the ack topics (joint commands read directly), the topics a
     recording must hold from the first frame, the nodes (`startup_wait_for_nodes`) to have subscribed to one of
     the simulator's topics (`truth_topics` and the recorded ones), the links (`startup_wait_for_topics`)."""
-    recorded = [topics.CLOCK, topics.HAND_IMAGE, topics.HAND_INFO, topics.JOINT_STATES]
+    arms = [topics.ArmTopics(ns) for ns in arm_namespaces]
+    recorded = [topics.CLOCK] + [t for a in arms for t in (a.HAND_IMAGE, a.HAND_INFO, a.JOINT_STATES)]
     if publish_scene_camera:
         recorded += [topics.SCENE_IMAGE, topics.SCENE_INFO]
     return StartupNeeds(
         acks=tuple(acks),
-        control_topic=topics.JOINT_VELOCITY_CMD,
+        control_topic=tuple(a.JOINT_VELOCITY_CMD for a in arms),
         recorded=tuple(recorded),
         wait_for_recorder=bool(wait_for_recorder),
         recorder_node=recorder_node,
@@ -284,7 +287,8 @@ def startup_ready(needs: StartupNeeds, graph: StartupGraph, bad_acks: Iterable[s
     ready = ready and all(graph.count_publishers(t) > 0 and graph.count_subscribers(t) > 0 for t in needs.links)
     # raw ack subscriptions: created once the type is known from the graph, then matched
     bad = set(bad_acks)
-    raw = [t for t in needs.acks if t != needs.control_topic and t not in bad]
+    control = (needs.control_topic,) if isinstance(needs.control_topic, str) else needs.control_topic
+    raw = [t for t in needs.acks if t not in control and t not in bad]
     ready = ready and all(graph.raw_ack_matched(t) for t in raw)
     return ready and (not needs.acks or graph.image_subscribed())
 

@@ -121,24 +121,24 @@ class RawAckSubscriptions:
     header stamp, read from its CDR bytes, goes to `on_stamp(topic, stamp_ns)`, which raises InvalidInputError
     for a stamp that acknowledges nothing (reported on `diag`, as an unreadable message is)."""
 
-    def __init__(self, node: Node, topics, skip: str, on_stamp, diag):
+    def __init__(self, node: Node, topics, skip, on_stamp, diag):
         self._node = node
         self._topics = topics  # callable: the ack topics now (the recorder's may be dropped)
-        self._skip = skip
+        self._skip = (skip,) if isinstance(skip, str) else tuple(skip)  # the joint commands (one topic per arm)
         self._on_stamp = on_stamp
         self._diag = diag
         self.subs: dict[str, object] = {}
         self.bad: set[str] = set()
 
     def wanted(self) -> bool:
-        return any(t != self._skip for t in self._topics())
+        return any(t not in self._skip for t in self._topics())
 
     def matched(self, topic: str) -> bool:
         """Its subscription exists and has a publisher."""
         return topic in self.subs and self.subs[topic].get_publisher_count() > 0
 
     def resolve(self) -> None:
-        pending = [t for t in self._topics() if t != self._skip and t not in self.subs]
+        pending = [t for t in self._topics() if t not in self._skip and t not in self.subs]
         if not pending:
             return
         node = self._node
@@ -174,8 +174,9 @@ class NodeGraph:
     """`lockstep.StartupGraph` answered from rclpy: the node's graph, its raw ack subscriptions, the hand image's
     publisher."""
 
-    def __init__(self, node: Node, raw_acks: RawAckSubscriptions, image_publisher):
-        self._node, self._raw_acks, self._image = node, raw_acks, image_publisher
+    def __init__(self, node: Node, raw_acks: RawAckSubscriptions, image_publishers):
+        self._node, self._raw_acks = node, raw_acks
+        self._images = [image_publishers] if not isinstance(image_publishers, (list, tuple)) else image_publishers
 
     def count_publishers(self, topic: str) -> int:
         return self._node.count_publishers(topic)
@@ -190,4 +191,5 @@ class NodeGraph:
         return self._raw_acks.matched(topic)
 
     def image_subscribed(self) -> bool:
-        return self._image.get_subscription_count() > 0
+        """Every arm's hand image has a subscriber."""
+        return all(pub.get_subscription_count() > 0 for pub in self._images)

@@ -108,13 +108,28 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
+class ScenarioArm:
+    """One arm the simulated robot carries: its name (the namespace of its topics, "" for the single arm), its
+    mount base_link -> arm_base_link and its initial joints."""
+
+    name: str
+    base_from_arm: np.ndarray
+    initial_q: np.ndarray
+
+
+@dataclass(frozen=True)
 class Scenario:
     seed: int
     raw: dict  # the merged YAML dictionary (all sections)
     hand: CameraConfig
     scene: CameraConfig
-    base_from_arm: np.ndarray  # base_link -> arm_base_link
-    initial_q: np.ndarray
+    base_from_arm: np.ndarray  # base_link -> arm_base_link (the first arm's)
+    initial_q: np.ndarray  # the first arm's
+    arms: tuple = ()  # ScenarioArm of every arm, front first (() : one unnamed arm at base_from_arm, initial_q)
+
+    def __post_init__(self):
+        if not self.arms:
+            object.__setattr__(self, "arms", (ScenarioArm("", self.base_from_arm, self.initial_q),))
 
     @property
     def row(self) -> dict:
@@ -222,18 +237,27 @@ def scenario_from_dict(data: dict, seed: int = 0) -> Scenario:
         raise InvalidInputError(f"num_leaves must be >= 1, got {row['num_leaves']}")
     if row["lateral_mode"] not in ("alternating", "random"):
         raise InvalidInputError(f"lateral_mode must be alternating or random, got {row['lateral_mode']!r}")
-    # The robot's fixed geometry comes from spray_core/robot.yaml (shared with perception and the planner); a
-    # scenario may override any of it by giving the keys.
-    robot = RobotGeometry.load()
+    # The robot's fixed geometry comes from spray_core/robot.yaml (shared with perception and the planner), or
+    # the robot file of arm.robot_geometry (several arms: robot_two_arms.yaml); a scenario may override any of it
+    # by giving the keys (the mount: the single arm's only).
+    arm = raw["arm"]
+    robot = RobotGeometry.load(arm.get("robot_geometry") or None)
     if row.get("row_y") is None:
         row["row_y"] = robot.row_y
-    arm = raw["arm"]
     base_from_arm = robot.base_from_arm
     if arm.get("mount_xyz") is not None or arm.get("mount_rpy") is not None:
+        if len(robot.arms) > 1:
+            raise InvalidInputError("arm.mount_xyz / mount_rpy move the single arm: give several in the robot file")
         xyz = arm.get("mount_xyz") if arm.get("mount_xyz") is not None else robot.base_from_arm[:3, 3]
         rpy = arm.get("mount_rpy") if arm.get("mount_rpy") is not None else (0.0, 0.0, 0.0)
         base_from_arm = tf.make_transform(tf.rpy_matrix(*map(float, rpy)), np.asarray(xyz, float))
     q0 = _initial_q(arm, base_from_arm, float(row["row_y"]))
+    arms = [ScenarioArm(robot.arms[0].name, base_from_arm, q0)]
+    for mount in robot.arms[1:]:
+        # each further arm ready at the same place relative to its own mount (ready_x is the first arm's)
+        dx = float(mount.base_from_arm[0, 3] - base_from_arm[0, 3])
+        ready = {**arm, "ready_x": float(arm["ready_x"]) + dx}
+        arms.append(ScenarioArm(mount.name, mount.base_from_arm, _initial_q(ready, mount.base_from_arm, row["row_y"])))
     cams = raw["cameras"]
     scene_mount = robot.base_from_scene_camera
     if cams["scene"].get("mount_xyz") is not None:
@@ -246,6 +270,7 @@ def scenario_from_dict(data: dict, seed: int = 0) -> Scenario:
         scene=_camera_config(cams["scene"], "scene", scene_mount),
         base_from_arm=base_from_arm,
         initial_q=q0,
+        arms=tuple(arms),
     )
 
 

@@ -64,7 +64,26 @@ from .pacing import RealtimePacer, RenderLead, next_action
 from .ros_io import CommandReader, NodeGraph, Outbox, RawAckSubscriptions, SceneWorker
 from .simulation import Simulation
 
-JOINT_CMD = topics.JOINT_VELOCITY_CMD
+
+def _per_arm(names, arms) -> list[str]:
+    """Topic names of the parameters made absolute: a relative one is every arm's (its namespace), an absolute one
+    the robot's; '' entries kept (they mean none)."""
+    out = []
+    for name in names or []:
+        if not name or name.startswith("/"):
+            out.append(name)
+        else:
+            out += [topics.arm_topic(a.namespace, name) for a in arms]
+    return out
+
+
+def _with_arm(callback, arm: int):
+    """A (msg, info) subscription callback of one arm (rclpy passes the info to a callback of two parameters)."""
+
+    def cb(msg, info):
+        return callback(msg, info, arm)
+
+    return cb
 
 
 class SimulatorNode(Node):
@@ -79,10 +98,13 @@ class SimulatorNode(Node):
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
         cv2.setNumThreads(int(p.opencv_threads))
         self.sim = Simulation(self.config.scenario(), self.config.sim)
+        # each arm's topics in its namespace (one arm: the root's); the robot's (clock, scene camera, /tf) shared
+        self.arm_topics = [topics.ArmTopics(a.name) for a in self.sim.arms]
+        self.cmd_topics = [a.JOINT_VELOCITY_CMD for a in self.arm_topics]
         self.lockstep = p.mode == "lockstep"
         frame_acks, scene_acks, recorder = (
             ack_topics(
-                p.lockstep_ack_topics,
+                _per_arm(p.lockstep_ack_topics, self.arm_topics),
                 p.lockstep_scene_ack_topics,
                 p.recorder_progress_topic if p.lockstep_wait_for_recorder else "",
                 p.publish_scene_camera,
@@ -91,12 +113,15 @@ class SimulatorNode(Node):
             else ([], [], "")
         )
         self._cond = threading.Condition()  # the simulation, the valve, the timing and the ack table
-        self.gate = AckGate(frame_acks, scene_acks, control_topic=JOINT_CMD, recorder_topic=recorder, cond=self._cond)
+        self.gate = AckGate(
+            frame_acks, scene_acks, control_topic=self.cmd_topics, recorder_topic=recorder, cond=self._cond
+        )
         self.timing = CommandTiming(self.lockstep, p.future_stamp_tolerance, self.sim.command_effective_ns)
-        self.valve = NozzleValve(p.nozzle_timeout)  # the nozzle, with its own deadman
+        self.valves = [NozzleValve(p.nozzle_timeout) for _ in self.sim.arms]  # each nozzle, with its own deadman
+        self.valve = self.valves[0]
         self.pacer = RealtimePacer(int(round(p.stall_threshold * 1e9)))
         self.render_lead = RenderLead()
-        self.events = tm.EventLog()
+        self.events = [tm.EventLog() for _ in self.sim.arms]
         self._pending_scene_stamp = None
         self._after_hand = None  # (events, stamp) of the hand frame whose truth and scene image are still to send
         self._ahead = None  # realtime: (t_ns, messages) of the next hand frame, rendered just before its instant
@@ -115,11 +140,13 @@ class SimulatorNode(Node):
         }
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK_QOS) if self.lockstep else None
-        self.pub_hand = self.create_publisher(Image, topics.HAND_IMAGE, qos.SENSOR_QOS)
-        self.pub_hand_info = self.create_publisher(CameraInfo, topics.HAND_INFO, qos.SENSOR_QOS)
+        pub = self.create_publisher
+        self.pub_hands = [pub(Image, a.HAND_IMAGE, qos.SENSOR_QOS) for a in self.arm_topics]
+        self.pub_hand_infos = [pub(CameraInfo, a.HAND_INFO, qos.SENSOR_QOS) for a in self.arm_topics]
+        self.pub_hand, self.pub_hand_info = self.pub_hands[0], self.pub_hand_infos[0]
         self.pub_scene = self.create_publisher(Image, topics.SCENE_IMAGE, qos.SENSOR_QOS)
         self.pub_scene_info = self.create_publisher(CameraInfo, topics.SCENE_INFO, qos.SENSOR_QOS)
-        self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, qos.SENSOR_QOS)
+        self.pub_joints = [pub(JointState, a.JOINT_STATES, qos.SENSOR_QOS) for a in self.arm_topics]
         self.pub_tf = self.create_publisher(TFMessage, topics.TF, qos.TF_QOS)  # odom -> base_link (odometry)
         T = topics.truth_topic
         self.pub_truth = {
@@ -135,6 +162,17 @@ class SimulatorNode(Node):
             "joint_states": self.create_publisher(JointState, T("joint_states"), qos.TRUTH_QOS),
             "events": self.create_publisher(DiagnosticArray, T("events"), qos.AUDIT_QOS),
         }
+        # a further arm's truth (its nozzle, spray, joints, events) under /sim/truth/<arm>/
+        self.pub_arm_truth = [self.pub_truth] + [
+            {
+                **{
+                    key: self.create_publisher(self.pub_truth[key].msg_type, T(f"{a.name}/{key}"), qos.TRUTH_QOS)
+                    for key in tm.ARM_TRUTH
+                },
+                "events": self.create_publisher(DiagnosticArray, T(f"{a.name}/events"), qos.AUDIT_QOS),
+            }
+            for a in self.sim.arms[1:]
+        ]
         # The nozzle first: when a frame's nozzle command and joint command are both waiting, the executor takes
         # them in this order, so the nozzle command is timed by its own frame before the joint command opens the
         # gate to the next one (a 50 ms deadman does not forgive a frame's shift).
@@ -143,9 +181,12 @@ class SimulatorNode(Node):
         # came after the physics had passed their arrival whenever the loop ran late (17 % of them, acting late).
         self._command_reader = None if self.lockstep else CommandReader(self)
         owner = self if self.lockstep else self._command_reader.node
-        owner.create_subscription(Bool, topics.NOZZLE, self._on_nozzle, qos.COMMAND_QOS)
-        owner.create_subscription(JointState, JOINT_CMD, self._on_command, qos.COMMAND_QOS)
-        self.raw_acks = RawAckSubscriptions(self, lambda: self.gate.topics, JOINT_CMD, self._on_raw_ack, self.ack_diag)
+        for k, a in enumerate(self.arm_topics):
+            owner.create_subscription(Bool, a.NOZZLE, _with_arm(self._on_nozzle, k), qos.COMMAND_QOS)
+            owner.create_subscription(JointState, a.JOINT_VELOCITY_CMD, _with_arm(self._on_command, k), qos.COMMAND_QOS)
+        self.raw_acks = RawAckSubscriptions(
+            self, lambda: self.gate.topics, self.cmd_topics, self._on_raw_ack, self.ack_diag
+        )
         if self.raw_acks.wanted():
             self.raw_acks.resolve()
             self.create_timer(0.2, self.raw_acks.resolve)
@@ -155,6 +196,7 @@ class SimulatorNode(Node):
         self.outbox = Outbox()  # published when the lockstep gate opens
         self.get_logger().info(
             f"simulator ready: mode {p.mode}, {len(self.sim.leaves)} leaves, seed {p.seed}, "
+            f"arms {[a.name or '(root)' for a in self.sim.arms]}, "
             f"ack topics {self.gate.frame_topics or 'none (free-run)'}"
         )
 
@@ -171,7 +213,7 @@ class SimulatorNode(Node):
         return ns_to_stamp(self.timing.stamp_ns(t_ns))
 
     # ------------------------------------------------------------------------------------- commands
-    def _on_command(self, msg: JointState, info) -> None:
+    def _on_command(self, msg: JointState, info, arm: int = 0) -> None:
         """Check and queue a joint velocity command; a rejected one (counted, on /diagnostics) acknowledges nothing."""
         stamp = stamp_to_ns(msg.header.stamp)
         received = (info.get("received_timestamp") if isinstance(info, dict) else None) or time.time_ns()
@@ -179,20 +221,20 @@ class SimulatorNode(Node):
         try:
             v = joint_velocities(msg.name, msg.velocity)
             with self._cond:
-                self.stats["late_commands"] += int(self.timing.push(self.sim, v, stamp, received, sent))
+                self.stats["late_commands"] += int(self.timing.push(self.sim, v, stamp, received, sent, arm))
                 self.stats["commands"] += 1
         except InvalidInputError as exc:
             self.stats["rejected_commands"] += 1
             self.cmd_diag.error(f"rejected joint velocity command: {exc}", rejected=self.stats["rejected_commands"])
             return
         # the ack only for an accepted command, and only after it is queued: the gate must not open before
-        self.gate.ack(JOINT_CMD, stamp)
+        self.gate.ack(self.cmd_topics[arm], stamp)
 
-    def _on_nozzle(self, msg: Bool, info) -> None:
+    def _on_nozzle(self, msg: Bool, info, arm: int = 0) -> None:
         """std_msgs/Bool carries no stamp: it acts as `CommandTiming.nozzle_effective_ns` says."""
         received = info.get("received_timestamp") if isinstance(info, dict) else None
         with self._cond:
-            self.valve.command(bool(msg.data), self.timing.nozzle_effective_ns(received, self.sim.t_ns))
+            self.valves[arm].command(bool(msg.data), self.timing.nozzle_effective_ns(received, self.sim.t_ns))
 
     # ----------------------------------------------------------------------------------------- acks
     def _on_raw_ack(self, topic: str, stamp_ns: int) -> None:
@@ -211,11 +253,12 @@ class SimulatorNode(Node):
             p.startup_wait_for_recorder,
             p.recorder_node,
             p.startup_wait_for_nodes,
-            p.startup_wait_for_topics,
+            _per_arm(p.startup_wait_for_topics, self.arm_topics),
+            [a.namespace for a in self.arm_topics],
         )
         if not startup_wanted(needs):
             return
-        graph = NodeGraph(self, self.raw_acks, self.pub_hand)
+        graph = NodeGraph(self, self.raw_acks, self.pub_hands)
         if not wait_until(lambda: startup_ready(needs, graph, self.raw_acks.bad), p.startup_timeout, self.running):
             self.ack_diag.warn("startup: ack publishers or image subscribers still missing; starting anyway")
 
@@ -239,11 +282,14 @@ class SimulatorNode(Node):
         if timeout.control:
             # The control chain did not answer the frame: it is stalled or dead. The arm must not go on at its
             # last velocity (with the nozzle open) for each second-long wait: stop it and close the nozzle now.
+            # Several arms: the arms whose chain did not answer.
             with self._cond:
                 t_ns = self.sim.t_ns
-                self.sim.arm.halt(t_ns)
-                self.valve.close_now(t_ns)
-                self.sim.nozzle_open = False
+                for k, topic in enumerate(self.cmd_topics):
+                    if topic in timeout.missing:
+                        self.sim.arms[k].dynamics.halt(t_ns)
+                        self.valves[k].close_now(t_ns)
+                        self.sim.arms[k].nozzle_open = False
             self.stats["lockstep_halts"] += 1
             self.ack_diag.error(
                 "lockstep timeout: no joint command for the frame: arm stopped, nozzle closed",
@@ -256,22 +302,29 @@ class SimulatorNode(Node):
         """The next hand frame, rendered and serialized just before its instant (realtime): at its instant only
         the sending is left (the render and the message's conversion were the largest part of its age)."""
         t0 = time.perf_counter()
-        with self._cond:  # the commands queued so far are in the image
-            img = self.sim.render_hand_ahead(t_ns)
-        info, msg = tm.camera_messages(self.sim, "hand", img, self._stamp(t_ns), self.p.hand_encoding)
-        self._ahead = (t_ns, (serialize_message(info), serialize_message(msg)))
+        frames = []
+        for k in range(len(self.sim.arms)):
+            with self._cond:  # the commands queued so far are in the image
+                img = self.sim.render_hand_ahead(t_ns, k)
+            info, msg = tm.camera_messages(self.sim, "hand", img, self._stamp(t_ns), self.p.hand_encoding, k)
+            frames.append((serialize_message(info), serialize_message(msg)))
+        self._ahead = (t_ns, frames)
         self.render_lead.record((time.perf_counter() - t0) * 1e3)
 
     def _publish_camera(self, which: str, stamp) -> None:
-        ahead, self._ahead = self._ahead, None
-        if which == "hand" and ahead is not None and ahead[0] == self.sim.t_ns:
-            info, msg = ahead[1]
-        else:
-            info, msg = tm.camera_messages(self.sim, which, self.sim.render(which), stamp, self.p.hand_encoding)
-        # camera_info first: a node that needs the intrinsics to use an image then has them when it arrives.
         hand = which == "hand"
-        self.outbox.emit(self.pub_hand_info if hand else self.pub_scene_info, info)
-        self.outbox.emit(self.pub_hand if hand else self.pub_scene, msg)
+        ahead = None
+        if hand:
+            ahead, self._ahead = self._ahead, None
+        for k in range(len(self.sim.arms)) if hand else (0,):
+            if hand and ahead is not None and ahead[0] == self.sim.t_ns:
+                info, msg = ahead[1][k]
+            else:
+                img = self.sim.render(which, arm=k)
+                info, msg = tm.camera_messages(self.sim, which, img, stamp, self.p.hand_encoding, k)
+            # camera_info first: a node that needs the intrinsics to use an image then has them when it arrives.
+            self.outbox.emit(self.pub_hand_infos[k] if hand else self.pub_scene_info, info)
+            self.outbox.emit(self.pub_hands[k] if hand else self.pub_scene, msg)
         self.stats["frames" if hand else "scene_frames"] += 1
         if not hand:
             self._pending_scene_stamp = stamp_to_ns(stamp)
@@ -283,7 +336,7 @@ class SimulatorNode(Node):
         with self._cond:
             ages, delays = list(self.timing.command_ages), list(self.timing.receive_delays)
         values = tm.status_values(
-            self.p.mode, self.sim, self.stats, self.valve, self.pacer.stats, ages, delays, wall_elapsed
+            self.p.mode, self.sim, self.stats, self.valves, self.pacer.stats, ages, delays, wall_elapsed
         )
         getattr(self.diag, level)(message, **values)
 
@@ -293,7 +346,9 @@ class SimulatorNode(Node):
             return
         self._next_status = now + self.p.status_period
         level, message, self._status_seen = tm.running_status(
-            self.pacer.stats, self._status_seen, self.sim.arm.stale_commands + self.sim.arm.stale_refused
+            self.pacer.stats,
+            self._status_seen,
+            sum(a.dynamics.stale_commands + a.dynamics.stale_refused for a in self.sim.arms),
         )
         self._status(level, message, now - wall0)
         self.publish_leaves()
@@ -301,11 +356,14 @@ class SimulatorNode(Node):
     def _build_event(self, t_ns: int, events: list[str], stamp) -> None:
         if self.pub_clock is not None:
             self.outbox.emit(self.pub_clock, Clock(clock=stamp))
-        for t, kind, text, values in self.events.new_events(self.sim.arm.events, self.valve.changes):
-            msg = tm.event_message(t, self._stamp(t), kind, text, values, self.get_fully_qualified_name())
-            self.outbox.emit(self.pub_truth["events"], msg)
+        for k, arm in enumerate(self.sim.arms):
+            who = self.get_fully_qualified_name() + (f"/{arm.name}" if k else "")
+            for t, kind, text, values in self.events[k].new_events(arm.dynamics.events, self.valves[k].changes):
+                msg = tm.event_message(t, self._stamp(t), kind, text, values, who)
+                self.outbox.emit(self.pub_arm_truth[k]["events"], msg)
         if "joint_state" in events:
-            self.outbox.emit(self.pub_joints, tm.joint_state(*self.sim.joint_state(), stamp))
+            for k, pub in enumerate(self.pub_joints):
+                self.outbox.emit(pub, tm.joint_state(*self.sim.joint_state(k), stamp))
             self.outbox.emit(self.pub_tf, tm.odom_transform(self.sim, stamp))
         if "hand" in events:
             # The control chain's input goes first; the truth, the hand-feature markers and the scene camera
@@ -318,10 +376,11 @@ class SimulatorNode(Node):
 
     def _build_rest(self, events: list[str], stamp) -> None:
         if "truth" in events:
-            for key, msg in tm.truth_messages(self.sim, stamp):
-                self.outbox.emit(self.pub_truth[key], msg)
+            for k in range(len(self.sim.arms)):
+                for key, msg in tm.truth_messages(self.sim, stamp, k):
+                    self.outbox.emit(self.pub_arm_truth[k][key], msg)
         if "hand" in events:
-            markers = tm.hand_feature_markers(self.sim.hand_features_truth(), stamp)
+            markers = tm.hand_feature_markers(self.sim.hand_features_truth(), stamp)  # the first arm's camera
             self.outbox.emit(self.pub_truth["hand_features"], markers)
         if "scene" in events and self.sim.config.publish_scene_camera:
             if self._scene_worker is not None:  # realtime: rendered beside the loop (the hand camera first)
@@ -348,16 +407,17 @@ class SimulatorNode(Node):
         """Integrate to the next event, the valve following: (sim time, events, the valve's deadman closed it)."""
         with self._cond:
             t_ns, events = self.sim.advance()
-            closures = self.valve.deadman_closures
-            self.sim.nozzle_open = self.valve.update(t_ns)
-        return t_ns, events, self.valve.deadman_closures > closures
+            closures = sum(v.deadman_closures for v in self.valves)
+            for arm, valve in zip(self.sim.arms, self.valves, strict=True):
+                arm.nozzle_open = valve.update(t_ns)
+        return t_ns, events, sum(v.deadman_closures for v in self.valves) > closures
 
     def _deadman_closed(self, t_ns: int) -> None:
         self.cmd_diag.error(
             "nozzle closed by its deadman: no nozzle command for "
             f"{self.p.nozzle_timeout:.3f} s{' of sim time' if self.lockstep else ''}",
             sim_time=t_ns * 1e-9,
-            deadman_closures=self.valve.deadman_closures,
+            deadman_closures=sum(v.deadman_closures for v in self.valves),
         )
 
     def run(self, stop=None) -> str:

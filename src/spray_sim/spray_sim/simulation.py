@@ -100,7 +100,21 @@ def _camera_renderer(cfg: CameraConfig, soil, soil_res: float, leaves, textures,
     return make(cfg.camera, cfg.noise_sigma)
 
 
+@dataclass
+class SimArm:
+    """One arm of the simulated robot: its name ("" for the single arm), mount, dynamics, hand camera and nozzle."""
+
+    name: str
+    base_from_arm: np.ndarray  # base_link -> arm_base_link
+    dynamics: ArmDynamics
+    hand_renderer: object | None
+    nozzle_open: bool = False
+
+
 class Simulation:
+    """The simulated robot. Several arms (the scenario's robot file): every per-arm call takes `arm`, the arm's
+    index (0, the first, by default); `arm` (the attribute) and `nozzle_open` are the first arm's."""
+
     def __init__(self, scenario: Scenario, config: SimConfig | None = None, arm_model: ArmModel | None = None):
         self.scenario = scenario
         self.config = config or SimConfig()
@@ -108,10 +122,7 @@ class Simulation:
         self.leaves: list[CropLeaf] = make_row(scenario)
         self.last_leaf_x = float(max(lf.leaf.position[0] for lf in self.leaves))
         self.platform = PlatformMotion.from_scenario(scenario, self.last_leaf_x + 5.0)
-        self.arm = ArmDynamics(scenario.initial_q, self.config.arm, scenario.rng("encoders"))
-        self.arm.stale_after_ns = int(round(self.config.stale_command_age * 1e9))
         self.t_ns = 0
-        self.nozzle_open = False
         self._next = dict.fromkeys(EVENTS, 0)
         self._count = dict.fromkeys(EVENTS, 0)
         self._rates = {
@@ -130,9 +141,17 @@ class Simulation:
         tex_res = float(scenario.row["texture_resolution"])
         textures = [make_leaf_texture(lf, tex_res, leaf_rng) for lf in self.leaves]
         hand, scene = scenario.hand, scenario.scene
-        self.hand_renderer = self.scene_renderer = None
-        if self.config.render_hand:
-            self.hand_renderer = _camera_renderer(hand, soil, res, self.leaves, textures, scenario.rng("hand_noise"))
+        self.scene_renderer = None
+        self.arms: list[SimArm] = []
+        for k, a in enumerate(scenario.arms):
+            suffix = f"_{a.name}" if k else ""  # the first arm's streams as a one-arm robot's: same runs
+            dynamics = ArmDynamics(a.initial_q, self.config.arm, scenario.rng("encoders" + suffix))
+            dynamics.stale_after_ns = int(round(self.config.stale_command_age * 1e9))
+            renderer = None
+            if self.config.render_hand:
+                noise = scenario.rng("hand_noise" + suffix)
+                renderer = _camera_renderer(hand, soil, res, self.leaves, textures, noise)
+            self.arms.append(SimArm(a.name, a.base_from_arm, dynamics, renderer))
         if self.config.publish_scene_camera:
             # The scene camera sees the ground from further away: a 2x coarser tile avoids aliasing.
             half = (soil.shape[1] // 2, soil.shape[0] // 2)
@@ -140,6 +159,30 @@ class Simulation:
             self.scene_renderer = _camera_renderer(
                 scene, soil_half, 2 * res, self.leaves, textures, scenario.rng("scene_noise")
             )
+
+    # ---------------------------------------------------------------------------------------------- arms
+    @property
+    def arm(self) -> ArmDynamics:
+        """The first arm's dynamics."""
+        return self.arms[0].dynamics
+
+    @property
+    def rear_offset(self) -> float:
+        """m, how far the rearmost arm's mount lies behind the first arm's (0 with one arm)."""
+        xs = [float(a.base_from_arm[0, 3]) for a in self.arms]
+        return xs[0] - min(xs)
+
+    @property
+    def hand_renderer(self):
+        return self.arms[0].hand_renderer
+
+    @property
+    def nozzle_open(self) -> bool:
+        return self.arms[0].nozzle_open
+
+    @nozzle_open.setter
+    def nozzle_open(self, value: bool) -> None:
+        self.arms[0].nozzle_open = bool(value)
 
     # --------------------------------------------------------------------------------------------- poses
     @property
@@ -149,19 +192,19 @@ class Simulation:
     def world_from_base(self, t: float | None = None) -> np.ndarray:
         return self.platform.pose(self.t if t is None else t)
 
-    def world_from_arm_base(self, t: float | None = None) -> np.ndarray:
-        return self.world_from_base(t) @ self.scenario.base_from_arm
+    def world_from_arm_base(self, t: float | None = None, arm: int = 0) -> np.ndarray:
+        return self.world_from_base(t) @ self.arms[arm].base_from_arm
 
-    def _tool_pose(self, frame_pose, t: float | None = None, q=None) -> np.ndarray:
-        R, p = frame_pose(self.arm.q if q is None else q)
-        return self.world_from_arm_base(t) @ tf.make_transform(R, p)
+    def _tool_pose(self, frame_pose, t: float | None = None, q=None, arm: int = 0) -> np.ndarray:
+        R, p = frame_pose(self.arms[arm].dynamics.q if q is None else q)
+        return self.world_from_arm_base(t, arm) @ tf.make_transform(R, p)
 
-    def hand_camera_pose(self, t: float | None = None, q=None) -> np.ndarray:
+    def hand_camera_pose(self, t: float | None = None, q=None, arm: int = 0) -> np.ndarray:
         """odom -> hand_camera_optical (with the platform's jolt)."""
-        return self._tool_pose(self.model.camera_pose, t, q)
+        return self._tool_pose(self.model.camera_pose, t, q, arm)
 
-    def nozzle_pose(self, t: float | None = None, q=None) -> np.ndarray:
-        return self._tool_pose(self.model.nozzle_pose, t, q)
+    def nozzle_pose(self, t: float | None = None, q=None, arm: int = 0) -> np.ndarray:
+        return self._tool_pose(self.model.nozzle_pose, t, q, arm)
 
     def scene_camera_pose(self, t: float | None = None) -> np.ndarray:
         return self.world_from_base(t) @ self.scenario.scene.base_from_camera
@@ -181,7 +224,8 @@ class Simulation:
     def advance(self) -> tuple[int, list[str]]:
         """Integrate to the next event; return (t_ns, events due at t_ns) and schedule their next ones."""
         t_next = self.next_event_ns()
-        self.arm.advance_to(t_next, int(round(self.config.physics_dt * 1e9)))
+        for a in self.arms:
+            a.dynamics.advance_to(t_next, int(round(self.config.physics_dt * 1e9)))
         self.t_ns = t_next
         due = [e for e in EVENTS if self._next[e] == t_next]
         for e in due:
@@ -189,13 +233,15 @@ class Simulation:
             self._next[e] = int(round(self._count[e] * 1e9 / self._rates[e]))
         return t_next, due
 
-    def push_command(self, stamp_ns: int, velocity, effective_ns: int | None = None, sent_ns: int | None = None) -> int:
+    def push_command(
+        self, stamp_ns: int, velocity, effective_ns: int | None = None, sent_ns: int | None = None, arm: int = 0
+    ) -> int:
         """Queue a joint velocity command (4 values, ACTIVE_JOINTS order) answering the frame stamped stamp_ns;
         returns its effective time (ns): the lockstep latency model's, or `effective_ns` (realtime: arrival).
         `sent_ns`: when the controller sent it (realtime), by which its age is judged (ArmDynamics)."""
         if effective_ns is None:
             effective_ns = self.command_effective_ns(stamp_ns)
-        self.arm.push_command(effective_ns, velocity, int(stamp_ns), sent_ns)
+        self.arms[arm].dynamics.push_command(effective_ns, velocity, int(stamp_ns), sent_ns)
         return effective_ns
 
     def command_effective_ns(self, stamp_ns: int) -> int:
@@ -208,21 +254,31 @@ class Simulation:
         if self.config.max_sim_time > 0 and self.t >= self.config.max_sim_time:
             return f"max_sim_time {self.config.max_sim_time:.3f} s reached"
         x = self.platform.profile.distance(self.t)
-        if x > self.last_leaf_x + self.config.end_margin:
-            return f"platform passed the last leaf (x = {x:.3f} m > {self.last_leaf_x:.3f} + margin)"
+        # the rearmost arm's mount has passed it: a rear arm's stretch lies behind base_link by its mount's x
+        end = self.last_leaf_x + self.config.end_margin + self.rear_offset
+        if x > end:
+            return f"platform passed the last leaf (x = {x:.3f} m > {end:.3f}: the leaf + margin + rear arm)"
         return None
 
     # ---------------------------------------------------------------------------------------------- sensors
-    def joint_state(self) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
-        q, qd = self.arm.measured()
+    def joint_state(self, arm: int = 0) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+        q, qd = self.arms[arm].dynamics.measured()
         return ACTIVE_JOINTS, q, qd
 
-    def _camera_poses(self, which: str, t: float | None = None, arm=None) -> tuple[np.ndarray, np.ndarray | None]:
+    def _camera_poses(
+        self, which: str, t: float | None = None, state=None, arm: int = 0
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(pose at the end of the exposure, at its start or None); `state`: the arm's (q, qd) to use."""
         cfg = self.scenario.hand if which == "hand" else self.scenario.scene
         t_end = (self.t if t is None else t) - cfg.exposure_delay
-        q, qd = (self.arm.q, self.arm.qd) if arm is None else arm
+        dyn = self.arms[arm].dynamics
+        q, qd = (dyn.q, dyn.qd) if state is None else state
         q_end = q - qd * cfg.exposure_delay
-        pose = self.hand_camera_pose if which == "hand" else (lambda t, q=None: self.scene_camera_pose(t))
+
+        def hand(t, q):
+            return self.hand_camera_pose(t, q, arm)
+
+        pose = hand if which == "hand" else (lambda t, q=None: self.scene_camera_pose(t))
         end = pose(t_end, q_end) if which == "hand" else pose(t_end)
         start = None
         if self.config.motion_blur and cfg.exposure > 0:
@@ -230,33 +286,34 @@ class Simulation:
             start = pose(t0, q_end - qd * cfg.exposure) if which == "hand" else pose(t0)
         return end, start
 
-    def render(self, which: str, t: float | None = None) -> np.ndarray:
+    def render(self, which: str, t: float | None = None, arm: int = 0) -> np.ndarray:
         """The current image of camera `which` ("hand" or "scene"), RGB uint8. The scene camera sees no arm, only
         the platform's motion, which is a function of time: `t` (s) renders its image of that instant later (the
         realtime simulator renders it beside its loop); the hand camera's is the current one (see
         `render_hand_ahead` for the one to come)."""
         t0 = time.perf_counter()
-        renderer = self.hand_renderer if which == "hand" else self.scene_renderer
+        renderer = self.arms[arm].hand_renderer if which == "hand" else self.scene_renderer
         if renderer is None:
             flag = "render_hand" if which == "hand" else "publish_scene_camera"
             raise InvalidInputError(f"the {which} camera is disabled (SimConfig.{flag})")
         if t is not None and which != "scene":
             raise InvalidInputError("only the scene camera's image can be rendered for another instant")
-        return self._render(which, renderer, *self._camera_poses(which, t), t0)
+        return self._render(which, renderer, *self._camera_poses(which, t, arm=arm), t0)
 
-    def render_hand_ahead(self, t_ns: int) -> np.ndarray:
+    def render_hand_ahead(self, t_ns: int, arm: int = 0) -> np.ndarray:
         """The hand camera's image at the coming instant t_ns (>= now), rendered now: the arm integrated to t_ns on a
         copy, with the commands queued so far. A command arriving in the few ms until t_ns is not in the image:
         its effect on the pose by then (through the motor's 30 ms lag) is far under a pixel, as a real exposure
         integrates the last few ms too. The realtime simulator renders a frame this way just before it is due,
         so it leaves at its stamp instead of a render later."""
         t0 = time.perf_counter()
-        if self.hand_renderer is None:
+        a = self.arms[arm]
+        if a.hand_renderer is None:
             raise InvalidInputError("the hand camera is disabled (SimConfig.render_hand)")
         if t_ns < self.t_ns:
             raise InvalidInputError(f"render_hand_ahead: {t_ns} ns lies in the past (now {self.t_ns} ns)")
-        arm = self.arm.predicted(int(t_ns), int(round(self.config.physics_dt * 1e9)))
-        return self._render("hand", self.hand_renderer, *self._camera_poses("hand", t_ns * 1e-9, arm), t0)
+        state = a.dynamics.predicted(int(t_ns), int(round(self.config.physics_dt * 1e9)))
+        return self._render("hand", a.hand_renderer, *self._camera_poses("hand", t_ns * 1e-9, state, arm), t0)
 
     def _render(self, which: str, renderer, end, start, t0: float) -> np.ndarray:
         img = renderer.render(end, start, noise=self.config.pixel_noise)
@@ -267,15 +324,15 @@ class Simulation:
         return img
 
     # ------------------------------------------------------------------------------------------------ truth
-    def spray(self) -> SprayTruth:
-        return spray_truth(self.leaves, self.nozzle_pose())
+    def spray(self, arm: int = 0) -> SprayTruth:
+        return spray_truth(self.leaves, self.nozzle_pose(arm=arm))
 
-    def hand_features_truth(self) -> list[LeafFeatureTruth]:
+    def hand_features_truth(self, arm: int = 0) -> list[LeafFeatureTruth]:
         """Exact features of each leaf touching the hand image (what a perfect segmentation would give)."""
         cam = self.scenario.hand.camera
-        world_from_cam, _ = self._camera_poses("hand")
+        world_from_cam, _ = self._camera_poses("hand", arm=arm)
         out = []
-        renderer = self.hand_renderer or CameraRenderer(  # geometry only: no textures needed
+        renderer = self.arms[arm].hand_renderer or CameraRenderer(  # geometry only: no textures needed
             cam, np.zeros((64, 64, 3), np.uint8), 1.0, self.leaves, [None] * len(self.leaves)
         )
         for i, poly, depth in renderer.visible_leaves(world_from_cam):

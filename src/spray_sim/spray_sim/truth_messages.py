@@ -54,10 +54,11 @@ def odom_transform(sim, stamp) -> TFMessage:
     return TFMessage(transforms=[transform_stamped(sim.world_from_base(), topics.ODOM, topics.BASE_LINK, stamp)])
 
 
-def camera_messages(sim, which: str, img, stamp, hand_encoding: str = "rgb8"):
+def camera_messages(sim, which: str, img, stamp, hand_encoding: str = "rgb8", arm: int = 0):
     """(camera_info, image) of a frame of the "hand" or "scene" camera (the hand camera's in `hand_encoding`;
-    the scene camera's rgb8)."""
-    frame = topics.HAND_CAMERA_OPTICAL if which == "hand" else topics.SCENE_CAMERA_OPTICAL
+    the scene camera's rgb8); a hand camera's frame with its arm's prefix (several arms)."""
+    prefix = f"{sim.arms[arm].name}/" if sim.arms[arm].name else ""
+    frame = topics.arm_frame(prefix, topics.HAND_CAMERA_OPTICAL) if which == "hand" else topics.SCENE_CAMERA_OPTICAL
     msg = array_to_image(img, hand_encoding if which == "hand" else "rgb8", stamp=stamp, frame_id=frame)
     cfg = sim.scenario.hand if which == "hand" else sim.scenario.scene
     return camera_to_camera_info(cfg.camera, stamp=stamp, frame_id=frame, lens=cfg.lens), msg
@@ -83,11 +84,17 @@ def hand_feature_markers(features, stamp) -> MarkerArray:
     return arr
 
 
-def truth_messages(sim, stamp) -> list[tuple[str, object]]:
+ARM_TRUTH = ("nozzle", "spray_target", "nozzle_height", "spray_spot", "spray_error", "joint_states")
+
+
+def truth_messages(sim, stamp, arm: int | None = 0) -> list[tuple[str, object]]:
     """(truth topic key, message) of the simulation's present, in publishing order: base pose and twist, nozzle,
-    spray target, nozzle height, spray spot (when there is one), spray error, true joint states."""
+    spray target, nozzle height, spray spot (when there is one), spray error, true joint states. `arm`: whose
+    nozzle and joints (ARM_TRUTH); a further arm's come without the platform's (arm > 0)."""
     odom = topics.ODOM
     out = []
+    if arm:
+        return _arm_truth(sim, stamp, arm, out)
     pose = PoseStamped()
     pose.header.stamp, pose.header.frame_id = stamp, odom
     set_pose(pose.pose, sim.world_from_base())
@@ -98,7 +105,12 @@ def truth_messages(sim, stamp) -> list[tuple[str, object]]:
     tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = (float(v) for v in lin)
     tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = (float(v) for v in ang)
     out.append(("base_twist", tw))
-    spray = sim.spray()
+    return _arm_truth(sim, stamp, 0, out)
+
+
+def _arm_truth(sim, stamp, arm: int, out: list) -> list[tuple[str, object]]:
+    odom = topics.ODOM
+    spray = sim.spray(arm)
     target = sim.leaves[spray.leaf_id].leaf.position
     for key, p in (("nozzle", spray.nozzle_position), ("spray_target", target)):
         msg = PointStamped(point=point(p))
@@ -115,7 +127,8 @@ def truth_messages(sim, stamp) -> list[tuple[str, object]]:
     err.vector.y = float(spray.relative_distance)
     err.vector.z = float(spray.relative_height_error)
     out.append(("spray_error", err))
-    out.append(("joint_states", joint_state(ACTIVE_JOINTS, sim.arm.q, sim.arm.qd, stamp)))
+    dyn = sim.arms[arm].dynamics
+    out.append(("joint_states", joint_state(ACTIVE_JOINTS, dyn.q, dyn.qd, stamp)))
     return out
 
 
@@ -201,6 +214,7 @@ def status_values(
     """The values of the simulator's /diagnostics status (`stats`: the node's counters; `pacing`:
     `pacing.PacingStats`; ages and delays in s, realtime)."""
     rtf = sim.t / wall_elapsed if wall_elapsed > 0 else float("nan")
+    dyn = [a.dynamics for a in sim.arms]  # several arms: their counts summed (the safety figures of the robot)
     return dict(
         mode=mode,
         sim_time=sim.t,
@@ -211,17 +225,18 @@ def status_values(
         commands=stats["commands"],
         rejected_commands=stats["rejected_commands"],
         late_commands=stats["late_commands"],
-        arm_watchdog_stops=sim.arm.timeouts,
-        nozzle_deadman_closures=valve.deadman_closures,
-        joint_limit_hits=sim.arm.limit_hits,
+        arms=len(dyn),
+        arm_watchdog_stops=sum(d.timeouts for d in dyn),
+        nozzle_deadman_closures=sum(v.deadman_closures for v in (valve if isinstance(valve, list) else [valve])),
+        joint_limit_hits=sum(d.limit_hits for d in dyn),
         render_ms_hand=sim.render_cost_ms("hand"),
         render_ms_scene=sim.render_cost_ms("scene"),
         platform_x=float(sim.platform.profile.distance(sim.t)),
         lockstep_halts=stats["lockstep_halts"],
-        stale_commands=sim.arm.stale_commands,
-        stale_commands_refused=sim.arm.stale_refused,
-        stale_command_age_ms_max=max(sim.arm.stale_ages, default=0.0) * 1e3,
-        stale_command_ages_ms=" ".join(f"{a * 1e3:.0f}" for a in sim.arm.stale_ages[:20]),
+        stale_commands=sum(d.stale_commands for d in dyn),
+        stale_commands_refused=sum(d.stale_refused for d in dyn),
+        stale_command_age_ms_max=max((a for d in dyn for a in d.stale_ages), default=0.0) * 1e3,
+        stale_command_ages_ms=" ".join(f"{a * 1e3:.0f}" for d in dyn for a in d.stale_ages[:20]),
         hand_frames_dropped=pacing.dropped["hand"],
         scene_frames_dropped=pacing.dropped["scene"],
         joint_states_dropped=pacing.dropped["joint_state"],

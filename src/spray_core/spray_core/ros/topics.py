@@ -1,37 +1,48 @@
 """Topic and frame names of the spray stack: the one place for them (docs/ARCHITECTURE.md, Topics and Frames).
 
-Every name is absolute, so a node's namespace does not move it; remap with `--ros-args -r old:=new`.
+An arm's own topics (its hand camera, joint states, features, commands, nozzle, planner outputs) are relative, so
+the arm's namespace moves its whole chain (`-r __ns:=/arm_rear`: /arm_rear/hand_camera/image_raw, ...); in the
+root namespace, the single arm's, they resolve to the names of a one-arm robot (/hand_camera/image_raw). What the
+robot shares (the clock, the scene camera and its crops, the platform's velocity, /tf, /robot_description,
+/diagnostics, the simulator's truth) is absolute. A node outside an arm's namespace (the simulator, the crop
+scheduler, the recorder) names an arm's topic with `arm_topic(namespace, name)`. Remap with
+`--ros-args -r old:=new`.
 """
 
 # Clock (lockstep simulator) ------------------------------------------------------------------------
 CLOCK = "/clock"  # rosgraph_msgs/Clock
 
 # Cameras (simulator or hardware) -------------------------------------------------------------------
-HAND_IMAGE = "/hand_camera/image_raw"  # sensor_msgs/Image, rgb8 640x480
-HAND_INFO = "/hand_camera/camera_info"  # sensor_msgs/CameraInfo
+HAND_IMAGE = "hand_camera/image_raw"  # sensor_msgs/Image, rgb8 640x480
+HAND_INFO = "hand_camera/camera_info"  # sensor_msgs/CameraInfo
 SCENE_IMAGE = "/scene_camera/image_raw"  # sensor_msgs/Image, rgb8 1296x966
 SCENE_INFO = "/scene_camera/camera_info"  # sensor_msgs/CameraInfo
 
 # Arm state -----------------------------------------------------------------------------------------
-JOINT_STATES = "/joint_states"  # sensor_msgs/JointState, >= 100 Hz
+JOINT_STATES = "joint_states"  # sensor_msgs/JointState, >= 100 Hz
 
 # Perception ----------------------------------------------------------------------------------------
-FEATURES = "/perception/features"  # spray_interfaces/MomentFeatures
-CROPS = "/perception/crops"  # spray_interfaces/CropArray, frame base_link
+FEATURES = "perception/features"  # spray_interfaces/MomentFeatures
+CROPS = "/perception/crops"  # spray_interfaces/CropArray, frame base_link: every crop the scene camera sees
+# the crops this arm is to spray (the planner's input): with one arm, in the root namespace, CROPS itself; with
+# several, the crop scheduler's share for the arm (/arm_rear/perception/crops)
+ARM_CROPS = "perception/crops"
+# diagnostic_msgs/DiagnosticArray: the crop scheduler's decisions and reasons, for the audit
+SCHEDULER_DECISIONS = "/scheduler/decisions"
 # geometry_msgs/TwistWithCovarianceStamped, frame base_link: platform velocity over the ground
 PLATFORM_VELOCITY = "/perception/platform_velocity"
 
 # Commands ------------------------------------------------------------------------------------------
 # geometry_msgs/TwistStamped, frame hand_camera_optical, stamp = the image it answers
-TWIST_CMD = "/servo/twist_cmd"
-JOINT_VELOCITY_CMD = "/arm/joint_velocity_cmd"  # sensor_msgs/JointState (names + velocity)
-DRIVER_STATUS = "/arm/driver_status"  # diagnostic_msgs/DiagnosticStatus: OK, DECELERATING_*, HALTED, STALE
-NOZZLE = "/spray/nozzle"  # std_msgs/Bool
+TWIST_CMD = "servo/twist_cmd"
+JOINT_VELOCITY_CMD = "arm/joint_velocity_cmd"  # sensor_msgs/JointState (names + velocity)
+DRIVER_STATUS = "arm/driver_status"  # diagnostic_msgs/DiagnosticStatus: OK, DECELERATING_*, HALTED, STALE
+NOZZLE = "spray/nozzle"  # std_msgs/Bool
 
 # Planner outputs -----------------------------------------------------------------------------------
-PATH = "/planner/path"  # nav_msgs/Path
-IMAGE_WAYPOINTS = "/planner/image_waypoints"  # geometry_msgs/PolygonStamped: (u, v, s3) px per planned step
-TASK_STATE = "/planner/task_state"  # spray_interfaces/SprayTaskState
+PATH = "planner/path"  # nav_msgs/Path
+IMAGE_WAYPOINTS = "planner/image_waypoints"  # geometry_msgs/PolygonStamped: (u, v, s3) px per planned step
+TASK_STATE = "planner/task_state"  # spray_interfaces/SprayTaskState
 
 # Robot description and transforms (standard names and types, as robot_state_publisher and tf2_ros) -------------
 ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String, the URDF; transient local
@@ -51,6 +62,21 @@ def truth_topic(name: str) -> str:
     if not name:
         raise ValueError("truth topic name must not be empty")
     return f"{TRUTH_PREFIX}/{name}"
+
+
+def arm_topic(namespace: str, name: str) -> str:
+    """The absolute name of an arm's topic: `arm_topic("/arm_rear", JOINT_STATES)` -> "/arm_rear/joint_states";
+    namespace "" or "/" (the single arm) -> "/joint_states". A shared (absolute) name is returned unchanged."""
+    if name.startswith("/"):
+        return name
+    ns = namespace.strip("/")
+    return f"/{ns}/{name}" if ns else f"/{name}"
+
+
+def arm_frame(prefix: str, frame: str) -> str:
+    """An arm's frame on a robot of several arms: `arm_frame("arm_rear/", NOZZLE_LINK)` -> "arm_rear/nozzle_link"
+    (robot_state_publisher's frame_prefix); the robot's own frames (odom, base_link, the scene camera's) stay."""
+    return frame if frame in ROBOT_FRAMES else f"{prefix}{frame}"
 
 
 # Frames (REP-103) ---------------------------------------------------------------------------------
@@ -79,11 +105,47 @@ ALL_TOPICS = (
     PATH,
     IMAGE_WAYPOINTS,
     TASK_STATE,
+    ARM_CROPS,
+    SCHEDULER_DECISIONS,
     ROBOT_DESCRIPTION,
     TF,
     TF_STATIC,
     DIAGNOSTICS,
 )
+# an arm's own topics (relative): what `ArmTopics` resolves
+ARM_TOPIC_NAMES = (
+    "HAND_IMAGE",
+    "HAND_INFO",
+    "JOINT_STATES",
+    "FEATURES",
+    "ARM_CROPS",
+    "TWIST_CMD",
+    "JOINT_VELOCITY_CMD",
+    "DRIVER_STATUS",
+    "NOZZLE",
+    "PATH",
+    "IMAGE_WAYPOINTS",
+    "TASK_STATE",
+)
+
+
+class ArmTopics:
+    """The absolute names of one arm's topics, for a node outside the arm's namespace (the simulator, the crop
+    scheduler, a bag reader): `ArmTopics("/arm_rear").JOINT_STATES` -> "/arm_rear/joint_states"; `ROOT` is the
+    single arm's (root namespace)."""
+
+    def __init__(self, namespace: str = ""):
+        self.namespace = "/" + namespace.strip("/") if namespace.strip("/") else ""
+        for name in ARM_TOPIC_NAMES:
+            setattr(self, name, arm_topic(self.namespace, globals()[name]))
+
+    def __repr__(self) -> str:
+        return f"ArmTopics({self.namespace!r})"
+
+
+ROOT = ArmTopics("")  # the single arm's topics, absolute: ROOT.HAND_IMAGE == "/hand_camera/image_raw"
+# the frames the arms share: not prefixed per arm
+ROBOT_FRAMES = (ODOM, BASE_LINK, SCENE_CAMERA_LINK, SCENE_CAMERA_OPTICAL)
 ALL_FRAMES = (
     ODOM,
     BASE_LINK,
