@@ -5,7 +5,7 @@ RUN := scripts/run.sh
 export PYTHONUNBUFFERED := 1
 OUT ?= out
 
-.PHONY: setup demo test test-fast lint format paper-sim spray-run bench ablation bench-realtime faults clean
+.PHONY: setup demo test test-fast lint format paper-sim spray-run bench bench-arms ablation bench-realtime faults clean
 
 setup:
 	@scripts/setup.sh
@@ -35,6 +35,11 @@ ablation: setup
 # The whole ROS graph in realtime under load and stalls, beside the lockstep closed loop (docs/RESULTS.md §5).
 bench-realtime: setup
 	$(RUN) python -m spray_eval.bench_realtime --out $(OUT)/bench_realtime $(BENCH_REALTIME_ARGS)
+
+# One arm against two on the same rows, with and without the platform's jolts (docs/RESULTS.md §12; ~8 min).
+bench-arms: setup
+	$(RUN) python -m spray_eval.bench_arms --bands 0.25-0.30,0.40-0.50,0.70-0.80 --no-jolts-too \
+		--json $(OUT)/bench_arms.json $(BENCH_ARMS_ARGS)
 
 # Each fault injected mid-spray and what the arm did (docs/RESULTS.md §6).
 faults: setup

@@ -361,7 +361,8 @@ def test_the_two_arm_robot_keeps_the_arms_stretches_of_the_row_apart():
     model = ArmModel()
     front, rear = (stretch_from_window(a.base_from_arm, 0.05, 2.8, 0.045, model) for a in geometry.arms)
     w_front, w_rear = front(SeenCrop(0, 0.0, ROW_Y, CROP_Z)), rear(SeenCrop(0, 0.0, ROW_Y, CROP_Z))
-    assert w_front == pytest.approx((-0.255, 0.255), abs=0.011) and w_rear == pytest.approx((-1.205, -0.695), abs=0.011)
+    # the one-arm stretch (-0.255, 0.255) moved with each mount, 0.475 m ahead and behind
+    assert w_front == pytest.approx((0.22, 0.73), abs=0.011) and w_rear == pytest.approx((-0.73, -0.22), abs=0.011)
     for y in np.linspace(-0.40, -0.20, 5):
         for z in (0.0, 0.05, 0.10):
             a, b = front(SeenCrop(0, 0.0, y, z)), rear(SeenCrop(0, 0.0, y, z))

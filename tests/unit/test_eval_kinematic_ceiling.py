@@ -75,3 +75,21 @@ def test_a_leaf_goes_to_the_arm_with_the_most_time_to_spare():
         arms_in_a_line(arm, 0)
     with pytest.raises(ValueError):
         greedy_assignment([0.5], 0.5, [])
+
+
+def test_a_jolt_spoils_a_spray_by_its_lever_and_what_the_arm_cannot_follow():
+    from spray_eval.kinematic_ceiling import jolt_free_start, spoiling_jolts
+    from spray_sim.platform import Jolt
+
+    pitch = Jolt(t0=1.0, duration=0.2, dz=0.0, pitch=0.0349, roll=0.0, at_distance=0.0)
+    d, h, accel = 0.04, 0.112, 1.8  # leaf, nozzle height 2.8 d, the arm's acceleration along the row
+    follow = accel * 0.2**2 / (2 * np.pi**2)  # 3.6 mm of a 0.2 s bump
+    # at the pivot (x = 0) the pitch moves the nozzle point only across, by z·sin(pitch) = 3.9 mm < 0.1 d + follow
+    assert spoiling_jolts([pitch], (0.0, -0.3, h), d, h, accel) == []
+    # 0.475 m ahead: 0.475·sin(2°) = 16.6 mm up, beyond 5 % h (5.6 mm) + follow
+    assert spoiling_jolts([pitch], (0.475, -0.3, h), d, h, accel) == [(1.0, 1.2)]
+    assert 0.475 * np.sin(0.0349) - follow > 0.05 * h
+    # a spray that would overlap the jolt starts after it, settled again; one clear of it keeps its start
+    assert jolt_free_start(0.7, 0.5, [(1.0, 1.2)], settle=0.2) == pytest.approx(1.4)
+    assert jolt_free_start(1.5, 0.5, [(1.0, 1.2)], settle=0.2) == 1.5
+    assert jolt_free_start(0.0, 0.5, [(0.4, 0.6), (1.0, 1.2)]) == pytest.approx(1.2)  # the gap is too short

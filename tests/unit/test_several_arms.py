@@ -45,8 +45,10 @@ def test_robot_files_one_arm_and_two():
     two = RobotGeometry.load(TWO)  # a bare name: the file shipped beside robot.yaml
     assert two.arm_names == ("arm_front", "arm_rear")
     assert two.arm("arm_rear").namespace == "/arm_rear" and two.arm("arm_rear").frame_prefix == "arm_rear/"
-    np.testing.assert_allclose(two.arm("arm_front").base_from_arm, one.base_from_arm)  # the single arm's mount
-    np.testing.assert_allclose(two.for_arm("arm_rear").base_from_arm[:3, 3], [-0.95, 0.0, 0.38])
+    # the single arm's mount moved 0.475 m ahead and behind
+    for name, dx in (("arm_front", 0.475), ("arm_rear", -0.475)):
+        np.testing.assert_allclose(two.arm(name).base_from_arm[:3, :3], one.base_from_arm[:3, :3])
+        np.testing.assert_allclose(two.for_arm(name).base_from_arm[:3, 3], one.base_from_arm[:3, 3] + [dx, 0, 0])
     assert two.arm("") is two.arms[0]
     with pytest.raises(InvalidInputError, match="no arm 'arm_x'"):
         two.arm("arm_x")
@@ -115,9 +117,11 @@ def test_the_simulator_carries_every_arm_with_its_own_camera():
     sim = Simulation(load_scenario(None, 2, {"arm": {"robot_geometry": TWO}}), cfg)
     assert [a.name for a in sim.arms] == ["arm_front", "arm_rear"]
     # the same joints on each mount: the cameras 0.95 m apart along the row, the images different
-    np.testing.assert_allclose(sim.arms[0].dynamics.q, sim.arms[1].dynamics.q)
+    np.testing.assert_allclose(sim.arms[0].dynamics.q, sim.arms[1].dynamics.q, atol=1e-9)
     d = sim.hand_camera_pose(arm=0)[:3, 3] - sim.hand_camera_pose(arm=1)[:3, 3]
-    np.testing.assert_allclose(d, tf.apply(sim.world_from_base(), [0.95, 0, 0]) - sim.world_from_base()[:3, 3])
+    np.testing.assert_allclose(
+        d, tf.apply(sim.world_from_base(), [0.95, 0, 0]) - sim.world_from_base()[:3, 3], atol=1e-12
+    )
     assert not np.array_equal(sim.render("hand", arm=0), sim.render("hand", arm=1))
     # a command moves its own arm only
     q0 = [a.dynamics.q.copy() for a in sim.arms]

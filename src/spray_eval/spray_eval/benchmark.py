@@ -259,8 +259,10 @@ def _tracing(trace: list):
     base = closed_loop.Simulation
 
     class TracingSimulation(base):
-        def spray(self):
-            st = super().spray()
+        def spray(self, arm: int = 0):
+            st = super().spray(arm)
+            if arm:  # the plot traces the first arm's nozzle
+                return st
             trace.append(
                 (
                     self.t,
@@ -337,6 +339,7 @@ def execute(spec: RunSpec, configs=None) -> dict:
         "spec": asdict(spec),
         "rows": rows,
         "ceiling": run_ceiling(spec, configs),
+        "ceiling_jolts": run_ceiling(spec, configs, jolts=True),
         "arms": len(RobotGeometry.load(configs.planner.robot_geometry or None).arms),
         "sim_time": res.sim_time,
         "wall_time": wall,
@@ -356,8 +359,9 @@ def _execute(job) -> dict:
     return execute(*job)
 
 
-def _leaf_geometry(spec: RunSpec, configs=None) -> list:
-    """(leaf id, x, y, z, d) of the run's leaves in odom, from the same scenario + seed as its run."""
+def _leaf_geometry(spec: RunSpec, configs=None, with_platform: bool = False):
+    """(leaf id, x, y, z, d) of the run's leaves in odom, from the same scenario + seed as its run (and its
+    platform motion, with its jolts)."""
     from spray_sim.simulation import Simulation
 
     from . import configuration
@@ -368,7 +372,8 @@ def _leaf_geometry(spec: RunSpec, configs=None) -> list:
         LoopConfig(seed=spec.seed, scenario=spec.scenario, overrides=spec.overrides()), configs.simulator
     )
     sim = Simulation(scenario, replace(simulator.sim, render_hand=False, publish_scene_camera=False))
-    return [(lf.leaf_id, *map(float, lf.leaf.position[:3]), float(lf.diameter)) for lf in sim.leaves]
+    leaves = [(lf.leaf_id, *map(float, lf.leaf.position[:3]), float(lf.diameter)) for lf in sim.leaves]
+    return (leaves, sim.platform) if with_platform else leaves
 
 
 CEILING_SETTLES = (0.0, 0.2, 0.4)  # s of convergence per leaf the kinematic ceiling is computed with
@@ -385,31 +390,34 @@ def _arm_along_row(configs) -> tuple[float, float]:
 
 
 def run_ceiling(
-    spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int | None = None, gap: float = 0.0
+    spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int | None = None, gap: float = 0.0, jolts=False
 ) -> dict[float, int]:
     """{settle (s): leaves of this run's row a perfect controller could spray} on this arm (or `arms` of them in a
     line, their stretches `gap` m apart; None: the arms of the planner's robot file, as mounted): the greedy
     schedule of `kinematic_ceiling.greedy_assignment` with the arm's limits along the row, perfect sensing and
-    `settle` s to converge per leaf, on the run's own leaves (its scenario, seed and speed)."""
+    `settle` s to converge per leaf, on the run's own leaves (its scenario, seed and speed). `jolts`: each spray
+    clear of the run's jolts that would spoil it at its arm (`kinematic_ceiling.spoiling_jolts`)."""
     from spray_core.arm_model import ArmModel
     from spray_core.robot import RobotGeometry
     from spray_planner.arm_bridge import ArmOnRobot
 
     from . import configuration
-    from .kinematic_ceiling import ArmAlongRow, arms_in_a_line, greedy_assignment
+    from .kinematic_ceiling import ArmAlongRow, arms_in_a_line, greedy_assignment, jolt_free_start, spoiling_jolts
 
     configs = configs or configuration.resolve()
     geometry = RobotGeometry.load(configs.planner.robot_geometry or None)
     robot_arm = ArmOnRobot(ArmModel(), geometry.base_from_arm)
     tool_yaw = robot_arm.tool_yaw_in_arm(configs.simulator.scenario().initial_q)  # the heading the task holds
     k = spray_pose_from_file(configs.planner.taught_s_star_file).height_factor  # the spray height, as the planner's
-    xs, stretch = [], []
-    for _, x, y, z, d in _leaf_geometry(spec, configs):
+    xs, stretch, shape = [], [], []
+    leaves, platform = _leaf_geometry(spec, configs, with_platform=True)
+    for _, x, y, z, d in leaves:
         window = robot_arm.reachable_window(y, z + k * d, tool_yaw, configs.planner.task.joint_margin)
         if window is not None:
             # the start ramp leaves the platform v·ramp/2 behind a constant-speed start
             xs.append(x + 0.5 * spec.speed * START_RAMP)
             stretch.append(window)
+            shape.append((y, z, d))
     if not xs:
         return {settle: 0 for settle in settles}
     lo, hi = float(np.median([w[0] for w in stretch])), float(np.median([w[1] for w in stretch]))
@@ -418,7 +426,21 @@ def run_ceiling(
         arms = len(mounts)
         gap = float(np.mean(-np.diff(mounts))) - (hi - lo) if arms > 1 else 0.0
     layout = arms_in_a_line(ArmAlongRow(lo, hi, *_arm_along_row(configs)), arms, gap)
-    return {settle: len(greedy_assignment(xs, spec.speed, layout, settle=settle)) for settle in settles}
+    bad: dict = {}  # (arm, leaf) -> the jolts that would spoil that arm's spray of it
+    if jolts:
+        accel = _arm_along_row(configs)[0]
+        mid = [0.5 * (arm.x_min + arm.x_max) for arm in layout]  # where each arm sprays on the platform
+        for a in range(len(layout)):
+            for i, (y, z, d) in enumerate(shape):
+                bad[a, i] = spoiling_jolts(platform.jolts, (mid[a], y, z + k * d), d, k * d, accel)
+
+    def schedule(settle: float) -> int:
+        def available(a, i, start):
+            return jolt_free_start(start, 0.5, bad[a, i], settle)  # restarted after a jolt, settled again
+
+        return len(greedy_assignment(xs, spec.speed, layout, settle=settle, available=available if jolts else None))
+
+    return {settle: schedule(settle) for settle in settles}
 
 
 def _worker_init() -> None:

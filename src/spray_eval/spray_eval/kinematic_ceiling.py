@@ -22,7 +22,18 @@ other, the stretches apart, so no two arms ever work the same part of the row); 
 spray it with the most time to spare, each arm scheduled as the one-arm greedy. A ceiling for a layout, and the
 assignment rule of the online crop scheduler: the functions live in spray_planner/crop_scheduler.py (the node
 packages cannot import spray_eval, which is above them) and are imported here under their names.
+
+With the platform's jolts (`jolt_free_start`): a jolt (a raised-cosine bump of heave, pitch and roll over T s,
+spray_sim.platform) moves the nozzle's spray point, at its place on the platform, by its peak displacement; an arm
+with acceleration a can follow at most a·T²/(2π²) of a bump of length T (the peak acceleration of the bump is
+2π²·amplitude/T²), so what is left beyond the spray's tolerances (0.1 d across, 5 % of the nozzle height h up)
+spoils a spray that overlaps it. A perfect controller then sprays after it (and its settling): a ceiling with
+jolts. The
+pivot is base_link's origin, as the simulator's platform turns: an arm 0.475 m from it (robot_two_arms.yaml) rises
+and falls 0.475·sin(2°) = 17 mm with a 2° pitch, the one-arm robot's above it not at all.
 """
+
+import numpy as np
 
 from spray_planner.crop_scheduler import (
     ArmAlongRow,
@@ -32,4 +43,47 @@ from spray_planner.crop_scheduler import (
     rest_to_rest_time,
 )
 
-__all__ = ["ArmAlongRow", "arms_in_a_line", "greedy_assignment", "greedy_sprays", "rest_to_rest_time"]
+__all__ = [
+    "ArmAlongRow",
+    "arms_in_a_line",
+    "greedy_assignment",
+    "greedy_sprays",
+    "jolt_free_start",
+    "rest_to_rest_time",
+    "spoiling_jolts",
+]
+
+HORIZONTAL_TOLERANCE = 0.1  # of the leaf's diameter d (spray_eval.metrics)
+HEIGHT_TOLERANCE = 0.05  # of the nozzle's height above the leaf h
+
+
+def spoiling_jolts(jolts, point, diameter: float, height: float, accel: float) -> list[tuple[float, float]]:
+    """(start, end) s of each jolt that spoils a spray of a leaf of `diameter` with the nozzle `height` above it,
+    at `point` (base_link, m: where the nozzle sprays on the platform): its peak displacement of the point, less
+    what an arm with `accel` m/s² can follow of it (a·T²/(2π²)), beyond 0.1 d across or 5 % h up."""
+    x, y, z = (float(v) for v in point)
+    out = []
+    for j in jolts:
+        cp, sp, cr, sr = np.cos(j.pitch), np.sin(j.pitch), np.cos(j.roll), np.sin(j.roll)
+        # R = Ry(pitch) Rx(roll) (spray_sim.platform.pose), then the heave
+        moved = np.array([cp * x + sp * (sr * y + cr * z), cr * y - sr * z, -sp * x + cp * (sr * y + cr * z) + j.dz])
+        d = moved - np.array([x, y, z])
+        follow = accel * j.duration**2 / (2.0 * np.pi**2)
+        across, up = max(0.0, float(np.hypot(d[0], d[1])) - follow), max(0.0, abs(float(d[2])) - follow)
+        if across > HORIZONTAL_TOLERANCE * diameter or up > HEIGHT_TOLERANCE * height:
+            out.append((float(j.t0), float(j.t0 + j.duration)))
+    return out
+
+
+def jolt_free_start(start: float, spray: float, blocked, settle: float = 0.0) -> float:
+    """The earliest t >= start with [t, t + spray] clear of every (start, end) interval in `blocked`, each restart
+    `settle` s after the interval it waited out (the controller converges again after the jolt): what a controller
+    that restarts the spray a jolt spoilt can do, and no better with foresight (the spray is lost either way)."""
+    t = float(start)
+    moved = True
+    while moved:
+        moved = False
+        for a, b in blocked:
+            if a < t + spray and t < b + settle:
+                t, moved = b + settle, True
+    return t

@@ -102,7 +102,7 @@ def arms_in_a_line(arm: ArmAlongRow, count: int, gap: float = 0.0) -> list[ArmAl
 
 
 def greedy_assignment(
-    leaf_x, platform_speed: float, arms, spray: float = 0.5, settle: float = 0.0
+    leaf_x, platform_speed: float, arms, spray: float = 0.5, settle: float = 0.0, available=None
 ) -> list[tuple[int, int]]:
     """(leaf index, arm index) of each leaf the greedy schedule sprays with several arms, in the order of the row.
 
@@ -110,7 +110,9 @@ def greedy_assignment(
     its stretch allows minus the end it would have; a tie within `TIE` to the arm listed first), among those that
     can at all: each arm on its own as
     `greedy_sprays` (its stretch, its previous leaf's move and settling); a leaf no arm can spray is skipped. With
-    one arm this is the one-arm greedy schedule of the module docstring."""
+    one arm this is the one-arm greedy schedule of the module docstring. `available(arm index, leaf index, start)`:
+    the earliest start from `start` on at which that arm's spray of that leaf is not spoilt (the platform's jolts:
+    `kinematic_ceiling.jolt_free_start`), inf if none."""
     arms = list(arms)
     if not platform_speed > 0 or not arms:
         raise ValueError("need a moving platform and at least one arm")
@@ -130,6 +132,8 @@ def greedy_assignment(
                 p_prev, s_prev = last[a]
                 start = max(start, s_prev + spray + rest_to_rest_time(p - p_prev, arm.accel, arm.speed + v))
             start += settle
+            if available is not None:
+                start = available(a, int(i), start)
             spare = (p - arm.x_min) / v - (start + spray)  # the spray must end inside the stretch
             if spare >= 0.0 and (best is None or spare > best[0] + TIE):
                 best = (spare, a, start)
@@ -217,15 +221,16 @@ class SchedulerArm:
 
 def stretch_from_window(base_from_arm, joint_margin: float, height_factor: float, default_diameter: float, arm=None):
     """An arm's stretch function: `ArmOnRobot.reachable_window` at the crop's y and spray height (its z +
-    height_factor · d, as the planner's crop memory, `Crops.window`), the tool held at heading 0 in base_link (the
-    simulator's ready pose, which the planner holds). `arm`: an ArmModel to share between arms."""
+    height_factor · d, as the planner's crop memory), the tool held at heading 0 in base_link (the simulator's ready
+    pose, which the planner holds); the window sweeps base_link x around the arm's own mount (arm_bridge)."""
     from spray_core import transforms as tf
     from spray_core.arm_model import ArmModel
 
     from .arm_bridge import ArmOnRobot
 
-    robot_arm = ArmOnRobot(arm if arm is not None else ArmModel(), np.asarray(base_from_arm, dtype=float))
-    yaw = -tf.yaw_of(robot_arm.base_from_arm[:3, :3])  # tool heading in the arm frame for heading 0 in base_link
+    T = np.array(base_from_arm, dtype=float)
+    robot_arm = ArmOnRobot(arm if arm is not None else ArmModel(), T)
+    yaw = -tf.yaw_of(T[:3, :3])  # tool heading in the arm frame for heading 0 in base_link
 
     def stretch(crop: SeenCrop) -> Stretch | None:
         d = crop.diameter if math.isfinite(crop.diameter) and crop.diameter > 0 else default_diameter

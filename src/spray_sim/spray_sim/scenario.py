@@ -251,13 +251,13 @@ def scenario_from_dict(data: dict, seed: int = 0) -> Scenario:
         xyz = arm.get("mount_xyz") if arm.get("mount_xyz") is not None else robot.base_from_arm[:3, 3]
         rpy = arm.get("mount_rpy") if arm.get("mount_rpy") is not None else (0.0, 0.0, 0.0)
         base_from_arm = tf.make_transform(tf.rpy_matrix(*map(float, rpy)), np.asarray(xyz, float))
-    q0 = _initial_q(arm, base_from_arm, float(row["row_y"]))
-    arms = [ScenarioArm(robot.arms[0].name, base_from_arm, q0)]
-    for mount in robot.arms[1:]:
-        # each further arm ready at the same place relative to its own mount (ready_x is the first arm's)
-        dx = float(mount.base_from_arm[0, 3] - base_from_arm[0, 3])
-        ready = {**arm, "ready_x": float(arm["ready_x"]) + dx}
-        arms.append(ScenarioArm(mount.name, mount.base_from_arm, _initial_q(ready, mount.base_from_arm, row["row_y"])))
+    mounts = [base_from_arm] + [m.base_from_arm for m in robot.arms[1:]]
+    arms = []
+    for mount, T in zip(robot.arms, mounts, strict=True):
+        # each arm ready at ready_x from its own mount along the row (the single arm's mount is at x = 0)
+        ready = {**arm, "ready_x": float(arm["ready_x"]) + float(T[0, 3])} if len(mounts) > 1 else arm
+        arms.append(ScenarioArm(mount.name, T, _initial_q(ready, T, float(row["row_y"]))))
+    q0 = arms[0].initial_q
     cams = raw["cameras"]
     scene_mount = robot.base_from_scene_camera
     if cams["scene"].get("mount_xyz") is not None:
