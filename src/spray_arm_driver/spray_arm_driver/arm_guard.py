@@ -126,6 +126,11 @@ def _arm_publishers(node, namespaces: str):
     return vel, noz
 
 
+def _publish_to_each(pubs, msg) -> None:
+    for pub in pubs:
+        pub.publish(msg)
+
+
 def _subscribers(pubs) -> str:
     return ", ".join(f"{pub.get_subscription_count()} on {pub.topic_name}" for pub in pubs)
 
@@ -171,8 +176,8 @@ def main(argv=None) -> int:
     def publish_stop() -> None:
         msg = JointState(name=names, velocity=[0.0] * len(names))
         msg.header.stamp = node.get_clock().now().to_msg()
-        stops = [(pub, msg) for pub in vel_pubs] + [(pub, Bool(data=False)) for pub in noz_pubs]
-        _ = [pub.publish(m) for pub, m in stops]  # every arm's zero velocity and closed nozzle
+        _publish_to_each(vel_pubs, msg)  # every arm's zero velocity ...
+        _publish_to_each(noz_pubs, Bool(data=False))  # ... and closed nozzle
         publish_controller_stop()
 
     def stop_arm(trigger_t: float, why: str) -> bool:
