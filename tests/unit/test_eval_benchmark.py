@@ -132,6 +132,7 @@ def test_run_ceiling_counts_the_leaves_a_perfect_controller_sprays_on_the_run_s_
     c_slow, c_fast = benchmark.run_ceiling(slow), benchmark.run_ceiling(fast)
     assert c_slow[0.0] == 6
     assert c_fast[0.0] < 6 and c_fast[0.4] <= c_fast[0.2] <= c_fast[0.0]
+    assert c_fast[0.0] == 0  # at 700-800 mm/s the joints cannot follow a leaf for a whole spray anywhere
     small = benchmark.replace(slow, condition="small leaves", extra_scenario=benchmark.CONDITIONS["small leaves"][0])
     diameters = [d for *_, d in benchmark._leaf_geometry(small)]
     assert len(diameters) == 6 and all(0.020 <= d <= 0.035 for d in diameters)

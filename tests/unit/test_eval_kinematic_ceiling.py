@@ -93,3 +93,32 @@ def test_a_jolt_spoils_a_spray_by_its_lever_and_what_the_arm_cannot_follow():
     assert jolt_free_start(0.7, 0.5, [(1.0, 1.2)], settle=0.2) == pytest.approx(1.4)
     assert jolt_free_start(1.5, 0.5, [(1.0, 1.2)], settle=0.2) == 1.5
     assert jolt_free_start(0.0, 0.5, [(0.4, 0.6), (1.0, 1.2)]) == pytest.approx(1.2)  # the gap is too short
+
+
+def test_a_spray_starts_and_ends_the_braking_room_inside_the_stretch():
+    """spray_stretch against its definition, by brute force: of many random nozzle trajectories along x with
+    |x''| <= a that stay inside the stretch and end moving with the leaf (-v), none ends further forward than
+    x_max - v²/2a, and the time-optimal one (from rest at x_max, full braking backwards) ends right there. The
+    same bound at the back by symmetry; a stretch shorter than both rooms leaves nothing."""
+    from spray_eval.kinematic_ceiling import spray_stretch
+
+    x_min, x_max, v, a = -0.25, 0.25, 0.45, 1.8
+    lo, hi = spray_stretch((x_min, x_max), v, a)
+    assert hi == pytest.approx(x_max - v**2 / (2 * a)) and lo == pytest.approx(x_min + v**2 / (2 * a))
+    dt, steps = 0.005, 120
+    rng = np.random.default_rng(3)
+    best = -np.inf
+    for _ in range(3000):
+        acc = rng.choice([-a, 0.0, a], size=steps) * rng.uniform(0.5, 1.0)
+        acc[-rng.integers(1, steps) :] = -a  # end with braking backwards, as a rendezvous does
+        vel = rng.uniform(0.0, 0.2) + np.cumsum(acc) * dt  # from rest or moving forward: a history inside
+        x = x_max - rng.uniform(0.0, 0.1) + np.cumsum(vel) * dt
+        k = np.flatnonzero(vel <= -v)  # the first moment it moves with the leaf
+        if k.size and np.all(x[: k[0] + 1] <= x_max):
+            best = max(best, x[k[0]])
+    assert hi - 0.005 < best <= hi + 0.003  # the best of them comes within a few mm of it, none beyond
+    t = v / a  # the time-optimal trajectory
+    assert x_max - 0.5 * a * t**2 == pytest.approx(hi)
+    assert spray_stretch((0.0, 0.1), 0.75, 1.8) is None and spray_stretch(None, 0.3, 1.8) is None
+    with pytest.raises(ValueError):
+        spray_stretch((x_min, x_max), 0.3, 0.0)

@@ -189,6 +189,39 @@ def test_reachable_window_matches_a_scalar_ik_sweep(robot_arm, y, z):
     assert window == (pytest.approx(WINDOW_SWEEP_X[i0]), pytest.approx(WINDOW_SWEEP_X[i1]))
 
 
+def test_tracking_velocities_move_the_nozzle_with_the_crop(robot_arm):
+    """Against finite differences of the forward kinematics: the joints moved at the tracking velocities for a
+    short dt carry the nozzle −v·dt along base_link x, nothing across or up, and keep the tool's yaw."""
+    z = LEAF_Z + HEIGHT_FACTOR * DIAMETER
+    dt, v = 1e-5, 0.4
+    for x in (-0.15, 0.0, 0.12):
+        q = robot_arm.ik((x, ROW_Y, z), TOOL_YAW)
+        qd = robot_arm.tracking_velocities(q, v)
+        moved = robot_arm.nozzle_in_base(q + qd * dt)[:3, 3] - robot_arm.nozzle_in_base(q)[:3, 3]
+        assert moved == pytest.approx([-v * dt, 0.0, 0.0], abs=1e-3 * v * dt)
+        assert robot_arm.tool_yaw_in_arm(q + qd * dt) == pytest.approx(robot_arm.tool_yaw_in_arm(q), abs=1e-12)
+        # linear in the speed
+        assert robot_arm.tracking_load(q, 2 * v) == pytest.approx(2 * robot_arm.tracking_load(q, v), rel=1e-9)
+
+
+def test_tracking_window_is_the_part_of_the_reachable_window_the_joints_can_follow_the_crop_over(robot_arm):
+    """At a crawl the joints follow the crop over the whole reachable window; faster, over a stretch of it whose
+    every point is within the speed limits; at 0.70 m/s over no stretch a 0.5 s spray needs (0.35 m): the
+    arm's limit, not the controller's (docs/RESULTS.md §11)."""
+    from spray_planner.arm_bridge import WINDOW_SWEEP_X
+
+    z, margin = LEAF_Z + HEIGHT_FACTOR * DIAMETER, 0.05
+    reach = robot_arm.reachable_window(ROW_Y, z, TOOL_YAW, margin)
+    assert robot_arm.tracking_window(ROW_Y, z, TOOL_YAW, margin, 0.05) == reach
+    lo, hi = robot_arm.tracking_window(ROW_Y, z, TOOL_YAW, margin, 0.45)
+    assert reach[0] <= lo < hi <= reach[1] and hi - lo < reach[1] - reach[0]
+    for x in WINDOW_SWEEP_X[(WINDOW_SWEEP_X >= lo) & (WINDOW_SWEEP_X <= hi)]:
+        assert robot_arm.tracking_load(robot_arm.ik((x, ROW_Y, z), TOOL_YAW), 0.45) <= 1.0
+    for y, zz in ((ROW_Y, z), (-0.25, 0.20), (-0.35, 0.30), (-0.28, 0.25)):
+        fast = robot_arm.tracking_window(y, zz, TOOL_YAW, margin, 0.70)
+        assert fast is None or fast[1] - fast[0] < 0.70 * 0.5
+
+
 def test_crop_without_enough_window_left_is_not_started(robot_arm):
     task = make_task(robot_arm, min_window_time=1.2)
     v = np.array([0.3, 0.0, 0.0])

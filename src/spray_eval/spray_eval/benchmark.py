@@ -402,17 +402,31 @@ def run_ceiling(
     from spray_planner.arm_bridge import ArmOnRobot
 
     from . import configuration
-    from .kinematic_ceiling import ArmAlongRow, arms_in_a_line, greedy_assignment, jolt_free_start, spoiling_jolts
+    from .kinematic_ceiling import (
+        ArmAlongRow,
+        arms_in_a_line,
+        greedy_assignment,
+        jolt_free_start,
+        spoiling_jolts,
+        spray_stretch,
+    )
 
     configs = configs or configuration.resolve()
     geometry = RobotGeometry.load(configs.planner.robot_geometry or None)
     robot_arm = ArmOnRobot(ArmModel(), geometry.base_from_arm)
     tool_yaw = robot_arm.tool_yaw_in_arm(configs.simulator.scenario().initial_q)  # the heading the task holds
     k = spray_pose_from_file(configs.planner.taught_s_star_file).height_factor  # the spray height, as the planner's
+    accel, speed_bound = _arm_along_row(configs)
     xs, stretch, shape = [], [], []
     leaves, platform = _leaf_geometry(spec, configs, with_platform=True)
     for _, x, y, z, d in leaves:
-        window = robot_arm.reachable_window(y, z + k * d, tool_yaw, configs.planner.task.joint_margin)
+        # where the joints also follow the leaf at the run's speed, less the room to get up to its speed and to
+        # stop (kinematic_ceiling.spray_stretch): at 700-800 mm/s nowhere long enough for a spray
+        window = spray_stretch(
+            robot_arm.tracking_window(y, z + k * d, tool_yaw, configs.planner.task.joint_margin, spec.speed),
+            spec.speed,
+            accel,
+        )
         if window is not None:
             # the start ramp leaves the platform v·ramp/2 behind a constant-speed start
             xs.append(x + 0.5 * spec.speed * START_RAMP)
@@ -425,10 +439,9 @@ def run_ceiling(
         mounts = [float(a.base_from_arm[0, 3]) for a in geometry.arms]
         arms = len(mounts)
         gap = float(np.mean(-np.diff(mounts))) - (hi - lo) if arms > 1 else 0.0
-    layout = arms_in_a_line(ArmAlongRow(lo, hi, *_arm_along_row(configs)), arms, gap)
+    layout = arms_in_a_line(ArmAlongRow(lo, hi, accel, speed_bound), arms, gap)
     bad: dict = {}  # (arm, leaf) -> the jolts that would spoil that arm's spray of it
     if jolts:
-        accel = _arm_along_row(configs)[0]
         mid = [0.5 * (arm.x_min + arm.x_max) for arm in layout]  # where each arm sprays on the platform
         for a in range(len(layout)):
             for i, (y, z, d) in enumerate(shape):

@@ -23,6 +23,15 @@ spray it with the most time to spare, each arm scheduled as the one-arm greedy. 
 assignment rule of the online crop scheduler: the functions live in spray_planner/crop_scheduler.py (the node
 packages cannot import spray_eval, which is above them) and are imported here under their names.
 
+Where a spray can be (`spray_stretch`): the stretch is where the nozzle reaches the leaf's spray pose with every
+joint inside its range; a spray also needs (i) the joints to follow the leaf at the platform's speed for the
+whole spray (`ArmOnRobot.tracking_window`: at 700-800 mm/s this arm's joints cannot, anywhere, for a 0.5 s spray)
+and (ii) room to get up to the leaf's speed before it and to stop after it. (ii) is exact for any controller: at
+a spray's start the nozzle moves at -v along x; with |x''| <= a its velocity σ earlier was at most -v + aσ, so
+v/a earlier it was at least v²/(2a) further forward. Inside the stretch [x_min, x_max] a spray therefore starts
+at x <= x_max - v²/(2a) and, by the same argument forward in time (the nozzle has to stop), ends at
+x >= x_min + v²/(2a): 56 mm at each end at 0.45 m/s and 1.8 m/s², 156 mm at 0.75 m/s.
+
 With the platform's jolts (`jolt_free_start`): a jolt (a raised-cosine bump of heave, pitch and roll over T s,
 spray_sim.platform) moves the nozzle's spray point, at its place on the platform, by its peak displacement; an arm
 with acceleration a can follow at most a·T²/(2π²) of a bump of length T (the peak acceleration of the bump is
@@ -51,10 +60,24 @@ __all__ = [
     "jolt_free_start",
     "rest_to_rest_time",
     "spoiling_jolts",
+    "spray_stretch",
 ]
 
 HORIZONTAL_TOLERANCE = 0.1  # of the leaf's diameter d (spray_eval.metrics)
 HEIGHT_TOLERANCE = 0.05  # of the nozzle's height above the leaf h
+
+
+def spray_stretch(window, speed: float, accel: float):
+    """(x_min, x_max) where a spray of a leaf passing at `speed` can start and end inside `window` (base_link x, the
+    stretch the joints reach and follow it over): each end moved in by the speed²/(2·accel) the nozzle needs to get
+    up to the leaf's speed before the spray and to stop after it (module docstring); None if nothing is left."""
+    if window is None:
+        return None
+    if not accel > 0 or not speed >= 0:
+        raise ValueError(f"need a positive acceleration and a speed >= 0, got {accel}, {speed}")
+    room = speed**2 / (2.0 * accel)
+    lo, hi = float(window[0]) + room, float(window[1]) - room
+    return (lo, hi) if hi > lo else None
 
 
 def spoiling_jolts(jolts, point, diameter: float, height: float, accel: float) -> list[tuple[float, float]]:

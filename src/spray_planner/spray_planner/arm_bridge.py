@@ -6,7 +6,7 @@ from functools import lru_cache
 import numpy as np
 
 from spray_core import transforms as tf
-from spray_core.arm_model import CAMERA_FRAME, NOZZLE_FRAME, Q_MAX, Q_MIN, ArmModel
+from spray_core.arm_model import CAMERA_FRAME, NOZZLE_FRAME, Q_MAX, Q_MIN, QD_MAX, ArmModel
 
 from .potential_field import ArmInterface
 
@@ -59,7 +59,9 @@ class ArmOnRobot:
             return False
         return bool(np.all(self.arm.limit_margins(q)[:3] >= margin))
 
-    def _window_uncached(self, y_mm: int, z_mm: int, yaw_mrad: int, margin_mrad: int):
+    def _sweep(self, y_mm: int, z_mm: int, yaw_mrad: int, margin_mrad: int):
+        """(xs, q, ok) of the window sweep: base_link x, the joints there (NaN rows out of reach), and whether
+        every constrained joint is `margin` inside its range."""
         # One vectorized IK over the whole sweep: a crop's estimate moves by millimetres, so this runs for
         # nearly every new estimate (280 scalar IKs took ~40 ms, a stall of the planner's control step).
         xs = WINDOW_SWEEP_X + self.base_from_arm[0, 3]
@@ -67,12 +69,43 @@ class ArmOnRobot:
         q = self.arm.inverse_kinematics_many(tf.apply(self.arm_from_base, points), yaw_mrad / 1e3)
         ok = ~np.isnan(q[:, 0])  # NaN rows: out of reach
         ok[ok] = np.all(self.arm.limit_margins(q[ok])[:, :3] >= margin_mrad / 1e3, axis=1)
+        return xs, q, ok
+
+    def _window_uncached(self, y_mm: int, z_mm: int, yaw_mrad: int, margin_mrad: int):
+        xs, _, ok = self._sweep(y_mm, z_mm, yaw_mrad, margin_mrad)
         return longest_run(xs, ok)
 
     def reachable_window(self, y: float, z: float, yaw: float, margin: float):
         """(x_min, x_max) of the longest stretch of the line (x, y, z) of base_link the nozzle reaches with every
         constrained joint at least `margin` inside its range (None if none). Cached on a millimetre grid."""
         return self._window(int(round(y * 1e3)), int(round(z * 1e3)), int(round(yaw * 1e3)), int(round(margin * 1e3)))
+
+    def tracking_velocities(self, q, speed: float) -> np.ndarray:
+        """The joint velocities (4) that move the nozzle at −`speed` along base_link x with the tool's yaw held:
+        following a crop while the platform drives at `speed`. NaN where the pose is singular."""
+        J = self.arm.camera_jacobian(q, frame=NOZZLE_FRAME, reference="base")[[0, 1, 2, 5], :]
+        twist = np.append(self.base_from_arm[:3, :3].T @ np.array([-float(speed), 0.0, 0.0]), 0.0)
+        try:
+            return np.linalg.solve(J, twist)
+        except np.linalg.LinAlgError:
+            return np.full(4, np.nan)
+
+    def tracking_load(self, q, speed: float) -> float:
+        """max_i |q̇_i| / q̇_max,i of `tracking_velocities` (≤ 1: the joints can follow the crop; inf if singular)."""
+        qd = self.tracking_velocities(q, speed)
+        return float(np.max(np.abs(qd) / QD_MAX)) if np.all(np.isfinite(qd)) else np.inf
+
+    def tracking_window(self, y: float, z: float, yaw: float, margin: float, speed: float):
+        """(x_min, x_max) of the longest stretch of the reachable window (`reachable_window`) over which the nozzle
+        can follow a crop at the platform's speed with every joint within its speed limit (`tracking_load` ≤ 1);
+        None if none. A spray needs the nozzle to hold over the leaf for its whole duration: at 0.75 m/s this arm
+        follows it nowhere for long (the waist alone needs v / r = 2.5 rad/s at r = 0.3 m, its limit is 2)."""
+        xs, q, ok = self._sweep(
+            int(round(y * 1e3)), int(round(z * 1e3)), int(round(yaw * 1e3)), int(round(margin * 1e3))
+        )
+        ok = ok.copy()
+        ok[ok] = [self.tracking_load(qk, speed) <= 1.0 for qk in q[ok]]
+        return longest_run(xs, ok)
 
     def joint_interface(self, q_now, v_target_base, period: float, dof: int) -> ArmInterface:
         """Planned displacements (relative to the crop, in the camera frame at the plan's start) -> q1..q3.
