@@ -27,6 +27,9 @@ planner:
     rendezvous_accel: 1.2  # its braking, m/s² (the arm reaches ~1.8 m/s² along the row)
     rendezvous_gain: 12.0  # its linear zone near the aim, 1/s
     latency: 0.075  # frame to command effect, s: the rendezvous predicts the nozzle that far ahead (0: off)
+    hand_image_delay: 0.0  # the hand camera's exposure -> stamp delay, s (where the estimate starts)
+    scene_image_delay: 0.0  # the scene camera's exposure -> stamp delay, s (where the estimate starts)
+    estimate_image_delays: true  # estimate both from the leaves (spray_planner/image_delay.py); false: hold them
     joint_margin: 0.05  # reachable window: joints this far inside their range, rad
     preposition_speed: 0.6  # pre-positioning speed bound, m/s
     hand_diameter_weight: 0.7  # eye-in-hand leaf diameter's weight against the scene camera's in s* (0: scene only)

@@ -24,6 +24,10 @@ class Approach:
         self.cfg, self.robot_arm, self.camera, self.crops = cfg, robot_arm, camera, crops
         self.sent: deque = deque(maxlen=32)  # (t, camera velocity in base_link) of the twists returned
         self.v_now = None  # the camera's measured velocity at this frame, base_link
+        # (t, camera pose in base_link, base_link's xy over the ground since the start) of the last frames
+        self.poses: deque = deque(maxlen=16)
+        self._odom = np.zeros(2)
+        self.image_delay = float(cfg.hand_image_delay)  # s from a hand image's exposure to its stamp (the task's)
         # s, the frame -> effect latency as measured by the stack (None: not yet); see `latency`
         self.measured_latency: float | None = None
 
@@ -40,9 +44,57 @@ class Approach:
             return float(self.measured_latency)
         return self.cfg.latency
 
-    def observe(self, R_cam: np.ndarray, v_camera) -> None:
-        """The camera's measured velocity at this frame (its own frame; None: not known), for `in_flight`."""
-        self.v_now = None if v_camera is None else R_cam @ np.asarray(v_camera, dtype=float)[:3]
+    def observe(self, t: float, T_cam: np.ndarray, v_camera, v_platform=None) -> None:
+        """The camera's pose in base_link at this frame (for `camera_at`), the platform's velocity over the ground
+        (base_link; for `ground_points`) and the camera's measured velocity (its own frame; None: not known), for
+        `in_flight`."""
+        if self.poses and t < self.poses[-1][0]:
+            self.poses.clear()  # time went backwards (a replay restarted)
+        if self.poses and v_platform is not None:
+            self._odom = self._odom + np.asarray(v_platform, dtype=float)[:2] * (t - self.poses[-1][0])
+        self.poses.append((float(t), np.asarray(T_cam, dtype=float), self._odom.copy()))
+        self.v_now = None if v_camera is None else T_cam[:3, :3] @ np.asarray(v_camera, dtype=float)[:3]
+
+    def camera_at(self, t: float, q) -> np.ndarray:
+        """The camera's pose in base_link at time t, interpolated between the frames observed (the position
+        linearly, the nearer frame's orientation: the tool only yaws, slowly); at the latest frame or later, or with
+        no history, the pose at `q`. An image exposed before its stamp was taken from there."""
+        return self._at(t, q)[0]
+
+    def _at(self, t: float, q):
+        """(camera pose in base_link, base_link's ground xy) at time t: see `camera_at`."""
+        poses = self.poses
+        if not poses or t >= poses[-1][0]:
+            return self.robot_arm.camera_in_base(q), (poses[-1][2] if poses else self._odom)
+        if t <= poses[0][0]:
+            return poses[0][1], poses[0][2]
+        k = next(i for i in range(1, len(poses)) if poses[i][0] >= t)
+        (t0, T0, o0), (t1, T1, o1) = poses[k - 1], poses[k]
+        w = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        T = (T1 if w >= 0.5 else T0).copy()
+        T[:3, 3] = (1.0 - w) * T0[:3, 3] + w * T1[:3, 3]
+        return T, (1.0 - w) * o0 + w * o1
+
+    def ground_points(self, s, depth: float, stamp: float, q, delays) -> np.ndarray:
+        """(len(delays), 2): the leaf centroid `s[:2]` back-projected at `depth` from where the camera was at
+        `stamp` − each delay, on the ground (base_link's start pose, xy): the same point for the true delay, as a
+        leaf lies still (image_delay.HandDelay)."""
+        out = np.empty((len(delays), 2))
+        p_cam = self._ray(s, depth)
+        for k, tau in enumerate(delays):
+            T, odom = self._at(stamp - tau, q)
+            out[k] = (T @ p_cam)[:2] + odom
+        return out
+
+    def _ray(self, s, depth: float) -> np.ndarray:
+        cam = self.camera
+        return np.array([(s[0] - cam.cx) * depth / cam.fx, (s[1] - cam.cy) * depth / cam.fy, depth, 1.0])
+
+    def seen_leaf(self, s, depth: float, stamp: float, q, delay: float | None = None) -> np.ndarray:
+        """The leaf's centroid (base_link, m) at its exposure, `delay` (default `image_delay`) before `stamp`,
+        back-projected from where the camera was then."""
+        delay = self.image_delay if delay is None else delay
+        return (self.camera_at(stamp - delay, q) @ self._ray(s, depth))[:3]
 
     def record(self, t: float, v_base: np.ndarray) -> None:
         """The camera velocity (base_link) commanded for the frame at time t."""
@@ -86,12 +138,15 @@ class Approach:
         """The spray pose (base_link, m) `latency` s ahead, from the eye-in-hand camera's view of the leaf: its
         centroid pixel `s[:2]` back-projected at `depth` (the camera looks straight down at a flat leaf, so the
         leaf lies at that optical depth), `height_factor`·`diameter` above it, carried on with the crop's
-        velocity. More exact than the scene camera's prediction (its few mm along the row are 20-40 px here)."""
-        cam = self.camera
-        p_cam = np.array([(s[0] - cam.cx) * depth / cam.fx, (s[1] - cam.cy) * depth / cam.fy, depth, 1.0])
-        centroid = (self.robot_arm.camera_in_base(q) @ p_cam)[:3]
+        velocity. More exact than the scene camera's prediction (its few mm along the row are 20-40 px here).
+        The image was exposed `image_delay` s before its stamp: back-projected from where the camera was then."""
+        exposed = stamp - self.image_delay
         lift = np.array([0.0, 0.0, self.crops.height_factor * diameter])
-        return centroid + lift - np.asarray(v_platform, dtype=float) * (t - stamp + self.latency)
+        return (
+            self.seen_leaf(s, depth, stamp, q)
+            + lift
+            - np.asarray(v_platform, dtype=float) * (t - exposed + self.latency)
+        )
 
     def meet(self, aim: np.ndarray, crop: CropMemory, t: float, q, v_platform) -> np.ndarray:
         """The camera twist of the rendezvous towards `aim` (base_link, where the nozzle must be `latency` s from

@@ -256,6 +256,9 @@ class PlannerNode(Node):
             crop=d.crop_id,
             ms=(time.perf_counter() - t0) * 1e3,
             latency_ms=self.task.latency * 1e3,
+            # the cameras' exposure -> stamp delays as the task uses them (estimated unless held; image_delay.py)
+            hand_image_delay_ms=self.task.image_delays[0] * 1e3,
+            scene_image_delay_ms=self.task.image_delays[1] * 1e3,
             late_features=self.late_features,
         )
 

@@ -40,6 +40,7 @@ from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORD
 from .approach import Approach
 from .arm_bridge import ArmOnRobot
 from .crop_memory import REASSIGNED, CropMemory, Crops
+from .image_delay import HandDelay, SceneDelay
 from .potential_field import PotentialFieldParams, feature_error
 from .servo import ServoOutput, VisualServo
 from .targeting import COMPUTED_POSE, HEIGHT_TOLERANCE, SprayPose, Targeting
@@ -165,6 +166,10 @@ class SprayTask:
         self._handing_over = False  # TARGET still on the rendezvous (`_hand_over`)
         self._sprays = 0  # sprays of the current crop cut short as off the leaf (`_off_the_leaf`)
         self.input_errors = 0  # feature observations rejected by FeatureObservation.check
+        # the cameras' exposure -> stamp delays, learnt from the leaves (image_delay.py) unless held
+        self.hand_delay = HandDelay()
+        self.scene_delay = SceneDelay(config.scene_image_delay)
+        self._scene_offsets = None  # the current crop's (offset per hand delay candidate, speed): `_learn_delays`
         self.last_input_error = ""
         self._handlers = {
             IDLE: self._next_crop,
@@ -198,11 +203,21 @@ class SprayTask:
     def measured_latency(self, value: float | None) -> None:
         self.approach.measured_latency = value
 
+    @property
+    def image_delays(self) -> tuple[float, float]:
+        """s from exposure to stamp of the (hand, scene) cameras' images, as the task uses them: estimated
+        (`estimate_image_delays`, the configured values until the hand's estimate has enough leaves) or held."""
+        if not self.cfg.estimate_image_delays:
+            return self.cfg.hand_image_delay, self.cfg.scene_image_delay
+        hand = self.hand_delay.estimate
+        return (self.cfg.hand_image_delay if hand is None else hand), self.scene_delay.delay
+
     def update_crops(self, crops, stamp: float, complete: bool = False) -> None:
-        """crops: iterable of (id, position (3, base_link), diameter) seen by the scene camera at `stamp`;
-        `complete`: the crop scheduler's whole share for this arm (`Crops.update`): a crop missing from it went to
-        another arm, and the current one is aborted at the next step."""
-        self.memory.update(crops, stamp, complete)
+        """crops: iterable of (id, position (3, base_link), diameter) seen by the scene camera at `stamp` (the
+        image's, dated back by the scene camera's delay); `complete`: the crop scheduler's whole share for this arm
+        (`Crops.update`): a crop missing from it went to another arm, and the current one is aborted at the next
+        step."""
+        self.memory.update(crops, stamp - self.image_delays[1], complete)
 
     def fail(self, t: float, reason: str) -> Decision:
         """Planning failed for this frame (an error in the cores): the crop is aborted, the nozzle closed, the arm
@@ -218,10 +233,11 @@ class SprayTask:
         """One decision for the frame at time t (s). v_platform: the platform's velocity over the ground in
         base_link (from the scene camera); v_camera: the camera's current velocity in its frame (for the plan).
         The twist returned is recorded for the latency prediction."""
-        R_cam = self.robot_arm.camera_in_base(np.asarray(q, dtype=float))[:3, :3]
-        self.approach.observe(R_cam, v_camera)
+        T_cam = self.robot_arm.camera_in_base(np.asarray(q, dtype=float))
+        self.approach.observe(t, T_cam, v_camera, v_platform)
+        self.approach.image_delay = self.image_delays[0]
         d = self._step(t, self._checked(features), q, v_platform, v_camera)
-        self.approach.record(t, R_cam @ np.asarray(d.twist, dtype=float)[:3])
+        self.approach.record(t, T_cam[:3, :3] @ np.asarray(d.twist, dtype=float)[:3])
         return d
 
     def _checked(self, features: FeatureObservation | None) -> FeatureObservation | None:
@@ -270,6 +286,7 @@ class SprayTask:
         dropped."""
         self.memory.finish(self.crop_id, outcome, t)
         self.servo, self._spray_start, self._sprays = None, None, 0
+        self._end_delays()
         self.target = Targeting(self.cfg, self.camera, self.pose)
 
     def _left_window(self, f: _Frame, crop: CropMemory) -> bool:
@@ -358,6 +375,7 @@ class SprayTask:
             # wholly in view (PLANNER_DECISIONS.md §9.7).
             return self._decide(f, crop.crop_id, self.approach.twist(crop, f.t, f.q, f.v_platform))
         servoing = self._servo(f, crop)
+        self._learn_delays(f, crop)
         if self._handing_over:
             servoing = self._hand_over(f, crop, servoing)
         time_left = self.memory.time_left(crop, f.t, f.v_platform, f.q)
@@ -416,6 +434,7 @@ class SprayTask:
             self._finish("aborted: lost target", f.t)
             return self._decide(f, crop.crop_id)
         servoing = self._servo(f, crop)
+        self._learn_delays(f, crop)
         off = self._off_the_leaf(f, servoing)
         if off is not None:
             # A jolt has thrown the spot off the leaf: this spray cannot be effective any more, so the nozzle
@@ -431,6 +450,33 @@ class SprayTask:
             self._enter(TARGET, f"spray off the leaf ({off}): nozzle closed, converging anew", f.t, f.events)
             return self._decide(f, crop.crop_id, servoing=servoing)
         return self._spraying(f, crop, servoing)
+
+    def _learn_delays(self, f: _Frame, crop: CropMemory) -> None:
+        """A valid frame of the crop's leaf (its s* computed): its ground points for the hand camera's delay, and
+        on the first one the scene camera's offset along the row for each candidate hand delay (the one to use
+        is known better once this leaf is done: `_end_delays`). image_delay.py."""
+        if not self.cfg.estimate_image_delays:
+            return
+        s, stamp = f.features.s, f.features.stamp
+        depth = self.target.depth(f.features.enclosing_diameter)
+        candidates = self.hand_delay.candidates
+        self.hand_delay.observe(self.approach.ground_points(s, depth, stamp, f.q, candidates))
+        if self._scene_offsets is None:
+            offsets = [
+                crop.predicted(stamp - tau, f.v_platform)[0] - self.approach.seen_leaf(s, depth, stamp, f.q, tau)[0]
+                for tau in candidates
+            ]
+            self._scene_offsets = (np.array(offsets), float(f.v_platform[0]))
+
+    def _end_delays(self) -> None:
+        """The crop is done: its leaf's spread joins the hand delay's estimate, then its scene offset at that
+        estimate joins the scene delay's."""
+        self.hand_delay.end_leaf()
+        if self._scene_offsets is not None:
+            offsets, speed = self._scene_offsets
+            tau = self.image_delays[0]
+            self.scene_delay.observe(float(np.interp(tau, self.hand_delay.candidates, offsets)), speed)
+        self._scene_offsets = None
 
     def _off_the_leaf(self, f: _Frame, servoing: _Servoing) -> str | None:
         """Why this SPRAY frame shows the spot off the leaf (the centroid further than `respray_px` from s*, or

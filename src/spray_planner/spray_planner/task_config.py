@@ -84,6 +84,24 @@ class TaskConfig:
         unit="s",
         range=(0.0, 1.0),
     )
+    # A camera driver that stamps its images late (at readout, or on arrival) shows the world that long before the
+    # stamp: the task back-projects the hand camera's leaf from where the camera was then, and dates the scene
+    # camera's crops back by theirs (image_delay.py: both estimated online unless told)
+    hand_image_delay: float = setting(
+        0.0,
+        "the hand camera's delay from an image's exposure to its stamp (the estimate's start)",
+        unit="s",
+        range=(0.0, 0.1),
+    )
+    scene_image_delay: float = setting(
+        0.0,
+        "the scene camera's delay from an image's exposure to its stamp (the estimate's start)",
+        unit="s",
+        range=(0.0, 0.2),
+    )
+    estimate_image_delays: bool = setting(
+        True, "estimate both cameras' delays from the leaves (image_delay.py); false: hold the values above"
+    )
     # below the arm's ~1.8 m/s² along the row
     rendezvous_accel: float = setting(1.2, "braking of the rendezvous", unit="m/s²", range=(0.1, 10.0))
     # 12 with the hand-over (§9.10): the rendezvous then converges on the leaf itself; 6 before
