@@ -49,6 +49,24 @@ def test_command_latency_frame_period_plus_10ms():
     assert min(after) > 0.0
 
 
+def test_a_slow_actuator_in_lockstep_is_no_stale_sender():
+    """Lockstep, command_latency 0.06 s: a command answering its frame at once acts 93 ms after the frame, beyond
+    the stale age (67 ms), but it was sent in time (the physics waited for it): it acts and is not refused. One
+    that arrives once the physics has gone on past the stale age is refused."""
+    sim = _sim(command_latency=0.060, arm=ArmDynamicsConfig(motor_time_constant=0.0, encoder_noise=0.0))
+    _run_until(sim, 100_000_000)
+    eff = sim.push_command(sim.t_ns, [0.3, 0.0, 0.0, 0.0])
+    assert eff - 100_000_000 > sim.config.stale_command_age * 1e9
+    while sim.t_ns < eff + 5_000_000:
+        sim.advance()
+    assert sim.arm.qd[0] > 0.0 and sim.arm.stale_refused == 0
+    late_stamp = sim.t_ns - 80_000_000  # answers a frame 80 ms back: stale when it arrives now
+    sim.push_command(late_stamp, [0.9, 0.0, 0.0, 0.0])
+    while sim.t_ns < late_stamp + 33_333_333 + 60_000_000 + 5_000_000:
+        sim.advance()
+    assert sim.arm.stale_refused == 1
+
+
 def test_end_conditions():
     sim = _sim(max_sim_time=0.5)
     _run_until(sim, 499_999_999)

@@ -26,7 +26,7 @@ simulator:
     command_latency: 0.010         # s after the frame period (docs/DESIGN.md latency model)
     command_timeout: 0.05          # s of sim time without a command -> arm stops (the arm's own watchdog)
     nozzle_timeout: 0.05           # s of sim time without a nozzle command -> the open nozzle closes (deadman)
-    stale_command_age: 0.0666667   # s: a command sent (realtime; acting, lockstep) later than this after its frame counts as stale (unless braking)
+    stale_command_age: 0.0666667   # s: a command sent (realtime; arriving, lockstep) later than this after its frame counts as stale (unless braking)
     refuse_stale_commands: true    # the arm's controller refuses such a stale command and brakes instead (false: it acts, counted)
     future_stamp_tolerance: 0.01   # realtime: s a command stamp may lie ahead of the wall clock
     stall_threshold: 0.0333333     # realtime: s behind the wall clock that count as a stall of the simulator

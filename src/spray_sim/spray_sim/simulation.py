@@ -48,7 +48,7 @@ class SimConfig:
     # ArmDynamics.stale_commands; two hand frame periods
     stale_command_age: float = setting(
         2.0 / 30.0,
-        "a command sent (realtime; acting, lockstep) later than this "
+        "a command sent (realtime; arriving, lockstep) later than this "
         "after the frame it answers is counted as stale (unless it only brakes)",
         unit="s",
         range=(0.001, 10.0),
@@ -241,6 +241,10 @@ class Simulation:
         `sent_ns`: when the controller sent it (realtime), by which its age is judged (ArmDynamics)."""
         if effective_ns is None:
             effective_ns = self.command_effective_ns(stamp_ns)
+            # lockstep: sent, at the latest, at the sim time it arrived (the physics waited for it). Judged at its
+            # effect instead, every command of an actuator slower than the stale age minus a frame was stale and
+            # refused: the "latency +50 ms" condition held the arm still
+            sent_ns = self.t_ns if sent_ns is None else sent_ns
         self.arms[arm].dynamics.push_command(effective_ns, velocity, int(stamp_ns), sent_ns)
         return effective_ns
 
