@@ -312,7 +312,7 @@ def test_rendezvous_meets_the_crop_moving_with_it_through_a_delayed_arm(robot_ar
 def test_an_error_swinging_through_zero_is_no_convergence(robot_arm):
     """The centroid within converge_px of s* but moving 6 px per frame does not start the spray; at rest it
     does (converge_rate_px 4)."""
-    task = make_task(robot_arm, converge_frames=2, converge_rate_px=4.0)
+    task = make_task(robot_arm, converge_frames=2, converge_rate_px=4.0, converge_stop_accel=0.0)
     q = spray_pose_q(robot_arm, 0.10)
     task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
     t, states = 0.0, []
@@ -326,6 +326,28 @@ def test_an_error_swinging_through_zero_is_no_convergence(robot_arm):
         states.append(task.step(t, matched_features(t), q, np.zeros(3)).state)
         t += PERIOD
     assert states[-1] == SPRAY
+
+
+@pytest.mark.parametrize("stop_accel", [0.0, 1.2])
+def test_the_spray_starts_once_the_centroid_would_come_to_rest_within_the_tolerance(robot_arm, stop_accel):
+    """converge_stop_accel 1.2 m/s² (≈ 6 px per frame² at the spray height): closing on s* at 10 px per frame
+    from 8 px away, the arm braking there stops within the 12 px tolerance, so the spray starts on that frame
+    (the 4 px-per-frame rate test waits); swinging through s* at 16 px per frame it would stop 23 px beyond it,
+    and neither rule sprays."""
+    q = spray_pose_q(robot_arm, 0.10)
+
+    def states(errors):
+        task = make_task(robot_arm, converge_frames=1, converge_stop_accel=stop_accel)
+        task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+        out = []
+        for k, e in enumerate(errors):
+            out.append(task.step(k * PERIOD, _shifted(matched_features(k * PERIOD), (e, 0.0, 0.0)), q, np.zeros(3)))
+        return [d.state for d in out]
+
+    closing = states([-30.0, -18.0, -8.0])
+    assert closing[:2] == [TARGET, TARGET]
+    assert closing[2] == (SPRAY if stop_accel else TARGET)
+    assert states([-30.0, -14.0, 2.0]) == [TARGET, TARGET, TARGET]
 
 
 def _shifted(obs, ds):

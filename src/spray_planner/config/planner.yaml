@@ -24,6 +24,7 @@ planner:
     hurry_time: 0.5  # s
     converge_frames: 1  # consecutive frames within the tolerances to spray
     converge_rate_px: 4.0  # ... with the centroid moving less than this per frame, px (0: not checked)
+    converge_stop_accel: 1.2  # ... or, instead of that rate, the centroid coming to rest within the tolerance if the arm brakes at this, m/s² (0: the rate test)
     rendezvous_accel: 1.2  # its braking, m/s² (the arm reaches ~1.8 m/s² along the row)
     rendezvous_gain: 12.0  # its linear zone near the aim, 1/s
     latency: 0.075  # frame to command effect, s: the rendezvous predicts the nozzle that far ahead (0: off)

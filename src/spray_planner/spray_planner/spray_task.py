@@ -379,7 +379,11 @@ class SprayTask:
         if self._handing_over:
             servoing = self._hand_over(f, crop, servoing)
         time_left = self.memory.time_left(crop, f.t, f.v_platform, f.q)
-        why = self.target.ready(f.features.s, servoing.s_star, time_left)
+        braking_px = 0.0
+        if self.cfg.converge_stop_accel > 0:  # px per frame² at the leaf's depth
+            depth = self.target.depth(f.features.enclosing_diameter)
+            braking_px = self.cfg.converge_stop_accel * self.camera.fx / depth * self.pf_params.visual_period**2
+        why = self.target.ready(f.features.s, servoing.s_star, time_left, braking_px)
         if why is not None and time_left < self.cfg.spray_duration + 0.05:
             self._enter(ABORT, "converged too late: the crop would leave the workspace during the spray", f.t, f.events)
             self._finish("aborted: late", f.t)

@@ -117,11 +117,12 @@ class Targeting:
         """The leaf's depth (m) from its imaged diameter and the d of s*."""
         return self.camera.fx * self.diameter / enclosing_diameter
 
-    def ready(self, s, s_star, time_left: float) -> str | None:
+    def ready(self, s, s_star, time_left: float, braking_px: float = 0.0) -> str | None:
         """Whether this TARGET frame starts the spray: its reason ("converged ..." or "settled ...", with the
-        error), or None. `time_left`: s until the crop leaves its reachable window (the hurried tolerance)."""
+        error), or None. `time_left`: s until the crop leaves its reachable window (the hurried tolerance);
+        `braking_px`: px per frame² the arm brakes the centroid's motion at (the stopping test; 0: the rate test)."""
         err = feature_error(s, s_star)
-        converged = self._converged(err, s_star, time_left)
+        converged = self._converged(err, s_star, time_left, braking_px)
         self.good_frames = self.good_frames + 1 if converged else 0
         self.errors.append(err[:2].copy())
         why = "converged"
@@ -132,13 +133,18 @@ class Targeting:
             return None
         return f"{why} (error {err[0]:+.1f}, {err[1]:+.1f} px, size {err[2]:+.1f} px)"
 
-    def _converged(self, err, s_star, time_left: float) -> bool:
+    def _converged(self, err, s_star, time_left: float, braking_px: float = 0.0) -> bool:
         cfg = self.cfg
         tol_px = cfg.converge_px
         if cfg.converge_px_hurried > 0 and time_left < cfg.spray_duration + cfg.hurry_time:
             tol_px = max(tol_px, cfg.converge_px_hurried)
         converged = np.max(np.abs(err[:2])) < tol_px and abs(err[2]) < cfg.converge_size * s_star[2]
-        if converged and cfg.converge_rate_px > 0 and self.errors:  # an error swinging through zero is no convergence
+        if converged and braking_px > 0 and self.errors:
+            # where the centroid comes to rest if the arm brakes its motion now: within the tolerance too (an
+            # error swinging through zero stops far beyond it)
+            rate = err[:2] - self.errors[-1]
+            converged = bool(np.max(np.abs(err[:2] + rate * np.abs(rate) / (2.0 * braking_px))) < tol_px)
+        elif converged and cfg.converge_rate_px > 0 and self.errors:  # an error swinging through zero: no
             converged = bool(np.max(np.abs(err[:2] - self.errors[-1])) < cfg.converge_rate_px)
         return converged
 

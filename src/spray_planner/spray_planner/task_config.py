@@ -47,6 +47,15 @@ class TaskConfig:
     converge_rate_px: float = setting(
         4.0, "... with the centroid moving less than this per frame (0: not checked)", unit="px", range=(0.0, 100.0)
     )
+    # the rendezvous' braking: 0.20 s from the whole view to the spray at 250-300 mm/s against 0.27 with the rate
+    # test, 50 against 47 of 50 leaves (PLANNER_DECISIONS.md §9.13)
+    converge_stop_accel: float = setting(
+        1.2,
+        "... or, instead of that rate, with the centroid coming to rest within the tolerance if the arm brakes at "
+        "this (0: the rate test)",
+        unit="m/s²",
+        range=(0.0, 10.0),
+    )
     shape_frames: int = 8  # valid frames averaged for the leaf's shape ratio s3/d_px (then s* is held)
     # The eye-in-hand diameter is d_px·(z_camera − z_leaf)/fx, averaged over the same frames
     hand_diameter_weight: float = setting(
