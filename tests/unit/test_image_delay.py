@@ -52,19 +52,30 @@ def test_a_leaf_of_too_few_frames_says_nothing_and_bad_points_are_refused():
         est.observe(np.full((len(est.candidates), 2), np.nan))
 
 
-def test_the_scene_delay_converges_on_the_offset_along_the_row_over_the_speed():
+def test_the_scene_delay_is_the_median_of_what_the_leaves_imply():
     """A scene image τ_s late puts every crop v·τ_s further up the row; each leaf's offset, measured with the
-    current estimate applied, moves it by a share of offset / v: it converges on τ_s, stays within its bounds,
-    and ignores a platform too slow to tell."""
+    current estimate applied, implies τ_s; the estimate is their median: one mispredicted leaf does not move it, an
+    offset too large to be a delay is left out, a platform too slow to tell teaches nothing, and it never goes
+    below 0 or above its bound."""
     v, true_delay = 0.3, 0.04
     est = SceneDelay()
-    for _ in range(12):
-        est.observe(v * (true_delay - est.delay), v)
-    assert est.delay == pytest.approx(true_delay, abs=1e-4) and est.samples == 12
-    est.observe(0.1, 0.01)  # at a crawl: nothing learnt
-    assert est.samples == 12
-    est.observe(-5.0, v)
-    assert est.delay == 0.0  # never negative
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        est.observe(v * (true_delay - est.delay) + rng.normal(0.0, 0.001), v)
+    assert est.delay == pytest.approx(true_delay, abs=0.004) and est.samples == 5
+    est.observe(v * (0.12 - est.delay), v)  # one leaf mispredicted by 2.4 cm: the median holds
+    assert est.delay == pytest.approx(true_delay, abs=0.004)
+    est.observe(0.1, v)  # 10 cm: no delay, a crop mispredicted
+    est.observe(0.01, 0.01)  # at a crawl
+    assert est.samples == 6
+    low = SceneDelay()
+    for _ in range(3):
+        low.observe(-0.01, v)
+    assert low.delay == 0.0
+    high = SceneDelay(max_delay=0.05)
+    for _ in range(3):
+        high.observe(0.03, v)
+    assert high.delay == 0.05
 
 
 @pytest.fixture(scope="module")

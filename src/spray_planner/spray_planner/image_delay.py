@@ -13,10 +13,12 @@ each leaf at 0.1-0.2 m/s over the ground before the spray: 10 ms wrong is 1-2 mm
 
 Scene camera (`SceneDelay`). Its crop positions are where the crops were τ_s before the stamp: v·τ_s further up
 the row (crops move at −v in base_link). The hand camera's first whole view of each leaf measures that offset
-against the crop memory's prediction, and τ_s moves by a share of offset / v per leaf.
+against the crop memory's prediction; τ_s is the median of the delays the last leaves imply.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -67,16 +69,30 @@ class HandDelay:
 
 class SceneDelay:
     """The scene camera's delay from exposure to stamp, from the offset along the row between where the crop
-    memory predicts a leaf and where the hand camera sees it."""
+    memory predicts a leaf and where the hand camera sees it: the median of the delays the last leaves imply, so
+    that one leaf mispredicted (a crop predicted long after the scene camera last saw it, the rear arm's of a robot
+    of several) cannot carry it away."""
 
-    def __init__(self, delay: float = 0.0, gain: float = 0.6, max_delay: float = 0.2, min_speed: float = 0.05):
-        self.delay, self.gain, self.max_delay, self.min_speed = float(delay), gain, max_delay, min_speed
+    def __init__(
+        self,
+        delay: float = 0.0,
+        max_delay: float = 0.15,
+        min_speed: float = 0.05,
+        max_offset: float = 0.04,
+        leaves: int = 9,
+    ):
+        self.delay, self.max_delay, self.min_speed, self.max_offset = float(delay), max_delay, min_speed, max_offset
+        self._implied: deque = deque(maxlen=leaves)
         self.samples = 0
 
     def observe(self, offset_x: float, speed: float) -> None:
         """One leaf: predicted − measured x in base_link (m), with the current delay already applied to the
-        crops' stamps, at the platform's `speed` (m/s; too slow says nothing)."""
+        crops' stamps, at the platform's `speed` (m/s). Too slow a platform says nothing; an offset beyond
+        `max_offset` is no delay but a crop mispredicted, and is left out."""
         if not (np.isfinite(offset_x) and np.isfinite(speed)) or speed < self.min_speed:
             return
-        self.delay = float(np.clip(self.delay + self.gain * offset_x / speed, 0.0, self.max_delay))
+        if abs(offset_x) > self.max_offset:
+            return
+        self._implied.append(self.delay + offset_x / speed)
         self.samples += 1
+        self.delay = float(np.clip(np.median(self._implied), 0.0, self.max_delay))
