@@ -83,6 +83,7 @@ class PlannerNode(Node):
         self.camera = None
         self.q = None
         self.qd = np.zeros(4)
+        self.q_stamp: float | None = None  # s, the stamp of the joint state q came from
         self.v_platform = np.zeros(3)
         self.v_platform_stamp = None
         self.last_features_time = None  # node clock (sim time in lockstep: a paused simulator is no outage)
@@ -147,7 +148,7 @@ class PlannerNode(Node):
         stamp = stamp_to_sec(msg.header.stamp)
         if self._future("joint state", stamp):
             return
-        self.q, self.qd = q, qd
+        self.q, self.qd, self.q_stamp = q, qd, stamp
 
     def on_velocity(self, msg: TwistWithCovarianceStamped) -> None:
         v = np.array([msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z])
@@ -234,7 +235,7 @@ class PlannerNode(Node):
         v_cam = (J @ self.qd)[:3]
         errors = self.task.input_errors
         try:
-            d = self.task.step(t, obs, self.q, self.v_platform, v_cam)
+            d = self.task.step(t, obs, self.q, self.v_platform, v_cam, q_stamp=self.q_stamp)
         except (InvalidInputError, ValueError) as exc:
             self.diag.error(f"planning failed: {exc}; crop aborted, nozzle closed")
             d = self.task.fail(t, str(exc))

@@ -229,12 +229,16 @@ class SprayTask:
             self._finish(f"aborted: planning failed ({reason})", t)
         return Decision(self.state, self.reason, crop_id, False, np.zeros(3), events=events)
 
-    def step(self, t: float, features: FeatureObservation | None, q, v_platform, v_camera=None) -> Decision:
+    def step(
+        self, t: float, features: FeatureObservation | None, q, v_platform, v_camera=None, q_stamp=None
+    ) -> Decision:
         """One decision for the frame at time t (s). v_platform: the platform's velocity over the ground in
-        base_link (from the scene camera); v_camera: the camera's current velocity in its frame (for the plan).
-        The twist returned is recorded for the latency prediction."""
+        base_link (from the scene camera); v_camera: the camera's current velocity in its frame (for the plan);
+        q_stamp: when q was measured (default t; a node plans on the latest joint state, which can be younger than
+        the frame). The twist returned is recorded for the latency prediction."""
         T_cam = self.robot_arm.camera_in_base(np.asarray(q, dtype=float))
-        self.approach.observe(t, T_cam, v_camera, v_platform)
+        # the camera's pose history is kept at the joints' own times: the delays are judged against it
+        self.approach.observe(t if q_stamp is None else float(q_stamp), T_cam, v_camera, v_platform)
         self.approach.image_delay = self.image_delays[0]
         d = self._step(t, self._checked(features), q, v_platform, v_camera)
         self.approach.record(t, T_cam[:3, :3] @ np.asarray(d.twist, dtype=float)[:3])
