@@ -97,11 +97,54 @@ def test_a_full_spray_releases_the_crop_as_sprayed(robot_arm):
     task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
     t, seen = 0.0, []
     while t < 0.5:
-        seen.append(task.step(t, matched_features(t), q, np.zeros(3)).state)
+        d = task.step(t, matched_features(t), q, np.zeros(3))
+        seen += [state for state, _, _ in d.events]
         t += PERIOD
     assert RELEASE in seen
     assert task.crops[1].outcome == "sprayed"
     assert [o[:2] for o in task.outcomes] == [(1, "sprayed")]
+
+
+def test_the_arm_turns_to_the_next_crop_as_the_spray_ends(robot_arm):
+    """A twist acts a latency after its frame, as the nozzle's closing does: the frames within `release_lead` of
+    the spray's end already send the rendezvous with the next crop, the nozzle still open; the frame the spray
+    ends on releases the crop and pre-positions for the next one, nozzle closed. Without a next crop the servo
+    goes on to the end (the arm stays on the leaf) and the task goes IDLE with a zero twist."""
+    q = spray_pose_q(robot_arm, 0.0)
+    R_cam = robot_arm.camera_in_base(q)[:3, :3]
+
+    def run(crops, **cfg):
+        task = make_task(robot_arm, converge_frames=1, spray_duration=0.2, **cfg)
+        task.update_crops(crops, 0.0)
+        t, log = 0.0, []
+        for _ in range(12):
+            d = task.step(t, matched_features(t), q, np.zeros(3))
+            log.append((t, d, R_cam @ np.asarray(d.twist)[:3]))
+            t += PERIOD
+        return task, log
+
+    task, log = run([(1, (0.0, ROW_Y, LEAF_Z), DIAMETER), (2, (0.25, ROW_Y, LEAF_Z), DIAMETER)], release_lead=0.05)
+    start = next(t for t, d, _ in log if d.state == SPRAY)
+    end = next(k for k, (_, d, _) in enumerate(log) if RELEASE in [s for s, _, _ in d.events])
+    for t, d, v in log[:end]:
+        if t < start:
+            continue
+        assert d.state == SPRAY and d.nozzle_open and d.crop_id == 1
+        if t + 0.05 < start + 0.2:  # on the leaf: the servo holds the nozzle over it (s = s*)
+            assert np.linalg.norm(v) < 0.02
+        else:  # on the way to crop 2, forward along the row
+            assert v[0] > 0.1 and v[0] > 3 * abs(v[1])
+    leads = [t for t, d, _ in log[:end] if d.state == SPRAY and t + 0.05 >= start + 0.2]
+    assert len(leads) == 2  # the frames 0.05 s before the end, the last at 0.033 s
+    _, d, v = log[end]
+    assert d.state == PREPOSITION and d.crop_id == 2 and not d.nozzle_open and v[0] > 0.1
+    assert task.crops[1].outcome == "sprayed"
+
+    task, log = run([(1, (0.0, ROW_Y, LEAF_Z), DIAMETER)], release_lead=0.05)
+    end = next(k for k, (_, d, _) in enumerate(log) if RELEASE in [s for s, _, _ in d.events])
+    assert all(np.linalg.norm(v) < 0.02 for _, d, v in log[: end + 1])
+    assert log[end][1].state == "IDLE" and not log[end][1].nozzle_open
+    assert task.crops[1].outcome == "sprayed"
 
 
 def test_a_spray_thrown_off_the_leaf_closes_the_nozzle_and_the_leaf_is_sprayed_anew(robot_arm):
@@ -116,21 +159,23 @@ def test_a_spray_thrown_off_the_leaf_closes_the_nozzle_and_the_leaf_is_sprayed_a
         task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
         if time_left is not None:  # the crop's time left in its window (the platform here stands still: inf)
             task.memory.time_left = lambda *args, **kwargs: time_left
-        t, log = 0.0, []
+        t, log, passed = 0.0, [], []
         for k in range(40):
             obs = matched_features(t)
             if k in jolt_frames:
                 obs = _shifted(obs, (0.0, 30.0, 0.0))
             d = task.step(t, obs, q, np.zeros(3))
             log.append((k, d.state, d.nozzle_open))
+            passed += [state for state, _, _ in d.events]
             assert d.nozzle_open == (d.state == SPRAY)
             t += PERIOD
+        task.passed = passed  # every state entered, the ones a frame passed through included
         return task, log
 
     task, log = run({3}, respray_px=20.0)
     assert [s for k, s, _ in log[:4]] == [SPRAY, SPRAY, SPRAY, TARGET]  # closed on the jolted frame itself
     assert not log[3][2]
-    assert log[4][1] == SPRAY and RELEASE in [s for _, s, _ in log]
+    assert log[4][1] == SPRAY and RELEASE in task.passed
     assert task.crops[1].outcome == "sprayed"
     # every spray interrupted while allowed (max_sprays 2: one re-spray), then the last one runs through its jolts
     task, log = run({3, 5, 7}, respray_px=20.0, max_sprays=2)

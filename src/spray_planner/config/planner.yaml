@@ -42,6 +42,7 @@ planner:
     max_features_age: 0.0666667  # features answering a frame older than this are not planned on, s (two frames)
     future_stamp_tolerance: 0.05  # a stamp may lie this far ahead of the node clock before the message is rejected, s
     handover_px: 20.0  # the rendezvous, aimed from the eye-in-hand view, goes on while the centroid is further than this from s*, px (0: the servo from the first whole view)
+    release_lead: 0.034  # the arm turns to the next crop this long before the spray ends (a twist acts a latency after its frame), s
     respray_px: 18.0  # during a spray, a centroid further than this from s* closes the nozzle and the leaf is sprayed anew, px (0: never)
     measure_latency: true  # the rendezvous predicts with the measured frame -> effect latency (`latency` until then)
     robot_geometry: ""  # robot.yaml to use (empty: spray_core's)

@@ -93,7 +93,7 @@ class Crops:
             return np.inf if x >= window[0] else -np.inf
         return (x - window[0]) / vx
 
-    def select(self, t: float, v_platform) -> CropMemory | None:
+    def select(self, t: float, v_platform, exclude: int | None = None) -> CropMemory | None:
         """The next crop to spray: of those still to do with at least `min_window_time` left in their window, the
         one with the smallest x (the first to pass under the arm); None if none."""
         best = None
@@ -101,7 +101,7 @@ class Crops:
             if self.by_id[cid].outcome is not None or self.time_left(self.by_id[cid], t, v_platform) < -5.0:
                 del self.by_id[cid]  # long gone: keep the memory bounded
         for crop in self.by_id.values():
-            if crop.outcome is not None:
+            if crop.outcome is not None or crop.crop_id == exclude:
                 continue
             left = self.time_left(crop, t, v_platform)
             if left < self.cfg.min_window_time:

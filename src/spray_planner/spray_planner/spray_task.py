@@ -502,7 +502,14 @@ class SprayTask:
         if f.t - self._spray_start >= self.cfg.spray_duration:
             self._enter(RELEASE, f"sprayed {self.cfg.spray_duration:.2f} s", f.t, f.events)
             self._finish("sprayed", f.t)
-            return self._decide(f, crop.crop_id, servoing=servoing)
+            # this frame's twist acts as the nozzle's closing does (the same latency): on the way to the next crop
+            return self._next_crop(f)
+        if f.t + self.cfg.release_lead >= self._spray_start + self.cfg.spray_duration:
+            # a twist of this frame acts only after the spray has ended, less the lead
+            nxt = self.memory.select(f.t, f.v_platform, exclude=crop.crop_id)
+            if nxt is not None:
+                twist = self.approach.twist(nxt, f.t, f.q, f.v_platform)
+                return Decision(self.state, self.reason, crop.crop_id, True, twist, servoing.s_star, events=f.events)
         return self._decide(f, crop.crop_id, servoing=servoing, nozzle_open=True)
 
     def _servo(self, f: _Frame, crop: CropMemory, s_star=None) -> _Servoing:

@@ -132,6 +132,16 @@ class TaskConfig:
         unit="px",
         range=(0.0, 500.0),
     )
+    # A twist acts a latency after its frame, the nozzle's closing too: the frame before the spray's end turns the
+    # arm to the next crop, which then leaves the leaf a frame before the nozzle closes (~1 mm at the arm's
+    # 1.8 m/s²). 61 against 57 of 100 leaves at 330-370 mm/s; two frames: 59, more sprays off the centroid
+    # (PLANNER_DECISIONS.md §9.14)
+    release_lead: float = setting(
+        0.034,
+        "the twist turns to the next crop this long before the spray ends (0: on the frame it ends)",
+        unit="s",
+        range=(0.0, 0.2),
+    )
     max_sprays: int = 3  # sprays per crop, the ones cut short by `respray_px` included
     # the measured latency (`measured_latency`, set by the shell: the frame -> command time plus the driver's
     # measured command -> effect delay) once there is one; `latency` until then
