@@ -332,14 +332,13 @@ def test_never_one_crop_on_two_arms_and_the_decisions_account_for_every_assignme
 
 
 # ------------------------------------------------------------------------------------------- the node's files
-def test_the_shipped_parameter_file_lists_exactly_the_node_settings():
+def test_the_shipped_parameter_file_is_valid_and_the_rules_defaults_are_the_planners():
     from spray_core.config import describe, from_values, params_file_values
     from spray_planner.config import CropSchedulerConfig
 
     path = PACKAGE / "config" / "crop_scheduler.yaml"
     values = params_file_values(path, "crop_scheduler")
-    declared = {s.name for s in describe(CropSchedulerConfig)}
-    assert set(values) == declared
+    # the file lists the node's own (tests/unit/test_config_files.py; the graph has the rest follow the planner's)
     from_values(CropSchedulerConfig, values, where=str(path))
     for s in describe(CropSchedulerConfig):
         assert s.description and "\n" not in s.description and len(s.text) < 200, s.name

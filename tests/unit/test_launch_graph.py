@@ -399,6 +399,57 @@ def test_node_parameter_values_merge_files_inline_parameters_and_ros_args_as_rcl
         node_parameter_values(g, "driver")
 
 
+def test_a_followed_parameter_starts_with_the_other_nodes_value(tmp_path):
+    """`follow`: the parameter takes the value the followed node starts with (its files, inline parameters and
+    --set overrides), as an inline parameter of its own; setting it too, naming no node or no parameter is an
+    error before anything starts."""
+    planner_file = tmp_path / "planner.yaml"
+    planner_file.write_text("planner:\n  ros__parameters: {accel: 1.2, duration: 0.5, margin: 0.05}\n")
+    nodes = [
+        mod("planner", params_files=[str(planner_file)], parameters={"margin": 0.07}),
+        mod(
+            "scheduler",
+            parameters={"own": 3},
+            follow={"arm_accel": "planner.accel", "spray": "planner.duration", "margin": "planner.margin"},
+        ),
+    ]
+    g = build_graph(graph(nodes), overrides=["planner.duration=0.8"])
+    values = node_parameter_values(g, "scheduler")
+    assert {k: values[k] for k in ("own", "arm_accel", "spray", "margin")} == {
+        "own": 3,
+        "arm_accel": 1.2,
+        "spray": 0.8,
+        "margin": 0.07,
+    }
+    with pytest.raises(LaunchError, match="parameter 'arm_accel' follows planner.accel .*set planner.accel instead"):
+        build_graph(graph(nodes), overrides=["scheduler.arm_accel=2.0"])
+    for follow, message in (
+        ({"x": "driver.accel"}, "follow names 'driver', which is no node"),
+        ({"x": "planner.no_such"}, "node 'planner' has no parameter 'no_such'"),
+        ({"x": "planner"}, "is not <node>.<parameter>"),
+    ):
+        with pytest.raises(LaunchError, match=message):
+            build_graph(graph([nodes[0], mod("scheduler", follow=follow)]))
+
+
+def test_the_crop_scheduler_reckons_with_the_planners_values():
+    """The shipped graph: what the crop scheduler reckons of the arms' moves is the planner's, --set included."""
+    from spray_eval import configuration
+
+    configs = configuration.resolve(
+        ["robot_geometry=robot_two_arms.yaml", "planner.rendezvous_accel=1.5", "planner.spray_duration=0.6"]
+    )
+    schedule, task = configs.crop_scheduler.schedule, configs.planner.task
+    assert (schedule.arm_accel, schedule.spray_duration) == (1.5, 0.6)
+    assert (schedule.min_window_time, schedule.arm_speed) == (task.min_window_time, task.preposition_speed)
+    assert (configs.crop_scheduler.joint_margin, configs.crop_scheduler.default_diameter) == (
+        task.joint_margin,
+        task.default_diameter,
+    )
+    with pytest.raises(LaunchError, match="set planner.rendezvous_accel instead"):
+        configuration.resolve(["robot_geometry=robot_two_arms.yaml", "crop_scheduler.arm_accel=1.5"])
+
+
 # ----------------------------------------------------------------------------------- shipped graph
 def test_shipped_spray_run_graph_is_valid_and_complete():
     raw = load_graph_file(SPRAY_RUN)

@@ -75,6 +75,28 @@ def test_exit_ends_run_node_finishing_ends_the_run_normally(tmp_path):
     assert "run directory (logs, generated params): " + str(tmp_path / "run") in out
 
 
+@pytest.mark.parametrize(("peers", "seen"), [([], "<unset>"), (["10.0.0.2", "10.0.0.3"], "10.0.0.2;10.0.0.3")])
+def test_the_nodes_discover_as_the_graph_file_says_whatever_the_launcher_inherited(tmp_path, monkeypatch, peers, seen):
+    """Secure by default: every node's discovery range and static peers are the graph file's. A ROS_STATIC_PEERS in
+    the launcher's environment (a shell set up for another robot) never reaches a node: with static_peers [] the
+    nodes have none, so nothing outside this computer is announced the graph."""
+    monkeypatch.setenv("ROS_STATIC_PEERS", "192.0.2.7")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
+    out_file = tmp_path / "env.txt"
+    body = (
+        "import os\n"
+        f"open({str(out_file)!r}, 'w').write(os.environ.get('ROS_STATIC_PEERS', '<unset>') + ' '"
+        " + os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])\n"
+    )
+    result, out, _ = supervise(
+        tmp_path,
+        [{"name": "node", "program": program(tmp_path, "env", body), "exit_ends_run": True}],
+        static_peers=peers,
+    )
+    assert result.code == 0, out
+    assert out_file.read_text() == f"{seen} LOCALHOST"
+
+
 def test_required_node_failure_stops_the_arm_and_reports_the_last_lines(tmp_path):
     crash = program(
         tmp_path, "crash", "for i in range(30):\n    print(f'line {i}', flush=True)\ntime.sleep(0.3)\nsys.exit(3)\n"

@@ -74,6 +74,7 @@ def stubs(monkeypatch):
         "Shutdown",
         "EmitEvent",
         "SetEnvironmentVariable",
+        "UnsetEnvironmentVariable",
     )
     _classes(launch.events.process, "SignalProcess")
     launch.events.matches_action = lambda action: ("matches", action)
@@ -280,6 +281,12 @@ def test_environment_and_fast_dds_profile(stubs, tmp_path, monkeypatch):
     assert env["ROS_DOMAIN_ID"] == "7" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     (prefix,) = package_prefixes("spray_core", {})
     assert env["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(prefix / "share/spray_core/config/fastdds_profile.xml")
+    # no static peers in the graph file: an inherited ROS_STATIC_PEERS is removed; with peers, those
+    assert "ROS_STATIC_PEERS" not in env
+    assert [a.args[0] for a in by_kind(actions, "UnsetEnvironmentVariable")] == ["ROS_STATIC_PEERS"]
+    _, actions = generate({"overrides": f"log_dir={tmp_path} static_peers=[10.0.0.2,10.0.0.3]"})
+    env = {a.args[0]: a.args[1] for a in by_kind(actions, "SetEnvironmentVariable")}
+    assert env["ROS_STATIC_PEERS"] == "10.0.0.2;10.0.0.3" and not by_kind(actions, "UnsetEnvironmentVariable")
 
 
 @pytest.mark.parametrize(

@@ -187,6 +187,15 @@ nodes:
     params_files: [pkg://spray_planner/config/crop_scheduler.yaml]
     parameters:
       robot_geometry: ${robot_geometry}
+    # what it reckons of the arms' moves is the planner's (one place: planner.yaml, --set planner.<name>=...)
+    follow:
+      spray_duration: planner.spray_duration
+      min_window_time: planner.min_window_time
+      arm_accel: planner.rendezvous_accel
+      arm_speed: planner.preposition_speed
+      joint_margin: planner.joint_margin
+      default_diameter: planner.default_diameter
+      taught_s_star_file: planner.taught_s_star_file
 
   # The live view (spray_live_view): the graph over the Foxglove WebSocket protocol, read-only (no client
   # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port). Off unless --set live_view=true; at the

@@ -39,6 +39,7 @@ A graph file:
         priority: {nice: -10}       # OS scheduling priority (see below); or {policy: fifo, priority: 10}
         config: spray_planner.config:PlannerConfig   # its typed configuration, when spray_launch.validation's
                                     # CONFIG_CLASSES does not know its program (parameters checked before start)
+        follow: {arm_accel: planner.rendezvous_accel}   # parameters that take another node's value (below)
 
 Containers (the project's component composition, rclpy has none): with `settings.compose` true (the default),
 the nodes naming the same `container` run as one process, `spray_launch.container`, each built from its
@@ -65,6 +66,11 @@ Overrides (`--set key=value`, value parsed as YAML): `mode=realtime`, `record=fa
 (settings); `simulator.required=false` (a node field); `planner.servo_gain=12`, the shorthand of
 `planner.parameters.servo_gain=12` (an inline parameter: any key after the node's name that is not a node field;
 dots nest, `scene_localizer.segmentation.scale=1`). A parameter named like a node field needs the long form.
+
+Followed parameters (`follow`: own name -> `<node>.<parameter>`): the parameter starts with the value the other node
+starts with (its params files, inline parameters and `--set` overrides: `node_parameter_values`), written as an
+inline parameter: a value two nodes must share (the crop scheduler plans with the planner's spray duration and
+braking) is set in one place. Setting a followed parameter itself is an error that names the one to set.
 
 The parameters a node starts with (`node_parameter_values`): its params files in order, then the generated params
 file with the inline parameters (and use_sim_time), then its `ros_args`, merged as rcl merges them. The closed loop
@@ -124,7 +130,9 @@ SETTINGS_DEFAULTS: dict = {
     # DDS discovery of every node (ROS_AUTOMATIC_DISCOVERY_RANGE): LOCALHOST keeps the graph on this computer
     # (secure by default); SUBNET for a robot of several computers, with their addresses in static_peers
     "discovery_range": "LOCALHOST",
-    "static_peers": [],  # ROS_STATIC_PEERS: the other computers (addresses or host names), [] to leave it unset
+    # ROS_STATIC_PEERS of every node: the other computers (addresses or host names); []: none (one the launcher
+    # inherited is removed, so the graph file alone says who else can discover the graph)
+    "static_peers": [],
 }
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 
@@ -152,6 +160,7 @@ NODE_KEYS = (
     "priority",
     "config",
     "per_arm",
+    "follow",
 )
 GRAPH_KEYS = ("settings", "nodes")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -187,6 +196,7 @@ class NodeSpec:
     config: str | None = None  # "module:Class" of its typed configuration (None: spray_launch.validation's registry)
     namespace: str = ""  # a per_arm node on a robot of several arms: the arm's ("/arm_rear"); "": the root
     ros_name: str = ""  # its ROS node name when it differs from `name` (per-arm copies: `planner` in /arm_rear)
+    follow: dict = field(default_factory=dict)  # own parameter -> (node, parameter) whose value it starts with
 
     @property
     def node_name(self) -> str:
@@ -391,6 +401,7 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
     variables["several_arms"] = len(arms) > 1
     variables["arm_namespaces"] = ",".join(f"/{a}" for a in arms if a)  # '' with one arm
     nodes, disabled, seen = [], [], set()
+    raw_nodes = {n.get("name"): n for n in nodes_raw if isinstance(n, dict)}
     for i, n in enumerate(nodes_raw):
         if not isinstance(n, dict):
             raise LaunchError(f"{where}: nodes[{i}] must be a mapping")
@@ -414,6 +425,7 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
             (nodes if spec.enabled else disabled).append(spec if spec.enabled else spec.name)
     if not nodes:
         raise LaunchError(f"{where}: every node is disabled")
+    _apply_follow(nodes, raw_nodes, variables, arms, settings, Path(source) if source is not None else None, where)
     _check_backend(settings["arm_backend"], nodes, where)
     names = {n.name for n in nodes} | set(disabled)
     for n in nodes:
@@ -569,8 +581,52 @@ def _node_spec(n: dict, variables: dict, label: str) -> NodeSpec:
         shutdown_timeout=_seconds_or_none(n, "shutdown_timeout", variables, label),
         priority=_priority(substitute(n.get("priority"), variables, label), label),
         config=_class_ref(n, "config", variables, label),
+        follow=_follow(n, params, label),
         **_composition(n, variables, label),
     )
+
+
+def _follow(n: dict, params: dict, label: str) -> dict:
+    """The node's `follow` mapping as {own parameter: (node, parameter)}; LaunchError for a malformed one, or for
+    a followed parameter also set inline (in the graph file or by --set)."""
+    raw = n.get("follow") or {}
+    if not isinstance(raw, dict):
+        raise LaunchError(f"{label}: follow must be a mapping parameter -> <node>.<parameter>")
+    out = {}
+    for own, ref in raw.items():
+        node, _, name = ref.partition(".") if isinstance(ref, str) else ("", "", "")
+        if not isinstance(own, str) or not _NAME_RE.match(node) or not name:
+            raise LaunchError(f"{label}: follow: {own!r}: {ref!r} is not <node>.<parameter>")
+        if own in params:
+            raise LaunchError(
+                f"{label}: parameter {own!r} follows {ref} (the graph's follow): set {ref} instead, both take it"
+            )
+        out[own] = (node, name)
+    return out
+
+
+def _apply_follow(nodes: list, raw_nodes: dict, variables: dict, arms, settings: dict, source, where: str) -> None:
+    """Each enabled node's followed parameters (`follow`) set inline to the values their nodes start with."""
+    started: dict = {}  # node -> its parameter values
+
+    def values_of(name: str, label: str) -> dict:
+        if name not in started:
+            if name not in raw_nodes:
+                raise LaunchError(f"{label}: follow names {name!r}, which is no node of the graph")
+            arm = arms[0]  # a per-arm node's copies differ in namespace only
+            spec = _node_spec(
+                raw_nodes[name], {**variables, "arm": arm, "arm_namespace": f"/{arm}" if arm else ""}, label
+            )
+            started[name] = node_parameter_values(Graph(settings, [spec], source), spec.name)
+        return started[name]
+
+    for spec in nodes:
+        label = f"{where}: node {spec.name!r}"
+        for own, (node, name) in spec.follow.items():
+            values = values_of(node, label)
+            if name not in values:
+                raise LaunchError(f"{label}: follow: {own!r}: node {node!r} has no parameter {name!r}")
+            spec.parameters[own] = copy.deepcopy(values[name])
 
 
 def _class_ref(n: dict, key: str, variables: dict, label: str) -> str | None:

@@ -256,8 +256,11 @@ class _Builder:
             # the graph file's range (LOCALHOST by default; a robot of several computers sets SUBNET and its peers)
             la.actions.SetEnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", self.s["discovery_range"]),
         ]
+        # the graph file's peers and no others: one inherited from the shell that launched is dropped
         if self.s["static_peers"]:
             env.append(la.actions.SetEnvironmentVariable("ROS_STATIC_PEERS", ";".join(self.s["static_peers"])))
+        else:
+            env.append(la.actions.UnsetEnvironmentVariable("ROS_STATIC_PEERS"))
         profile = fastdds_profile()
         if profile:
             env.append(la.actions.SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", profile))

@@ -312,13 +312,13 @@ class Supervisor:
 
     # ---------------------------------------------------------------------------------------- start
     def _env(self, extra: dict) -> dict:
-        # discovery as the graph file says (LOCALHOST by default: nothing beyond this computer), peers if given
-        peers = ";".join(self.s["static_peers"]) or None
+        # discovery as the graph file says (LOCALHOST by default: nothing beyond this computer), its peers and no
+        # others: a ROS_STATIC_PEERS the launcher inherited is dropped (None removes it)
         env = child_env(
             domain_id=self.s["domain_id"],
             localhost=False,
             ROS_AUTOMATIC_DISCOVERY_RANGE=self.s["discovery_range"],
-            **({"ROS_STATIC_PEERS": peers} if peers else {}),
+            ROS_STATIC_PEERS=";".join(self.s["static_peers"]) or None,
         )
         env.setdefault("PYTHONUNBUFFERED", "1")  # log lines as they come, not at exit
         env.update(extra)
