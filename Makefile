@@ -27,7 +27,7 @@ spray-run: setup
 bench: setup
 	$(RUN) python -m spray_eval.benchmark --out $(OUT)/bench
 
-# What each term of the improved method buys: six methods, a gain sweep, conditions (docs/RESULTS.md §8; ~20 min).
+# What each term of the improved method buys: six methods, a gain sweep, conditions (docs/RESULTS.md §8; 12-20 min).
 ablation: setup
 	$(RUN) python -m spray_eval.ablation --leaves 6 --gains 6,10,16 --sweep-runs 1 --runs 4 --condition-runs 2 \
 		--out $(OUT)/ablation $(ABLATION_ARGS)
