@@ -300,17 +300,24 @@ def read_topics(bag_path: Path, classes: dict) -> dict:
     return out
 
 
-def by_stamp(msgs, unique: bool = True) -> dict:
+def by_stamp(msgs, unique: bool = True, last: bool = False) -> dict:
     """stamp ns -> message; a stamp must not repeat (unique=False: the first one wins; the planner's last word at
-    shutdown, a zero twist stamped with its clock, may repeat the last frame's stamp)."""
+    shutdown, a zero twist stamped with its clock, may repeat the last frame's stamp; last=True: the last one)."""
     out = {}
     for msg in msgs:
         s = stamp_to_ns(msg.header.stamp)
         if s in out:
             assert not unique, f"two messages stamped {s * 1e-9:.4f} s"
-            continue
+            if not last:
+                continue
         out[s] = msg
     return out
+
+
+def frame_states(msgs) -> dict:
+    """stamp ns -> the frame's task state: the planner publishes the states a step passed through first (a RELEASE
+    or an ABORT, then the next crop's PREPOSITION), all with the frame's stamp, and the frame's own state last."""
+    return by_stamp(msgs, unique=False, last=True)
 
 
 # ------------------------------------------------------------------------------------------------ the replay
@@ -708,7 +715,7 @@ def compare_replay(run_dir: Path, tmp_path: Path) -> None:
         by_stamp(got[topics.ROOT.TWIST_CMD]),
     )
     assert set(window) <= set(live_t) and set(image_stamps) <= set(rep_t)
-    live_s, rep_s = by_stamp(m for _, m in rec[topics.ROOT.TASK_STATE]), by_stamp(got[topics.ROOT.TASK_STATE])
+    live_s, rep_s = frame_states(m for _, m in rec[topics.ROOT.TASK_STATE]), frame_states(got[topics.ROOT.TASK_STATE])
     assert set(window) <= set(live_s) and set(image_stamps) <= set(rep_s)
     plan_stamps = (
         [stamp_to_ns(m.header.stamp) for _, m in rec[topics.ROOT.PATH]],
