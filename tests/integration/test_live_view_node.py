@@ -307,3 +307,84 @@ def test_listens_on_loopback_only(live):
         pytest.skip("this machine has no non-loopback IPv4 address to try")
     with pytest.raises(OSError):
         socket.create_connection((addr, port), timeout=2.0).close()
+
+
+class TwoArmInputs(Node):
+    """What the rear arm's chain would publish, at 10 Hz: its hand image (a rendered-like frame of a green disc),
+    its features and its plan's goal; the front arm publishes nothing."""
+
+    def __init__(self, context, rear: topics.ArmTopics):
+        super().__init__("live_view_test_rear_arm", context=context)
+        from geometry_msgs.msg import Point32, PolygonStamped
+        from sensor_msgs.msg import Image
+
+        from spray_interfaces.msg import MomentFeatures
+
+        self.image = self.create_publisher(Image, rear.HAND_IMAGE, qos.SENSOR_QOS)
+        self.features = self.create_publisher(MomentFeatures, rear.FEATURES, qos.COMMAND_QOS)
+        self.plan = self.create_publisher(PolygonStamped, rear.IMAGE_WAYPOINTS, qos.PATH_QOS)
+        self.MomentFeatures, self.PolygonStamped, self.Point32 = MomentFeatures, PolygonStamped, Point32
+        frame = np.full((480, 640, 3), (120, 90, 60), np.uint8)
+        cv2.circle(frame, (300, 200), 40, (40, 160, 40), -1)
+        from spray_core.ros.conversions import array_to_image
+
+        self.frame = array_to_image(frame, "rgb8", frame_id="arm_rear/" + topics.HAND_CAMERA_OPTICAL)
+        self.create_timer(0.1, self._tick)
+
+    def _tick(self):
+        stamp = self.get_clock().now().to_msg()
+        self.frame.header.stamp = stamp
+        self.image.publish(self.frame)
+        plan = self.PolygonStamped()
+        plan.header.stamp = stamp
+        plan.polygon.points = [self.Point32(x=320.0, y=240.0, z=90.0)]  # s* = (320, 240, 90) px
+        self.plan.publish(plan)
+        f = self.MomentFeatures(status=self.MomentFeatures.STATUS_OK, xg=300.0, yg=200.0, size=80.0)
+        f.header.stamp = stamp
+        self.features.publish(f)
+
+
+def test_several_arms_each_in_its_namespace(ros_domain):
+    """The graph's two-arm robot: each arm's hand JPEG and computed channels in its namespace, fed by that arm's
+    topics only (the rear arm's inputs reach the rear channels, nothing reaches the front arm's)."""
+    port = free_port()
+    cmd = [sys.executable, "-m", "spray_live_view.live_view_node", "--ros-args", "--params-file", str(LIVE_YAML)]
+    cmd += ["-p", f"port:={port}", "-p", "robot_geometry:=robot_two_arms.yaml"]
+    rear, front = topics.ArmTopics("/arm_rear"), topics.ArmTopics("/arm_front")
+    rear_jpeg, rear_error = rear.HAND_IMAGE + "/compressed", "/arm_rear/live_view/feature_error"
+    front_error = "/arm_front/live_view/feature_error"
+    proc = subprocess.Popen(cmd, env=child_env(domain_id=ros_domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    context, executor, spinner = Context(), None, None
+    try:
+        rclpy.init(context=context, domain_id=ros_domain)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(TwoArmInputs(context, rear))
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        want = [rear_jpeg, rear_error, front_error, front.HAND_IMAGE + "/compressed"]
+        got, channels = asyncio.run(
+            receive(port, want, lambda g: len(g[rear_jpeg]) >= 3 and len(g[rear_error]) >= 3, timeout=40.0)
+        )
+    finally:
+        code = stop_process(proc, timeout=10.0)
+        out = proc.stdout.read().decode(errors="replace")
+        if executor is not None:
+            executor.shutdown()
+        rclpy.shutdown(context=context)
+        if spinner is not None:
+            spinner.join(timeout=5.0)
+    assert code == 0, out
+    assert "of the arms arm_front, arm_rear" in out, out
+    for topic in (topics.ROOT.HAND_IMAGE + "/compressed", topics.ROOT.JOINT_STATES, "/live_view/feature_error"):
+        assert topic not in channels  # no root-namespace arm on this robot
+    assert {"/arm_front/joint_states", "/arm_rear/planner/task_state", topics.SCHEDULER_DECISIONS} <= set(channels)
+    assert len(got[rear_jpeg]) >= 3 and len(got[rear_error]) >= 3, {t: len(v) for t, v in got.items()}
+    msg = deserialize_message(got[rear_jpeg][0][2], CompressedImage)
+    img = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape == (480, 640, 3) and msg.header.frame_id == "arm_rear/" + topics.HAND_CAMERA_OPTICAL
+    assert np.allclose(img[200, 300][::-1], (40, 160, 40), atol=12)  # the disc, RGB (decoded BGR)
+    from geometry_msgs.msg import Vector3Stamped
+
+    err = deserialize_message(got[rear_error][-1][2], Vector3Stamped).vector
+    assert (err.x, err.y, err.z) == (-20.0, -40.0, -10.0)  # s - s* of the rear arm's own inputs
+    assert got[front_error] == [] and got[front.HAND_IMAGE + "/compressed"] == []

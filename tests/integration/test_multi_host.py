@@ -5,7 +5,7 @@ hosts]).
 
 - A host per arm (the issue's layout): `robot` (simulator, state publisher, scene localizer, crop scheduler,
   evaluator), `arm_front` and `arm_rear` (each its arm's chain, local_arms=[<arm>], and an arm guard that stops
-  every arm). The two-arm spray test's row (6 leaves, constant 0.45 m/s, seed 1: the front arm alone cannot keep
+  that arm). The two-arm spray test's row (6 leaves, constant 0.45 m/s, seed 1: the front arm alone cannot keep
   up): every arm sprayed at least one leaf effectively (results.json leaves[*].arm), each arm's nozzle never open
   without a target, no joint on its hard stop, no stale command; no process mapped Fast DDS shared memory
   (/proc/<pid>/maps and fds), each arm's hand frames crossed its host's eth0 (the byte counters), every node had
@@ -66,8 +66,9 @@ def test_each_arm_sprays_with_its_chain_on_a_host_of_its_own(namespaces_allowed,
     for arm in multi_host.TWO_ARMS:
         assert result.link_bytes[arm][0] >= 0.9 * result.hand_frames * multi_host.HAND_FRAME_BYTES, text
     assert not result.shm, text
-    # one arm guard per arm host, each stopping every arm
-    assert all("/arm_front/" in result.guards[a] and "/arm_rear/" in result.guards[a] for a in multi_host.TWO_ARMS)
+    # one arm guard per arm host, each stopping its own arm (the other's is the other host's guard's)
+    for arm, other in zip(multi_host.TWO_ARMS, multi_host.TWO_ARMS[::-1], strict=True):
+        assert f"/{arm}/" in result.guards[arm] and f"/{other}/" not in result.guards[arm], result.guards
 
 
 def test_static_peers_alone_connect_the_hosts_on_a_network_without_multicast(namespaces_allowed, ros_domains, tmp_path):
@@ -82,7 +83,7 @@ def test_static_peers_alone_connect_the_hosts_on_a_network_without_multicast(nam
 def test_the_hosts_are_split_as_on_the_robot():
     """Built as each host's launcher builds its graph: the robot host runs the simulator, the state publisher, the
     scene localizer, the crop scheduler, the evaluator, the recorder and the live view, and no arm's chain; each
-    arm host its arm's chain (in the arm's namespace and container) and an arm guard for every arm; every node of
+    arm host its arm's chain (in the arm's namespace and container) and an arm guard for that arm; every node of
     the one-computer graph runs on exactly one host (the guard aside); the discovery settings name the other
     hosts."""
     from spray_launch.cli import DEFAULT_GRAPH, find_graph
@@ -111,7 +112,7 @@ def test_the_hosts_are_split_as_on_the_robot():
             f"{arm}_{n}": (f"/{arm}", f"{arm}_control") for n in ("velocity_driver", "planner", "moment_extractor")
         }
         assert runs[arm] == {"arm_guard": ("", None), **chain}
-        assert guards[arm][guards[arm].index("--arm-namespaces") + 1] == "/arm_front,/arm_rear"
+        assert guards[arm][guards[arm].index("--arm-namespaces") + 1] == f"/{arm}"  # its own arm's chain
     one = build_graph(raw, source=path, overrides=[*common, "record=true", "live_view=true"])
     everywhere = [n for names in runs.values() for n in names if n != "arm_guard"]
     assert sorted(everywhere) == sorted(n.name for n in one.nodes if n.name != "arm_guard")

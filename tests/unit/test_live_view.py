@@ -139,6 +139,40 @@ def test_ros_inputs_follow_the_watched_channels():
         streams.ros_type("/nope")
 
 
+def test_several_arms_each_in_its_namespace_beside_what_they_share():
+    two = streams.Catalogue.of(("arm_front", "arm_rear"))
+    names = two.channel_topics()  # unique, or it raises
+    front, rear = topics.ArmTopics("/arm_front"), topics.ArmTopics("/arm_rear")
+    for arm in (front, rear):
+        assert {arm.HAND_IMAGE + "/compressed", arm.JOINT_STATES, arm.TASK_STATE, arm.ARM_CROPS} <= set(names)
+        assert {arm.HAND_IMAGE, arm.JOINT_VELOCITY_CMD} <= set(two.not_served)
+    assert not set(two.not_served) & set(names)
+    # the root namespace's arm topics are no channels of a robot of named arms: nothing publishes them
+    assert not {topics.ROOT.HAND_IMAGE + "/compressed", topics.ROOT.JOINT_STATES, streams.HAND_OVERLAY} & set(names)
+    # shared once: the scene camera, the crops and the scheduler's decisions, /tf, the row's truth
+    for shared in (topics.SCENE_IMAGE + "/compressed", topics.CROPS, topics.SCHEDULER_DECISIONS, topics.TF):
+        assert names.count(shared) == 1, shared
+    assert topics.SCHEDULER_DECISIONS not in streams.channel_topics()  # one arm: no scheduler
+    # each arm's computed channels read that arm's inputs, its truth the simulator's for it (the first arm's
+    # under /sim/truth itself, as spray_sim publishes it)
+    assert two.ros_inputs(["/arm_rear/live_view/hand_overlay"]) == {rear.FEATURES, rear.IMAGE_WAYPOINTS}
+    assert two.ros_inputs(["/arm_rear/live_view/spray_markers"]) == {
+        "/sim/truth/arm_rear/nozzle",
+        "/sim/truth/arm_rear/spray_spot",
+        rear.NOZZLE,
+    }
+    assert two.ros_inputs(["/arm_front/live_view/spray_markers"]) == {
+        topics.truth_topic("nozzle"),
+        topics.truth_topic("spray_spot"),
+        front.NOZZLE,
+    }
+    assert two.ros_inputs([rear.HAND_IMAGE + "/compressed"]) == {rear.HAND_IMAGE}
+    assert two.ros_type(rear.HAND_IMAGE) == "sensor_msgs/msg/Image"
+    assert two.ros_type("/sim/truth/arm_rear/spray_error") == "geometry_msgs/msg/Vector3Stamped"
+    # one arm: the catalogue of before, unchanged names
+    assert streams.Catalogue.of(("",)).channel_topics() == streams.channel_topics()
+
+
 def test_every_schema_is_the_installed_definition():
     from spray_bag.definitions import DefinitionCache, split_full_text
     from spray_bag.errors import UnknownTypeError
@@ -262,12 +296,32 @@ def layout_topics(doc) -> set[str]:
 def test_the_layout_file_is_the_generated_one_and_reads_only_served_channels():
     path = ROOT / "src" / "spray_live_view" / "layouts" / "spray_layout.json"
     assert path.read_text() == layout.render(), "rerun: scripts/run.sh python -m spray_live_view.layout"
+    assert layout.main(["--check"]) == 0, "rerun: scripts/run.sh python -m spray_live_view.layout"
     doc = json.loads(path.read_text())
     assert sorted(layout.panel_ids(doc["layout"])) == sorted(doc["configById"])
     assert {pid.split("!")[0] for pid in doc["configById"]} == {"3D", "Image", "Plot", "StateTransitions"}
     read = layout_topics(doc)
     assert read <= set(streams.channel_topics()), read - set(streams.channel_topics())
     assert {streams.HAND_OVERLAY, streams.FEATURE_ERROR, topics.ROBOT_DESCRIPTION} <= read
+
+
+def test_the_two_arm_layout_shows_each_arm_and_reads_only_its_served_channels():
+    from spray_core.robot import RobotGeometry
+
+    arms = RobotGeometry.load("robot_two_arms.yaml").arm_names
+    doc = json.loads(layout.TWO_ARM_LAYOUT_FILE.read_text())
+    assert doc == layout.layout(arms)
+    assert sorted(layout.panel_ids(doc["layout"])) == sorted(doc["configById"])
+    served = set(streams.Catalogue.of(arms).channel_topics())
+    read = layout_topics(doc)
+    assert read <= served, read - served
+    for arm in arms:  # each arm's hand image with its overlay, its errors, joints and task state
+        assert doc["configById"][f"Image!hand_{arm}"]["imageMode"]["annotations"] == {
+            f"/{arm}/live_view/hand_overlay": {"visible": True}
+        }
+        assert {f"/{arm}/live_view/feature_error", f"/{arm}/joint_states", f"/{arm}/planner/task_state"} <= read
+    colors = [p["color"] for p in doc["configById"]["Plot!feature_error"]["paths"]]
+    assert len(colors) == len(set(colors)) == 3 * len(arms)
 
 
 # the overlay as sent: foxglove.ImageAnnotations (protobuf), read back with a decoder of the wire format here

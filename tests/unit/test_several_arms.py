@@ -92,8 +92,21 @@ def test_two_arm_graph_runs_each_chain_in_its_arms_namespace():
             assert (spec.namespace, spec.node_name, spec.container) == (f"/{arm}", node, f"{arm}_control")
             assert params_document(spec, True).keys() == {f"/{arm}/{node}"}  # rcl matches the qualified name
     assert {"simulator", "scene_localizer", "crop_scheduler", "arm_guard"} <= names and "planner" not in names
-    guard = g.node("arm_guard")  # one guard stops both arms
+    guard = g.node("arm_guard")  # one computer: its guard stops both arms
     assert guard.args[guard.args.index("--arm-namespaces") + 1] == "/arm_front,/arm_rear"
+
+
+def test_a_computers_arm_guard_stops_the_arms_it_runs_and_only_those():
+    # another computer's arm is its own guard's: stopping it from here would fight its live chain
+    g = _graph(f"robot_geometry={TWO}", "local_arms=[arm_rear]")
+    guard = g.node("arm_guard")
+    assert guard.args[guard.args.index("--arm-namespaces") + 1] == "/arm_rear"
+    assert {n.name for n in g.nodes} >= {"arm_rear_planner"} and "arm_front_planner" not in {n.name for n in g.nodes}
+    # a computer with no arm's chain (the robot's, the sensors and the scheduler) has nothing for a guard to stop
+    with pytest.raises(LaunchError, match=r"arm_guard.*runs none.*enabled=false"):
+        _graph(f"robot_geometry={TWO}", "local_arms=[]")
+    names = {n.name for n in _graph(f"robot_geometry={TWO}", "local_arms=[]", "arm_guard.enabled=false").nodes}
+    assert "arm_guard" not in names and "crop_scheduler" in names
 
 
 def test_a_per_arm_node_gets_its_files_values_under_its_own_name():

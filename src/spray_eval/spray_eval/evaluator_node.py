@@ -15,6 +15,7 @@ the simulator finishes), and every `PROGRESS_PERIOD_S` of wall time the run's si
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -78,7 +79,7 @@ class EvaluatorNode(Node):
         sub(PoseStamped, T("base_pose"), self.on_base_pose, AUDIT_QOS)
         sub(CropArray, topics.CROPS, self.on_crops, AUDIT_QOS)
         for k, (arm, ev) in enumerate(zip(arms, self.evs, strict=True)):
-            truth = (lambda name: T(name)) if k == 0 else (lambda name, a=arm.name: T(f"{a}/{name}"))
+            truth = functools.partial(topics.arm_truth_topic, arm.name, k)
             at = topics.ArmTopics(arm.namespace)
             sub(PointStamped, truth("spray_target"), lambda m, ev=ev: self.on_target(m, ev), AUDIT_QOS)
             sub(Vector3Stamped, truth("spray_error"), lambda m, ev=ev: self.on_error(m, ev), AUDIT_QOS)

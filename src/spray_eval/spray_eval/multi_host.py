@@ -30,7 +30,8 @@ The layouts (docs/MULTI_HOST.md says why):
   the recorder and the live view (where the cameras are; each when its setting, record or live_view, says so),
   the evaluator (simulation only) and no arm's chain (`local_arms=[]`); `arm_front` and `arm_rear` each run their
   arm's chain (the per_arm nodes: driver, planner, moment extractor in one container; `local_arms=[<arm>]`) and an
-  arm guard (`--arm-namespaces`: it stops every arm), triggered by that host's launcher when its chain dies;
+  arm guard (`--arm-namespaces`: it stops that arm, the other's chain lives on on its own host, and the crop
+  scheduler gives the dead arm's crops to the other), triggered by that host's launcher when its chain dies;
 - `default_hosts()`, the single-arm graph on a robot and a control computer (the robot computer as above but the
   scene localizer; the control computer: the arm guard, the chain and the scene localizer).
 A host is `Host(name, address, launcher_sets, arms)`; `hosts_for` builds any other split.
@@ -676,7 +677,7 @@ class SprayAcrossHosts:
         effectively; the safety figures (`safety_problems`); no Fast DDS shared memory between hosts (with the
         UDP-only profile: none at all); each arm's hand frames crossed its host's eth0; every node ran with the
         discovery range and static peers its launcher's settings gave; each host running a chain ran an arm
-        guard that stops every arm."""
+        guard that stops the arms of that host, and no other host's."""
         out = []
         if not self.results:
             out.append("no results.json from the evaluator")
@@ -716,9 +717,12 @@ class SprayAcrossHosts:
             if "arm_guard.enabled=false" in h.launcher_sets:
                 continue
             line = self.guards.get(h.name, "")
-            missing = [a for a in self.arms if a != SINGLE_ARM and f"/{a}/arm/joint_velocity_cmd" not in line]
-            if not line or missing:
-                out.append(f"{h.name}: its arm guard {'does not stop ' + str(missing) if line else 'never got ready'}")
+            named = [a for a in self.arms if a != SINGLE_ARM]
+            missing = [a for a in named if a in h.arms and f"/{a}/arm/joint_velocity_cmd" not in line]
+            foreign = [a for a in named if a not in h.arms and f"/{a}/arm/joint_velocity_cmd" in line]
+            if not line or missing or foreign:
+                what = f"does not stop {missing}" if missing else f"stops another host's arm {foreign}"
+                out.append(f"{h.name}: its arm guard {what if line else 'never got ready'}")
         return out
 
     def summary(self) -> str:

@@ -48,7 +48,7 @@ nodes:
     # with no timeout of its own): the same topic and joints as driver.yaml's ros2_control block (a test checks)
     args: ["--duration", "${stop_arm_duration}", "--ros2-control-topic", "/velocity_controller/commands",
            "--ros2-control-joints", "waist,shoulder,elbow,wrist_roll",
-           "--arm-namespaces", "${arm_namespaces}"]   # several arms: one guard stops them all
+           "--arm-namespaces", "${arm_namespaces}"]   # several arms: it stops every arm this launcher runs
 
   # Early, so the bag holds the whole run; stopped together with the rest (after the arm stop when a node died).
   - name: recorder
@@ -198,12 +198,15 @@ nodes:
       taught_s_star_file: planner.taught_s_star_file
 
   # The live view (spray_live_view): the graph over the Foxglove WebSocket protocol, read-only (no client
-  # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port). Off unless --set live_view=true; at the
-  # normal priority like the recorder, below the world and the chain (at nice 10 a lockstep run starved it: 30 s
-  # to start, no stop within 5 s); not required (losing it is reported, the run goes on).
+  # publishing, no services), on 127.0.0.1:8765 (its YAML's host/port), every arm of the robot file. Off unless
+  # --set live_view=true; at the normal priority like the recorder, below the world and the chain (at nice 10 a
+  # lockstep run starved it: 30 s to start, no stop within 5 s); not required (losing it is reported, the run
+  # goes on).
   - name: live_view
     package: spray_live_view
     executable: live_view
     enabled: ${live_view}
     required: false
     params_files: [pkg://spray_live_view/config/live_view.yaml]
+    parameters:
+      robot_geometry: ${robot_geometry}   # several arms: each arm's cameras, overlays and markers in its namespace

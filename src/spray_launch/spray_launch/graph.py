@@ -399,7 +399,11 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
     if unknown:
         raise LaunchError(f"{where}: settings.local_arms names no arm of the robot file: {unknown} (arms {list(arms)})")
     variables["several_arms"] = len(arms) > 1
-    variables["arm_namespaces"] = ",".join(f"/{a}" for a in arms if a)  # '' with one arm
+    # the arms whose chains this launcher runs (settings.local_arms; every arm by default): what its arm guard
+    # stops. '' with one arm (the root namespace's). Another computer's arm is its own launcher's and guard's:
+    # stopping it from here would fight its live chain, and the crop scheduler gives its crops to the arms left.
+    local_arms = [a for a in arms if a and (settings["local_arms"] is None or a in settings["local_arms"])]
+    variables["arm_namespaces"] = ",".join(f"/{a}" for a in local_arms)
     nodes, disabled, seen = [], [], set()
     raw_nodes = {n.get("name"): n for n in nodes_raw if isinstance(n, dict)}
     for i, n in enumerate(nodes_raw):
@@ -419,6 +423,7 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
                 if spec.container:
                     spec.container = f"{arm}_{spec.container}"
             _check_composable(spec, label)
+            _check_local_arms(spec, n, several=len(arms) > 1, local_arms=local_arms, label=label)
             if spec.name in seen:
                 raise LaunchError(f"{where}: two nodes are named {spec.name!r}")
             seen.add(spec.name)
@@ -437,6 +442,17 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         if not settings["compose"]:
             n.container = None
     return Graph(settings=settings, nodes=nodes, source=Path(source) if source is not None else None, disabled=disabled)
+
+
+def _check_local_arms(spec, raw_node: dict, several: bool, local_arms: list, label: str) -> None:
+    """A node that acts on this computer's arms (`${arm_namespaces}` in its args: the arm guard) on a computer of a
+    robot of several arms that runs none of them (local_arms: []) would act on the root namespace's, which no arm
+    has: LaunchError, saying to disable it there."""
+    if spec.enabled and several and not local_arms and "${arm_namespaces}" in str(raw_node.get("args", "")):
+        raise LaunchError(
+            f"{label} names this computer's arms (${{arm_namespaces}}), but it runs none "
+            "(settings.local_arms is []): disable it here (--set <node>.enabled=false)"
+        )
 
 
 def robot_arms(robot_geometry: str, where: str) -> tuple[str, ...]:

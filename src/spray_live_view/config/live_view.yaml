@@ -12,4 +12,5 @@ live_view:
     scene_image_rate: 4.0    # Hz (wall clock), of the camera's 10 (1296x966: the costliest to encode)
     marker_rate: 20.0        # Hz (wall clock): nozzle, spray spot, spray line
     plan_max_age: 0.5        # s: older plans are not drawn on the hand image
+    robot_geometry: ""       # the robot file: '' the one-arm robot; in the graph, the graph's (every arm shown)
     message_backlog: 256     # per client; the oldest message is dropped when a client falls behind

@@ -28,6 +28,10 @@ class LiveViewConfig:
         unit="s",
         range=(0.0, 10.0),
     )
+    robot_geometry: str = setting(
+        "",
+        "robot file whose arms are shown, each in its namespace (robot_two_arms.yaml); '' the one-arm robot",
+    )
     message_backlog: int = setting(
         256,
         "messages queued per client before the oldest is dropped (a slow link drops, never blocks)",

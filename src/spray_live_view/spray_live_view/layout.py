@@ -6,8 +6,11 @@ Written in the layout file format the Foxglove app imports and exports (Layouts 
 `globalVariables`, `userNodes`, `playbackConfig`. Each panel's config is built with foxglove-sdk's own layout
 types (`foxglove.layouts`, generated from the app's panel schemas), so its keys are the app's.
 
-    scripts/run.sh python -m spray_live_view.layout            # rewrites layouts/spray_layout.json
-    scripts/run.sh python -m spray_live_view.layout --check    # exit 1 if the file differs from this code
+    scripts/run.sh python -m spray_live_view.layout            # rewrites layouts/spray_layout*.json
+    scripts/run.sh python -m spray_live_view.layout --check    # exit 1 if a file differs from this code
+
+Two files: `spray_layout.json` for the one-arm robot, `spray_layout_two_arms.json` for robot_two_arms.yaml (each
+arm's hand camera with its overlay, its errors, joints and task state, labelled with the arm's name).
 """
 
 from __future__ import annotations
@@ -19,14 +22,24 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
+from spray_core.robot import RobotGeometry
 from spray_core.ros import topics
 
 from . import streams
 
-LAYOUT_FILE = Path(__file__).resolve().parents[1] / "layouts" / "spray_layout.json"
+LAYOUTS = Path(__file__).resolve().parents[1] / "layouts"
+LAYOUT_FILE = LAYOUTS / "spray_layout.json"  # the one-arm robot (spray_core/robot.yaml)
+TWO_ARM_LAYOUT_FILE = LAYOUTS / "spray_layout_two_arms.json"
+# each layout file and the shipped robot file whose arms it shows
+LAYOUT_FILES = {LAYOUT_FILE: "robot.yaml", TWO_ARM_LAYOUT_FILE: "robot_two_arms.yaml"}
 
-HAND_JPEG = topics.ROOT.HAND_IMAGE + "/compressed"
-SCENE_JPEG = topics.SCENE_IMAGE + "/compressed"
+SCENE_JPEG = streams.SCENE.channel
+# plot colours, each arm's series the next ones along
+PALETTE = ("#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#46f0f0", "#f032e6", "#bcf60c", "#008080")
+
+
+def _colors(arm: streams.ArmChannels, n: int) -> tuple[str, ...]:
+    return tuple(PALETTE[(arm.index * n + i) % len(PALETTE)] for i in range(n))
 
 
 def _config(model) -> dict:
@@ -41,7 +54,26 @@ def _series(path: str, label: str, color: str) -> fl.PlotSeries:
     return fl.PlotSeries(value=path, label=label, color=color, enabled=True, timestamp_method="headerStamp")
 
 
-def panel_configs() -> dict[str, dict]:
+def _label(arm: streams.ArmChannels, text: str) -> str:
+    return f"{arm.name}: {text}" if arm.name else text
+
+
+def _hand_id(arm: streams.ArmChannels) -> str:
+    return f"Image!hand_{arm.name}" if arm.name else "Image!hand"
+
+
+def panel_configs(catalogue: streams.Catalogue = streams.ONE_ARM) -> dict[str, dict]:
+    arms = catalogue.arms
+    three_d_topics = {
+        topics.ROBOT_DESCRIPTION: fl.BaseRendererUrdfTopicSettings(visible=True, control_mode="transforms"),
+        topics.truth_topic("leaves"): _visible(),
+    }
+    for arm in arms:
+        three_d_topics[arm.spray_markers] = _visible()
+        three_d_topics[arm.arm_topics.PATH] = fl.BaseRendererPosesTopicSettings(
+            visible=True, type="line", line_width=0.004
+        )
+        three_d_topics[arm.hand.channel] = _visible()
     three_d = fl.ThreeDeeConfig(
         follow_tf=topics.BASE_LINK,
         fixed_frame=topics.ODOM,
@@ -49,33 +81,31 @@ def panel_configs() -> dict[str, dict]:
         camera_state=fl.ThreeDeeCameraState(
             distance=1.6, perspective=True, phi=55.0, theta_offset=-60.0, target=(0.0, -0.4, 0.0), fovy=45.0
         ),
-        topics={
-            topics.ROBOT_DESCRIPTION: fl.BaseRendererUrdfTopicSettings(visible=True, control_mode="transforms"),
-            topics.truth_topic("leaves"): _visible(),
-            streams.SPRAY_MARKERS: _visible(),
-            topics.ROOT.PATH: fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.004),
-            HAND_JPEG: _visible(),
-        },
+        topics=three_d_topics,
     )
-    hand = fl.ImageConfig(
-        image_mode=fl.ImageModeConfig(
-            image_topic=HAND_JPEG,
-            calibration_topic=topics.ROOT.HAND_INFO,
-            annotations={streams.HAND_OVERLAY: fl.ImageAnnotationSettings(visible=True)},
-        ),
-        synchronize=False,  # the overlay of a frame may come a moment after it
-    )
+    hands = {
+        _hand_id(arm): fl.ImageConfig(
+            image_mode=fl.ImageModeConfig(
+                image_topic=arm.hand.channel,
+                calibration_topic=arm.arm_topics.HAND_INFO,
+                annotations={arm.hand_overlay: fl.ImageAnnotationSettings(visible=True)},
+            ),
+            synchronize=False,  # the overlay of a frame may come a moment after it
+        )
+        for arm in arms
+    }
     scene = fl.ImageConfig(
         image_mode=fl.ImageModeConfig(image_topic=SCENE_JPEG, calibration_topic=topics.SCENE_INFO),
         topics={topics.truth_topic("leaves"): _visible()},  # projected through /tf when it is there
         synchronize=False,
     )
-    err = streams.FEATURE_ERROR
     errors = fl.PlotConfig(
         paths=[
-            _series(f"{err}.vector.x", "xg - u* (px)", "#e6194b"),
-            _series(f"{err}.vector.y", "yg - v* (px)", "#3cb44b"),
-            _series(f"{err}.vector.z", "s3 - s3* (px)", "#4363d8"),
+            _series(f"{arm.feature_error}.vector.{axis}", _label(arm, text), color)
+            for arm in arms
+            for axis, text, color in zip(
+                "xyz", ("xg - u* (px)", "yg - v* (px)", "s3 - s3* (px)"), _colors(arm, 3), strict=True
+            )
         ],
         show_legend=True,
         legend_display="floating",
@@ -84,10 +114,9 @@ def panel_configs() -> dict[str, dict]:
     )
     joints = fl.PlotConfig(
         paths=[
-            _series(f"{topics.ROOT.JOINT_STATES}.position[{i}]", name, color)
-            for i, (name, color) in enumerate(
-                [("q1 (rad)", "#e6194b"), ("q2 (rad)", "#3cb44b"), ("q3 (rad)", "#4363d8"), ("q4 (rad)", "#f58231")]
-            )
+            _series(f"{arm.arm_topics.JOINT_STATES}.position[{i}]", _label(arm, f"q{i + 1} (rad)"), color)
+            for arm in arms
+            for i, color in enumerate(_colors(arm, 4))
         ],
         show_legend=True,
         legend_display="floating",
@@ -96,13 +125,16 @@ def panel_configs() -> dict[str, dict]:
     task = fl.StateTransitionsConfig(
         paths=[
             fl.StateTransitionsSeries(
-                value=f"{topics.ROOT.TASK_STATE}.state", label="spray task", timestamp_method="headerStamp"
+                value=f"{arm.arm_topics.TASK_STATE}.state",
+                label=_label(arm, "spray task"),
+                timestamp_method="headerStamp",
             )
+            for arm in arms
         ],
     )
     return {
         "3D!spray": _config(three_d),
-        "Image!hand": _config(hand),
+        **{pid: _config(cfg) for pid, cfg in hands.items()},
         "Image!scene": _config(scene),
         "Plot!feature_error": _config(errors),
         "Plot!joints": _config(joints),
@@ -110,15 +142,29 @@ def panel_configs() -> dict[str, dict]:
     }
 
 
-def layout() -> dict:
-    configs = panel_configs()
-    configs["3D!spray"]["title"] = "arm over the row"
+def _row(ids: list[str]):
+    """A row of panels of equal widths (a split tree)."""
+    if len(ids) == 1:
+        return ids[0]
+    return {"direction": "row", "first": ids[0], "second": _row(ids[1:]), "splitPercentage": 100.0 / len(ids)}
+
+
+def layout(arm_names=("",)) -> dict:
+    catalogue = streams.Catalogue.of(arm_names)
+    configs = panel_configs(catalogue)
+    configs["3D!spray"]["title"] = "arm over the row" if len(catalogue.arms) == 1 else "arms over the row"
+    hands = [_hand_id(arm) for arm in catalogue.arms]
+    cameras = (
+        {"direction": "row", "first": hands[0], "second": "Image!scene", "splitPercentage": 45}
+        if len(hands) == 1
+        else {"direction": "row", "first": _row(hands), "second": "Image!scene", "splitPercentage": 62}
+    )
     tree = {
         "direction": "row",
         "first": "3D!spray",
         "second": {
             "direction": "column",
-            "first": {"direction": "row", "first": "Image!hand", "second": "Image!scene", "splitPercentage": 45},
+            "first": cameras,
             "second": {
                 "direction": "row",
                 "first": "Plot!feature_error",
@@ -138,8 +184,8 @@ def layout() -> dict:
     }
 
 
-def render() -> str:
-    return json.dumps(layout(), indent=2, sort_keys=True) + "\n"
+def render(arm_names=("",)) -> str:
+    return json.dumps(layout(arm_names), indent=2, sort_keys=True) + "\n"
 
 
 def panel_ids(tree) -> list[str]:
@@ -151,17 +197,19 @@ def panel_ids(tree) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true", help="only compare the file with this code")
-    ap.add_argument("--out", type=Path, default=LAYOUT_FILE)
+    ap.add_argument("--check", action="store_true", help="only compare the files with this code")
     args = ap.parse_args(argv)
-    text = render()
-    if args.check:
-        same = args.out.is_file() and args.out.read_text() == text
-        print(f"{args.out}: {'up to date' if same else 'differs from spray_live_view.layout'}")
-        return 0 if same else 1
-    args.out.write_text(text)
-    print(f"wrote {args.out}")
-    return 0
+    stale = 0
+    for path, robot in LAYOUT_FILES.items():
+        text = render(RobotGeometry.load(robot).arm_names)
+        if args.check:
+            same = path.is_file() and path.read_text() == text
+            stale += not same
+            print(f"{path}: {'up to date' if same else 'differs from spray_live_view.layout'}")
+        else:
+            path.write_text(text)
+            print(f"wrote {path}")
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

@@ -13,6 +13,10 @@ publishing, no services, no parameters, no connection graph, so nothing a WebSoc
 topic or a service; a client that advertises a channel is refused by the server. The node's only ROS publisher is
 its /diagnostics. It listens on 127.0.0.1 unless `host` says otherwise.
 
+Several arms (`robot_geometry` names a robot file of several, as the graph passes it): every arm's topics, hand
+camera, truth and computed channels, each in its arm's namespace (/arm_rear/hand_camera/image_raw/compressed,
+/arm_rear/live_view/hand_overlay; streams.Catalogue), and the crop scheduler's decisions.
+
 Cost to the graph: a ROS topic is subscribed only while a viewer watches a channel that needs it, camera frames
 and joint states best effort (a viewer never makes a publisher resend), a frame over the rate is dropped before it
 is parsed, and a client that falls behind loses its oldest messages (`message_backlog`), never stalls anything.
@@ -24,6 +28,7 @@ is parsed, and a client that falls behind loses its oldest messages (`message_ba
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 import threading
@@ -58,6 +63,7 @@ from spray_bag.definitions import DefinitionCache
 from spray_bag.errors import UnknownTypeError
 from spray_core.config import ConfigError, to_values
 from spray_core.errors import InvalidInputError
+from spray_core.robot import RobotGeometry
 from spray_core.ros import qos, topics
 from spray_core.ros.conversions import ImageFormatError, image_to_array, parse_image_cdr, stamp_to_ns
 from spray_core.ros.diagnostics import DiagnosticsReporter
@@ -195,6 +201,22 @@ class _Viewers:
         return out
 
 
+class _ArmView:
+    """What the node keeps of one arm for its computed channels: its latest features, plan, nozzle and spray spot,
+    and the stamps of its last hand frames sent."""
+
+    def __init__(self, channels: streams.ArmChannels, hand_rate: float, marker_rate: float):
+        self.channels = channels
+        self.features: overlay.Features | None = None
+        self.plan: overlay.Plan | None = None
+        self.nozzle_point = None
+        self.spot_point = None
+        self.nozzle_open = False
+        self.sent_hand_stamps: deque = deque(maxlen=8)  # stamps (ns) of the last hand frames sent
+        self.overlay_limiter = RateLimiter(hand_rate)
+        self.marker_limiter = RateLimiter(marker_rate)
+
+
 class LiveViewNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
@@ -202,6 +224,11 @@ class LiveViewNode(Node):
         self.config = declare_config(self, LiveViewConfig)
         self.p = Params(to_values(self.config))
         check_unknown_parameters(self, self.p.names(), diagnostics=self.diag)
+        try:
+            arm_names = RobotGeometry.load(self.p.robot_geometry or None).arm_names
+        except InvalidInputError as exc:
+            raise ConfigError(f"robot_geometry: {exc}") from exc
+        self.catalogue = streams.Catalogue.of(arm_names)
         self.fg_context = foxglove.Context()
         self.channels: dict[str, object] = {}
         self.types: dict[str, type] = {}
@@ -222,28 +249,34 @@ class LiveViewNode(Node):
             raise ConfigError(f"live view cannot listen on {self.p.host}:{self.p.port}: {exc}") from exc
         self.subscriptions_by_topic: dict[str, object] = {}
         self.latched: dict[str, deque] = {
-            f.topic: deque(maxlen=LATCHED_KEEP.get(f.topic, 1)) for f in streams.FORWARDS if f.latched
+            f.topic: deque(maxlen=LATCHED_KEEP.get(f.topic, 1)) for f in self.catalogue.forwards if f.latched
         }
-        self.limiters = {
-            "hand": RateLimiter(self.p.hand_image_rate),
-            "scene": RateLimiter(self.p.scene_image_rate),
-        }
-        self.marker_limiter = RateLimiter(self.p.marker_rate)
-        self.overlay_limiter = RateLimiter(self.p.hand_image_rate)
-        self.sent_hand_stamps: deque = deque(maxlen=8)  # stamps (ns) of the last hand frames sent
-        self.features: overlay.Features | None = None
-        self.plan: overlay.Plan | None = None
-        self.nozzle_point = None
-        self.spot_point = None
-        self.nozzle_open = False
+        rates = {"hand": self.p.hand_image_rate, "scene": self.p.scene_image_rate}
+        self.limiters = {s.channel: RateLimiter(rates[s.camera]) for s in self.catalogue.images}  # each camera's own
+        self.arms = [_ArmView(a, self.p.hand_image_rate, self.p.marker_rate) for a in self.catalogue.arms]
+        self.arm_of_hand = {arm.channels.hand.source: arm for arm in self.arms}
+        # the inputs of the computed channels: topic -> its handler (the message deserialized)
+        self.handlers = {}
+        for arm in self.arms:
+            t, c = arm.channels.arm_topics, arm.channels
+            self.handlers.update(
+                {
+                    t.FEATURES: functools.partial(self.on_features, arm),
+                    t.IMAGE_WAYPOINTS: functools.partial(self.on_waypoints, arm),
+                    c.truth("nozzle"): functools.partial(self.on_nozzle_point, arm),
+                    c.truth("spray_spot"): functools.partial(self.on_spot, arm),
+                    t.NOZZLE: functools.partial(self.on_nozzle, arm),
+                }
+            )
         self.jpeg_s = deque(maxlen=50)
-        self.sent = {s.channel: 0 for s in streams.IMAGES}
+        self.sent = {s.channel: 0 for s in self.catalogue.images}
         self.rejected = 0
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(POLL_PERIOD_S, self.poll, clock=steady)
         self.create_timer(STATUS_PERIOD_S, self.report, clock=steady)
         self.get_logger().info(
             f"live view on ws://{self.p.host}:{self.server.port} (read-only; {len(self.channels)} channels"
+            + (f" of the arms {', '.join(arm_names)}" if len(arm_names) > 1 else "")
             + (
                 f"; not served, their message packages are not installed: {', '.join(self.missing)}"
                 if self.missing
@@ -260,16 +293,16 @@ class LiveViewNode(Node):
             schema = Schema(name=type_name, encoding="ros2msg", data=defs.full_text(type_name).encode())
             return Channel(topic, schema=schema, message_encoding="cdr", context=self.fg_context)
 
-        for f in streams.FORWARDS:
+        for f in self.catalogue.forwards:
             try:
                 self.types[f.topic] = message_class(f.type_name)
                 self.channels[f.topic] = ros_channel(f.topic, f.type_name)
             except (ImportError, AttributeError, UnknownTypeError):
                 self.missing.append(f"{f.topic} ({f.type_name})")
-        for s in streams.IMAGES:
-            self.types[s.source] = message_class(streams.ros_type(s.source))
+        for s in self.catalogue.images:
+            self.types[s.source] = message_class(self.catalogue.ros_type(s.source))
             self.channels[s.channel] = ros_channel(s.channel, "sensor_msgs/msg/CompressedImage")
-        for d in streams.DERIVED:
+        for d in self.catalogue.derived:
             if d.schema == "foxglove.ImageAnnotations":
                 self.channels[d.channel] = ImageAnnotationsChannel(d.channel, context=self.fg_context)
             else:
@@ -290,7 +323,7 @@ class LiveViewNode(Node):
     def poll(self) -> None:
         """ROS subscriptions for the watched channels (only those), latched samples again for new viewers,
         and the clock for the viewer's timeline."""
-        needed = {t for t in streams.ros_inputs(self._watched()) if t in self.types}
+        needed = {t for t in self.catalogue.ros_inputs(self._watched()) if t in self.types}
         for topic in needed - set(self.subscriptions_by_topic):
             self.subscriptions_by_topic[topic] = self._subscribe(topic)
         for topic in set(self.subscriptions_by_topic) - needed:
@@ -312,7 +345,7 @@ class LiveViewNode(Node):
             url=f"ws://{self.p.host}:{self.server.port}",
             watched_channels=len(self._watched()),
             ros_subscriptions=len(self.subscriptions_by_topic),
-            hand_images_sent=self.sent[streams.HAND.channel],
+            hand_images_sent=sum(self.sent[arm.channels.hand.channel] for arm in self.arms),
             scene_images_sent=self.sent[streams.SCENE.channel],
             jpeg_ms=jpeg_ms,
             rejected_inputs=self.rejected,
@@ -321,12 +354,12 @@ class LiveViewNode(Node):
 
     # ------------------------------------------------------------------------------------------------ inputs
     def _subscribe(self, topic: str):
-        image = next((s for s in streams.IMAGES if s.source == topic), None)
+        image = next((s for s in self.catalogue.images if s.source == topic), None)
         if image is not None:
             return self.create_subscription(
                 self.types[topic], topic, lambda data: self.on_image(image, data), VIEW_QOS, raw=True
             )
-        fwd = next(f for f in streams.FORWARDS if f.topic == topic)
+        fwd = next(f for f in self.catalogue.forwards if f.topic == topic)
         return self.create_subscription(
             self.types[topic], topic, lambda data: self.on_raw(topic, data), QOS_OF[fwd.qos], raw=True
         )
@@ -336,10 +369,10 @@ class LiveViewNode(Node):
         ch.log(data, log_time=self._now_ns())
         if topic in self.latched and data not in self.latched[topic]:
             self.latched[topic].append(data)
-        handler = self.DERIVED_INPUTS.get(topic)
+        handler = self.handlers.get(topic)
         if handler is not None:
             try:
-                getattr(self, handler)(deserialize_message(data, self.types[topic]))
+                handler(deserialize_message(data, self.types[topic]))
             except Exception as exc:  # noqa: BLE001 - bytes that are no such message: reported, never fatal
                 self._reject(f"{topic}: {exc}")
 
@@ -349,7 +382,7 @@ class LiveViewNode(Node):
 
     def on_image(self, stream: streams.ImageStream, data: bytes) -> None:
         ch = self.channels[stream.channel]
-        if not self.limiters[stream.camera].ready(time.monotonic()):
+        if not self.limiters[stream.channel].ready(time.monotonic()):
             return
         t0 = time.perf_counter()
         try:
@@ -362,56 +395,49 @@ class LiveViewNode(Node):
         ch.log(serialize_message(msg), log_time=self._now_ns())
         self.jpeg_s.append(time.perf_counter() - t0)
         self.sent[stream.channel] += 1
-        if stream is streams.HAND:
-            self.sent_hand_stamps.append(stamp_to_ns(raw.header.stamp))
+        arm = self.arm_of_hand.get(stream.source)
+        if arm is not None:
+            arm.sent_hand_stamps.append(stamp_to_ns(raw.header.stamp))
 
-    # Derived channels: which input feeds which handler (the message deserialized).
-    DERIVED_INPUTS = {
-        topics.ROOT.FEATURES: "on_features",
-        topics.ROOT.IMAGE_WAYPOINTS: "on_waypoints",
-        topics.truth_topic("nozzle"): "on_nozzle_point",
-        topics.truth_topic("spray_spot"): "on_spot",
-        topics.ROOT.NOZZLE: "on_nozzle",
-    }
-
-    def on_features(self, msg: MomentFeatures) -> None:
+    # Computed channels, per arm (self.handlers: which input feeds which).
+    def on_features(self, arm: _ArmView, msg: MomentFeatures) -> None:
         f = overlay.Features(stamp_to_ns(msg.header.stamp), int(msg.status), msg.xg, msg.yg, msg.size, msg.orientation)
-        self.features = f
+        arm.features = f
         log_time = self._now_ns()
-        ch = self.channels[streams.HAND_OVERLAY]
-        if self._has_viewers(ch) and self._overlay_due(f.stamp_ns):
-            ch.log(annotations_message(overlay.hand_overlay(f, self.plan, self.p.plan_max_age)), log_time=log_time)
-        err = overlay.feature_error(f, self.plan, self.p.plan_max_age)
-        ch = self.channels[streams.FEATURE_ERROR]
+        ch = self.channels[arm.channels.hand_overlay]
+        if self._has_viewers(ch) and self._overlay_due(arm, f.stamp_ns):
+            ch.log(annotations_message(overlay.hand_overlay(f, arm.plan, self.p.plan_max_age)), log_time=log_time)
+        err = overlay.feature_error(f, arm.plan, self.p.plan_max_age)
+        ch = self.channels[arm.channels.feature_error]
         if err is not None and self._has_viewers(ch):
             out = Vector3Stamped(header=msg.header)
             out.vector.x, out.vector.y, out.vector.z = err
             ch.log(serialize_message(out), log_time=log_time)
 
-    def _overlay_due(self, stamp_ns: int) -> bool:
+    def _overlay_due(self, arm: _ArmView, stamp_ns: int) -> bool:
         """An overlay goes with each hand frame sent (the features of that frame), or at the hand image rate while
         nobody watches the image itself; never at the full feature rate."""
-        if self._has_viewers(self.channels[streams.HAND.channel]):
-            return stamp_ns in self.sent_hand_stamps
-        return self.overlay_limiter.ready(time.monotonic())
+        if self._has_viewers(self.channels[arm.channels.hand.channel]):
+            return stamp_ns in arm.sent_hand_stamps
+        return arm.overlay_limiter.ready(time.monotonic())
 
-    def on_waypoints(self, msg: PolygonStamped) -> None:
-        self.plan = overlay.Plan(stamp_to_ns(msg.header.stamp), tuple((p.x, p.y, p.z) for p in msg.polygon.points))
+    def on_waypoints(self, arm: _ArmView, msg: PolygonStamped) -> None:
+        arm.plan = overlay.Plan(stamp_to_ns(msg.header.stamp), tuple((p.x, p.y, p.z) for p in msg.polygon.points))
 
-    def on_nozzle(self, msg: Bool) -> None:
-        self.nozzle_open = bool(msg.data)
+    def on_nozzle(self, arm: _ArmView, msg: Bool) -> None:
+        arm.nozzle_open = bool(msg.data)
 
-    def on_spot(self, msg: PointStamped) -> None:
-        self.spot_point = (msg.header.frame_id, (msg.point.x, msg.point.y, msg.point.z))
+    def on_spot(self, arm: _ArmView, msg: PointStamped) -> None:
+        arm.spot_point = (msg.header.frame_id, (msg.point.x, msg.point.y, msg.point.z))
 
-    def on_nozzle_point(self, msg: PointStamped) -> None:
-        self.nozzle_point = (msg.header.frame_id, (msg.point.x, msg.point.y, msg.point.z))
-        ch = self.channels[streams.SPRAY_MARKERS]
-        if not self._has_viewers(ch) or not self.marker_limiter.ready(time.monotonic()):
+    def on_nozzle_point(self, arm: _ArmView, msg: PointStamped) -> None:
+        arm.nozzle_point = (msg.header.frame_id, (msg.point.x, msg.point.y, msg.point.z))
+        ch = self.channels[arm.channels.spray_markers]
+        if not self._has_viewers(ch) or not arm.marker_limiter.ready(time.monotonic()):
             return
-        shapes = overlay.spray_markers(self.nozzle_point, self.spot_point, self.nozzle_open)
+        shapes = overlay.spray_markers(arm.nozzle_point, arm.spot_point, arm.nozzle_open)
         ch.log(serialize_message(marker_array(shapes, msg.header.stamp)), log_time=self._now_ns())
-        self.spot_point = None  # shown once: the simulator sends a spot only while there is one
+        arm.spot_point = None  # shown once: the simulator sends a spot only while there is one
 
     def on_shutdown(self) -> None:
         self.server.stop()

@@ -166,12 +166,16 @@ class SimulatorNode(Node):
         self.pub_arm_truth = [self.pub_truth] + [
             {
                 **{
-                    key: self.create_publisher(self.pub_truth[key].msg_type, T(f"{a.name}/{key}"), qos.TRUTH_QOS)
+                    key: self.create_publisher(
+                        self.pub_truth[key].msg_type, topics.arm_truth_topic(a.name, k, key), qos.TRUTH_QOS
+                    )
                     for key in tm.ARM_TRUTH
                 },
-                "events": self.create_publisher(DiagnosticArray, T(f"{a.name}/events"), qos.AUDIT_QOS),
+                "events": self.create_publisher(
+                    DiagnosticArray, topics.arm_truth_topic(a.name, k, "events"), qos.AUDIT_QOS
+                ),
             }
-            for a in self.sim.arms[1:]
+            for k, a in enumerate(self.sim.arms[1:], start=1)
         ]
         # The nozzle first: when a frame's nozzle command and joint command are both waiting, the executor takes
         # them in this order, so the nozzle command is timed by its own frame before the joint command opens the

@@ -64,6 +64,13 @@ def truth_topic(name: str) -> str:
     return f"{TRUTH_PREFIX}/{name}"
 
 
+def arm_truth_topic(arm: str, index: int, name: str) -> str:
+    """An arm's own truth (its nozzle, spray, joints, events): the first arm's (`index` 0, or the unnamed single
+    arm) under /sim/truth, a further arm's under /sim/truth/<arm>: `arm_truth_topic("arm_rear", 1, "nozzle")` ->
+    "/sim/truth/arm_rear/nozzle"."""
+    return truth_topic(f"{arm}/{name}" if index > 0 and arm else name)
+
+
 def arm_topic(namespace: str, name: str) -> str:
     """The absolute name of an arm's topic: `arm_topic("/arm_rear", JOINT_STATES)` -> "/arm_rear/joint_states";
     namespace "" or "/" (the single arm) -> "/joint_states". A shared (absolute) name is returned unchanged."""
