@@ -5,6 +5,7 @@ results beside those of the same run without the live view.
 
     scripts/run.sh python scripts/measure_live_view.py --leaves 4            # both runs, a table at the end
     scripts/run.sh python scripts/measure_live_view.py --leaves 4 --no-baseline
+    scripts/run.sh python scripts/measure_live_view.py --leaves 10 --robot robot_two_arms.yaml   # two arms
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import websockets
 
+from spray_core.robot import RobotGeometry
 from spray_live_view import layout
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
@@ -118,13 +120,15 @@ async def viewer(port: int, topics: set[str] | None, stats: dict, stop: threadin
 def run_once(args, live: bool) -> dict:
     cmd = [sys.executable, "-m", "spray_eval.spray_run", "--leaves", str(args.leaves), "--no-record", "--no-plots"]
     cmd += ["--seed", str(args.seed), "--domain", str(args.domain)]
+    if args.robot:
+        cmd += ["--set", f"robot_geometry={args.robot}"]
     if live:
         cmd += ["--set", "live_view=true"]
     sampler, stats, stop = Sampler(), {}, threading.Event()
     client = None
     if live:
         sampler.start()
-        topics = None if args.all else layout_topics()
+        topics = None if args.all else layout_topics(args.robot)
 
         def watch():
             try:
@@ -158,16 +162,9 @@ def run_once(args, live: bool) -> dict:
     }
 
 
-def layout_topics() -> set[str]:
-    doc = layout.layout()
-    found = set()
-    for cfg in doc["configById"].values():
-        found |= set(cfg.get("topics", {}))
-        mode = cfg.get("imageMode", {})
-        found |= {mode[k] for k in ("imageTopic", "calibrationTopic") if k in mode}
-        found |= set(mode.get("annotations", {}))
-        found |= {s["value"].split(".")[0] for s in cfg.get("paths", [])}
-    return found | {"/tf", "/tf_static"}
+def layout_topics(robot: str) -> set[str]:
+    """What the shipped layout of the robot's arms reads, and /tf."""
+    return layout.read_topics(layout.layout(RobotGeometry.load(robot or None).arm_names)) | {"/tf", "/tf_static"}
 
 
 def main(argv=None) -> int:
@@ -177,6 +174,7 @@ def main(argv=None) -> int:
     ap.add_argument("--domain", type=int, default=88)
     ap.add_argument("--all", action="store_true", help="the viewer subscribes to every channel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the run without the live view")
+    ap.add_argument("--robot", default="", help="robot file (robot_two_arms.yaml: both arms, their layout)")
     args = ap.parse_args(argv)
     runs = {"live view + 1 viewer": run_once(args, True)}
     if not args.no_baseline:

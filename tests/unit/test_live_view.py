@@ -280,19 +280,6 @@ def test_the_yaml_lists_exactly_the_settings_and_listens_on_loopback():
         from_values(LiveViewConfig, {"host": " "})
 
 
-def layout_topics(doc) -> set[str]:
-    """Every topic a layout panel reads."""
-    found = set()
-    for cfg in doc["configById"].values():
-        found |= set(cfg.get("topics", {}))
-        mode = cfg.get("imageMode", {})
-        found |= {mode[k] for k in ("imageTopic", "calibrationTopic") if k in mode}
-        found |= set(mode.get("annotations", {}))
-        for series in cfg.get("paths", []):
-            found.add(series["value"].split(".")[0])
-    return found
-
-
 def test_the_layout_file_is_the_generated_one_and_reads_only_served_channels():
     path = ROOT / "src" / "spray_live_view" / "layouts" / "spray_layout.json"
     assert path.read_text() == layout.render(), "rerun: scripts/run.sh python -m spray_live_view.layout"
@@ -300,7 +287,7 @@ def test_the_layout_file_is_the_generated_one_and_reads_only_served_channels():
     doc = json.loads(path.read_text())
     assert sorted(layout.panel_ids(doc["layout"])) == sorted(doc["configById"])
     assert {pid.split("!")[0] for pid in doc["configById"]} == {"3D", "Image", "Plot", "StateTransitions"}
-    read = layout_topics(doc)
+    read = layout.read_topics(doc)
     assert read <= set(streams.channel_topics()), read - set(streams.channel_topics())
     assert {streams.HAND_OVERLAY, streams.FEATURE_ERROR, topics.ROBOT_DESCRIPTION} <= read
 
@@ -313,7 +300,7 @@ def test_the_two_arm_layout_shows_each_arm_and_reads_only_its_served_channels():
     assert doc == layout.layout(arms)
     assert sorted(layout.panel_ids(doc["layout"])) == sorted(doc["configById"])
     served = set(streams.Catalogue.of(arms).channel_topics())
-    read = layout_topics(doc)
+    read = layout.read_topics(doc)
     assert read <= served, read - served
     for arm in arms:  # each arm's hand image with its overlay, its errors, joints and task state
         assert doc["configById"][f"Image!hand_{arm}"]["imageMode"]["annotations"] == {

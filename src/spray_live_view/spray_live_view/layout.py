@@ -188,6 +188,18 @@ def render(arm_names=("",)) -> str:
     return json.dumps(layout(arm_names), indent=2, sort_keys=True) + "\n"
 
 
+def read_topics(doc: dict) -> set[str]:
+    """Every topic the panels of a layout document read."""
+    found = set()
+    for cfg in doc["configById"].values():
+        found |= set(cfg.get("topics", {}))
+        mode = cfg.get("imageMode", {})
+        found |= {mode[k] for k in ("imageTopic", "calibrationTopic") if k in mode}
+        found |= set(mode.get("annotations", {}))
+        found |= {series["value"].split(".")[0] for series in cfg.get("paths", [])}
+    return found
+
+
 def panel_ids(tree) -> list[str]:
     """The panel ids of a layout split tree, left to right."""
     if isinstance(tree, str):
