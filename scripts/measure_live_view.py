@@ -5,7 +5,7 @@ results beside those of the same run without the live view.
 
     scripts/run.sh python scripts/measure_live_view.py --leaves 4            # both runs, a table at the end
     scripts/run.sh python scripts/measure_live_view.py --leaves 4 --no-baseline
-    scripts/run.sh python scripts/measure_live_view.py --leaves 10 --robot robot_two_arms.yaml   # two arms
+    scripts/run.sh python scripts/measure_live_view.py --leaves 10 --robot robot_two_arms.yaml --speed 0.45  # two arms
 """
 
 from __future__ import annotations
@@ -122,6 +122,8 @@ def run_once(args, live: bool) -> dict:
     cmd += ["--seed", str(args.seed), "--domain", str(args.domain)]
     if args.robot:
         cmd += ["--set", f"robot_geometry={args.robot}"]
+    if args.speed:
+        cmd += ["--speed", str(args.speed)]
     if live:
         cmd += ["--set", "live_view=true"]
     sampler, stats, stop = Sampler(), {}, threading.Event()
@@ -174,6 +176,7 @@ def main(argv=None) -> int:
     ap.add_argument("--domain", type=int, default=88)
     ap.add_argument("--all", action="store_true", help="the viewer subscribes to every channel")
     ap.add_argument("--no-baseline", action="store_true", help="skip the run without the live view")
+    ap.add_argument("--speed", type=float, default=0.0, help="constant platform speed, m/s (0: the scenario's ramp)")
     ap.add_argument("--robot", default="", help="robot file (robot_two_arms.yaml: both arms, their layout)")
     args = ap.parse_args(argv)
     runs = {"live view + 1 viewer": run_once(args, True)}
