@@ -305,13 +305,15 @@ def test_the_nozzle_closes_itself_when_its_commands_stop(lockstep_run):
 @pytest.mark.parametrize("observer, waits", [("sim_test_recorder", False), ("no_such_node", True)])
 def test_startup_waits_for_the_named_observers(ros_domain, observer, waits):
     """`startup_wait_for_nodes`: the first frame only once the named node subscribes (this test's recorder
-    does); a node that never comes is waited for `startup_timeout` and reported, and the run goes on."""
+    does); a node that never comes is waited for `startup_timeout` and reported, and the run goes on. The timeout
+    leaves discovery time on a busy machine (at 2 s both cases failed now and then in the full suite, passing on
+    the rerun: discovery there is slower)."""
     params = [
         "mode:=lockstep",
         "num_leaves:=1",
         "max_sim_time:=0.5",
         "seed:=1",
-        "startup_timeout:=2.0",
+        "startup_timeout:=6.0",
         f"startup_wait_for_nodes:=[{observer}]",
     ]
     code, output, msgs = run_simulator(ros_domain, params, ack=True)

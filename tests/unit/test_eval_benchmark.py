@@ -109,7 +109,27 @@ def test_robustness_compares_each_condition_with_the_default_on_the_same_runs():
     assert c["points_lost"] == pytest.approx(50.0)
     assert c["reasons"] == {"off centroid": 3}
     md = benchmark.robustness_markdown([c], {"robustness_method": "potential_field", "condition_runs": 2, "leaves": 2})
-    assert "| 100–150 | harsh jolts | 1/4 | 25.0 % | 75.0 % | +50.0 |" in md
+    assert "| 100–150 | harsh jolts | 1/4 | 25.0 % | 75.0 % | +50.0 | – | – |" in md  # no run results: no ceiling
+
+
+def test_robustness_says_what_a_perfect_controller_loses_through_the_same_jolts():
+    rows = [_row("default", run, 1) for run in (0, 0, 1, 1)] + [_row("harsh jolts", run, 0) for run in (0, 0, 1, 1)]
+
+    def result(condition, run, settled):
+        spec = {"method": "potential_field", "band": (0.10, 0.15), "condition": condition, "run": run}
+        return {"spec": spec, "ceiling_jolts": {0.0: 2, 0.2: settled, 0.4: 0}}
+
+    results = [result("default", 0, 2), result("default", 1, 2), result("default", 2, 0)]  # run 2: not compared
+    results += [result("harsh jolts", 0, 1), result("harsh jolts", 1, 2)]
+    (c,) = benchmark.robustness_cells(
+        rows, "potential_field", ["harsh jolts"], [(0.10, 0.15)], condition_runs=2, results=results
+    )
+    # the 0.2 s ceiling: 4 of 4 leaves on the default's runs 0 and 1, 3 of 4 under the condition: 25 of the 100
+    # points lost are beyond any controller
+    assert (c["ceiling_jolts"], c["default_ceiling_jolts"]) == (3, 4)
+    assert c["points_lost"] == pytest.approx(100.0) and c["ceiling_points_lost"] == pytest.approx(25.0)
+    md = benchmark.robustness_markdown([c], {"robustness_method": "potential_field", "condition_runs": 2, "leaves": 2})
+    assert "| 100–150 | harsh jolts | 0/4 | 0.0 % | 100.0 % | +100.0 | 3/4 / 4/4 | +25.0 |" in md
 
 
 def test_the_ceiling_of_a_cell_is_the_sum_of_its_runs_and_bounds_the_efficiency():

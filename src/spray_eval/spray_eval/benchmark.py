@@ -639,9 +639,30 @@ def markdown(cells, meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def robustness_cells(rows, method: str, conditions, bands, condition_runs: int) -> list[dict]:
+ROBUSTNESS_SETTLE = 0.2  # s: the re-convergence of the robustness table's ceiling with the jolts
+
+
+def _jolt_ceiling(results, method: str, band, condition: str, condition_runs: int) -> int | None:
+    """Leaves of the cell's runs a perfect controller could spray through their jolts, re-converging in
+    ROBUSTNESS_SETTLE s after each spoilt spray (`run_ceiling(jolts=True)`); None without the runs' results."""
+    runs = [
+        r
+        for r in results
+        if r["spec"]["method"] == method
+        and tuple(r["spec"]["band"]) == tuple(band)
+        and r["spec"].get("condition", DEFAULT_CONDITION) == condition
+        and r["spec"].get("run", 0) < condition_runs
+        and "ceiling_jolts" in r
+    ]
+    return sum(r["ceiling_jolts"][ROBUSTNESS_SETTLE] for r in runs) if runs else None
+
+
+def robustness_cells(rows, method: str, conditions, bands, condition_runs: int, results=()) -> list[dict]:
     """Per (band, condition): the condition's effective count beside the default's on the same runs (the first
-    `condition_runs` of the band: the same seeds, rows and speeds), and the difference in points."""
+    `condition_runs` of the band: the same seeds, rows and speeds), and the difference in points; with the runs'
+    `results`, also what a perfect controller loses there (`_jolt_ceiling`: the jolts are all of a condition a
+    controller with perfect sensing and no latency would notice), the part of the points lost no controller
+    could keep."""
     out = []
     for band in bands:
         base = [
@@ -653,11 +674,14 @@ def robustness_cells(rows, method: str, conditions, bands, condition_runs: int) 
             and r["run"] < condition_runs
         ]
         b = cell_summary(base)
+        default_ceiling = _jolt_ceiling(results, method, band, DEFAULT_CONDITION, condition_runs)
         for name in conditions:
             sel = [
                 r for r in rows if r["method"] == method and r["band"] == band_label(band) and r["condition"] == name
             ]
             c = cell_summary(sel)
+            ceiling = _jolt_ceiling(results, method, band, name, condition_runs)
+            known = ceiling is not None and default_ceiling is not None and c["leaves"] and b["leaves"]
             out.append(
                 {
                     "band": band_label(band),
@@ -668,6 +692,11 @@ def robustness_cells(rows, method: str, conditions, bands, condition_runs: int) 
                     "default_leaves": b["leaves"],
                     "default_rate": b["effective_rate"],
                     "points_lost": b["effective_rate"] - c["effective_rate"],
+                    "ceiling_jolts": ceiling,
+                    "default_ceiling_jolts": default_ceiling,
+                    "ceiling_points_lost": (
+                        100.0 * (default_ceiling / b["leaves"] - ceiling / c["leaves"]) if known else float("nan")
+                    ),
                 }
             )
     return out
@@ -681,16 +710,20 @@ def robustness_markdown(cells, meta: dict) -> str:
         f"{meta['condition_runs']} runs' seeds)",
         "",
         "| Speed (mm/s) | Condition | Effective | Effective rate | Default, same runs | Points lost | "
-        "Converge mean (s) | Reasons of the ineffective |",
-        "|---|---|---|---|---|---|---|---|",
+        f"Perfect controller through the jolts ({ROBUSTNESS_SETTLE:g} s to re-converge): condition / default | "
+        "Its points lost | Converge mean (s) | Reasons of the ineffective |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cells:
         band = tuple(float(v) for v in c["band"].split("-"))
         why = ", ".join(f"{k}: {v}" for k, v in c["reasons"].items()) or "–"
+        cj, dj = c.get("ceiling_jolts"), c.get("default_ceiling_jolts")
+        perfect = f"{cj}/{c['leaves']} / {dj}/{c['default_leaves']}" if cj is not None and dj is not None else "–"
         lines.append(
             f"| {band_mm(band)} | {c['condition']} | {c['effective']}/{c['leaves']} | "
             f"{_f(c['effective_rate'], '.1f', ' %')} | {_f(c['default_rate'], '.1f', ' %')} | "
-            f"{_f(c['points_lost'], '+.1f')} | {_f(c['mean_converge'], '.2f')} | {why} |"
+            f"{_f(c['points_lost'], '+.1f')} | {perfect} | {_f(c.get('ceiling_points_lost', math.nan), '+.1f')} | "
+            f"{_f(c['mean_converge'], '.2f')} | {why} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -855,7 +888,7 @@ def main(argv=None) -> int:
 
     rows.sort(key=_sort_key)
     cells = summarize_cells(rows, a.methods, a.bands, results)
-    robust = robustness_cells(rows, robustness_method, conditions, a.condition_bands, a.condition_runs)
+    robust = robustness_cells(rows, robustness_method, conditions, a.condition_bands, a.condition_runs, results)
     meta = {
         "runs": a.runs,
         "leaves": a.leaves,
