@@ -109,8 +109,9 @@ def _controller_stops(node, topic: str, zero):
 
 
 def _arm_publishers(node, namespaces: str):
-    """The zero-command and nozzle publishers of every arm: one guard stops every arm (a death anywhere stops
-    them all; the launcher triggers one guard). `namespaces`: comma separated, '' = the node's own (one arm)."""
+    """The zero-command and nozzle publishers of every arm named: one guard stops the arms of its launcher (on one
+    computer all of them; on an arm's computer that arm, the graph's ${arm_namespaces}). `namespaces`: comma
+    separated, '' = the node's own (one arm)."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool
 
