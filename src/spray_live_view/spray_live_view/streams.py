@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 
 from spray_core.ros import topics
 
@@ -74,7 +75,7 @@ class ArmChannels:
     name: str  # the arm's name, "" for the single arm of the root namespace
     index: int  # its place in the robot file (the truth of arm 0 is /sim/truth's own)
 
-    @property
+    @cached_property  # built once: read on every message
     def arm_topics(self) -> topics.ArmTopics:
         return topics.ArmTopics(self.name)
 
@@ -84,19 +85,19 @@ class ArmChannels:
     def _own(self, name: str) -> str:
         return topics.arm_topic(self.name, f"live_view/{name}")
 
-    @property
+    @cached_property
     def hand_overlay(self) -> str:
         return self._own("hand_overlay")
 
-    @property
+    @cached_property
     def feature_error(self) -> str:
         return self._own("feature_error")
 
-    @property
+    @cached_property
     def spray_markers(self) -> str:
         return self._own("spray_markers")
 
-    @property
+    @cached_property
     def hand(self) -> ImageStream:
         return ImageStream(self.arm_topics.HAND_IMAGE, "hand")
 
