@@ -415,7 +415,7 @@ def build_graph(raw: dict, source=None, run_dir=None, overrides=()) -> Graph:
         if not isinstance(per_arm, bool):
             raise LaunchError(f"{label}: per_arm must be true or false, got {per_arm!r}")
         for arm in arms if per_arm else ("",):
-            if per_arm and arm and settings["local_arms"] is not None and arm not in settings["local_arms"]:
+            if per_arm and arm and arm not in local_arms:
                 continue  # another computer's arm
             spec = _node_spec(n, {**variables, "arm": arm, "arm_namespace": f"/{arm}" if arm else ""}, label)
             if arm:  # one copy per arm, in the arm's namespace; names kept unique for logs, params and containers
