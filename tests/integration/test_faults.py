@@ -18,6 +18,7 @@ def test_the_arm_stops_in_time_whatever_fails(fault, ros_domain, tmp_path):
     result = run_fault(fault, ros_domain, tmp_path)
     table = format_table([result])
     print(table)
+    print("\n".join(result.notes))  # a process that outlived its launcher, stopped by run_fault (not a verdict)
     assert not result.problems(), table
     if fault.stops_arm:
         assert result.last_valid is not None and result.decelerating is not None, table

@@ -376,6 +376,8 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
             _signal(stopped_pid, signal.SIGCONT)
         control.stop()
         robot.stop()
+        for launcher in (control, robot):
+            result.notes += _reap_orphans(launcher, work_dir)
         ex.shutdown()
         mon.destroy_node()
         rclpy.shutdown(context=context)
@@ -385,6 +387,33 @@ def run_fault(fault: Fault, domain: int, work_dir: Path, seed: int = 1, timeout:
         if "ERROR" in ln or "died" in ln or "stop" in ln.lower() and "[launch]" in ln
     ][:6]
     return result
+
+
+def _reap_orphans(launcher: Launcher, work_dir: Path, timeout: float = 5.0) -> list[str]:
+    """Stop what outlived its launcher: every process it started that is still running from this run's directory
+    (its command line names `work_dir`: no reused pid), SIGTERM then SIGKILL. With the launcher killed its children
+    get their death signal; one that does not end on it would stay on the ROS domain, a ghost in later runs (seen
+    once: the control chain's container, sleeping, after "launcher killed"). Returns what was stopped, as notes."""
+    out = []
+    for line in list(launcher.lines):
+        m = re.search(r"\[launch\] started (\S+) \(pid (\d+)\)", line)
+        if not m:
+            continue
+        name, pid = m.group(1), int(m.group(2))
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue  # gone
+        if str(work_dir) not in cmdline:
+            continue
+        _signal(pid, signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if Path(f"/proc/{pid}").exists():
+            _signal(pid, signal.SIGKILL)
+        out.append(f"{name} (pid {pid}) outlived its launcher: stopped")
+    return out
 
 
 def _signal(pid: int, sig) -> None:
