@@ -63,7 +63,7 @@ def _start(domain: int, log_path: Path, *params: str) -> tuple[subprocess.Popen,
 class Harness:
     """The test's side of the graph: the scene localizer's and the planners' topics in, the scheduler's out."""
 
-    def __init__(self, domain: int):
+    def __init__(self, domain: int, inputs: bool = True):
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
@@ -71,8 +71,8 @@ class Harness:
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         n = self.node
-        self.pub_crops = n.create_publisher(CropArray, topics.CROPS, qos.COMMAND_QOS)
-        self.pub_vel = n.create_publisher(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, qos.COMMAND_QOS)
+        if inputs:
+            self.open_inputs()
         self.pub_state = {
             arm: n.create_publisher(SprayTaskState, topics.arm_topic(f"/{arm}", topics.TASK_STATE), qos.EVENT_QOS)
             for arm in ARMS
@@ -89,6 +89,11 @@ class Harness:
         n.create_subscription(
             DiagnosticArray, topics.DIAGNOSTICS, lambda m: self.diagnostics.extend(m.status), qos.AUDIT_QOS
         )
+
+    def open_inputs(self) -> None:
+        """The scene localizer's publishers (the crops, the platform velocity)."""
+        self.pub_crops = self.node.create_publisher(CropArray, topics.CROPS, qos.COMMAND_QOS)
+        self.pub_vel = self.node.create_publisher(TwistWithCovarianceStamped, topics.PLATFORM_VELOCITY, qos.COMMAND_QOS)
 
     def spin_until(self, cond, timeout: float = TIMEOUT) -> bool:
         end = time.monotonic() + timeout
@@ -311,6 +316,30 @@ def test_bad_input_is_reported_and_never_scheduled_on(node_and_harness):
     h.state("arm_front", t, "DANCING", 6)
     assert h.spin_until(lambda: _diag(h, DiagnosticStatus.ERROR, "unknown state") is not None)
     assert proc.poll() is None, output()
+
+
+def test_the_shares_open_only_once_the_crops_have_a_publisher(ros_domains, tmp_path):
+    """The simulator's lockstep waits for each arm's share publisher before its first frame: they appear only once
+    the scheduler sees the scene localizer's publishers, so the run starts on a scheduler that gets every frame."""
+    (domain,) = ros_domains(1)
+    proc, log = _start(domain, tmp_path / "crop_scheduler.log", f"robot_geometry:={TWO_ARMS}")
+    h = Harness(domain, inputs=False)
+    try:
+        up = h.spin_until(lambda: h.node.count_publishers(topics.SCHEDULER_DECISIONS) > 0)
+        assert up, (tmp_path / "crop_scheduler.log").read_text()
+        h.spin_until(lambda: False, 1.0)  # up, and time enough to have opened them
+        assert all(h.node.count_publishers(t) == 0 for t in h.out_topics.values())
+        h.open_inputs()
+        assert h.linked(), (tmp_path / "crop_scheduler.log").read_text()
+        h.velocity(T0_NS)
+        h.spin_until(lambda: False, 0.2)
+        h.frame(T0_NS, CROPS_AT_T0)  # both arms answered it
+        assert proc.poll() is None
+    finally:
+        h.close()
+        code = stop_process(proc)
+        log.close()
+    assert code == 0, (tmp_path / "crop_scheduler.log").read_text()
 
 
 def test_a_one_arm_robot_is_refused_at_start(ros_domains, tmp_path):

@@ -314,6 +314,15 @@ def test_topic_names_match_the_architecture_page():
     assert topics.ROOT.HAND_IMAGE == "/hand_camera/image_raw"
     assert topics.arm_topic("/arm_rear", topics.ARM_CROPS) == "/arm_rear/perception/crops"
     assert topics.arm_topic("arm_rear", topics.CLOCK) == "/clock"  # shared: unchanged
+    acks = ["/perception/crops", "perception/crops", ""]
+    assert topics.each_arm_topics(acks, ["/arm_front", "/arm_rear"]) == [
+        "/perception/crops",
+        "/arm_front/perception/crops",
+        "/arm_rear/perception/crops",
+        "",
+    ]
+    assert topics.each_arm_topics(acks, [""]) == ["/perception/crops", ""]  # one arm: the localizer's, once
+    assert topics.each_arm_topics(None, [""]) == []
     assert topics.arm_frame("arm_rear/", topics.NOZZLE_LINK) == "arm_rear/nozzle_link"
     assert topics.arm_frame("arm_rear/", topics.BASE_LINK) == "base_link"
     assert topics.TRUTH_PREFIX == "/sim/truth" and topics.truth_topic("leaves") == "/sim/truth/leaves"

@@ -113,7 +113,11 @@ nodes:
       # their subscriber matched are lost, and the frame times out (seen under load)
       # (relative names: each arm's; lockstep_ack_topics in sim.yaml likewise)
       startup_wait_for_topics: ["perception/features", "servo/twist_cmd"]
-      lockstep_scene_ack_topics: ["/perception/crops"]   # wait for the scene localizer too: no frame dropped
+      # wait for the scene localizer too (no frame dropped) and, with several arms, for the crop scheduler's
+      # answer to each of its frames, every arm's share (relative: each arm's; one arm: the localizer's own): the
+      # crops are assigned at the same sim time however loaded the machine (on one core the scheduler once took
+      # its first frame two crops late and gave them out differently: issue 20's multi-host test)
+      lockstep_scene_ack_topics: ["/perception/crops", "perception/crops"]
     exit_ends_run: true         # exit 0 when the row is done: the run is complete
 
   # The control chain (hand image -> features -> twist -> joint command): one process, one executor, so a

@@ -8,10 +8,11 @@ module's docstring). In: /perception/crops (spray_interfaces/CropArray, base_lin
 and not yet sprayed, in the order of the row (a crop of this frame as the scene camera gave it; one it no longer
 sees, e.g. under the robot, predicted to the frame's stamp from its last sighting and the platform's travel, so a
 crop re-assigned to the rear arm reaches that arm's planner); the planner of each arm, run in its namespace,
-reads its own. The decisions on /scheduler/decisions (diagnostic_msgs/DiagnosticArray, only when there are new
-ones: one DiagnosticStatus per decision, name "crop_scheduler", message = the reason, values crop_id, arm ("" =
-none), spare_s, t; level OK for an arm, WARN for none, ERROR for a conflict), each also logged; the node's health
-on /diagnostics.
+reads its own (the shares' publishers are created once the crops have a publisher: in lockstep the simulator,
+which waits for them, then starts on a scheduler already fed). The decisions on /scheduler/decisions
+(diagnostic_msgs/DiagnosticArray, only when there are new ones: one DiagnosticStatus per decision, name
+"crop_scheduler", message = the reason, values crop_id, arm ("" = none), spare_s, t; level OK for an arm, WARN
+for none, ERROR for a conflict), each also logged; the node's health on /diagnostics.
 
 The arms are the robot file's (`robot_geometry`: a file with `arms:`, e.g. spray_core's robot_two_arms.yaml); a
 robot with one unnamed arm is refused (exit 2), its per-arm topic would be the input itself. Each arm's stretch of
@@ -32,6 +33,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistWithCovarianceStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from spray_core.arm_model import ArmModel
@@ -51,6 +53,7 @@ from .teach import spray_pose_from_file
 
 NODE_NAME = "crop_scheduler"
 DECISION_NAME = "crop_scheduler"  # DiagnosticStatus.name of each decision
+OUTPUTS_POLL_S = 0.05  # s (steady) between looks for the crops' publisher before the shares are opened
 TASK_STATES = ("IDLE", "PREPOSITION", "TARGET", "SPRAY", "RELEASE", "ABORT")
 
 
@@ -124,9 +127,14 @@ class CropSchedulerNode(Node):
         self.frames = 0
         self.rejected = 0
 
-        self.pub_arm = {
-            name: self.create_publisher(CropArray, topic, qos.COMMAND_QOS) for name, topic in self.outputs.items()
-        }
+        # Each arm's share is opened once this node sees the crops' publisher (below): the simulator's lockstep
+        # waits for these publishers before its first frame, so by then this node is fed from that frame on (on
+        # a loaded machine its subscription once matched the scene localizer seconds after the run began, its
+        # first frame two crops in, and the crops were given out differently).
+        self.pub_arm: dict = {}
+        self._outputs_timer = self.create_timer(
+            OUTPUTS_POLL_S, self._open_outputs, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )  # the steady clock: /clock only starts after the simulator's startup
         self.pub_decisions = self.create_publisher(DiagnosticArray, topics.SCHEDULER_DECISIONS, qos.EVENT_QOS)
         self.create_subscription(CropArray, topics.CROPS, self.on_crops, qos.COMMAND_QOS)
         self.create_subscription(
@@ -142,6 +150,18 @@ class CropSchedulerNode(Node):
             + ", ".join(self.outputs.values())
             + f"; decisions on {topics.SCHEDULER_DECISIONS}"
         )
+
+    def _open_outputs(self, fed: bool = False) -> None:
+        """Create each arm's share publisher once the crops and the platform velocity have a publisher (`fed`: a
+        frame came, so they have)."""
+        if self.pub_arm or not (
+            fed or all(self.count_publishers(t) > 0 for t in (topics.CROPS, topics.PLATFORM_VELOCITY))
+        ):
+            return
+        self.pub_arm = {
+            name: self.create_publisher(CropArray, topic, qos.COMMAND_QOS) for name, topic in self.outputs.items()
+        }
+        self._outputs_timer.cancel()
 
     # ------------------------------------------------------------------------------------------------ inputs
     def on_velocity(self, msg: TwistWithCovarianceStamped) -> None:
@@ -172,6 +192,7 @@ class CropSchedulerNode(Node):
 
     def on_crops(self, msg: CropArray) -> None:
         t0 = time.perf_counter()
+        self._open_outputs(fed=True)
         t = stamp_to_sec(msg.header.stamp)
         seen, bad = [], []
         for c in msg.crops:
@@ -220,7 +241,7 @@ class CropSchedulerNode(Node):
                 log.info(line)
 
     def _health(self, crops: int, bad: list, why: str, dt: float) -> None:
-        counts = {f"crops_{name}": len(self.scheduler.assigned(name)) for name in self.pub_arm}
+        counts = {f"crops_{name}": len(self.scheduler.assigned(name)) for name in self.outputs}
         values = dict(
             frames=self.frames,
             crops=crops,

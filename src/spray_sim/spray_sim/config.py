@@ -35,8 +35,8 @@ class SimulatorConfig:
     )
     lockstep_scene_ack_topics: tuple = setting(
         ("",),
-        "topics whose header.stamp acknowledges a scene frame, e.g. "
-        "['/perception/crops'] so the scene localizer keeps up ([''] = none)",
+        "topics whose header.stamp acknowledges a scene frame, e.g. ['/perception/crops'] so the scene localizer "
+        "keeps up; a relative name: every arm's (each arm's share of the crop scheduler) ([''] = none)",
     )
     lockstep_timeout: float = setting(1.0, "wall time to wait for the acks of a frame", unit="s", range=(0.001, 600.0))
     startup_wait_for_recorder: bool = setting(

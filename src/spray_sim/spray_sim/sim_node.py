@@ -65,18 +65,6 @@ from .ros_io import CommandReader, NodeGraph, Outbox, RawAckSubscriptions, Scene
 from .simulation import Simulation
 
 
-def _per_arm(names, arms) -> list[str]:
-    """Topic names of the parameters made absolute: a relative one is every arm's (its namespace), an absolute one
-    the robot's; '' entries kept (they mean none)."""
-    out = []
-    for name in names or []:
-        if not name or name.startswith("/"):
-            out.append(name)
-        else:
-            out += [topics.arm_topic(a.namespace, name) for a in arms]
-    return out
-
-
 def _with_arm(callback, arm: int):
     """A (msg, info) subscription callback of one arm (rclpy passes the info to a callback of two parameters)."""
 
@@ -100,12 +88,13 @@ class SimulatorNode(Node):
         self.sim = Simulation(self.config.scenario(), self.config.sim)
         # each arm's topics in its namespace (one arm: the root's); the robot's (clock, scene camera, /tf) shared
         self.arm_topics = [topics.ArmTopics(a.name) for a in self.sim.arms]
+        self.arm_namespaces = [a.namespace for a in self.arm_topics]
         self.cmd_topics = [a.JOINT_VELOCITY_CMD for a in self.arm_topics]
         self.lockstep = p.mode == "lockstep"
         frame_acks, scene_acks, recorder = (
             ack_topics(
-                _per_arm(p.lockstep_ack_topics, self.arm_topics),
-                p.lockstep_scene_ack_topics,
+                topics.each_arm_topics(p.lockstep_ack_topics, self.arm_namespaces),
+                topics.each_arm_topics(p.lockstep_scene_ack_topics, self.arm_namespaces),
                 p.recorder_progress_topic if p.lockstep_wait_for_recorder else "",
                 p.publish_scene_camera,
             )
@@ -257,8 +246,8 @@ class SimulatorNode(Node):
             p.startup_wait_for_recorder,
             p.recorder_node,
             p.startup_wait_for_nodes,
-            _per_arm(p.startup_wait_for_topics, self.arm_topics),
-            [a.namespace for a in self.arm_topics],
+            topics.each_arm_topics(p.startup_wait_for_topics, self.arm_namespaces),
+            self.arm_namespaces,
         )
         if not startup_wanted(needs):
             return

@@ -80,6 +80,17 @@ def arm_topic(namespace: str, name: str) -> str:
     return f"/{ns}/{name}" if ns else f"/{name}"
 
 
+def each_arm_topics(names, namespaces) -> list[str]:
+    """Topic names of a parameter made absolute: a relative one is every arm's (each of `namespaces`), an absolute
+    one the robot's; '' entries kept (they mean none), each name once: `each_arm_topics(["/perception/crops",
+    "perception/crops"], ["/arm_front", "/arm_rear"])` -> the scene localizer's and each arm's share; with one arm
+    (namespace "") the second is the first."""
+    out = []
+    for name in names or []:
+        out += [name] if not name or name.startswith("/") else [arm_topic(ns, name) for ns in namespaces]
+    return list(dict.fromkeys(out))
+
+
 def arm_frame(prefix: str, frame: str) -> str:
     """An arm's frame on a robot of several arms: `arm_frame("arm_rear/", NOZZLE_LINK)` -> "arm_rear/nozzle_link"
     (robot_state_publisher's frame_prefix); the robot's own frames (odom, base_link, the scene camera's) stay."""
