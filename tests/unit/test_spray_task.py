@@ -378,11 +378,11 @@ def test_the_spray_starts_once_the_centroid_would_come_to_rest_within_the_tolera
     """converge_stop_accel 1.2 m/s² (≈ 6 px per frame² at the spray height): closing on s* at 10 px per frame
     from 8 px away, the arm braking there stops within the 12 px tolerance, so the spray starts on that frame
     (the 4 px-per-frame rate test waits); swinging through s* at 16 px per frame it would stop 23 px beyond it,
-    and neither rule sprays."""
+    and neither rule sprays (a 12 px tolerance here: at the default 16 px the second frame, 14 px off, is inside it)."""
     q = spray_pose_q(robot_arm, 0.10)
 
     def states(errors):
-        task = make_task(robot_arm, converge_frames=1, converge_stop_accel=stop_accel)
+        task = make_task(robot_arm, converge_px=12.0, converge_frames=1, converge_stop_accel=stop_accel)
         task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
         out = []
         for k, e in enumerate(errors):

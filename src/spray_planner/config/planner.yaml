@@ -16,11 +16,11 @@ planner:
     spray_duration: 0.5  # nozzle open time per crop, s
     target_timeout: 2.5  # time allowed to converge, s
     lost_timeout: 0.25  # time without valid features before the target is lost, s
-    converge_px: 12.0  # centroid error to start spraying, px
-    converge_size: 0.025  # relative size error to start spraying
+    converge_px: 16.0  # centroid error to start spraying, px (0.1 d is 20 px; PLANNER_DECISIONS.md §9.16)
+    converge_size: 0.05  # relative size error to start spraying (the 5 % height tolerance)
     min_window_time: 1.2  # a crop must stay reachable this long to be started, s
     acquire_deadline: 1.0  # a crop not in view with less than this left in the window is skipped, s (0: off)
-    converge_px_hurried: 16.0  # ... or this, once the crop has less than hurry_time + the spray left, px (0: off)
+    converge_px_hurried: 16.0  # ... or this, once the crop has less than hurry_time + the spray left, px (0: off; now converge_px itself)
     hurry_time: 0.5  # s
     converge_frames: 1  # consecutive frames within the tolerances to spray
     converge_rate_px: 4.0  # ... with the centroid moving less than this per frame, px (0: not checked)

@@ -29,8 +29,9 @@ class TaskConfig:
         0.25, "time without valid features before the target is lost", unit="s", range=(0.0, 5.0)
     )
     feature_max_age: float = 0.1  # s: older features never keep the nozzle open
-    # ≈ 0.06 d at the spray height: 0.1 d = 20 px
-    converge_px: float = setting(12.0, "centroid error to start spraying", unit="px", range=(0.1, 100.0))
+    # ≈ 0.08 d at the spray height: 0.1 d = 20 px; the stopping test (converge_stop_accel) keeps it from
+    # starting on a centroid swinging through (PLANNER_DECISIONS.md §9.16: 12 px waited a frame more for nothing)
+    converge_px: float = setting(16.0, "centroid error to start spraying", unit="px", range=(0.1, 100.0))
     converge_px_hurried: float = setting(
         16.0,
         "centroid error to start spraying once the crop has less than "
@@ -39,8 +40,8 @@ class TaskConfig:
         range=(0.0, 100.0),
     )
     hurry_time: float = setting(0.5, "see converge_px_hurried", unit="s", range=(0.0, 10.0))
-    # half the 5 % height tolerance
-    converge_size: float = setting(0.025, "relative size error to start spraying", range=(0.001, 0.5))
+    # the 5 % height tolerance itself: the size goes on converging during the spray (§9.16)
+    converge_size: float = setting(0.05, "relative size error to start spraying", range=(0.001, 0.5))
     # the rate test below needs two frames anyway
     converge_frames: int = setting(1, "consecutive frames within the tolerances to spray", range=(1, 30))
     # an error swinging through zero is no convergence
