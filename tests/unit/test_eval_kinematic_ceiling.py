@@ -84,15 +84,49 @@ def test_a_jolt_spoils_a_spray_by_its_lever_and_what_the_arm_cannot_follow():
     pitch = Jolt(t0=1.0, duration=0.2, dz=0.0, pitch=0.0349, roll=0.0, at_distance=0.0)
     d, h, accel = 0.04, 0.112, 1.8  # leaf, nozzle height 2.8 d, the arm's acceleration along the row
     follow = accel * 0.2**2 / (2 * np.pi**2)  # 3.6 mm of a 0.2 s bump
-    # at the pivot (x = 0) the pitch moves the nozzle point only across, by z·sin(pitch) = 3.9 mm < 0.1 d + follow
-    assert spoiling_jolts([pitch], (0.0, -0.3, h), d, h, accel) == []
+    # at the pivot (x = 0) the pitch moves the spot only across, as a point at the leaf's height, 0.1 m: 3.5 mm
+    # < 0.1 d + follow, and the nozzle up by nothing
+    assert spoiling_jolts([pitch], (0.0, -0.3, 0.1), d, h, accel) == []
     # 0.475 m ahead: 0.475·sin(2°) = 16.6 mm up, beyond 5 % h (5.6 mm) + follow
-    assert spoiling_jolts([pitch], (0.475, -0.3, h), d, h, accel) == [(1.0, 1.2)]
+    assert spoiling_jolts([pitch], (0.475, -0.3, 0.1), d, h, accel) == [(1.0, 1.2)]
     assert 0.475 * np.sin(0.0349) - follow > 0.05 * h
     # a spray that would overlap the jolt starts after it, settled again; one clear of it keeps its start
     assert jolt_free_start(0.7, 0.5, [(1.0, 1.2)], settle=0.2) == pytest.approx(1.4)
     assert jolt_free_start(1.5, 0.5, [(1.0, 1.2)], settle=0.2) == 1.5
     assert jolt_free_start(0.0, 0.5, [(0.4, 0.6), (1.0, 1.2)]) == pytest.approx(1.2)  # the gap is too short
+
+
+@pytest.mark.parametrize(
+    "jolt_amp, leaf",
+    [
+        ((0.0, 0.0349, 0.0), (0.0, -0.31, 0.15)),  # pitch above the pivot
+        ((0.0, 0.0349, 0.0), (0.475, -0.31, 0.05)),  # pitch, the front arm of two
+        ((0.0, 0.0, -0.07), (-0.2, -0.34, 0.12)),  # harsh roll
+        ((0.016, -0.05, 0.06), (-0.475, -0.28, 0.08)),  # everything at once, the rear arm
+    ],
+)
+def test_the_jolt_offsets_are_the_simulators_spot_and_nozzle_height(jolt_amp, leaf):
+    """`jolt_offsets` against the simulator's own geometry: the platform's pose at the jolt's peak
+    (spray_sim.platform.PlatformMotion) carrying a nozzle held over the leaf, its spray axis met with the leaf's
+    plane (spray_sim.world.ray_plane_intersection, as spray_truth does), and the nozzle's world height."""
+    from spray_eval.kinematic_ceiling import jolt_offsets
+    from spray_sim.platform import Jolt, PlatformMotion, SpeedProfile
+    from spray_sim.world import ray_plane_intersection
+
+    dz, pitch, roll = jolt_amp
+    jolt = Jolt(t0=1.0, duration=0.2, dz=dz, pitch=pitch, roll=roll, at_distance=0.0)
+    platform = PlatformMotion(SpeedProfile([[0.0, 0.0]]), [jolt])  # standing at odom's origin
+    h = 0.13
+    base_from_nozzle = np.eye(4)
+    base_from_nozzle[:3, :3] = np.diag([1.0, -1.0, -1.0])  # the spray axis (the nozzle's z) down
+    base_from_nozzle[:3, 3] = np.add(leaf, (0.0, 0.0, h))
+    world_from_nozzle = platform.pose(1.1) @ base_from_nozzle  # the bump's peak
+    assert np.allclose(platform.pose(0.5), np.eye(4))  # level before it: the leaf's base_link point is its odom one
+    spot = ray_plane_intersection(world_from_nozzle[:3, 3], world_from_nozzle[:3, 2], leaf, (0.0, 0.0, 1.0))
+    across, up = jolt_offsets(jolt, leaf, h)
+    assert across == pytest.approx(float(np.hypot(*(spot[:2] - np.asarray(leaf)[:2]))), abs=2e-4)
+    assert up == pytest.approx(float(world_from_nozzle[2, 3] - (leaf[2] + h)), abs=1e-9)
+    assert across > 1e-3 or up > 1e-3  # every case moves something
 
 
 def test_a_spray_starts_and_ends_the_braking_room_inside_the_stretch():

@@ -149,9 +149,10 @@ def test_the_arm_turns_to_the_next_crop_as_the_spray_ends(robot_arm):
 
 def test_a_spray_thrown_off_the_leaf_closes_the_nozzle_and_the_leaf_is_sprayed_anew(robot_arm):
     """respray_px 20: a jolt that puts the centroid 30 px from s* mid-spray closes the nozzle at that frame and
-    sends the task back to TARGET; once the leaf is back under the nozzle a whole new spray follows, and the crop
-    is sprayed. After max_sprays a jolt no longer interrupts (the last spray runs its course); respray_px 0: the
-    spray goes on whatever the error."""
+    sends the task back to TARGET; once the leaf is back under the nozzle and at rest (on the frame it jumps back
+    the stopping test sees it rushing through s*) a whole new spray follows, and the crop is sprayed. After
+    max_sprays a jolt no longer interrupts (the last spray runs its course); respray_px 0: the spray goes on
+    whatever the error."""
     q = spray_pose_q(robot_arm, 0.10)
 
     def run(jolt_frames, time_left=None, **cfg):
@@ -175,11 +176,11 @@ def test_a_spray_thrown_off_the_leaf_closes_the_nozzle_and_the_leaf_is_sprayed_a
     task, log = run({3}, respray_px=20.0)
     assert [s for k, s, _ in log[:4]] == [SPRAY, SPRAY, SPRAY, TARGET]  # closed on the jolted frame itself
     assert not log[3][2]
-    assert log[4][1] == SPRAY and RELEASE in task.passed
+    assert log[4][1] == TARGET and log[5][1] == SPRAY and RELEASE in task.passed
     assert task.crops[1].outcome == "sprayed"
     # every spray interrupted while allowed (max_sprays 2: one re-spray), then the last one runs through its jolts
-    task, log = run({3, 5, 7}, respray_px=20.0, max_sprays=2)
-    assert [s for k, s, _ in log[:8]] == [SPRAY, SPRAY, SPRAY, TARGET, SPRAY, SPRAY, SPRAY, SPRAY]
+    task, log = run({3, 6, 8}, respray_px=20.0, max_sprays=2)
+    assert [s for k, s, _ in log[:9]] == [SPRAY, SPRAY, SPRAY, TARGET, TARGET, SPRAY, SPRAY, SPRAY, SPRAY]
     # off: the spray is not interrupted
     task, log = run({3}, respray_px=0.0)
     assert [s for k, s, _ in log[:4]] == [SPRAY, SPRAY, SPRAY, SPRAY]
@@ -393,6 +394,25 @@ def test_the_spray_starts_once_the_centroid_would_come_to_rest_within_the_tolera
     assert closing[:2] == [TARGET, TARGET]
     assert closing[2] == (SPRAY if stop_accel else TARGET)
     assert states([-30.0, -14.0, 2.0]) == [TARGET, TARGET, TARGET]
+
+
+def test_after_a_cut_spray_the_stopping_test_sees_the_last_frames_not_the_ones_before_the_spray(robot_arm):
+    """A jolt throws the centroid 30 px off mid-spray (the nozzle closes); the next frame it is back at 6 px,
+    still rushing through s* at 24 px per frame: braked at 1.2 m/s² (~6 px per frame²) it would stop ~40 px
+    beyond, so the spray does not start again there. Measured against the frame before the first spray (at rest
+    on s*), as it was, that frame looked like a centroid drifting 6 px per frame, stopping within the tolerance,
+    and the spray restarted on the swing."""
+    q = spray_pose_q(robot_arm, 0.10)
+    task = make_task(robot_arm, converge_frames=1, respray_px=20.0)
+    task.update_crops([(1, (0.10, ROW_Y, LEAF_Z), DIAMETER)], 0.0)
+    shifts = [0.0, 0.0, 0.0, 30.0, 6.0, 0.0, 0.0, 0.0]  # on s*, SPRAY, ..., the jolt, the swing back, at rest
+    states = [
+        task.step(k * PERIOD, _shifted(matched_features(k * PERIOD), (e, 0.0, 0.0)), q, np.zeros(3)).state
+        for k, e in enumerate(shifts)
+    ]
+    assert states[1] == SPRAY and states[3] == TARGET  # sprayed, then cut by the jolt
+    assert states[4] == TARGET  # the swing back through s* starts nothing
+    assert SPRAY in states[5:]  # at rest on s* it sprays again
 
 
 def _shifted(obs, ds):

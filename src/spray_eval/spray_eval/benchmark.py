@@ -445,7 +445,7 @@ def run_ceiling(
         mid = [0.5 * (arm.x_min + arm.x_max) for arm in layout]  # where each arm sprays on the platform
         for a in range(len(layout)):
             for i, (y, z, d) in enumerate(shape):
-                bad[a, i] = spoiling_jolts(platform.jolts, (mid[a], y, z + k * d), d, k * d, accel)
+                bad[a, i] = spoiling_jolts(platform.jolts, (mid[a], y, z), d, k * d, accel)
 
     def schedule(settle: float) -> int:
         def available(a, i, start):

@@ -33,13 +33,15 @@ at x <= x_max - v²/(2a) and, by the same argument forward in time (the nozzle h
 x >= x_min + v²/(2a): 56 mm at each end at 0.45 m/s and 1.8 m/s², 156 mm at 0.75 m/s.
 
 With the platform's jolts (`jolt_free_start`): a jolt (a raised-cosine bump of heave, pitch and roll over T s,
-spray_sim.platform) moves the nozzle's spray point, at its place on the platform, by its peak displacement; an arm
-with acceleration a can follow at most a·T²/(2π²) of a bump of length T (the peak acceleration of the bump is
-2π²·amplitude/T²), so what is left beyond the spray's tolerances (0.1 d across, 5 % of the nozzle height h up)
-spoils a spray that overlaps it. A perfect controller then sprays after it (and its settling): a ceiling with
-jolts. The
-pivot is base_link's origin, as the simulator's platform turns: an arm 0.475 m from it (robot_two_arms.yaml) rises
-and falls 0.475·sin(2°) = 17 mm with a 2° pitch, the one-arm robot's above it not at all.
+spray_sim.platform) moves the spray's spot across the leaf (the spray is the nozzle's axis, rigid on the platform:
+the spot moves about as the platform's point at the leaf's height does) and the nozzle up or down as its own point
+does (`jolt_offsets`); an arm with acceleration a can follow at most a·T²/(2π²) of a bump of length T (the peak
+acceleration of the bump is 2π²·amplitude/T²), so what is left beyond the spray's tolerances (0.1 d across, 5 % of
+the nozzle height h up) spoils a spray that overlaps it. A perfect controller then sprays after it (and its
+settling): a ceiling with jolts (the followable share is an estimate, not a bound). The pivot is base_link's
+origin, as the simulator's platform turns: an arm 0.475 m from it (robot_two_arms.yaml) rises and falls
+0.475·sin(2°) = 17 mm with a 2° pitch, the one-arm robot's above it not at all; across, a pitch or a roll moves
+the spot by the leaf's height times its sine (0.1 m·sin(2°) = 3.5 mm), where the nozzle itself moves by its own.
 """
 
 import numpy as np
@@ -58,6 +60,7 @@ __all__ = [
     "greedy_assignment",
     "greedy_sprays",
     "jolt_free_start",
+    "jolt_offsets",
     "rest_to_rest_time",
     "spoiling_jolts",
     "spray_stretch",
@@ -80,20 +83,33 @@ def spray_stretch(window, speed: float, accel: float):
     return (lo, hi) if hi > lo else None
 
 
-def spoiling_jolts(jolts, point, diameter: float, height: float, accel: float) -> list[tuple[float, float]]:
-    """(start, end) s of each jolt that spoils a spray of a leaf of `diameter` with the nozzle `height` above it,
-    at `point` (base_link, m: where the nozzle sprays on the platform): its peak displacement of the point, less
-    what an arm with `accel` m/s² can follow of it (a·T²/(2π²)), beyond 0.1 d across or 5 % h up."""
-    x, y, z = (float(v) for v in point)
+def jolt_offsets(jolt, leaf, height: float) -> tuple[float, float]:
+    """(across, up) m at the peak of `jolt`, with the arm holding still on the platform: how far the spray's spot
+    moves over a leaf at `leaf` (base_link x, y, z) and the nozzle `height` above it moves up or down. The spray is
+    the nozzle's axis, rigid on the platform (straight down when level): its spot is where the tilted axis from the
+    moved nozzle meets the leaf's plane, close to where the platform's point at the leaf's height goes; the height
+    is the nozzle's own z (spray_sim.world.spray_truth). Checked against the simulator's geometry in the unit
+    tests."""
+    x, y, z = (float(v) for v in leaf)
+    cp, sp, cr, sr = np.cos(jolt.pitch), np.sin(jolt.pitch), np.cos(jolt.roll), np.sin(jolt.roll)
+    R = np.array([[cp, sp * sr, sp * cr], [0.0, cr, -sr], [-sp, cp * sr, cp * cr]])  # Ry(pitch) Rx(roll)
+    nozzle = R @ np.array([x, y, z + height]) + np.array([0.0, 0.0, jolt.dz])  # then the heave
+    axis = -R[:, 2]
+    spot = nozzle + (z - nozzle[2]) / axis[2] * axis
+    return float(np.hypot(spot[0] - x, spot[1] - y)), float(nozzle[2] - (z + height))
+
+
+def spoiling_jolts(jolts, leaf, diameter: float, height: float, accel: float) -> list[tuple[float, float]]:
+    """(start, end) s of each jolt that spoils a spray of a leaf of `diameter` at `leaf` (base_link x, y, z: where
+    the arm sprays it on the platform) with the nozzle `height` above it: the peak offsets of `jolt_offsets`, less
+    what an arm with `accel` m/s² can follow of a bump (a·T²/(2π²)), beyond 0.1 d across or 5 % h up."""
     out = []
     for j in jolts:
-        cp, sp, cr, sr = np.cos(j.pitch), np.sin(j.pitch), np.cos(j.roll), np.sin(j.roll)
-        # R = Ry(pitch) Rx(roll) (spray_sim.platform.pose), then the heave
-        moved = np.array([cp * x + sp * (sr * y + cr * z), cr * y - sr * z, -sp * x + cp * (sr * y + cr * z) + j.dz])
-        d = moved - np.array([x, y, z])
+        across, up = jolt_offsets(j, leaf, height)
         follow = accel * j.duration**2 / (2.0 * np.pi**2)
-        across, up = max(0.0, float(np.hypot(d[0], d[1])) - follow), max(0.0, abs(float(d[2])) - follow)
-        if across > HORIZONTAL_TOLERANCE * diameter or up > HEIGHT_TOLERANCE * height:
+        if max(0.0, across - follow) > HORIZONTAL_TOLERANCE * diameter or max(0.0, abs(up) - follow) > (
+            HEIGHT_TOLERANCE * height
+        ):
             out.append((float(j.t0), float(j.t0 + j.duration)))
     return out
 

@@ -443,6 +443,7 @@ class SprayTask:
             return self._decide(f, crop.crop_id)
         servoing = self._servo(f, crop)
         self._learn_delays(f, crop)
+        self.target.observe(f.features.s, servoing.s_star)  # a cut spray's next TARGET frame sees this one's error
         off = self._off_the_leaf(f, servoing)
         if off is not None:
             # A jolt has thrown the spot off the leaf: this spray cannot be effective any more, so the nozzle

@@ -82,7 +82,7 @@ class Targeting:
         self.frames = 0  # frames averaged so far
         self.diameter: float | None = None  # the d that sets s*
         self.hand_diameter: float | None = None  # the eye-in-hand camera's d, averaged
-        self.errors: list = []  # the centroid's error (px) of each servo frame in TARGET
+        self.errors: list = []  # the centroid's error (px) of each servo frame in TARGET and SPRAY
         self.good_frames = 0  # consecutive frames within the tolerances
 
     def s_star(self, s, enclosing_diameter: float, crop_diameter: float, z_above: float) -> np.ndarray:
@@ -116,6 +116,12 @@ class Targeting:
     def depth(self, enclosing_diameter: float) -> float:
         """The leaf's depth (m) from its imaged diameter and the d of s*."""
         return self.camera.fx * self.diameter / enclosing_diameter
+
+    def observe(self, s, s_star) -> None:
+        """A servo frame that is not a TARGET one (the spray's): its error joins the history the tests look back
+        over, so that after a spray is cut short the stopping (or rate) test measures the centroid's motion from
+        the last frame, not from the one before the spray started."""
+        self.errors.append(feature_error(s, s_star)[:2].copy())
 
     def ready(self, s, s_star, time_left: float, braking_px: float = 0.0) -> str | None:
         """Whether this TARGET frame starts the spray: its reason ("converged ..." or "settled ...", with the
