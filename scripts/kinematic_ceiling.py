@@ -1,10 +1,10 @@
 """Print the kinematic ceiling of the spray benchmark: per speed band, the share of the benchmark's leaves the
-greedy schedule of spray_eval.kinematic_ceiling sprays with the arm's limits along the row (instant convergence,
+best schedule of spray_eval.kinematic_ceiling sprays with the arm's limits along the row (instant convergence,
 perfect sensing; each spray where the joints can follow the leaf at the platform's speed, with the room to get up
 to its speed and to stop: `spray_stretch`), and with 0.2 / 0.4 s of settling per leaf; with `--arms 1 2`, for one
-arm and for two arms in a line (their stretches of the row `--gap` m apart; each leaf to the arm with the most time
-to spare). Same rows and speeds as `make bench` (seeds, leaves). Run: scripts/run.sh python
-scripts/kinematic_ceiling.py [--runs 10 --leaves 10] [--arms 1 2] [--gap 0.0]
+arm and for two arms in a line (their stretches of the row `--gap` m apart). Same rows and speeds as `make bench`
+(seeds, leaves). Run: scripts/run.sh python scripts/kinematic_ceiling.py [--runs 10 --leaves 10] [--arms 1 2]
+[--gap 0.0]
 """
 
 import argparse

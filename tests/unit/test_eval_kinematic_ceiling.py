@@ -156,3 +156,72 @@ def test_a_spray_starts_and_ends_the_braking_room_inside_the_stretch():
     assert spray_stretch((0.0, 0.1), 0.75, 1.8) is None and spray_stretch(None, 0.3, 1.8) is None
     with pytest.raises(ValueError):
         spray_stretch((x_min, x_max), 0.3, 0.0)
+
+
+def _brute_force_best(xs, v, arms, spray, settle, blocked) -> int:
+    """The most leaves any assignment sprays, by enumerating every one (an arm or none per leaf), each arm's leaves
+    in the row's order as early as they can be: entered its stretch, the rest-to-rest move from its last leaf
+    (bang-bang or trapezoid), the settling, then past every jolt interval that would overlap it."""
+    import itertools
+
+    def move(distance, arm):
+        bound = arm.speed + v
+        if np.sqrt(distance * arm.accel) <= bound:
+            return 2.0 * np.sqrt(distance / arm.accel)
+        return distance / bound + bound / arm.accel
+
+    best = 0
+    order = np.argsort(xs)
+    for choice in itertools.product(range(-1, len(arms)), repeat=len(xs)):
+        last, ok = [None] * len(arms), True
+        for i in order:
+            a = choice[i]
+            if a < 0:
+                continue
+            arm = arms[a]
+            start = max((xs[i] - arm.x_max) / v, 0.0)
+            if last[a] is not None:
+                start = max(start, last[a][1] + spray + move(xs[i] - last[a][0], arm))
+            start += settle
+            while any(lo < start + spray and start < hi + settle for lo, hi in blocked.get((a, int(i)), [])):
+                start = max(hi + settle for lo, hi in blocked[a, int(i)] if lo < start + spray and start < hi + settle)
+            if start + spray > (xs[i] - arm.x_min) / v:
+                ok = False
+                break
+            last[a] = (xs[i], start)
+        if ok:
+            best = max(best, sum(c >= 0 for c in choice))
+    return best
+
+
+def test_the_optimal_assignment_sprays_the_most_leaves_any_assignment_can():
+    """On random rows of 7 leaves, two arms, with and without jolts spoiling some sprays: `optimal_assignment` finds
+    as many leaves as the enumeration of every assignment, its own assignment is one of them (each leaf once), it
+    never sprays fewer than the greedy rule, and on some of these rows more (a leaf the greedy rule gives to the
+    arm a jolt will spoil it at)."""
+    from spray_eval.kinematic_ceiling import jolt_free_start, optimal_assignment
+
+    rng = np.random.default_rng(7)
+    arms = arms_in_a_line(ArmAlongRow(-0.25, 0.25, 1.8, 0.6), 2, 0.42)
+    beaten = 0
+    for _ in range(30):
+        xs = 0.3 + np.cumsum(rng.uniform(0.25, 0.6, size=7))
+        v, settle = float(rng.uniform(0.35, 0.5)), float(rng.choice([0.0, 0.2]))
+        blocked = {}
+        for a in range(2):
+            for i in range(7):
+                if rng.random() < 0.3:  # a jolt during this leaf's pass through this arm's stretch
+                    t0 = (xs[i] - arms[a].x_max) / v + rng.uniform(0.0, 1.0)
+                    blocked[a, i] = [(t0, t0 + rng.uniform(0.1, 0.3))]
+
+        def available(a, i, start, blocked=blocked, settle=settle):
+            return jolt_free_start(start, 0.5, blocked.get((a, i), []), settle)
+
+        for spoil in (None, available):
+            best = optimal_assignment(xs, v, arms, 0.5, settle, spoil)
+            assert len(best) == _brute_force_best(xs, v, arms, 0.5, settle, blocked if spoil else {})
+            assert len({i for i, _ in best}) == len(best)  # each leaf at most once
+            greedy = greedy_assignment(xs, v, arms, 0.5, settle, spoil)
+            assert len(best) >= len(greedy)
+            beaten += len(best) > len(greedy)
+    assert beaten > 0

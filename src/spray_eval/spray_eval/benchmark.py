@@ -18,7 +18,7 @@ of `--leaves` leaves:
   last TARGET entry to its SPRAY entry (the servo's convergence, as `TaskConfig.target_timeout` counts it), and
   from the first frame with the leaf wholly in view (`whole_view_times`) with its braking bound (`braking_bound`).
 - Ceiling: per run, the leaves a perfect controller with this arm's limits could spray of the same row
-  (`run_ceiling`, spray_eval/kinematic_ceiling.py's greedy schedule); the table gives each band's ceiling and the
+  (`run_ceiling`, spray_eval/kinematic_ceiling.py's best schedule); the table gives each band's ceiling and the
   efficiency effective / ceiling.
 - Robustness: each of `--conditions` (CONDITIONS: harsher jolts, more actuation or sensing latency, smaller or
   more elongated leaves; each changes one factor) on the first `--condition-runs` runs of `--condition-bands`,
@@ -393,8 +393,8 @@ def run_ceiling(
     spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int | None = None, gap: float = 0.0, jolts=False
 ) -> dict[float, int]:
     """{settle (s): leaves of this run's row a perfect controller could spray} on this arm (or `arms` of them in a
-    line, their stretches `gap` m apart; None: the arms of the planner's robot file, as mounted): the greedy
-    schedule of `kinematic_ceiling.greedy_assignment` with the arm's limits along the row, perfect sensing and
+    line, their stretches `gap` m apart; None: the arms of the planner's robot file, as mounted): the best
+    schedule (`kinematic_ceiling.optimal_assignment`) with the arm's limits along the row, perfect sensing and
     `settle` s to converge per leaf, on the run's own leaves (its scenario, seed and speed). `jolts`: each spray
     clear of the run's jolts that would spoil it at its arm (`kinematic_ceiling.spoiling_jolts`)."""
     from spray_core.arm_model import ArmModel
@@ -405,8 +405,8 @@ def run_ceiling(
     from .kinematic_ceiling import (
         ArmAlongRow,
         arms_in_a_line,
-        greedy_assignment,
         jolt_free_start,
+        optimal_assignment,
         spoiling_jolts,
         spray_stretch,
     )
@@ -451,7 +451,7 @@ def run_ceiling(
         def available(a, i, start):
             return jolt_free_start(start, 0.5, bad[a, i], settle)  # restarted after a jolt, settled again
 
-        return len(greedy_assignment(xs, spec.speed, layout, settle=settle, available=available if jolts else None))
+        return len(optimal_assignment(xs, spec.speed, layout, settle=settle, available=available if jolts else None))
 
     return {settle: schedule(settle) for settle in settles}
 

@@ -12,15 +12,17 @@ ground) it takes
 
 The greedy schedule sprays each leaf as early as it can: when it enters the stretch or when the move from the
 previous sprayed leaf ends (plus `settle` s to converge), and skips it when the spray would not end inside the
-stretch. With `settle` = 0 this is a perfect controller on a perfect arm: a ceiling for the benchmark's effective
-rate (greedy is not proven optimal for every row; for the rows of the benchmark skipping a leaf it could spray
-never helps, because an earlier spray leaves the arm as much time for the next one). Used by
-`scripts/kinematic_ceiling.py` with the arm's limits (spray_core.arm_model) and the benchmark's rows.
+stretch. The ceiling is the best schedule of all (`optimal_assignment`: every choice of the leaves to spray,
+searched, each sprayed as early as it can be); with `settle` = 0 it is a perfect controller on a perfect arm, a
+ceiling for the benchmark's effective rate. With one arm on the benchmark's rows the greedy schedule is as good
+(the same counts at every band, with and without the jolts); with two arms and the jolts the best schedule sprays
+a few more (89 -> 92 % at 400-500 mm/s, RESULTS.md §12). Used by `scripts/kinematic_ceiling.py` with the arm's
+limits (spray_core.arm_model) and the benchmark's rows.
 
 Several arms (`greedy_assignment`, issue 20): each mounted with its own stretch (`arms_in_a_line`: one behind the
 other, the stretches apart, so no two arms ever work the same part of the row); each leaf goes to the arm that can
-spray it with the most time to spare, each arm scheduled as the one-arm greedy. A ceiling for a layout, and the
-assignment rule of the online crop scheduler: the functions live in spray_planner/crop_scheduler.py (the node
+spray it with the most time to spare, each arm scheduled as the one-arm greedy. The assignment rule of the online
+crop scheduler (which cannot foresee the jolts): the functions live in spray_planner/crop_scheduler.py (the node
 packages cannot import spray_eval, which is above them) and are imported here under their names.
 
 Where a spray can be (`spray_stretch`): the stretch is where the nozzle reaches the leaf's spray pose with every
@@ -49,9 +51,11 @@ import numpy as np
 from spray_planner.crop_scheduler import (
     ArmAlongRow,
     arms_in_a_line,
+    check_layout,
     greedy_assignment,
     greedy_sprays,
     rest_to_rest_time,
+    spray_slot,
 )
 
 __all__ = [
@@ -61,6 +65,7 @@ __all__ = [
     "greedy_sprays",
     "jolt_free_start",
     "jolt_offsets",
+    "optimal_assignment",
     "rest_to_rest_time",
     "spoiling_jolts",
     "spray_stretch",
@@ -68,6 +73,39 @@ __all__ = [
 
 HORIZONTAL_TOLERANCE = 0.1  # of the leaf's diameter d (spray_eval.metrics)
 HEIGHT_TOLERANCE = 0.05  # of the nozzle's height above the leaf h
+
+
+def optimal_assignment(
+    leaf_x, platform_speed: float, arms, spray: float = 0.5, settle: float = 0.0, available=None
+) -> list[tuple[int, int]]:
+    """(leaf index, arm index) of the most leaves any schedule sprays: every choice of an arm (or none) per leaf,
+    searched depth first with the greedy schedule's count as the first bound, each arm's leaves taken in the
+    order of the row as early as they can be (`spray_slot`, as `greedy_assignment`: for a given set of leaves the
+    earliest start of each is the best, since every later start only waits longer). Exponential in the worst case;
+    the benchmark's rows of 10 leaves take milliseconds. With one arm on the benchmark's rows it sprays as many as
+    the greedy schedule; with two arms and the platform's jolts more (a leaf given to the arm whose spray of it a
+    jolt spoils, which the greedy rule cannot foresee: RESULTS.md §12)."""
+    arms = list(arms)
+    v = check_layout(platform_speed, arms)
+    order = [int(i) for i in np.argsort(leaf_x)]
+    xs = [float(x) for x in np.asarray(leaf_x, dtype=float)[order]]
+    best = greedy_assignment(leaf_x, platform_speed, arms, spray, settle, available)
+
+    def search(k: int, last: list, chosen: list) -> None:
+        nonlocal best
+        if len(chosen) + len(xs) - k <= len(best):
+            return  # even every leaf left would not beat the best
+        if k == len(xs):
+            best = list(chosen)
+            return
+        for a, arm in enumerate(arms):
+            start, spare = spray_slot(arm, xs[k], last[a], v, spray, settle, available, a, order[k])
+            if spare >= 0.0:
+                search(k + 1, [*last[:a], (xs[k], start), *last[a + 1 :]], [*chosen, (order[k], a)])
+        search(k + 1, last, chosen)  # or no arm sprays it
+
+    search(0, [None] * len(arms), [])
+    return best
 
 
 def spray_stretch(window, speed: float, accel: float):

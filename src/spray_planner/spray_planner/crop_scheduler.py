@@ -101,6 +101,31 @@ def arms_in_a_line(arm: ArmAlongRow, count: int, gap: float = 0.0) -> list[ArmAl
     return [replace(arm, x_min=arm.x_min - k * pitch, x_max=arm.x_max - k * pitch) for k in range(count)]
 
 
+def check_layout(platform_speed: float, arms) -> float:
+    """The platform speed (m/s) of a schedule of `arms`; ValueError unless it moves and every arm can spray."""
+    if not platform_speed > 0 or not arms:
+        raise ValueError("need a moving platform and at least one arm")
+    for arm in arms:
+        if not arm.accel > 0 or not arm.x_max > arm.x_min:
+            raise ValueError("need a positive acceleration and a non-empty stretch for every arm")
+    return float(platform_speed)
+
+
+def spray_slot(arm: ArmAlongRow, p: float, last, v: float, spray: float, settle: float, available, a: int, i: int):
+    """(start, spare) s of `arm`'s spray of leaf `i` at base_link x `p` (at t = 0) after its last spray `last`
+    ((leaf x, start) or None): as early as the leaf's entry into the stretch and the rest-to-rest move from the
+    last leaf allow, plus `settle`, then past the jolts of `available(a, i, start)`; spare < 0: the spray would not
+    end inside the stretch."""
+    start = max((p - arm.x_max) / v, 0.0)
+    if last is not None:
+        p_prev, s_prev = last
+        start = max(start, s_prev + spray + rest_to_rest_time(p - p_prev, arm.accel, arm.speed + v))
+    start += settle
+    if available is not None:
+        start = available(a, i, start)
+    return start, (p - arm.x_min) / v - (start + spray)  # the spray must end inside the stretch
+
+
 def greedy_assignment(
     leaf_x, platform_speed: float, arms, spray: float = 0.5, settle: float = 0.0, available=None
 ) -> list[tuple[int, int]]:
@@ -114,12 +139,7 @@ def greedy_assignment(
     the earliest start from `start` on at which that arm's spray of that leaf is not spoilt (the platform's jolts:
     `kinematic_ceiling.jolt_free_start`), inf if none."""
     arms = list(arms)
-    if not platform_speed > 0 or not arms:
-        raise ValueError("need a moving platform and at least one arm")
-    for arm in arms:
-        if not arm.accel > 0 or not arm.x_max > arm.x_min:
-            raise ValueError("need a positive acceleration and a non-empty stretch for every arm")
-    v = float(platform_speed)
+    v = check_layout(platform_speed, arms)
     order = np.argsort(leaf_x)
     xs = np.asarray(leaf_x, dtype=float)[order]
     done: list[tuple[int, int]] = []
@@ -127,14 +147,7 @@ def greedy_assignment(
     for i, p in zip(order, xs, strict=True):
         best = None  # (spare, arm index, start)
         for a, arm in enumerate(arms):
-            start = max((p - arm.x_max) / v, 0.0)
-            if last[a] is not None:
-                p_prev, s_prev = last[a]
-                start = max(start, s_prev + spray + rest_to_rest_time(p - p_prev, arm.accel, arm.speed + v))
-            start += settle
-            if available is not None:
-                start = available(a, int(i), start)
-            spare = (p - arm.x_min) / v - (start + spray)  # the spray must end inside the stretch
+            start, spare = spray_slot(arm, float(p), last[a], v, spray, settle, available, a, int(i))
             if spare >= 0.0 and (best is None or spare > best[0] + TIE):
                 best = (spare, a, start)
         if best is not None:
