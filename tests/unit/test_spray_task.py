@@ -184,8 +184,8 @@ def test_a_spray_thrown_off_the_leaf_closes_the_nozzle_and_the_leaf_is_sprayed_a
     # off: the spray is not interrupted
     task, log = run({3}, respray_px=0.0)
     assert [s for k, s, _ in log[:4]] == [SPRAY, SPRAY, SPRAY, SPRAY]
-    # without the time for another spray (0.6 s left < the 0.2 s spray + the 0.5 s hurry time): given up at once
-    task, log = run({3}, time_left=0.6, respray_px=20.0, min_window_time=0.0, acquire_deadline=0.0)
+    # without the time for another spray (0.45 s left < the 0.2 s spray + the 0.3 s hurry time): given up at once
+    task, log = run({3}, time_left=0.45, respray_px=20.0, min_window_time=0.0, acquire_deadline=0.0)
     assert [s for k, s, _ in log[:3]] == [SPRAY, SPRAY, SPRAY] and not log[3][2]
     assert task.crops[1].outcome == "aborted: off the leaf"
 

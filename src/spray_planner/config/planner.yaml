@@ -21,7 +21,7 @@ planner:
     min_window_time: 1.2  # a crop must stay reachable this long to be started, s
     acquire_deadline: 1.0  # a crop not in view with less than this left in the window is skipped, s (0: off)
     converge_px_hurried: 16.0  # ... or this, once the crop has less than hurry_time + the spray left, px (0: off; now converge_px itself)
-    hurry_time: 0.5  # s
+    hurry_time: 0.3  # s; also: a spray a jolt cut short is done again only with the spray + this left in the window
     converge_frames: 1  # consecutive frames within the tolerances to spray
     converge_rate_px: 4.0  # ... with the centroid moving less than this per frame, px (0: not checked)
     converge_stop_accel: 1.2  # ... or, instead of that rate, the centroid coming to rest within the tolerance if the arm brakes at this, m/s² (0: the rate test)

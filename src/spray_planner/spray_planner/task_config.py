@@ -39,7 +39,16 @@ class TaskConfig:
         unit="px",
         range=(0.0, 100.0),
     )
-    hurry_time: float = setting(0.5, "see converge_px_hurried", unit="s", range=(0.0, 10.0))
+    # 0.3 (was 0.5): the leaf is in view after a cut, so a respray converges in ~0.15-0.2 s; 99 / 100 / 67 / 44 of
+    # 100 at 100-150 / 250-300 / 330-370 / 400-500 mm/s against 99 / 99 / 65 / 42, two arms 66 against 60 % at
+    # 400-500 (PLANNER_DECISIONS.md §9.18)
+    hurry_time: float = setting(
+        0.3,
+        "a spray a jolt cut short is done again only with the spray + this left in the window (given up "
+        "otherwise); see also converge_px_hurried",
+        unit="s",
+        range=(0.0, 10.0),
+    )
     # the 5 % height tolerance itself: the size goes on converging during the spray (§9.16)
     converge_size: float = setting(0.05, "relative size error to start spraying", range=(0.001, 0.5))
     # the rate test below needs two frames anyway
