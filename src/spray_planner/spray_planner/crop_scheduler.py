@@ -9,11 +9,12 @@ a and a speed bound V + v relative to the crops (V over the ground) it takes
     t(D) = 2 √(D / a)                 if √(D a) ≤ V + v
            D / (V + v) + (V + v) / a  otherwise.
 
-The greedy rule (`greedy_assignment`, the offline ceiling of spray_eval.kinematic_ceiling, which imports these
-functions from here): each crop in turn, in the order of the row, goes to the arm that can spray it with the most
-time to spare (the latest end of the spray its stretch allows minus the end it would have), each arm spraying its
-crops as early as it can (when the crop enters its stretch, or when the move from its previous crop ends, plus
-`settle` s to converge); a crop no arm can spray is skipped. With one arm this is `greedy_sprays`.
+The greedy rule (`greedy_assignment`; spray_eval.kinematic_ceiling imports these functions from here, and its
+ceiling, the best schedule of all, searches on top of `spray_slot`): each crop in turn, in the order of the row,
+goes to the arm that can spray it with the most time to spare (the latest end of the spray its stretch allows
+minus the end it would have), each arm spraying its crops as early as it can (when the crop enters its stretch,
+or when the move from its previous crop ends, plus `settle` s to converge); a crop no arm can spray is skipped.
+With one arm this is `greedy_sprays`.
 
 `CropScheduler` is the same rule online, for the crop scheduler node (spray_planner/scheduler_node.py):
 
