@@ -9,6 +9,7 @@ from spray_eval.kinematic_ceiling import (
     greedy_assignment,
     greedy_sprays,
     rest_to_rest_time,
+    spray_stretch,
 )
 
 
@@ -225,3 +226,78 @@ def test_the_optimal_assignment_sprays_the_most_leaves_any_assignment_can():
             assert len(best) >= len(greedy)
             beaten += len(best) > len(greedy)
     assert beaten > 0
+
+
+def _one_joint_line(accel: float, speed: float, r: float = 0.3):
+    """A line whose one joint turns by x / r (a waist at r from the line, linearized): a constant accel and speed."""
+    from spray_eval.kinematic_ceiling import LineCapacity
+
+    xs = np.arange(-0.5, 0.5 + 1e-9, 0.002)
+    ones = np.ones((xs.size, 1))
+    return LineCapacity(xs, ones / r, 0.0 * ones, np.array([speed / r]), np.array([accel / r]))
+
+
+def test_with_a_constant_capacity_the_joints_moves_are_the_rest_to_rest_moves():
+    """A line the joints give a constant 1.8 m/s² and 0.6 m/s: every move is `rest_to_rest_time` in the leaves'
+    frame (bang-bang, and the trapezoid once the relative speed V + v binds), wherever the spray ended, and the
+    stretch is `spray_stretch`'s; a leaf met only past the rear end (a short move from a spray ending far back)
+    has no move; the rear arm of two has the front arm's moves a pitch further back."""
+    from spray_eval.kinematic_ceiling import MoveTimes
+
+    v = 0.35
+    line = _one_joint_line(1.8, 0.6)
+    moves = MoveTimes(line, v)
+    for x_from in (-0.3, -0.05, 0.1):
+        for distance in (0.02, 0.1, 0.3, 0.7):
+            assert moves(x_from, distance) == pytest.approx(rest_to_rest_time(distance, 1.8, 0.6 + v), abs=2e-3)
+    assert rest_to_rest_time(0.7, 1.8, 0.95) > 2.0 * np.sqrt(0.7 / 1.8) + 0.01  # the trapezoid case is in there
+    assert moves(0.0, 0.0) == 0.0
+    assert line.stretch((-0.45, 0.45), v) == (-0.45, 0.45)  # the room is outside this window
+    lo, hi = line.stretch((-0.5, 0.5), v)
+    assert (lo, hi) == pytest.approx(spray_stretch((-0.5, 0.5), v, 1.8), abs=1e-3)
+    # from a spray ending 20 mm from the rear end a leaf 5 mm ahead is met 37 mm further back (0.1 s), off the line
+    assert moves(-0.48, 0.005) == np.inf and np.isfinite(moves(-0.40, 0.005))
+    arm = ArmAlongRow(-0.4, 0.4, 1.8, 0.6, moves)
+    front, rear = arms_in_a_line(arm, 2, gap=0.1)
+    assert front.move_time(0.1, 0.3) == moves(0.1, 0.3)
+    assert rear.move_time(0.1 - 0.9, 0.3) == pytest.approx(moves(0.1, 0.3))
+    with pytest.raises(ValueError):
+        MoveTimes(line, 0.0)
+
+
+def test_the_line_capacity_is_the_joints_limits_by_finite_differences_of_the_inverse_kinematics():
+    """`LineCapacity.bounds` on the arm against an independent reference: the nozzle moved along the line x(t) = x +
+    u t + a t²/2, the joints there by the inverse kinematics and their velocities and accelerations by central
+    differences in time. At a = hi and a = lo some joint is at its acceleration limit and none beyond; 0.1 m/s²
+    further is beyond; at u = u_max some joint is at its speed limit. It varies along the row: weakest from rest at
+    the line's ends, and more than the waist's constant 1.8 m/s² in its middle."""
+    from spray_core.arm_model import QD_MAX, QDD_MAX, ArmModel
+    from spray_core.robot import RobotGeometry
+    from spray_eval.kinematic_ceiling import LineCapacity
+    from spray_planner.arm_bridge import ArmOnRobot
+
+    robot_arm = ArmOnRobot(ArmModel(), RobotGeometry.load().base_from_arm)
+    y, z, yaw = -0.30, 0.225, 0.0
+    line = LineCapacity.of_line(robot_arm, y, z, yaw, 0.05)
+    h = 1e-3
+
+    def joints(x, u, a):
+        qs = [robot_arm.ik([x + u * t + 0.5 * a * t * t, y, z], yaw, check_limits=False) for t in (-h, 0.0, h)]
+        qs = np.unwrap(np.array(qs), axis=0)
+        return (qs[2] - qs[0]) / (2 * h), (qs[2] - 2 * qs[1] + qs[0]) / h**2
+
+    for x in (line.x[0] + 0.02, -0.1, 0.0, 0.15, line.x[-1] - 0.02):
+        for u in (0.0, -0.3, 0.4):
+            lo, hi, u_max = (float(b) for b in line.bounds(x, u))
+            for a in (lo, hi):
+                _, qdd = joints(x, u, a)
+                assert np.max(np.abs(qdd) / QDD_MAX) == pytest.approx(1.0, abs=0.02)
+            for a in (lo - 0.1, hi + 0.1):
+                assert np.max(np.abs(joints(x, u, a)[1]) / QDD_MAX) > 1.0
+            qd, _ = joints(x, u_max, 0.0)
+            assert np.max(np.abs(qd) / QD_MAX) == pytest.approx(1.0, abs=0.01)
+    ends = [float(line.bounds(x, 0.0)[1]) for x in (line.x[0] + 0.01, line.x[-1] - 0.01)]
+    middle = max(float(line.bounds(x, 0.0)[1]) for x in np.linspace(-0.15, 0.15, 13))
+    assert max(ends) < 1.6 and middle > 2.0
+    lo, hi, u_max = line.bounds(np.array([line.x[0] - 0.01, line.x[-1] + 0.01]), np.zeros(2))
+    assert np.all(lo > hi) and np.all(u_max == 0.0)  # off the line: nowhere to go

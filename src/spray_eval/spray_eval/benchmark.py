@@ -390,13 +390,22 @@ def _arm_along_row(configs) -> tuple[float, float]:
 
 
 def run_ceiling(
-    spec: RunSpec, configs=None, settles=CEILING_SETTLES, arms: int | None = None, gap: float = 0.0, jolts=False
+    spec: RunSpec,
+    configs=None,
+    settles=CEILING_SETTLES,
+    arms: int | None = None,
+    gap: float = 0.0,
+    jolts=False,
+    joints=True,
 ) -> dict[float, int]:
     """{settle (s): leaves of this run's row a perfect controller could spray} on this arm (or `arms` of them in a
     line, their stretches `gap` m apart; None: the arms of the planner's robot file, as mounted): the best
     schedule (`kinematic_ceiling.optimal_assignment`) with the arm's limits along the row, perfect sensing and
     `settle` s to converge per leaf, on the run's own leaves (its scenario, seed and speed). `jolts`: each spray
-    clear of the run's jolts that would spoil it at its arm (`kinematic_ceiling.spoiling_jolts`)."""
+    clear of the run's jolts that would spoil it at its arm (`kinematic_ceiling.spoiling_jolts`). `joints`: the
+    moves between sprays and the room before and after one from the joints' capacity on the row's median line of
+    spray poses (`kinematic_ceiling.LineCapacity`, `MoveTimes`), else the waist's constant acceleration and speed
+    along the row (`_arm_along_row`)."""
     from spray_core.arm_model import ArmModel
     from spray_core.robot import RobotGeometry
     from spray_planner.arm_bridge import ArmOnRobot
@@ -404,6 +413,8 @@ def run_ceiling(
     from . import configuration
     from .kinematic_ceiling import (
         ArmAlongRow,
+        LineCapacity,
+        MoveTimes,
         arms_in_a_line,
         jolt_free_start,
         optimal_assignment,
@@ -417,16 +428,19 @@ def run_ceiling(
     tool_yaw = robot_arm.tool_yaw_in_arm(configs.simulator.scenario().initial_q)  # the heading the task holds
     k = spray_pose_from_file(configs.planner.taught_s_star_file).height_factor  # the spray height, as the planner's
     accel, speed_bound = _arm_along_row(configs)
+    margin = configs.planner.task.joint_margin
     xs, stretch, shape = [], [], []
     leaves, platform = _leaf_geometry(spec, configs, with_platform=True)
+    capacity = moves = None
+    if joints and leaves:  # the joints' capacity on the row's median line of spray poses
+        line = (float(np.median([y for _, _, y, _, _ in leaves])), float(np.median([z + k * d for *_, z, d in leaves])))
+        capacity = LineCapacity.of_line(robot_arm, *line, tool_yaw, margin)
+        moves = MoveTimes(capacity, spec.speed)
     for _, x, y, z, d in leaves:
         # where the joints also follow the leaf at the run's speed, less the room to get up to its speed and to
-        # stop (kinematic_ceiling.spray_stretch): at 700-800 mm/s nowhere long enough for a spray
-        window = spray_stretch(
-            robot_arm.tracking_window(y, z + k * d, tool_yaw, configs.planner.task.joint_margin, spec.speed),
-            spec.speed,
-            accel,
-        )
+        # stop (kinematic_ceiling.spray_stretch, or LineCapacity.stretch): at 700-800 mm/s nowhere long enough
+        window = robot_arm.tracking_window(y, z + k * d, tool_yaw, margin, spec.speed)
+        window = spray_stretch(window, spec.speed, accel) if capacity is None else capacity.stretch(window, spec.speed)
         if window is not None:
             # the start ramp leaves the platform v·ramp/2 behind a constant-speed start
             xs.append(x + 0.5 * spec.speed * START_RAMP)
@@ -439,7 +453,7 @@ def run_ceiling(
         mounts = [float(a.base_from_arm[0, 3]) for a in geometry.arms]
         arms = len(mounts)
         gap = float(np.mean(-np.diff(mounts))) - (hi - lo) if arms > 1 else 0.0
-    layout = arms_in_a_line(ArmAlongRow(lo, hi, accel, speed_bound), arms, gap)
+    layout = arms_in_a_line(ArmAlongRow(lo, hi, accel, speed_bound, moves), arms, gap)
     bad: dict = {}  # (arm, leaf) -> the jolts that would spoil that arm's spray of it
     if jolts:
         mid = [0.5 * (arm.x_min + arm.x_max) for arm in layout]  # where each arm sprays on the platform

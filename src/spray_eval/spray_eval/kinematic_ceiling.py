@@ -10,6 +10,15 @@ ground) it takes
     t(D) = 2 √(D / a)                 if √(D a) ≤ V + v
            D / (V + v) + (V + v) / a  otherwise.
 
+With the joints' own capacity (`LineCapacity`, `MoveTimes`; the benchmark's ceiling, `benchmark.run_ceiling`
+with `joints`): a and the speed bound are not constants but what the joints' limits (QD_MAX, QDD_MAX) allow the
+nozzle on the row's line of spray poses where it is and at the speed it moves (1.3 m/s² from rest at the line's
+ends, up to 2.3 in its middle), so a move depends on where the last spray ended, not only on D: the time-optimal
+move in the phase plane (full acceleration, then full braking). The room before and after a spray is then taken
+from the line's reachable ends, where the nozzle can wait at rest, not from the tracking window's (where it can
+follow the leaf at speed): 34 mm more stretch at each end at 0.45 m/s. The constant-a model above is the special
+case of a constant capacity (unit-tested: the same move times and stretch).
+
 The greedy schedule sprays each leaf as early as it can: when it enters the stretch or when the move from the
 previous sprayed leaf ends (plus `settle` s to converge), and skips it when the spray would not end inside the
 stretch. The ceiling is the best schedule of all (`optimal_assignment`: every choice of the leaves to spray,
@@ -46,6 +55,10 @@ origin, as the simulator's platform turns: an arm 0.475 m from it (robot_two_arm
 the spot by the leaf's height times its sine (0.1 m·sin(2°) = 3.5 mm), where the nozzle itself moves by its own.
 """
 
+from __future__ import annotations
+
+from dataclasses import dataclass
+
 import numpy as np
 
 from spray_planner.crop_scheduler import (
@@ -60,6 +73,8 @@ from spray_planner.crop_scheduler import (
 
 __all__ = [
     "ArmAlongRow",
+    "LineCapacity",
+    "MoveTimes",
     "arms_in_a_line",
     "greedy_assignment",
     "greedy_sprays",
@@ -164,3 +179,188 @@ def jolt_free_start(start: float, spray: float, blocked, settle: float = 0.0) ->
             if a < t + spray and t < b + settle:
                 t, moved = b + settle, True
     return t
+
+
+# ------------------------------------------------------------------ what the joints allow along the row
+
+
+@dataclass(frozen=True)
+class LineCapacity:
+    """What the joints allow the nozzle on one line of the row (base_link x at a leaf's y and spray height z, the
+    tool's yaw held): the joints q(x) by the inverse kinematics on a grid over the line's reachable window, and
+    their derivatives q'(x), q''(x) by finite differences. Moving along the line at u = ẋ with ẍ = a, joint i moves
+    at q_i' u and accelerates at q_i' a + q_i'' u², so |q_i' u| ≤ QD_MAX_i and |q_i' a + q_i'' u²| ≤ QDD_MAX_i
+    bound u and a at every (x, u) (`bounds`): 1.3 m/s² from rest at the window's ends, up to 2.3 in between, and
+    at speed more one way than the other (the u² term), where the waist's limit at the row's distance gives a
+    constant 1.8 m/s² (`benchmark._arm_along_row`)."""
+
+    x: np.ndarray  # (n,) base_link x, m
+    dq: np.ndarray  # (n, joints) dq/dx, rad/m
+    ddq: np.ndarray  # (n, joints) d²q/dx², rad/m²
+    qd_max: np.ndarray  # (joints,) rad/s
+    qdd_max: np.ndarray  # (joints,) rad/s²
+
+    @classmethod
+    def of_line(cls, robot_arm, y: float, z: float, yaw: float, margin: float, step: float = 0.002) -> LineCapacity:
+        """The capacity of `robot_arm` (spray_planner.arm_bridge.ArmOnRobot) on the line (x, y, z) of base_link,
+        over its reachable window with the joints `margin` inside their ranges; ValueError if it has none."""
+        from spray_core import transforms as tf
+        from spray_core.arm_model import QD_MAX, QDD_MAX
+
+        window = robot_arm.reachable_window(y, z, yaw, margin)
+        if window is None or window[1] - window[0] < 10 * step:
+            raise ValueError(f"the line y={y:.3f}, z={z:.3f} m has no reachable window")
+        xs = np.arange(window[0], window[1] + 0.5 * step, step)
+        points = np.column_stack([xs, np.full_like(xs, y), np.full_like(xs, z)])
+        q = np.unwrap(robot_arm.arm.inverse_kinematics_many(tf.apply(robot_arm.arm_from_base, points), yaw), axis=0)
+        if np.isnan(q).any():
+            raise ValueError(f"the line y={y:.3f}, z={z:.3f} m is out of reach inside its window")
+        dq = np.gradient(q, xs, axis=0)
+        return cls(xs, dq, np.gradient(dq, xs, axis=0), np.asarray(QD_MAX, float), np.asarray(QDD_MAX, float))
+
+    def bounds(self, x, u) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lo, hi, u_max) at base_link x moving at u (arrays of one shape): the accelerations ẍ in [lo, hi] every
+        joint allows there at that speed, and the speed |u| ≤ u_max its velocity limits allow; off the grid lo =
+        inf, hi = -inf, u_max = 0 (nowhere to go)."""
+        x, u = np.broadcast_arrays(np.asarray(x, float), np.asarray(u, float))
+        # linear interpolation on the uniform grid, every joint at once (np.interp per joint was the cost)
+        at = np.clip((x - self.x[0]) / (self.x[1] - self.x[0]), 0.0, self.x.size - 1.0)
+        i = np.minimum(at.astype(int), self.x.size - 2)
+        f = (at - i)[..., None]
+        d1 = self.dq[i] * (1.0 - f) + self.dq[i + 1] * f
+        d2 = self.ddq[i] * (1.0 - f) + self.ddq[i + 1] * f
+        centripetal = d2 * (u**2)[..., None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a1, a2 = (-self.qdd_max - centripetal) / d1, (self.qdd_max - centripetal) / d1
+            u_max = np.min(self.qd_max / np.abs(d1), axis=-1)
+        lo, hi = np.max(np.minimum(a1, a2), axis=-1), np.min(np.maximum(a1, a2), axis=-1)
+        off = (x < self.x[0]) | (x > self.x[-1])
+        return np.where(off, np.inf, lo), np.where(off, -np.inf, hi), np.where(off, 0.0, u_max)
+
+    def stretch(self, window, speed: float, dt: float = 0.001):
+        """`spray_stretch` with these joints: (x_min, x_max) inside `window` where a spray at `speed` can start
+        and end, with room to get up to the leaf's speed before it and to stop after it. A spray starts no further
+        forward than where the nozzle, from rest at the line's front end, gets to -speed at full braking; it ends
+        no further back than where, at full braking, it comes to rest at the rear end. None if nothing is left."""
+        if window is None:
+            return None
+        front = self._from_rest(self.x[-1], -1.0, speed, dt)
+        rear = self._from_rest(self.x[0], +1.0, speed, dt)
+        if not (np.isfinite(front) and np.isfinite(rear)):
+            return None
+        lo, hi = max(float(window[0]), rear), min(float(window[1]), front)
+        return (lo, hi) if hi > lo else None
+
+    def _from_rest(self, x: float, sign: float, speed: float, dt: float) -> float:
+        """Where the nozzle moving backwards (u < 0) at `speed` is that comes to rest at x at full braking: forward
+        in time from rest at x (sign -1, the front end: accelerating backwards at `lo`) or backward in time from
+        rest at x (sign +1, the rear end: braking at `hi`); nan if the joints cannot."""
+        u = 0.0
+        for _ in range(int(5.0 / dt)):
+            lo, hi, u_max = self.bounds(x, u)
+            a = float(lo if sign < 0 else hi)
+            if not np.isfinite(a) or (a >= 0 if sign < 0 else a <= 0):
+                return float("nan")  # off the line, or the joints cannot brake there
+            # no faster than the joints' speed limits allow where the nozzle is (near the ends, less than `speed`)
+            u_next = max(u + a * dt if sign < 0 else u - a * dt, -float(u_max))
+            if u_next <= -speed:
+                f = (u + speed) / (u - u_next)
+                return x + 0.5 * (u - speed) * f * dt * (1.0 if sign < 0 else -1.0)
+            x += 0.5 * (u + u_next) * dt * (1.0 if sign < 0 else -1.0)
+            u = u_next
+        return float("nan")
+
+
+class MoveTimes:
+    """The shortest move of the nozzle between two sprays on a line whose joints' capacity is `capacity`, for the
+    platform at `speed`: from a spray's end at x (the nozzle moving at -speed with its leaf) to the next leaf, a
+    distance D further up the row, met at -speed. In the leaves' frame a rest-to-rest move of D, as
+    `rest_to_rest_time`, but with the acceleration and speed the joints allow where the nozzle is and at the speed it
+    moves (`LineCapacity.bounds`), which depend on the spray's end x and not only on D.
+
+    Time-optimal in the phase plane of x (time-invariant: the bounds depend on the state only): full acceleration
+    forward (ẍ = hi) for τ, then full braking (ẍ = lo) until back at -speed, each speed within u_max; D grows with
+    τ. Tabulated over the spray ends `starts` (the line's grid every `start_step` m) and τ (every `dt`), each
+    start's moves cut where one leaves the line (overshoots its front end); `__call__` interpolates. A leaf further
+    than the longest such move is met at that move's time (the nozzle waits at the front for it: the caller's
+    start also waits for the leaf's entry into the stretch)."""
+
+    def __init__(
+        self, capacity: LineCapacity, speed: float, start_step: float = 0.02, dt: float = 0.005, horizon: float = 1.0
+    ):
+        if not speed > 0:
+            raise ValueError(f"need a platform speed > 0, got {speed}")
+        self.speed = v = float(speed)
+        self.starts = np.arange(capacity.x[0], capacity.x[-1] + 1e-9, start_step)
+        n_tau = int(horizon / dt) + 1
+        # phase 1: full acceleration from every start, sampled every dt
+        x = self.starts.copy()
+        u = np.full_like(x, -v)
+        y = np.zeros_like(x)  # the leaves' frame: distance gained on the leaf
+        ok = np.ones(x.shape, bool)
+        xs, us, ys, oks = [], [], [], []
+        for _ in range(n_tau):
+            xs.append(x.copy()), us.append(u.copy()), ys.append(y.copy()), oks.append(ok.copy())
+            lo, hi, u_max = capacity.bounds(x, u)
+            ok &= np.isfinite(hi) & (hi >= lo)
+            u_next = np.minimum(u + np.where(ok, hi, 0.0) * dt, u_max)
+            x = x + 0.5 * (u + u_next) * dt
+            y = y + (0.5 * (u + u_next) + v) * dt
+            u = u_next
+        X, U, Y, OK = (np.stack(a, axis=1) for a in (xs, us, ys, oks))  # (starts, tau)
+        T = np.broadcast_to(np.arange(n_tau) * dt, X.shape).copy()
+        # phase 2: full braking from every sample until back at -speed
+        done = U <= -v
+        for _ in range(int(3.0 / dt)):
+            active = ~done & OK
+            if not active.any():
+                break
+            lo, hi, u_max = capacity.bounds(X, U)
+            OK &= ~active | (np.isfinite(lo) & (hi >= lo) & (lo < 0))  # lo >= 0: the joints cannot brake there
+            active &= OK
+            U_next = np.maximum(U + np.where(active, lo, 0.0) * dt, -u_max)
+            crossing = active & (U_next <= -v)
+            f = np.where(crossing, (U + v) / np.maximum(U - U_next, 1e-12), 1.0)  # the part of the step to -v
+            step = np.where(active, f * dt, 0.0)
+            U_end = np.where(crossing, -v, np.where(active, U_next, U))
+            X = X + 0.5 * (U + U_end) * step
+            Y = Y + (0.5 * (U + U_end) + v) * step
+            T = T + step
+            U = U_end
+            done |= crossing
+        OK &= done
+        front = X > capacity.x[-1]  # of a failed move: it overshot the front end (not out at the rear)
+        # each start's feasible moves, as runs of consecutive τ (D grows with τ): a move of the wrong length
+        # brakes the nozzle out of the line at its rear end (it was still going backwards) or overshoots its front
+        # end; no move reaches a distance between two runs or short of the first
+        self.moves = []  # per start: [(distance, duration) of each run of feasible τ]
+        self.waits = []  # per start: whether the moves after its last run overshoot the front end
+        for k in range(len(self.starts)):
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], OK[k].astype(np.int8), [0]])))
+            self.moves.append(
+                [(np.maximum.accumulate(Y[k, a:b]), T[k, a:b]) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+            )
+            self.waits.append(bool(edges.size) and (edges[-1] == n_tau or bool(front[k, edges[-1]])))
+
+    def __call__(self, x_from: float, distance: float) -> float:
+        """Seconds from a spray's end at base_link x `x_from` until the nozzle is over a leaf `distance` m further up
+        the row, at its speed (interpolated between the two tabulated starts around x_from)."""
+        if distance <= 0:
+            return 0.0
+        i = float(np.interp(x_from, self.starts, np.arange(len(self.starts))))
+        k0 = int(np.floor(i))
+        k1 = min(k0 + 1, len(self.starts) - 1)
+        t0, t1 = (self._time(k, distance) for k in (k0, k1))
+        if not (np.isfinite(t0) and np.isfinite(t1)):
+            return float("inf")  # no move from one of the two: none between them either, to be safe
+        return t0 + (i - k0) * (t1 - t0)
+
+    def _time(self, k: int, distance: float) -> float:
+        for d, t in self.moves[k]:
+            if distance < d[0] - 1e-9:
+                return float("inf")  # short of this run, past the last: no move of this start's meets it
+            if distance <= d[-1]:
+                return float(np.interp(distance, d, t))
+        # further than every move, if the longer ones overshoot the front end: the nozzle is at the front first
+        # and waits for the leaf's entry
+        return float(self.moves[k][-1][1][-1]) if self.waits[k] else float("inf")

@@ -9,6 +9,9 @@ a and a speed bound V + v relative to the crops (V over the ground) it takes
     t(D) = 2 √(D / a)                 if √(D a) ≤ V + v
            D / (V + v) + (V + v) / a  otherwise.
 
+(The offline ceiling gives an arm the joints' own move times instead, `ArmAlongRow.move_time`:
+spray_eval.kinematic_ceiling.MoveTimes. The online scheduler keeps the constant a and V.)
+
 The greedy rule (`greedy_assignment`; spray_eval.kinematic_ceiling imports these functions from here, and its
 ceiling, the best schedule of all, searches on top of `spray_slot`): each crop in turn, in the order of the row,
 goes to the arm that can spray it with the most time to spare (the latest end of the spray its stretch allows
@@ -75,6 +78,10 @@ class ArmAlongRow:
     x_max: float
     accel: float  # m/s², along the row
     speed: float  # m/s over the ground
+    # (spray's end x in base_link, distance D up the row) -> s of the move between two sprays, instead of the
+    # rest-to-rest move at `accel` and `speed`: the joints' own capacity where the nozzle is
+    # (spray_eval.kinematic_ceiling.MoveTimes). None: `rest_to_rest_time`.
+    move_time: Callable[[float, float], float] | None = None
 
 
 def rest_to_rest_time(distance: float, accel: float, speed_bound: float) -> float:
@@ -99,7 +106,19 @@ def arms_in_a_line(arm: ArmAlongRow, count: int, gap: float = 0.0) -> list[ArmAl
     if count < 1 or gap < 0:
         raise ValueError(f"need at least one arm and a gap >= 0, got {count} arms, gap {gap}")
     pitch = arm.x_max - arm.x_min + gap
-    return [replace(arm, x_min=arm.x_min - k * pitch, x_max=arm.x_max - k * pitch) for k in range(count)]
+    return [
+        replace(
+            arm, x_min=arm.x_min - k * pitch, x_max=arm.x_max - k * pitch, move_time=_moved(arm.move_time, k * pitch)
+        )
+        for k in range(count)
+    ]
+
+
+def _moved(move_time, behind: float):
+    """`move_time` of an arm mounted `behind` m further back: its spray ends that much further back in base_link."""
+    if move_time is None or behind == 0:
+        return move_time
+    return lambda x_from, distance: move_time(x_from + behind, distance)
 
 
 def check_layout(platform_speed: float, arms) -> float:
@@ -120,7 +139,12 @@ def spray_slot(arm: ArmAlongRow, p: float, last, v: float, spray: float, settle:
     start = max((p - arm.x_max) / v, 0.0)
     if last is not None:
         p_prev, s_prev = last
-        start = max(start, s_prev + spray + rest_to_rest_time(p - p_prev, arm.accel, arm.speed + v))
+        end = s_prev + spray
+        if arm.move_time is None:
+            move = rest_to_rest_time(p - p_prev, arm.accel, arm.speed + v)
+        else:  # from where the last spray ended: its leaf's x then
+            move = arm.move_time(p_prev - v * end, p - p_prev)
+        start = max(start, end + move)
     start += settle
     if available is not None:
         start = available(a, i, start)
