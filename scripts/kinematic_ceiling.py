@@ -1,7 +1,8 @@
 """Print the kinematic ceiling of the spray benchmark: per speed band, the share of the benchmark's leaves the
 best schedule of spray_eval.kinematic_ceiling sprays with the arm's limits along the row (instant convergence,
-perfect sensing; each spray where the joints can follow the leaf at the platform's speed, with the room to get up
-to its speed and to stop: `spray_stretch`), and with 0.2 / 0.4 s of settling per leaf; with `--arms 1 2`, for one
+perfect sensing; each move between two sprays time-optimal with what the joints allow where the nozzle is,
+`LineCapacity` and `MoveTimes`; each spray where the joints can follow the leaf at the platform's speed, with the
+room to get up to its speed and to stop), and with 0.2 / 0.4 s of settling per leaf; with `--arms 1 2`, for one
 arm and for two arms in a line (their stretches of the row `--gap` m apart). Same rows and speeds as `make bench`
 (seeds, leaves). Run: scripts/run.sh python scripts/kinematic_ceiling.py [--runs 10 --leaves 10] [--arms 1 2]
 [--gap 0.0]
@@ -29,8 +30,9 @@ def main() -> None:
     geometry = RobotGeometry.load(configs.planner.robot_geometry or None)
     waist_to_row = abs(geometry.row_y - geometry.base_from_arm[1, 3])
     print(
-        f"arm along the row: {QDD_MAX[0] * waist_to_row:.2f} m/s², {QD_MAX[0] * waist_to_row:.2f} m/s "
-        f"(waist {QDD_MAX[0]} rad/s², {QD_MAX[0]} rad/s at {waist_to_row:.2f} m)"
+        "moves from the joints' capacity along the row (kinematic_ceiling.LineCapacity); the waist's limits at "
+        f"the row's distance, for comparison: {QDD_MAX[0] * waist_to_row:.2f} m/s², {QD_MAX[0] * waist_to_row:.2f} "
+        f"m/s (waist {QDD_MAX[0]} rad/s², {QD_MAX[0]} rad/s at {waist_to_row:.2f} m)"
     )
     for arms in args.arms:
         layout = "one arm" if arms == 1 else f"{arms} arms in a line, stretches {args.gap:g} m apart"
