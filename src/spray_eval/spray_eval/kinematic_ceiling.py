@@ -280,10 +280,11 @@ class MoveTimes:
 
     Time-optimal in the phase plane of x (time-invariant: the bounds depend on the state only): full acceleration
     forward (ẍ = hi) for τ, then full braking (ẍ = lo) until back at -speed, each speed within u_max; D grows with
-    τ. Tabulated over the spray ends `starts` (the line's grid every `start_step` m) and τ (every `dt`), each
-    start's moves cut where one leaves the line (overshoots its front end); `__call__` interpolates. A leaf further
-    than the longest such move is met at that move's time (the nozzle waits at the front for it: the caller's
-    start also waits for the leaf's entry into the stretch)."""
+    τ. Tabulated over the spray ends `starts` (the line's grid every `start_step` m) and τ (every `dt`); a move that
+    leaves the line (braked out at its rear end, or overshooting its front end) is none, so each start keeps runs
+    of feasible τ; `__call__` interpolates within a run. A leaf further than the longest move, when the longer ones
+    overshoot the front, is met at that move's time (the nozzle waits at the front for it: the caller's start
+    also waits for the leaf's entry into the stretch)."""
 
     def __init__(
         self, capacity: LineCapacity, speed: float, start_step: float = 0.02, dt: float = 0.005, horizon: float = 1.0
