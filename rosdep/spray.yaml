@@ -24,3 +24,10 @@ python3-foxglove-sdk-pip:
   ubuntu:
     pip:
       packages: [foxglove-sdk]
+python3-daqp-pip:
+  debian:
+    pip:
+      packages: [daqp]
+  ubuntu:
+    pip:
+      packages: [daqp]

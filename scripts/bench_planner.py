@@ -13,12 +13,13 @@ its obstacles) for a few seeds at one speed; the timing covers the step only (re
 timed). Scene-camera updates (`update_crops`) are timed too.
 
     scripts/run.sh python scripts/bench_planner.py [--seeds 3] [--leaves 6] [--speed 0.275]
-    scripts/run.sh python scripts/bench_planner.py --compare methods
+    scripts/run.sh python scripts/bench_planner.py --compare methods [--against mpc]
 
-`--compare methods` times the code as it is for the two methods instead: the improved potential field and the
-image-moment baseline (the graph's `method` setting), each in its own closed loops (the arm then moves differently,
-so their sprays differ): the planner's compute per frame, the part of the paper's "sampling period" that the
-method changes, free of the scheduling noise of the ROS graph (scripts/measure_latency.py).
+`--compare methods` times the code as it is for two methods instead: the improved potential field and the
+image-moment baseline (or `--against` another method of the graph's `method` setting, e.g. the constrained MPC
+servo), each in its own closed loops (the arm then moves differently, so their sprays differ): the planner's
+compute per frame, the part of the paper's "sampling period" that the method changes, free of the scheduling noise
+of the ROS graph (scripts/measure_latency.py).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from spray_core.methods import METHODS
 from spray_eval import closed_loop, configuration
 from spray_planner import arm_bridge, servo, spray_task
 from spray_planner.potential_field import plan_trajectory
@@ -83,7 +85,7 @@ def timed_steps(samples: list, crop_samples: list):
 def run_variant(name: str, args) -> dict:
     samples, crop_samples, results = [], [], []
     # a variant is a version of the code ("now", "before") or a method (with the code as it is)
-    method = name if name in ("potential_field", "baseline") else "potential_field"
+    method = name if name in METHODS else "potential_field"
     code = name if name in ("now", "before") else "now"
     configs = configuration.resolve([f"method={method}"])  # the shipped graph's values
     with variant(code), timed_steps(samples, crop_samples):
@@ -115,10 +117,11 @@ def main(argv=None) -> int:
         "--compare",
         choices=("code", "methods"),
         default="code",
-        help="code: now vs before (potential field); methods: potential field vs baseline (now)",
+        help="code: now vs before (potential field); methods: potential field vs --against (now)",
     )
+    ap.add_argument("--against", default="baseline", choices=[m for m in METHODS if m != "potential_field"])
     args = ap.parse_args(argv)
-    names = ("potential_field", "baseline") if args.compare == "methods" else ("now", "before")
+    names = ("potential_field", args.against) if args.compare == "methods" else ("now", "before")
     out = {}
     for name in names:
         out[name] = run_variant(name, args)
@@ -133,12 +136,13 @@ def main(argv=None) -> int:
     if args.compare == "methods":
         # All states pooled mixes in how long each method spends in each state (the baseline lags: mostly
         # TARGET); TARGET, where both servo the leaf, compares the methods' own work frame for frame.
+        other = names[1]
         period = 1.0 / 30
         for label, keep in (("all states", lambda s: True), ("TARGET", lambda s: s == "TARGET")):
             pf, bl = ([dt for st, dt in out[k]["samples"] if keep(st)] for k in names)
             extra = np.median(pf) - np.median(bl)
             print(
-                f"{label:>10}: potential_field / baseline median {np.median(pf) * 1e3:.2f} / "
+                f"{label:>10}: potential_field / {other} median {np.median(pf) * 1e3:.2f} / "
                 f"{np.median(bl) * 1e3:.2f} ms ({np.median(pf) / np.median(bl):.2f}), p99 "
                 f"{np.percentile(pf, 99) / np.percentile(bl, 99):.2f}; {extra * 1e3:+.2f} ms per frame = "
                 f"{extra / period:+.1%} of the {period * 1e3:.1f} ms frame period"

@@ -16,6 +16,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-daqp-pip</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>spray_interfaces</exec_depend>
 

@@ -30,6 +30,7 @@ ROSDEP_KEYS = {
     "lz4": "python3-lz4",  # rosdep/spray.yaml: Debian's and Ubuntu's python3-lz4
     "zstandard": "python3-zstandard",  # rosdep/spray.yaml: python3-zstandard
     "foxglove": "python3-foxglove-sdk-pip",  # rosdep/spray.yaml: PyPI's foxglove-sdk
+    "daqp": "python3-daqp-pip",  # rosdep/spray.yaml: PyPI's daqp (the MPC servo's QP solver)
     "serial": "python3-serial",  # pyserial (the driver's serial backend)
     "hypothesis": "python3-hypothesis",
     "pytest": "python3-pytest",

@@ -5,7 +5,7 @@ import pytest
 
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
-from spray_core.methods import ABLATION, METHODS
+from spray_core.methods import ABLATION, METHODS, MPC_SERVO
 from spray_planner.ibvs import adaptive_gain, baseline_velocity, ibvs_velocity
 from spray_planner.potential_field import PotentialFieldParams
 from spray_planner.servo import ADAPTIVE_INFINITY_RATIO, ADAPTIVE_SLOPE_RATIO, VisualServo
@@ -19,8 +19,9 @@ def servo(method, gain=8.0):
     return VisualServo(CAM, method, gain, PotentialFieldParams(dof=3))
 
 
-def test_every_method_is_known_to_the_servo_and_the_ablation_lists_them_all():
-    assert set(ABLATION) == set(METHODS) and len(ABLATION) == 6
+def test_every_method_is_known_to_the_servo_and_the_ablation_lists_all_but_the_mpc_peer():
+    # the ablation takes the paper's method apart; the MPC servo is a peer compared in the benchmark (issue 19)
+    assert set(METHODS) - set(ABLATION) == {MPC_SERVO} and len(ABLATION) == 6
     for m in METHODS:
         servo(m)
     with pytest.raises(InvalidInputError):

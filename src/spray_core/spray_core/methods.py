@@ -11,7 +11,8 @@ BASELINE_FEEDFORWARD = "baseline_ff"  # ref. [6] with the crop-velocity feed-for
 PF_ATTRACTION = "pf_attraction"  # the potential field's attraction and velocity terms only
 PF_FOV = "pf_fov"  # ... plus the field-of-view constraint (no joint-limit term)
 ADAPTIVE_IBVS = "adaptive_ibvs"  # IBVS with ViSP's adaptive gain and the same feed-forward
-METHODS = (POTENTIAL_FIELD, BASELINE, BASELINE_FEEDFORWARD, PF_ATTRACTION, PF_FOV, ADAPTIVE_IBVS)
+MPC_SERVO = "mpc"  # a constrained visual servo: a QP over the next frames with the latency and the arm's limits
+METHODS = (POTENTIAL_FIELD, BASELINE, BASELINE_FEEDFORWARD, PF_ATTRACTION, PF_FOV, ADAPTIVE_IBVS, MPC_SERVO)
 PAPER_METHODS = (BASELINE, POTENTIAL_FIELD)  # the paper's Table 1, in its order
 ABLATION = (BASELINE, BASELINE_FEEDFORWARD, PF_ATTRACTION, PF_FOV, POTENTIAL_FIELD, ADAPTIVE_IBVS)  # (a)..(f)
 METHOD_LABELS = {  # in tables
@@ -21,4 +22,5 @@ METHOD_LABELS = {  # in tables
     PF_ATTRACTION: "PF: attraction + velocity",
     PF_FOV: "PF: + field of view",
     ADAPTIVE_IBVS: "IBVS adaptive gain + feed-forward",
+    MPC_SERVO: "constrained MPC servo",
 }

@@ -1,4 +1,5 @@
-"""The visual servo of one target: the improved potential field with IBVS, or the baseline of reference [6].
+"""The visual servo of one target: the improved potential field with IBVS, the baseline of reference [6], or a peer
+(the ablation's variants, the constrained MPC of mpc_servo.py).
 
 One object per target. It keeps the current plan (a trajectory relative to the crop, eq. 15, and its image-space
 waypoints s_k*) and the time it was made, replans when the measured features leave the plan, and returns the
@@ -9,6 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from spray_core.arm_model import QD_MAX, QDD_MAX
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
 from spray_core.methods import (
@@ -16,12 +18,14 @@ from spray_core.methods import (
     BASELINE,
     BASELINE_FEEDFORWARD,
     METHODS,
+    MPC_SERVO,
     PF_ATTRACTION,
     PF_FOV,
     POTENTIAL_FIELD,
 )
 
 from .ibvs import adaptive_gain, baseline_velocity, ibvs_velocity
+from .mpc_servo import JointLimits, Lead, MpcParams, mpc_velocity
 from .potential_field import (
     ArmInterface,
     Plan,
@@ -55,9 +59,12 @@ class VisualServo:
         gain: float,
         params: PotentialFieldParams,
         replan_threshold_px: float = 25.0,
+        mpc: MpcParams | None = None,
     ):
         if method not in METHODS:
             raise InvalidInputError(f"method must be one of {METHODS}, got {method!r}")
+        if method == MPC_SERVO and params.dof != 3:
+            raise InvalidInputError(f"the MPC servo servoes the translation (dof 3), got dof {params.dof}")
         if gain <= 0 or not np.isfinite(gain):
             raise InvalidInputError(f"servo gain must be positive, got {gain}")
         if method in FIELD_TERMS:
@@ -67,6 +74,8 @@ class VisualServo:
             )
         self.camera, self.method, self.gain, self.params = camera, method, gain, params
         self.replan_threshold_px = replan_threshold_px
+        self.mpc = mpc or MpcParams()  # the MPC servo's (method mpc)
+        self.mpc_broken = 0  # frames the MPC's plan broke its range or view constraint (infeasible)
         self.plan: Plan | None = None
         self._plan_goal = None
         self.plan_time = 0.0
@@ -88,13 +97,18 @@ class VisualServo:
         v_target: np.ndarray,
         v_camera: np.ndarray,
         arm: ArmInterface | None = None,
+        q: np.ndarray | None = None,
+        lead: Lead | None = None,
     ) -> ServoOutput:
         """The twist for the features `s` measured at time `t` (s).
 
         `v_target`: the crop's velocity relative to the arm base, in the camera frame (servoed DOF);
-        `v_camera`: the camera's current velocity, same frame (the plan's initial relative velocity).
+        `v_camera`: the camera's current velocity, same frame (the plan's initial relative velocity). The MPC also
+        needs the joints `q` (with `arm`) and what happens before its command acts (`lead`; None: nothing).
         """
         dof = self.params.dof
+        if self.method == MPC_SERVO:
+            return self._mpc(s, s_star, depth, v_target, arm, q, lead or Lead())
         if self.method == BASELINE:
             return ServoOutput(
                 baseline_velocity(self.camera, s, s_star, depth, self.gain, dof=dof), s_star, False, None
@@ -132,3 +146,25 @@ class VisualServo:
             self.camera, s, wp, depth, self.gain, v_t, self.plan.waypoint_rate(k, self.params.visual_period), dof=dof
         )
         return ServoOutput(twist, wp, replanned, self.plan)
+
+    def _mpc(self, s, s_star, depth, v_target, arm: ArmInterface | None, q, lead: Lead) -> ServoOutput:
+        if arm is None or q is None:
+            raise InvalidInputError("the MPC servo needs the arm's interface and its joints")
+        q = np.asarray(q, dtype=float)
+        joints = JointLimits(q[:3], arm.q_min, arm.q_max, QD_MAX[:3], QDD_MAX[:3])
+        region = self.params.fov_region if self.params.use_fov else None
+        out = mpc_velocity(
+            self.camera,
+            s,
+            s_star,
+            depth,
+            v_target,
+            arm.tool_jacobian(q),
+            joints,
+            self.params.visual_period,
+            lead,
+            region,
+            self.mpc,
+        )
+        self.mpc_broken += int(out.broken)
+        return ServoOutput(out.twist, np.asarray(s_star, dtype=float), False, None)

@@ -36,11 +36,13 @@ import numpy as np
 from spray_core.camera import PinholeCamera
 from spray_core.errors import InvalidInputError
 from spray_core.features import STATUS_NO_TARGET, STATUS_OK, STATUS_TOUCHES_BORDER
+from spray_core.methods import MPC_SERVO
 
 from .approach import Approach
 from .arm_bridge import ArmOnRobot
 from .crop_memory import REASSIGNED, CropMemory, Crops
 from .image_delay import HandDelay, SceneDelay
+from .mpc_servo import Lead
 from .potential_field import PotentialFieldParams, feature_error
 from .servo import ServoOutput, VisualServo
 from .targeting import COMPUTED_POSE, HEIGHT_TOLERANCE, SprayPose, Targeting
@@ -525,4 +527,16 @@ class SprayTask:
         v_c = np.zeros(3) if f.v_camera is None else np.asarray(f.v_camera, dtype=float)[:3]
         v_t = T_cam[:3, :3].T @ -f.v_platform
         arm = self.robot_arm.joint_interface(f.q, -f.v_platform, self.pf_params.visual_period, self.pf_params.dof)
-        return _Servoing(self.servo.command(f.t, s, s_star, depth, v_t, v_c, arm), s_star, v_t)
+        lead = self._lead(f, T_cam[:3, :3]) if self.cfg.method == MPC_SERVO else None
+        return _Servoing(self.servo.command(f.t, s, s_star, depth, v_t, v_c, arm, f.q, lead), s_star, v_t)
+
+    def _lead(self, f: _Frame, R_cam: np.ndarray) -> Lead:
+        """What the MPC servo's model starts from (camera frame): the time from the image's exposure to this
+        frame's command acting, the camera's displacement over it (at its measured velocity until now, then the
+        commands in flight: `Approach.in_flight`), and its velocity then (the last command sent)."""
+        ap = self.approach
+        age = max(f.t - (f.features.stamp - ap.image_delay), 0.0)
+        v_now = np.zeros(3) if ap.v_now is None else ap.v_now
+        displacement = ap.in_flight(f.t) + v_now * age
+        velocity = ap.sent[-1][1] if ap.sent else v_now
+        return Lead(ap.latency + age, R_cam.T @ displacement, R_cam.T @ velocity)
