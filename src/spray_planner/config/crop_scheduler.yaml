@@ -6,7 +6,7 @@
 # which are the planner's.
 crop_scheduler:
   ros__parameters:
-    settle: 0.2  # an arm converges this long on a crop once there, before its spray, s (the planner: 0.24-0.28 s)
+    settle: 0.1  # an arm converges this long on a crop once there, before its spray, s (PLANNER_DECISIONS §9.21)
     min_speed: 0.02  # below this platform speed no assignment is made or changed, m/s
     forget_after: 3.0  # a crop not seen for this long and past every arm's stretch is forgotten, s
     velocity_timeout: 0.5  # crops stamped this long after the last platform velocity get no decision, s

@@ -193,9 +193,11 @@ class SchedulerSettings:
     """The assignment rule's settings (the crop scheduler node's parameters, flat)."""
 
     spray_duration: float = setting(0.5, "nozzle open time per crop (the planner's)", unit="s", range=(0.05, 5.0))
-    # the planner converges in 0.24-0.28 s from the leaf wholly in view (docs/RESULTS.md §11-12)
+    # the planner takes 0.15-0.2 s from the leaf wholly in view to the spray, ~0.26 s from its first sight; reckoning
+    # 0.1 s plans slightly optimistically, and an arm that then falls behind frees the crop: two arms spray the most
+    # leaves with it (PLANNER_DECISIONS.md §9.21: 0 / 0.05 / 0.1 / 0.2 / 0.3 s tried)
     settle: float = setting(
-        0.2, "time an arm takes to converge on a crop once there, before its spray", unit="s", range=(0.0, 5.0)
+        0.1, "time an arm takes to converge on a crop once there, before its spray", unit="s", range=(0.0, 5.0)
     )
     min_window_time: float = setting(
         1.2,
