@@ -160,3 +160,25 @@ def test_bad_input_is_refused_and_the_servo_needs_the_joints():
         VisualServo(CAM, "mpc", 8.0, PotentialFieldParams(dof=4))
     with pytest.raises(InvalidInputError):
         VisualServo(CAM, "mpc", 8.0, PotentialFieldParams(dof=3)).command(0.0, S_STAR, S_STAR, DEPTH, V_T, V_T)
+
+
+@pytest.mark.slow  # a closed-loop run
+def test_as_the_graphs_method_it_servoes_every_leaf_of_a_row_to_an_effective_spray(monkeypatch):
+    """method=mpc in the whole closed loop (rendered images, segmentation, the task, the driver, the simulated arm):
+    the servo's commands are the MPC's, on every TARGET frame of the leaves, and every leaf is sprayed on target."""
+    from spray_eval import closed_loop, configuration
+    from spray_planner import servo
+
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(args[1])  # the features servoed
+        return mpc_velocity(*args, **kwargs)
+
+    monkeypatch.setattr(servo, "mpc_velocity", counted)
+    res = closed_loop.run(
+        closed_loop.LoopConfig(seed=3, overrides={"row": {"num_leaves": 3}}), configuration.resolve(["method=mpc"])
+    )
+    assert res.settings["planner"]["method"] == "mpc" and len(calls) >= 3 * 3  # a few frames per leaf at least
+    assert [lf["reason"] for lf in res.leaves] == [""] * 3, res.leaves
+    assert res.constraints["hard_stop_hits"] == 0

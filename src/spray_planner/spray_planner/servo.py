@@ -75,7 +75,6 @@ class VisualServo:
         self.camera, self.method, self.gain, self.params = camera, method, gain, params
         self.replan_threshold_px = replan_threshold_px
         self.mpc = mpc or MpcParams()  # the MPC servo's (method mpc)
-        self.mpc_broken = 0  # frames the MPC's plan broke its range or view constraint (infeasible)
         self.plan: Plan | None = None
         self._plan_goal = None
         self.plan_time = 0.0
@@ -153,7 +152,7 @@ class VisualServo:
         q = np.asarray(q, dtype=float)
         joints = JointLimits(q[:3], arm.q_min, arm.q_max, QD_MAX[:3], QDD_MAX[:3])
         region = self.params.fov_region if self.params.use_fov else None
-        out = mpc_velocity(
+        out = mpc_velocity(  # out.broken (its momentum took it past the range or the view) is the driver's to catch
             self.camera,
             s,
             s_star,
@@ -166,5 +165,4 @@ class VisualServo:
             region,
             self.mpc,
         )
-        self.mpc_broken += int(out.broken)
         return ServoOutput(out.twist, np.asarray(s_star, dtype=float), False, None)
