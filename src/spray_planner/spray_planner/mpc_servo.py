@@ -143,8 +143,8 @@ def _lead(lead: Lead) -> tuple[np.ndarray, np.ndarray]:
 def _horizon(y0, G, W, r0, M, c, q_lead, joints: JointLimits, T, params: MpcParams, outputs):
     """The QP over x = (r_1, ..., r_N): the tracked error y_k = y0 + T G (r_1 + ... + r_k) to 0 (weighted by W), the
     joints' velocities q̇_k = M (r_k + c) within their speed, their change per frame and their range (from `q_lead`),
-    and each output (P, lo, hi): lo <= P T (r_1 + ... + r_k) <= hi (lo, hi of one row or one per frame), widened
-    to 0. Returns (x, the y_k, whether a soft constraint, the range's or an output's, was broken)."""
+    and each output (P, lo, hi): lo <= P T (r_1 + ... + r_k) <= hi at every frame, widened to 0. Returns (x, the
+    y_k, whether a soft constraint, the range's or an output's, was broken)."""
     n, m = params.horizon, 3
     nq = M.shape[0]
     sums = np.kron(np.tril(np.ones((n, n))), np.eye(m)) * T  # T Σ_{j<=k} r_j, stacked
@@ -153,7 +153,7 @@ def _horizon(y0, G, W, r0, M, c, q_lead, joints: JointLimits, T, params: MpcPara
     D = np.eye(m * n) - np.eye(m * n, k=-m)  # r_k − r_(k−1) (r_0 moved to the bounds)
     d0 = np.zeros(m * n)
     d0[:m] = r0
-    Y0 = np.broadcast_to(np.asarray(y0, dtype=float), (n, m)).ravel()
+    Y0 = np.tile(np.asarray(y0, dtype=float), n)
     GT = np.kron(np.eye(n), T * G)  # relative velocities as y per frame
     H = B.T @ Wb @ B + params.smoothness * (GT @ D).T @ (GT @ D) + params.speed_weight * GT.T @ GT
     f = B.T @ Wb @ Y0 - params.smoothness * (GT @ D).T @ (GT @ d0)
@@ -171,30 +171,28 @@ def _horizon(y0, G, W, r0, M, c, q_lead, joints: JointLimits, T, params: MpcPara
     rows = [Mb @ D, Mb]
     upper = [np.tile(step, n) + shift, np.tile(cap, n) - np.tile(M @ c, n)]
     lower = [-np.tile(step, n) + shift, -np.tile(cap, n) - np.tile(M @ c, n)]
-    hard = len(rows)
     lo_q = np.minimum(np.asarray(joints.q_min, dtype=float)[:nq] + params.joint_margin, q_lead)
     hi_q = np.maximum(np.asarray(joints.q_max, dtype=float)[:nq] - params.joint_margin, q_lead)
     drift = np.concatenate([(k + 1) * T * (M @ c) for k in range(n)])
-    rows.append(np.kron(np.eye(n), M) @ sums)
+    n_hard = sum(r.shape[0] for r in rows)  # the speed and its change per frame; the rest is soft
+    rows.append(Mb @ sums)
     upper.append(np.tile(hi_q - q_lead, n) - drift)
     lower.append(np.tile(lo_q - q_lead, n) - drift)
     for P, lo, hi in outputs:
         P = np.atleast_2d(P)
-        lo = np.minimum(np.broadcast_to(lo, (n, P.shape[0])), 0.0).ravel()
-        hi = np.maximum(np.broadcast_to(hi, (n, P.shape[0])), 0.0).ravel()
+        lo, hi = np.tile(np.minimum(lo, 0.0), n), np.tile(np.maximum(hi, 0.0), n)
         rows.append(np.kron(np.eye(n), P) @ sums)
         upper.append(hi)
         lower.append(lo)
 
     # the range and the outputs are soft: the arm's momentum may make them infeasible (a slack, heavily penalized)
-    soft = sum(r.shape[0] for r in rows[:hard])
     A = np.vstack(rows)
     bu, bl = np.concatenate(upper), np.concatenate(lower)
     sense = np.zeros(bu.size, dtype=np.int32)
-    sense[soft:] = DAQP_SOFT
+    sense[n_hard:] = DAQP_SOFT
     x, _, flag, _ = daqp.solve(H, f, A, bu, bl, sense)
     if flag not in (DAQP_OPTIMAL, DAQP_SOFT_OPTIMAL):  # r = r0 meets the hard bounds: only a numerical failure
         raise InvalidInputError(f"MPC: the QP has no solution (DAQP exit flag {flag})")
     x = np.asarray(x, dtype=float)
-    broken = float(np.max(np.maximum(A[soft:] @ x - bu[soft:], bl[soft:] - A[soft:] @ x), initial=0.0))
+    broken = float(np.max(np.maximum(A[n_hard:] @ x - bu[n_hard:], bl[n_hard:] - A[n_hard:] @ x), initial=0.0))
     return x, (Y0 + B @ x).reshape(n, m), broken > SOFT_TOLERANCE
