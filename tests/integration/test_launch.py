@@ -179,16 +179,31 @@ def write_graph(tmp_path: Path, nodes: list, guard: bool = True, **settings) -> 
 
 
 class StopListener(Node):
-    """The arm's commands as received: joint velocities and nozzle (on `nozzle_topic`)."""
+    """The arm's commands as received: joint velocities and nozzle (on `nozzle_topic`), each with its receive
+    time (time.monotonic(), in the callback)."""
 
     def __init__(self, context, nozzle_topic: str = topics.ROOT.NOZZLE):
         super().__init__("launch_test_listener", context=context)
         self.velocity: list[JointState] = []
+        self.velocity_t: list[float] = []
         self.nozzle: list[Bool] = []
+        self.nozzle_t: list[float] = []
+        # one subscription per topic keeps a message and its time together (two, one for each, ran apart by a
+        # callback: a spin_once between them left the lists of different lengths, seen in CI)
         # deep: a test that spins slowly (a loaded machine) must not lose commands to a 100 Hz flood (seen: the
         # guard's stop pushed out of a depth-10 history by the commander's last 1.96 rad/s commands)
-        self.create_subscription(JointState, topics.ROOT.JOINT_VELOCITY_CMD, self.velocity.append, qos.AUDIT_QOS)
-        self.create_subscription(Bool, nozzle_topic, self.nozzle.append, qos.AUDIT_QOS)
+        self.create_subscription(
+            JointState,
+            topics.ROOT.JOINT_VELOCITY_CMD,
+            lambda m: self._keep(self.velocity, self.velocity_t, m),
+            qos.AUDIT_QOS,
+        )
+        self.create_subscription(Bool, nozzle_topic, lambda m: self._keep(self.nozzle, self.nozzle_t, m), qos.AUDIT_QOS)
+
+    @staticmethod
+    def _keep(messages: list, times: list[float], message) -> None:
+        messages.append(message)
+        times.append(time.monotonic())
 
 
 def test_deaths_are_reported_and_a_required_death_stops_the_arm(tmp_path, ros_domain):
@@ -412,24 +427,6 @@ def test_a_container_runs_real_nodes_with_their_own_arguments_and_last_words(tmp
 SAFETY_STOP_MS = 250.0  # death -> the guard's first zero command and nozzle=false, at the latest
 
 
-class TimedListener(StopListener):
-    """StopListener that also keeps each message's receive time (time.monotonic(), in the callback)."""
-
-    def __init__(self, context):
-        super().__init__(context)
-        self.velocity_t: list[float] = []
-        self.nozzle_t: list[float] = []
-        self.create_subscription(
-            JointState,
-            topics.ROOT.JOINT_VELOCITY_CMD,
-            lambda m: self.velocity_t.append(time.monotonic()),
-            qos.AUDIT_QOS,
-        )
-        self.create_subscription(
-            Bool, topics.ROOT.NOZZLE, lambda m: self.nozzle_t.append(time.monotonic()), qos.AUDIT_QOS
-        )
-
-
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_a_death_stops_the_arm_at_once(tmp_path, ros_domain, mode):
     """Issue 14.5: the zero command and nozzle=false go out within 50 ms of a required node's death (they took
@@ -445,7 +442,7 @@ def test_a_death_stops_the_arm_at_once(tmp_path, ros_domain, mode):
     )
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
-    listener = TimedListener(context)
+    listener = StopListener(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(listener)
     from rosgraph_msgs.msg import Clock
@@ -559,7 +556,7 @@ def test_killing_the_launcher_ends_its_children_and_stops_the_arm(tmp_path, ros_
     )
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
-    listener = TimedListener(context)
+    listener = StopListener(context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(listener)
     launcher = Launcher(graph, ros_domain)
