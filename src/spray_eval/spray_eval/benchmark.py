@@ -71,7 +71,12 @@ START_RAMP = 1.0  # s from rest to the run's speed (the default scenario's ramp)
 # overrides). The benchmark's robustness table runs ROBUSTNESS at ROBUSTNESS_BANDS; the ablation (ablation.py)
 # takes any of them.
 CONDITIONS = {
-    "harsh jolts": (  # twice as frequent, 1.6x the heave and 1.4x the pitch and roll of the default's
+    # the jolts at two grades of the default's (spacing 0.5-1.0 m, heave 8 mm, pitch and roll 2 deg):
+    "stronger jolts": (  # 1.5x as frequent and 1.5x the heave, pitch and roll
+        {"platform": {"jolts": {"spacing": [0.333, 0.667], "max_dz": 0.012, "max_pitch": 0.0524, "max_roll": 0.0524}}},
+        (),
+    ),
+    "harsh jolts": (  # twice as frequent and twice the heave, pitch and roll
         {"platform": {"jolts": {"spacing": [0.25, 0.5], "max_dz": 0.016, "max_pitch": 0.07, "max_roll": 0.07}}},
         (),
     ),
@@ -82,7 +87,14 @@ CONDITIONS = {
     "elongated leaves": ({"row": {"leaf_width_ratio": [0.30, 0.40]}}, ()),  # the default's 0.55-0.75
     "far off the row": ({"row": {"lateral_offset": [0.06, 0.08]}}, ()),
 }
-ROBUSTNESS = ("harsh jolts", "latency +50 ms", "sensing latency +30 ms", "small leaves", "elongated leaves")
+ROBUSTNESS = (
+    "stronger jolts",
+    "harsh jolts",
+    "latency +50 ms",
+    "sensing latency +30 ms",
+    "small leaves",
+    "elongated leaves",
+)
 ROBUSTNESS_BANDS = ((0.10, 0.15), (0.25, 0.30))
 DEFAULT_CONDITION = "default"
 
