@@ -156,3 +156,28 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if "integration" in item.path.parts and item.get_closest_marker("flaky") is None:
             item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
+
+
+# The failed attempt of each rerun test, for the run's summary: pytest-rerunfailures reports a rerun without its
+# error, and a flake that CI met once is otherwise gone with the log's passed rerun.
+_RERUN_ERRORS: list[tuple[str, list[str]]] = []
+RERUN_ERROR_LINES = 12  # of each failed attempt: its "E" lines (the error) and the line that raised
+
+
+def pytest_runtest_logreport(report):
+    if report.outcome != "rerun" or not report.longrepr:
+        return
+    lines = report.longreprtext.splitlines()
+    errors = [line for line in lines if line.startswith("E ")]
+    where = [line for line in lines if line.startswith(("tests/", "src/")) and ":" in line]
+    _RERUN_ERRORS.append((f"{report.nodeid} ({report.when})", (errors or lines[-3:])[:RERUN_ERROR_LINES] + where[-1:]))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not _RERUN_ERRORS:
+        return
+    terminalreporter.section("why each rerun was needed (its failed attempt)")
+    for test, lines in _RERUN_ERRORS:
+        terminalreporter.write_line(test)
+        for line in lines:
+            terminalreporter.write_line(f"    {line[:300]}")
